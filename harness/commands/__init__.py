@@ -1,0 +1,1 @@
+"""One module per ``idm-harness`` subcommand (see harness/cli.py)."""

@@ -1,0 +1,121 @@
+"""The result types every engine returns: ``Hits`` (per ray) and ``Frame`` (per pixel).
+
+idm (both methods), the reference mesh and the brute-force oracle all fill the
+same fields, so tests and the harness can loop over engines (DESIGN §4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+# Special-case flags (bit set in ``Hits.flags``), shared by every method.
+POLE = 1 << 0             # the searched ray segment reached a pole (v = 0 or 1) of a sphere
+EQUATOR = 1 << 1          # the ray crossed the equator (v = 1/2) inside the shell (sphere)
+SEAM = 1 << 2             # the ray crossed the u seam (u = 0 = 1) inside the shell
+AXIS_PLANE = 1 << 3       # the ray lies in a plane containing the axis (u constant or jumping by 1/2)
+SILHOUETTE = 1 << 4       # the ray misses the inner offset bound (silhouette ray)
+GRAZING = 1 << 5          # the ray is tangent (or nearly) to an offset bound or to the surface
+THROUGH_AXIS = 1 << 6     # the ray passes through the axis inside the shell (paper case i)
+INSIDE_SHELL = 1 << 7     # the ray's origin lies inside the shell between the bounds
+OPEN_END = 1 << 8         # the ray met the open end of a cylinder/cone or the edge of a plane
+TURNING_POINT = 1 << 9    # v has an interior extremum on the segment (paper case iii)
+BUDGET_EXHAUSTED = 1 << 15  # the search stopped at its step budget (result unreliable)
+
+FLAG_NAMES = {
+    POLE: "pole", EQUATOR: "equator", SEAM: "seam", AXIS_PLANE: "axis-plane",
+    SILHOUETTE: "silhouette", GRAZING: "grazing", THROUGH_AXIS: "through-axis",
+    INSIDE_SHELL: "inside-shell", OPEN_END: "open-end", TURNING_POINT: "turning-point",
+    BUDGET_EXHAUSTED: "budget-exhausted",
+}
+
+
+def flag_names(value):
+    """Names of the flags set in one flags value."""
+    return [name for bit, name in FLAG_NAMES.items() if int(value) & bit]
+
+
+@dataclass
+class Hits:
+    """One row per ray.  Misses have hit False, t inf, object_id -1, NaN geometry.
+
+    position : (N, 3) float64 world hit point
+    normal : (N, 3) geometric unit normal (world)
+    shading_normal : (N, 3) Blinn shading normal (world)
+    uv : (N, 2) surface parameters; height : (N,) T at the hit
+    flags : (N,) uint32 special cases met; steps : (N,) work counter
+    """
+
+    hit: np.ndarray
+    t: np.ndarray
+    position: np.ndarray
+    normal: np.ndarray
+    shading_normal: np.ndarray
+    uv: np.ndarray
+    height: np.ndarray
+    object_id: np.ndarray
+    flags: np.ndarray
+    steps: np.ndarray
+
+    @classmethod
+    def empty(cls, n):
+        nan3 = np.full((n, 3), np.nan)
+        return cls(hit=np.zeros(n, bool), t=np.full(n, np.inf), position=nan3.copy(),
+                   normal=nan3.copy(), shading_normal=nan3.copy(), uv=np.full((n, 2), np.nan),
+                   height=np.full(n, np.nan), object_id=np.full(n, -1, np.int64),
+                   flags=np.zeros(n, np.uint32), steps=np.zeros(n, np.int64))
+
+    def __len__(self):
+        return len(self.hit)
+
+    def take(self, index):
+        return Hits(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+
+    def assign(self, index, other):
+        """Rows ``index`` of self take the rows of ``other`` (in place)."""
+        for f in fields(self):
+            getattr(self, f.name)[index] = getattr(other, f.name)
+
+    def merge_nearest(self, other):
+        """Keep, per ray, the nearer hit of self and other (in place); flags and steps add up."""
+        closer = other.t < self.t
+        flags = self.flags | other.flags
+        steps = self.steps + other.steps
+        self.assign(closer, other.take(closer))
+        self.flags, self.steps = flags, steps
+
+
+@dataclass
+class Frame:
+    """Per-pixel results, shaped (H, W, ...); ``shadow`` is (H, W, n_lights) bool
+    (True = the light is blocked), ``image`` (H, W, 3) linear RGB, ``stats`` a
+    dict of timings (seconds per phase), rays cast, peak memory and, for the
+    mesh, triangles and bytes."""
+
+    hit: np.ndarray
+    t: np.ndarray
+    position: np.ndarray
+    normal: np.ndarray
+    shading_normal: np.ndarray
+    uv: np.ndarray
+    height: np.ndarray
+    object_id: np.ndarray
+    flags: np.ndarray
+    steps: np.ndarray
+    shadow: np.ndarray
+    image: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_hits(cls, hits, resolution, shadow, image, stats=None):
+        W, H = resolution
+        kw = {f.name: getattr(hits, f.name).reshape((H, W) + getattr(hits, f.name).shape[1:])
+              for f in fields(Hits)}
+        return cls(**kw, shadow=shadow.reshape(H, W, -1), image=image.reshape(H, W, 3),
+                   stats=dict(stats or {}))
+
+    @property
+    def resolution(self):
+        H, W = self.hit.shape
+        return W, H

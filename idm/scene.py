@@ -1,0 +1,525 @@
+"""Scene model and TOML loader (DESIGN §3, contract).
+
+``load_scene(path | dict | builtin-name)`` returns a validated ``Scene``.  Every
+problem is a ``SceneError`` (a ``ValueError``) whose message names the file, the
+key and what was expected, on one line.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .reconstruction import INTERPOLATIONS
+from .surfaces import SURFACES, Surface
+from .textures import GENERATORS, HeightTexture, TextureError, generate, read_image
+
+
+class SceneError(ValueError):
+    """Invalid scene input: message is '<file>: <key>: <expectation>'."""
+
+
+# --------------------------------------------------------------------------- types
+
+def rotation_matrix(rotate_deg):
+    """R = Rz @ Ry @ Rx for angles [rx, ry, rz] in degrees."""
+    rx, ry, rz = (math.radians(a) for a in rotate_deg)
+    cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+@dataclass
+class Transform:
+    """x_world = M x_local + translate, M = R diag(scale)."""
+
+    translate: np.ndarray
+    rotate_deg: np.ndarray
+    scale: np.ndarray
+
+    def __post_init__(self):
+        self.translate = np.asarray(self.translate, dtype=np.float64)
+        self.rotate_deg = np.asarray(self.rotate_deg, dtype=np.float64)
+        self.scale = np.asarray(self.scale, dtype=np.float64)
+        self.R = rotation_matrix(self.rotate_deg)
+        self.M = self.R * self.scale[None, :]
+        self.M_inv = (self.R / self.scale[None, :]).T        # diag(1/s) R^T
+        self.normal_matrix = self.M_inv.T                    # M^-T
+
+    def to_world(self, x_local):
+        return np.asarray(x_local) @ self.M.T + self.translate
+
+    def to_local(self, x_world):
+        return (np.asarray(x_world) - self.translate) @ self.M_inv.T
+
+    def vector_to_local(self, d_world):
+        """Directions: not normalised, so a ray parameter t keeps its world meaning."""
+        return np.asarray(d_world) @ self.M_inv.T
+
+    def vector_to_world(self, d_local):
+        return np.asarray(d_local) @ self.M.T
+
+    def normal_to_world(self, n_local):
+        n = np.asarray(n_local) @ self.normal_matrix.T
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+@dataclass
+class Camera:
+    eye: np.ndarray
+    look_at: np.ndarray
+    up: np.ndarray
+    fov_y_deg: float
+    resolution: tuple          # (width, height)
+
+    def __post_init__(self):
+        self.eye = np.asarray(self.eye, dtype=np.float64)
+        self.look_at = np.asarray(self.look_at, dtype=np.float64)
+        self.up = np.asarray(self.up, dtype=np.float64)
+        f = self.look_at - self.eye
+        self.forward = f / np.linalg.norm(f)
+        r = np.cross(self.forward, self.up)
+        self.right = r / np.linalg.norm(r)
+        self.true_up = np.cross(self.right, self.forward)
+
+    def pixel_directions(self, x, y):
+        """Unit world directions through pixel coordinates (x from the left, y from the top;
+        pixel centres at integer + 1/2)."""
+        W, H = self.resolution
+        tan_half = math.tan(math.radians(self.fov_y_deg) / 2)
+        sx = (2 * (np.asarray(x, dtype=np.float64) + 0.5) / W - 1) * tan_half * W / H
+        sy = (1 - 2 * (np.asarray(y, dtype=np.float64) + 0.5) / H) * tan_half
+        d = self.forward + sx[..., None] * self.right + sy[..., None] * self.true_up
+        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+    def rays(self):
+        """(origins, directions), (H*W, 3) each, row-major from the top-left pixel."""
+        W, H = self.resolution
+        y, x = np.mgrid[0:H, 0:W]
+        d = self.pixel_directions(x.ravel(), y.ravel())
+        return np.broadcast_to(self.eye, d.shape).copy(), d
+
+
+@dataclass
+class Light:
+    kind: str                  # "point" | "directional"
+    vector: np.ndarray         # position (point) or direction the light travels (directional)
+    intensity: float
+
+    def __post_init__(self):
+        self.vector = np.asarray(self.vector, dtype=np.float64)
+
+    def towards(self, points):
+        """(unit direction from each point towards the light, distance to it (inf if directional))."""
+        points = np.asarray(points, dtype=np.float64)
+        if self.kind == "point":
+            d = self.vector - points
+            dist = np.linalg.norm(d, axis=-1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                return d / dist[..., None], dist
+        d = -self.vector / np.linalg.norm(self.vector)
+        return np.broadcast_to(d, points.shape).copy(), np.full(points.shape[:-1], np.inf)
+
+
+@dataclass
+class SceneObject:
+    surface: Surface
+    transform: Transform
+    texture: HeightTexture
+    albedo: np.ndarray
+    name: str = ""
+
+    @property
+    def height_bounds(self):
+        """(T_min, T_max) valid for the reconstruction (the paper's inner/outer bounds)."""
+        return self.texture.bounds()
+
+    def world_bounding_ball(self):
+        c, r = self.surface.bounding_ball(*self.height_bounds)
+        return self.transform.to_world(c), r * float(np.max(np.abs(self.transform.scale)))
+
+    def length_scale(self):
+        return self.surface.length_scale() * float(np.max(np.abs(self.transform.scale)))
+
+
+@dataclass
+class Scene:
+    name: str
+    description: str
+    camera: Camera
+    objects: list
+    lights: list
+    ambient: float
+    background: np.ndarray
+    source: str = "<dict>"
+    raw: dict = field(default_factory=dict, repr=False)
+
+    def length_scale(self):
+        """The scene's scale: the largest object extent (world units), for tolerances."""
+        return max(o.length_scale() for o in self.objects)
+
+    def world_extent(self):
+        """Largest |coordinate| any displaced surface can reach (world units)."""
+        ext = 0.0
+        for o in self.objects:
+            c, r = o.world_bounding_ball()
+            ext = max(ext, float(np.max(np.abs(c))) + r)
+        return ext
+
+    def content_hash(self):
+        """Stable digest of everything that determines the rendered result."""
+        h = hashlib.sha256(json.dumps(self.raw, sort_keys=True, default=str).encode())
+        for o in self.objects:
+            h.update(o.texture.heights.tobytes())
+        return h.hexdigest()[:20]
+
+    def with_resolution(self, width, height):
+        """A copy with another camera resolution."""
+        raw = copy.deepcopy(self.raw)
+        raw["camera"]["resolution"] = [int(width), int(height)]
+        s = copy.copy(self)
+        s.camera = Camera(self.camera.eye, self.camera.look_at, self.camera.up,
+                          self.camera.fov_y_deg, (int(width), int(height)))
+        s.raw = raw
+        return s
+
+
+# --------------------------------------------------------------------------- loader
+
+class _Reader:
+    """Typed access to a TOML table with errors naming the file and key."""
+
+    def __init__(self, source):
+        self.source = source
+
+    def fail(self, key, expected, got=None, have_got=False):
+        msg = f"{self.source}: {key}: expected {expected}"
+        if have_got:
+            msg += f", got {got!r}"
+        raise SceneError(msg)
+
+    def table(self, data, key, allowed, required=()):
+        if not isinstance(data, dict):
+            self.fail(key, "a table", data, True)
+        for k in data:
+            if k not in allowed:
+                self.fail(f"{key}.{k}" if key else k, f"no such key (allowed: {', '.join(sorted(allowed))})")
+        for k in required:
+            if k not in data:
+                self.fail(f"{key}.{k}" if key else k, "this key to be present")
+        return data
+
+    def number(self, data, key, path, default=None, lo=None, lo_open=False, hi=None):
+        if key not in data:
+            if default is None:
+                self.fail(path, "a number (missing)")
+            return float(default)
+        val = data[key]
+        if isinstance(val, bool) or not isinstance(val, (int, float)):
+            self.fail(path, "a number", val, True)
+        val = float(val)
+        if not math.isfinite(val):
+            self.fail(path, "a finite number", val, True)
+        if lo is not None and (val < lo or (lo_open and val == lo)):
+            self.fail(path, f"a number {'>' if lo_open else '>='} {lo:g}", val, True)
+        if hi is not None and val > hi:
+            self.fail(path, f"a number <= {hi:g}", val, True)
+        return val
+
+    def vector(self, data, key, path, n=3, default=None):
+        if key not in data:
+            if default is None:
+                self.fail(path, f"a list of {n} numbers (missing)")
+            return np.asarray(default, dtype=np.float64)
+        val = data[key]
+        if (not isinstance(val, list) or len(val) != n
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in val)):
+            self.fail(path, f"a list of {n} numbers", val, True)
+        arr = np.asarray(val, dtype=np.float64)
+        if not np.all(np.isfinite(arr)):
+            self.fail(path, f"a list of {n} finite numbers", val, True)
+        return arr
+
+    def string(self, data, key, path, default=None, choices=None):
+        if key not in data:
+            if default is None:
+                self.fail(path, "a string (missing)")
+            return default
+        val = data[key]
+        if not isinstance(val, str):
+            self.fail(path, "a string", val, True)
+        if choices is not None and val not in choices:
+            self.fail(path, f"one of {', '.join(choices)}", val, True)
+        return val
+
+
+_SURFACE_KEYS = {
+    "sphere": {"radius"},
+    "cylinder": {"radius", "z_min", "z_max"},
+    "cone": {"half_angle_deg", "z_min", "z_max"},
+    "plane": {"size"},
+}
+_OBJECT_KEYS = {"surface", "name", "translate", "rotate_deg", "scale", "albedo", "displacement"}
+_DISPLACEMENT_KEYS = {"texture", "params", "tiles", "scale", "offset", "interpolation"}
+
+
+def builtin_scenes():
+    """Names of the scenes shipped inside the package (``idm/scenes/*.toml``)."""
+    return sorted(p.name[:-5] for p in resources.files("idm.scenes").iterdir() if p.name.endswith(".toml"))
+
+
+def builtin_scene_path(name):
+    p = resources.files("idm.scenes") / f"{name}.toml"
+    return Path(str(p))
+
+
+def _deep_merge(base, over):
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def load_scene(scene, overrides=None, base_dir=None):
+    """Load and validate a scene.
+
+    Parameters
+    ----------
+    scene : path to a TOML file, the name of a built-in scene (see ``builtin_scenes``),
+        a ``dict`` with the same structure, or an already loaded ``Scene`` (returned as is
+        unless overrides are given).
+    overrides : optional dict deep-merged into the scene's table before validation; the
+        special key ``"objects"`` may be a dict applied to every object
+        (e.g. ``{"objects": {"displacement": {"interpolation": "bicubic"}}}``).
+    base_dir : where relative texture paths of a dict scene are resolved (default cwd).
+    """
+    if isinstance(scene, Scene):
+        if not overrides:
+            return scene
+        return load_scene(scene.raw, overrides, base_dir=base_dir or Path(scene.source).parent)
+    if isinstance(scene, dict):
+        source, data, base = "<dict>", copy.deepcopy(scene), Path(base_dir or ".")
+    else:
+        path = Path(scene)
+        if not path.exists() and not str(scene).endswith(".toml") and str(scene) in builtin_scenes():
+            path = builtin_scene_path(str(scene))
+        source = str(scene)
+        if not path.is_file():
+            raise SceneError(f"{source}: file: expected an existing scene file or one of the built-in "
+                             f"scenes ({', '.join(builtin_scenes())})")
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except tomllib.TOMLDecodeError as exc:
+            raise SceneError(f"{source}: TOML syntax: {exc}") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SceneError(f"{source}: file: expected a readable UTF-8 TOML file ({exc})") from None
+        base = path.parent
+    if overrides:
+        overrides = copy.deepcopy(overrides)
+        obj_over = overrides.pop("objects", None)
+        data = _deep_merge(data, overrides)
+        if isinstance(obj_over, dict) and isinstance(data.get("objects"), list):
+            data["objects"] = [_deep_merge(o, obj_over) if isinstance(o, dict) else o for o in data["objects"]]
+        elif obj_over is not None:
+            data["objects"] = obj_over
+    return _build(data, source, base)
+
+
+def _build(data, source, base):
+    rd = _Reader(source)
+    rd.table(data, "", {"name", "description", "camera", "objects", "lights", "render"},
+             required=("camera", "objects"))
+    name = rd.string(data, "name", "name", default=Path(source).stem if source != "<dict>" else "scene")
+    description = rd.string(data, "description", "description", default="")
+    raw = {"name": name, "description": description}
+
+    cam = rd.table(data["camera"], "camera", {"eye", "look_at", "up", "fov_y_deg", "resolution"},
+                   required=("eye", "look_at"))
+    eye = rd.vector(cam, "eye", "camera.eye")
+    look_at = rd.vector(cam, "look_at", "camera.look_at")
+    up = rd.vector(cam, "up", "camera.up", default=[0.0, 1.0, 0.0])
+    fov = rd.number(cam, "fov_y_deg", "camera.fov_y_deg", default=35.0, lo=0.0, lo_open=True)
+    if fov >= 180.0:
+        rd.fail("camera.fov_y_deg", "a number in (0, 180)", fov, True)
+    res = cam.get("resolution", [256, 256])
+    if (not isinstance(res, list) or len(res) != 2
+            or any(isinstance(x, bool) or not isinstance(x, int) for x in res) or min(res) < 1):
+        rd.fail("camera.resolution", "[width, height], two positive integers", res, True)
+    f = look_at - eye
+    if not np.linalg.norm(f) > 0:
+        rd.fail("camera.look_at", "a point different from camera.eye", look_at.tolist(), True)
+    if not np.linalg.norm(np.cross(f / np.linalg.norm(f), up)) > 1e-12 * max(np.linalg.norm(up), 1e-300):
+        rd.fail("camera.up", "a vector not parallel to the view direction (look_at - eye)", up.tolist(), True)
+    camera = Camera(eye, look_at, up, fov, (int(res[0]), int(res[1])))
+    raw["camera"] = {"eye": eye.tolist(), "look_at": look_at.tolist(), "up": up.tolist(),
+                     "fov_y_deg": fov, "resolution": [int(res[0]), int(res[1])]}
+
+    objs = data["objects"]
+    if not isinstance(objs, list) or not objs:
+        rd.fail("objects", "a non-empty array of tables ([[objects]])")
+    objects, raw_objects = [], []
+    for k, od in enumerate(objs):
+        obj, raw_obj = _build_object(rd, od, f"objects[{k}]", base)
+        objects.append(obj)
+        raw_objects.append(raw_obj)
+    raw["objects"] = raw_objects
+
+    lights, raw_lights = [], []
+    lts = data.get("lights", [])
+    if not isinstance(lts, list):
+        rd.fail("lights", "an array of tables ([[lights]])", lts, True)
+    for k, ld in enumerate(lts):
+        key = f"lights[{k}]"
+        rd.table(ld, key, {"kind", "position", "direction", "intensity"}, required=("kind",))
+        kind = rd.string(ld, "kind", f"{key}.kind", choices=("point", "directional"))
+        if kind == "point":
+            if "direction" in ld:
+                rd.fail(f"{key}.direction", "no direction for a point light (use position)")
+            vec = rd.vector(ld, "position", f"{key}.position")
+        else:
+            if "position" in ld:
+                rd.fail(f"{key}.position", "no position for a directional light (use direction)")
+            vec = rd.vector(ld, "direction", f"{key}.direction")
+            if not np.linalg.norm(vec) > 0:
+                rd.fail(f"{key}.direction", "a non-zero vector", vec.tolist(), True)
+        intensity = rd.number(ld, "intensity", f"{key}.intensity", default=1.0, lo=0.0)
+        lights.append(Light(kind, vec, intensity))
+        raw_lights.append({"kind": kind, "vector": vec.tolist(), "intensity": intensity})
+    raw["lights"] = raw_lights
+
+    rend = rd.table(data.get("render", {}), "render", {"ambient", "background"})
+    ambient = rd.number(rend, "ambient", "render.ambient", default=0.1, lo=0.0)
+    background = rd.vector(rend, "background", "render.background", default=[0.0, 0.0, 0.0])
+    raw["render"] = {"ambient": ambient, "background": background.tolist()}
+    return Scene(name=name, description=description, camera=camera, objects=objects, lights=lights,
+                 ambient=ambient, background=background, source=source, raw=raw)
+
+
+def _build_object(rd, od, key, base):
+    if not isinstance(od, dict):
+        rd.fail(key, "a table", od, True)
+    surface_name = rd.string(od, "surface", f"{key}.surface", choices=tuple(SURFACES))
+    allowed = _OBJECT_KEYS | _SURFACE_KEYS[surface_name]
+    rd.table(od, key, allowed, required=("surface",))
+    raw = {"surface": surface_name}
+    if surface_name == "sphere":
+        surface = SURFACES["sphere"](rd.number(od, "radius", f"{key}.radius", default=1.0, lo=0.0, lo_open=True))
+    elif surface_name == "cylinder":
+        r = rd.number(od, "radius", f"{key}.radius", default=1.0, lo=0.0, lo_open=True)
+        z0 = rd.number(od, "z_min", f"{key}.z_min", default=-1.0)
+        z1 = rd.number(od, "z_max", f"{key}.z_max", default=1.0)
+        if not z1 > z0:
+            rd.fail(f"{key}.z_max", f"a number > z_min = {z0:g}", z1, True)
+        surface = SURFACES["cylinder"](r, z0, z1)
+    elif surface_name == "cone":
+        a = rd.number(od, "half_angle_deg", f"{key}.half_angle_deg", default=30.0, lo=0.0, lo_open=True)
+        if not a < 90.0:
+            rd.fail(f"{key}.half_angle_deg", "an angle in (0, 90) degrees", a, True)
+        z0 = rd.number(od, "z_min", f"{key}.z_min", default=0.5, lo=0.0, lo_open=True)
+        z1 = rd.number(od, "z_max", f"{key}.z_max", default=1.5)
+        if not z1 > z0:
+            rd.fail(f"{key}.z_max", f"a number > z_min = {z0:g}", z1, True)
+        surface = SURFACES["cone"](a, z0, z1)
+    else:
+        size = rd.vector(od, "size", f"{key}.size", n=2, default=[2.0, 2.0])
+        if not np.all(size > 0):
+            rd.fail(f"{key}.size", "two positive numbers", size.tolist(), True)
+        surface = SURFACES["plane"](size)
+    raw.update(surface.params())
+
+    translate = rd.vector(od, "translate", f"{key}.translate", default=[0.0, 0.0, 0.0])
+    rotate = rd.vector(od, "rotate_deg", f"{key}.rotate_deg", default=[0.0, 0.0, 0.0])
+    if isinstance(od.get("scale"), (int, float)) and not isinstance(od.get("scale"), bool):
+        s = rd.number(od, "scale", f"{key}.scale")
+        scale = np.array([s, s, s])
+    else:
+        scale = rd.vector(od, "scale", f"{key}.scale", default=[1.0, 1.0, 1.0])
+    if not np.all(np.abs(scale) > 0):
+        rd.fail(f"{key}.scale", "non-zero scale factors (the transform would be singular)", scale.tolist(), True)
+    transform = Transform(translate, rotate, scale)
+    if not np.all(np.isfinite(transform.M_inv)):
+        rd.fail(f"{key}.scale", "an invertible transform", scale.tolist(), True)
+    albedo = rd.vector(od, "albedo", f"{key}.albedo", default=[0.8, 0.8, 0.8])
+    if np.any(albedo < 0):
+        rd.fail(f"{key}.albedo", "non-negative numbers", albedo.tolist(), True)
+    name = od.get("name", f"{surface_name}-{key[8:-1]}")
+    if not isinstance(name, str):
+        rd.fail(f"{key}.name", "a string", name, True)
+    raw.update({"translate": translate.tolist(), "rotate_deg": rotate.tolist(), "scale": scale.tolist(),
+                "albedo": albedo.tolist(), "name": name})
+
+    texture, raw_disp = _build_texture(rd, od.get("displacement", {"texture": "constant"}),
+                                       f"{key}.displacement", base, surface.periodic_u)
+    raw["displacement"] = raw_disp
+    t_min, _ = texture.bounds()
+    try:
+        surface.validate(t_min)
+    except ValueError as exc:
+        k, msg = exc.args
+        rd.fail(f"{key}.{k}", msg)
+    return SceneObject(surface, transform, texture, albedo, name), raw
+
+
+def _build_texture(rd, dd, key, base, periodic_u):
+    rd.table(dd, key, _DISPLACEMENT_KEYS, required=("texture",))
+    tex = rd.string(dd, "texture", f"{key}.texture")
+    params = dd.get("params", {})
+    if not isinstance(params, dict):
+        rd.fail(f"{key}.params", "a table", params, True)
+    raw = {"texture": tex}
+    try:
+        if tex in GENERATORS:
+            samples = generate(tex, params)
+            raw["params"] = params
+        else:
+            if params:
+                rd.fail(f"{key}.params", f"no params for an image file texture (generators: {', '.join(GENERATORS)})")
+            path = Path(tex)
+            if not path.is_absolute():
+                path = base / path
+            if not path.is_file():
+                rd.fail(f"{key}.texture", f"a built-in generator ({', '.join(GENERATORS)}) or an existing "
+                        f"image file; {str(path)!r} does not exist")
+            samples = read_image(path)
+            raw["file"] = str(path)
+            raw["file_sha"] = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    except TextureError as exc:
+        msg = str(exc)
+        if msg.startswith("params."):
+            sub, _, rest = msg.partition(": ")
+            rd.fail(f"{key}.{sub}", rest.removeprefix("expected "))
+        rd.fail(f"{key}.texture", f"a valid texture ({msg})")
+    except SceneError:
+        raise
+    except Exception as exc:  # an unreadable file, a broken image
+        rd.fail(f"{key}.texture", f"a readable image file ({type(exc).__name__}: {exc})")
+    if not np.all(np.isfinite(samples)):
+        rd.fail(f"{key}.texture", "finite heights (the texture holds NaN or inf)")
+
+    tiles = dd.get("tiles", [1, 1])
+    if (not isinstance(tiles, list) or len(tiles) != 2
+            or any(isinstance(x, bool) or not isinstance(x, int) for x in tiles) or min(tiles) < 1):
+        rd.fail(f"{key}.tiles", "[nu, nv], two positive integers", tiles, True)
+    samples = np.tile(samples, (tiles[1], tiles[0]))
+    scale = rd.number(dd, "scale", f"{key}.scale", default=1.0)
+    offset = rd.number(dd, "offset", f"{key}.offset", default=0.0)
+    interp = rd.string(dd, "interpolation", f"{key}.interpolation", default="bilinear", choices=INTERPOLATIONS)
+    if not np.all(np.isfinite(scale * samples + offset)):
+        rd.fail(f"{key}.scale", "a scale and offset that keep the heights finite")
+    raw.update({"tiles": list(tiles), "scale": scale, "offset": offset, "interpolation": interp})
+    texture = HeightTexture(samples, scale=scale, offset=offset, interpolation=interp,
+                            periodic_u=periodic_u, source=tex)
+    return texture, raw

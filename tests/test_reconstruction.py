@@ -1,0 +1,94 @@
+"""Reconstructions: interpolation, analytic derivatives, wrap/clamp rules, conservative cell bounds."""
+
+import numpy as np
+import pytest
+
+from idm.reconstruction import INTERPOLATIONS, cell_bounds, reconstruct
+
+RNG = np.random.default_rng(1234)
+A = RNG.random((6, 10))
+
+
+@pytest.mark.parametrize("interp", INTERPOLATIONS)
+def test_reconstruct_interpolates_samples(interp):
+    H, W = A.shape
+    i, j = np.mgrid[0:H, 0:W]
+    val, _, _ = reconstruct(A, (j + 0.5) / W, (i + 0.5) / H, interp, periodic_u=True)
+    assert np.allclose(val, A, atol=1e-14)
+
+
+@pytest.mark.parametrize("interp", INTERPOLATIONS)
+@pytest.mark.parametrize("periodic", [True, False])
+def test_reconstruct_derivatives_match_finite_differences(interp, periodic):
+    u, v = RNG.random(2000), RNG.random(2000)
+    val, du, dv = reconstruct(A, u, v, interp, periodic)
+    h = 1e-7
+    fu = (reconstruct(A, u + h, v, interp, periodic)[0] - reconstruct(A, u - h, v, interp, periodic)[0]) / (2 * h)
+    fv = (reconstruct(A, u, v + h, interp, periodic)[0] - reconstruct(A, u, v - h, interp, periodic)[0]) / (2 * h)
+    # a central difference straddling a crease (cell edge, midpoint4 diagonal) disagrees: allow those few
+    ok_u = np.abs(fu - du) <= 1e-5 * (1 + np.abs(du))
+    ok_v = np.abs(fv - dv) <= 1e-5 * (1 + np.abs(dv))
+    assert ok_u.mean() > 0.99 and ok_v.mean() > 0.99
+
+
+@pytest.mark.parametrize("interp", INTERPOLATIONS)
+def test_reconstruct_continuous_across_cell_edges(interp):
+    H, W = A.shape
+    v = RNG.random(200)
+    for j in range(W):
+        x = (j + 0.5) / W
+        left = reconstruct(A, np.full_like(v, x - 1e-12), v, interp)[0]
+        right = reconstruct(A, np.full_like(v, x + 1e-12), v, interp)[0]
+        assert np.allclose(left, right, atol=1e-9)
+
+
+@pytest.mark.parametrize("interp", INTERPOLATIONS)
+def test_reconstruct_periodic_wrap_and_plane_clamp(interp):
+    u, v = RNG.random(100), RNG.random(100)
+    assert np.allclose(reconstruct(A, u, v, interp, True)[0], reconstruct(A, u + 1.0, v, interp, True)[0], atol=1e-12)
+    if interp == "bicubic":
+        return  # the Catmull-Rom stencil still reaches column 1 near the edge: not constant there
+    # clamped: within half a texel of the edge the value along u is constant
+    H, W = A.shape
+    edge = reconstruct(A, np.full(100, 0.0), v, interp, False)
+    inner = reconstruct(A, np.full(100, 0.49 / W), v, interp, False)
+    assert np.allclose(edge[0], inner[0], atol=1e-14) and np.allclose(edge[1], 0.0)
+
+
+@pytest.mark.parametrize("interp", INTERPOLATIONS)
+def test_reconstruct_reproduces_linear_data(interp):
+    H, W = 8, 12
+    i, j = np.mgrid[0:H, 0:W]
+    L = 0.3 * (j + 0.5) / W - 0.7 * (i + 0.5) / H + 0.1
+    # inside the region where every stencil is in range (bicubic needs one more sample each side)
+    u = RNG.uniform(2.5 / W, 1 - 2.5 / W, 500)
+    v = RNG.uniform(2.5 / H, 1 - 2.5 / H, 500)
+    val, du, dv = reconstruct(L, u, v, interp, periodic_u=False)
+    assert np.allclose(val, 0.3 * u - 0.7 * v + 0.1, atol=1e-13)
+    assert np.allclose(du, 0.3, atol=1e-12) and np.allclose(dv, -0.7, atol=1e-12)
+
+
+@pytest.mark.parametrize("interp", INTERPOLATIONS)
+@pytest.mark.parametrize("periodic", [True, False])
+def test_cell_bounds_contain_reconstruction(interp, periodic):
+    H, W = A.shape
+    lo, hi = cell_bounds(A, interp, periodic)
+    assert lo.shape == (H + 1, W if periodic else W + 1)
+    u, v = RNG.random(50000), RNG.random(50000)
+    val = reconstruct(A, u, v, interp, periodic)[0]
+    j = np.floor(u * W - 0.5).astype(int)
+    i = np.floor(v * H - 0.5).astype(int)
+    c = np.mod(j, W) if periodic else j + 1
+    assert np.all(val >= lo[i + 1, c] - 1e-15) and np.all(val <= hi[i + 1, c] + 1e-15)
+
+
+def test_bicubic_overshoots_samples_but_not_its_bounds():
+    # a step: Catmull-Rom rings beyond [0, 1]; the per-cell bound must cover it (will always be >= the true max)
+    S = np.zeros((4, 8))
+    S[:, 4:] = 1.0
+    u = np.linspace(0, 1, 4001)
+    v = np.full_like(u, 0.5)
+    val = reconstruct(S, u, v, "bicubic", True)[0]
+    assert val.max() > 1.0 + 1e-3 and val.min() < -1e-3
+    lo, hi = cell_bounds(S, "bicubic", True)
+    assert hi.max() >= val.max() and lo.min() <= val.min()
