@@ -1,0 +1,26 @@
+"""reference_mesh: the ground truth, a dense displaced triangle mesh ray-cast with Embree (DESIGN §8).
+
+Public API (DESIGN §4)::
+
+    mesh  = reference_mesh.build(scene, subdivisions=k)        # MeshSet: per-object float64 meshes
+    hits  = reference_mesh.intersect(scene, origins, directions, subdivisions=k, mesh=None)
+    frame = reference_mesh.render(scene, subdivisions=k)       # idm.Frame with stats
+
+Where things live: ``grid`` chooses the (u, v) grid lines, ``tessellate`` builds
+the meshes on them, ``embree`` ray-casts them in float32, ``trace`` rebuilds
+hits in float64 and renders, ``tolerances`` holds every error bound and offset
+with its derivation, ``bench`` prints the measurements
+(``python -m reference_mesh.bench``).  Nothing here uses idm's intersection
+code; only its scene model, surfaces, reconstruction and shading.
+"""
+
+from .grid import axis_grid_lines, object_grid_lines
+from .tessellate import MeshSet, ObjectMesh, build, tessellate
+from .trace import DEFAULT_SUBDIVISIONS, intersect, render
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DEFAULT_SUBDIVISIONS", "MeshSet", "ObjectMesh", "axis_grid_lines", "build", "intersect",
+    "object_grid_lines", "render", "tessellate",
+]

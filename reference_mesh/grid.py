@@ -1,0 +1,57 @@
+"""Grid lines of the reference mesh in (u, v): where the tessellation puts its vertices.
+
+The reconstruction's creases (DESIGN §2) are the lines through the sample
+centres, ``u_j = (j + 1/2) / W`` and ``v_i = (i + 1/2) / H``, i.e. the integer
+lines of the texel coordinates ``x = u W - 1/2``, ``y = v H - 1/2``; for
+``midpoint4`` also the cell diagonals ``x - y`` and ``x + y`` integer.  The
+uniform grid used here is the lattice of step ``1/k`` texel aligned with the
+integer lines, clipped to the domain ``[0, 1]`` with the domain edges (the
+poles, the seam ``u = 0 = 1``, the plane's edges, the open ends) added.  For
+odd ``k`` the edge at ``x = -1/2`` falls in the middle of a lattice step, so the
+first and last steps are half steps: the lattice itself stays square in texel
+units, which is what keeps the ``midpoint4`` diagonals on grid vertices.
+
+The tessellation takes explicit grid lines per object (see
+``tessellate.tessellate``): a dicing by screen-space rate can pass other,
+non-uniform lines (any lines that contain the creases; for ``midpoint4``, steps
+that are square in texel units inside each texel).  A tensor grid is crack-free
+by construction; a density that varies inside one object (dense near the
+camera, coarse elsewhere) needs transition cells between regions, which
+``tessellate`` does not build yet.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def axis_grid_lines(n_samples, subdivisions):
+    """Grid lines along one parameter axis.
+
+    Parameters
+    ----------
+    n_samples : int
+        Texture samples along the axis (W for u, H for v).
+    subdivisions : int
+        Steps per texel interval, k >= 1.
+
+    Returns
+    -------
+    (m,) float64
+        Increasing parameter values in [0, 1], starting at exactly 0.0 and ending at
+        exactly 1.0, containing every sample centre ``(j + 1/2) / n_samples``; no step is
+        longer than ``1 / (k n_samples)``.
+    """
+    n, k = int(n_samples), int(subdivisions)
+    # Positions in units of half a lattice step: texel x = m / (2k), parameter (m + k) / (2 k n).
+    lo, hi = -k, (2 * n - 1) * k
+    first = lo + (lo % 2)                    # first even m >= lo
+    lattice = np.arange(first, hi + 1, 2, dtype=np.int64)
+    m = np.unique(np.concatenate([[lo], lattice, [hi]]))
+    return (m + k).astype(np.float64) / (2.0 * k * n)      # exact integers over one division
+
+
+def object_grid_lines(obj, subdivisions):
+    """Uniform grid lines ``(u_lines, v_lines)`` of one scene object at k subdivisions per texel."""
+    H, W = obj.texture.shape
+    return axis_grid_lines(W, subdivisions), axis_grid_lines(H, subdivisions)

@@ -1,0 +1,299 @@
+"""Ground-truth hits and frames from the reference mesh (DESIGN §4, §8).
+
+``intersect`` casts rays at the mesh with Embree and rebuilds every hit in
+float64: the hit point from the triangle's float64 vertices and barycentrics
+(Embree's, refined by a float64 solve on the triangle it found; not
+``o + t d`` from Embree's float32 t), t as the distance of that point along the
+unit ray direction, the facet's geometric normal oriented to the side of the
+surface normal N, uv and T interpolated from the vertices, and the Blinn
+shading normal of the contract at the interpolated uv.  ``render`` adds shadow
+rays (Embree's occlusion query from an origin moved off the facet by the
+float32 bound of ``tolerances``) and shading (``idm.shading.shade``).
+"""
+
+from __future__ import annotations
+
+import resource
+import time
+import tracemalloc
+
+import numpy as np
+
+from idm.hits import Frame, Hits
+from idm.shading import shade, surface_attributes
+
+from .embree import resolve_threads
+from .tessellate import MeshSet, build, check_subdivisions
+
+DEFAULT_SUBDIVISIONS = 2
+"""k used when neither ``subdivisions`` nor ``mesh`` is given (error O(k^-2) per texel)."""
+
+
+def check_rays(origins, directions):
+    """Validated float64 copies ``(origins, unit directions)`` of two (n, 3) arrays.
+
+    Raises
+    ------
+    ValueError
+        Naming the shapes when they are not both (n, 3), or when a value is not finite or a
+        direction is zero.
+    """
+    o = np.asarray(origins, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
+        raise ValueError(f"origins and directions: expected two (n, 3) arrays of the same shape, "
+                         f"got {o.shape} and {d.shape}")
+    if not (np.all(np.isfinite(o)) and np.all(np.isfinite(d))):
+        raise ValueError("origins and directions: expected finite values (found NaN or inf)")
+    length = np.linalg.norm(d, axis=1)
+    if np.any(length == 0):
+        raise ValueError(f"directions: expected non-zero vectors, row {int(np.argmin(length))} is zero")
+    return np.ascontiguousarray(o), np.ascontiguousarray(d / length[:, None])
+
+
+def mesh_for(scene, subdivisions=None, mesh=None):
+    """The MeshSet to trace: ``mesh`` if given (checked against the scene), else a new one at k.
+
+    Returns
+    -------
+    mesh : MeshSet
+    built_seconds : float
+        Tessellation time spent here (0 when ``mesh`` was given).
+    """
+    if mesh is not None:
+        if not isinstance(mesh, MeshSet):
+            raise ValueError(f"mesh: expected a reference_mesh.MeshSet, got {type(mesh).__name__}")
+        if subdivisions is not None and check_subdivisions(subdivisions) != mesh.subdivisions:
+            raise ValueError(f"subdivisions: got {subdivisions} but the mesh given was built with "
+                             f"subdivisions={mesh.subdivisions}")
+        if mesh.scene_hash != scene.content_hash() or len(mesh.objects) != len(scene.objects):
+            raise ValueError("mesh: it was built for another scene (content hash differs)")
+        return mesh, 0.0
+    k = DEFAULT_SUBDIVISIONS if subdivisions is None else subdivisions
+    start = time.perf_counter()
+    mesh = build(scene, k)
+    return mesh, time.perf_counter() - start
+
+
+def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=None):
+    """First hit of each ray with the reference mesh of the scene.
+
+    Parameters
+    ----------
+    scene : idm.Scene
+    origins, directions : (n, 3) float
+        World space; directions are normalised here (t is a world distance).
+    subdivisions : int, optional
+        k steps per texel interval (default ``DEFAULT_SUBDIVISIONS``); ignored if ``mesh``
+        is given, except that it must then agree with it.
+    mesh : MeshSet, optional
+        A mesh from ``build(scene, k)`` to reuse (its Embree scene is cached on it).
+    threads : int, optional
+        Threads tracing in parallel (default ``os.cpu_count()``); results do not depend on it.
+
+    Returns
+    -------
+    idm.Hits
+        ``flags`` 0 and ``steps`` 1 for every ray.
+    """
+    origins, directions = check_rays(origins, directions)
+    mesh, _ = mesh_for(scene, subdivisions, mesh)
+    return _trace(scene, mesh, origins, directions, threads)
+
+
+def _trace(scene, mesh, origins, directions, threads):
+    tracer = mesh.tracer()
+    geom_id, prim_id, bu, bv = tracer.intersect(origins, directions, threads)
+    n = len(origins)
+    hits = Hits.empty(n)
+    hits.steps[:] = 1
+    for g, obj_mesh in enumerate(mesh.objects):
+        sel = np.flatnonzero(geom_id == g)
+        if sel.size:
+            _fill_object(scene.objects[obj_mesh.object_id], obj_mesh, hits, sel, prim_id[sel],
+                         bu[sel], bv[sel], origins[sel], directions[sel])
+    return hits
+
+
+def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions):
+    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object."""
+    tri = obj_mesh.faces[prim]                               # (m, 3)
+    p0, p1, p2 = (obj_mesh.vertices[tri[:, c]] for c in range(3))
+    w = barycentrics(p0, p1, p2, origins, directions, bu, bv)
+
+    def interpolate(values):
+        return np.einsum("mk,mk...->m...", w, values[tri])
+
+    position = w[:, :1] * p0 + w[:, 1:2] * p1 + w[:, 2:] * p2
+    uv = interpolate(obj_mesh.uv)
+    height = interpolate(obj_mesh.height)
+
+    facet = np.cross(p1 - p0, p2 - p0)
+    length = np.linalg.norm(facet, axis=1, keepdims=True)
+    n_surface = obj.transform.normal_to_world(obj.surface.N(uv[:, 0], uv[:, 1]))
+    ok = length[:, 0] > 0
+    facet = np.where(ok[:, None], facet / np.where(ok[:, None], length, 1.0), n_surface)
+    facet = np.where(np.sum(facet * n_surface, axis=1, keepdims=True) < 0, -facet, facet)
+    _, shading_normal, _ = surface_attributes(obj, uv)
+
+    hits.hit[rows] = True
+    hits.t[rows] = np.sum((position - origins) * directions, axis=1)
+    hits.position[rows] = position
+    hits.normal[rows] = facet
+    hits.shading_normal[rows] = shading_normal
+    hits.uv[rows] = uv
+    hits.height[rows] = height
+    hits.object_id[rows] = obj_mesh.object_id
+
+
+def barycentrics(p0, p1, p2, origins, directions, bu, bv):
+    """Barycentric weights of each hit on its float64 triangle.
+
+    The ray is intersected again, in float64, with the triangle Embree found
+    (Moller-Trumbore), so the rebuilt point lies on the ray and on the triangle's
+    plane to float64 precision instead of carrying Embree's float32 error (~1e-7 of
+    the scene, along the triangle).  Where the float64 crossing falls just outside
+    the triangle (Embree's float32 test picked it for a ray through a neighbour within
+    its rounding), the weights are clipped to the triangle; where the ray is parallel
+    to the float64 plane (zero determinant), Embree's own barycentrics are used.
+
+    Parameters
+    ----------
+    p0, p1, p2 : (m, 3) float64
+        Triangle vertices (world).
+    origins, directions : (m, 3) float64
+        The rays (unit directions).
+    bu, bv : (m,) float64
+        Embree's barycentrics (weights of p1 and p2).
+
+    Returns
+    -------
+    (m, 3) float64
+        Weights of p0, p1, p2, non-negative, summing to 1.
+    """
+    e1, e2 = p1 - p0, p2 - p0
+    pvec = np.cross(directions, e2)
+    det = np.sum(e1 * pvec, axis=1)
+    tvec = origins - p0
+    qvec = np.cross(tvec, e1)
+    ok = (det != 0) & np.isfinite(det)
+    safe = np.where(ok, det, 1.0)
+    w1 = np.where(ok, np.sum(tvec * pvec, axis=1) / safe, bu)
+    w2 = np.where(ok, np.sum(directions * qvec, axis=1) / safe, bv)
+    w = np.maximum(np.stack([1.0 - w1 - w2, w1, w2], axis=1), 0.0)
+    return w / np.sum(w, axis=1, keepdims=True)
+
+
+def shadow_rays(light, points, normals, offset):
+    """Shadow-ray origins, unit directions and segment ends for one light.
+
+    The origin is moved ``offset`` off the facet along its normal, to the light's side;
+    a point light's segment ends ``offset`` short of the light (see ``tolerances``).
+
+    Parameters
+    ----------
+    light : idm.Light
+    points, normals : (n, 3) float64
+        Hit points and their unit facet normals.
+    offset : float
+
+    Returns
+    -------
+    origins, directions : (n, 3) float64
+    tfar : (n,) float64
+        inf for a directional light; segments that would be empty get 0.
+    """
+    l_dir, _ = light.towards(points)
+    side = np.where(np.sum(normals * l_dir, axis=1) < 0, -1.0, 1.0)
+    origins = points + (offset * side)[:, None] * normals
+    if light.kind == "point":
+        to_light = light.vector - origins
+        dist = np.linalg.norm(to_light, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            directions = to_light / dist[:, None]
+        tfar = dist - offset
+        empty = ~(tfar > 0)
+        directions[empty] = (0.0, 0.0, 1.0)
+        tfar[empty] = 0.0
+    else:
+        directions = -light.vector / np.linalg.norm(light.vector) + np.zeros_like(points)
+        tfar = np.full(len(points), np.inf)
+    return origins, directions, tfar
+
+
+def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
+    """Render the scene's camera view from its reference mesh.
+
+    Parameters
+    ----------
+    scene : idm.Scene
+    subdivisions, mesh, threads
+        As for ``intersect``.
+    dicing_rate : None
+        Reserved for tessellation by screen-space rate (DESIGN §8); not implemented yet.
+
+    Returns
+    -------
+    idm.Frame
+        ``stats``: ``engine``, ``subdivisions``, ``threads``, ``timings`` (seconds per phase:
+        ``tessellate``, ``bvh_build``, ``trace``, ``shadow``, ``shade``, ``total``),
+        ``rays_cast`` (primary + shadow), ``primary_rays``, ``shadow_rays``, ``rays_per_s``
+        (rays cast over trace + shadow time), ``triangles``, ``bytes`` (mesh arrays),
+        ``embree_bytes`` (resident memory Embree's build added), ``build_seconds``
+        (tessellation + BVH), ``shadow_offset``, ``peak_rss_bytes`` (the process's
+        high-water mark, Embree's memory included) and, when tracemalloc is tracing,
+        ``peak_traced_bytes``.
+    """
+    if dicing_rate is not None:
+        raise NotImplementedError("reference_mesh.render: dicing_rate is not implemented yet; "
+                                  "pass subdivisions=k (uniform grid) instead")
+    threads = resolve_threads(threads)
+    start = time.perf_counter()
+    timings = {}
+    mesh, timings["tessellate"] = mesh_for(scene, subdivisions, mesh)
+    bvh_cached = mesh.has_tracer
+    tracer = mesh.tracer()
+    timings["bvh_build"] = 0.0 if bvh_cached else tracer.build_seconds
+
+    t0 = time.perf_counter()
+    origins, directions = scene.camera.rays()
+    hits = _trace(scene, mesh, origins, directions, threads)
+    timings["trace"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    shadow = np.zeros((len(hits), len(scene.lights)), bool)
+    rows = np.flatnonzero(hits.hit)
+    n_shadow = 0
+    for k, light in enumerate(scene.lights):
+        o, d, tfar = shadow_rays(light, hits.position[rows], hits.normal[rows], tracer.offset)
+        live = tfar > 0
+        shadow[rows[live], k] = tracer.occluded(o[live], d[live], tfar[live], threads)
+        n_shadow += int(np.count_nonzero(live))
+    timings["shadow"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    image = shade(scene, hits, directions, shadow)
+    timings["shade"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - start
+
+    rays = len(hits) + n_shadow
+    trace_time = timings["trace"] + timings["shadow"]
+    stats = {
+        "engine": "reference_mesh",
+        "subdivisions": mesh.subdivisions,
+        "threads": threads,
+        "timings": timings,
+        "rays_cast": rays,
+        "primary_rays": len(hits),
+        "shadow_rays": n_shadow,
+        "rays_per_s": rays / trace_time if trace_time > 0 else float("inf"),
+        "triangles": mesh.n_triangles,
+        "bytes": mesh.nbytes,
+        "embree_bytes": tracer.embree_bytes,
+        "build_seconds": mesh.stats.get("build_seconds", 0.0) + tracer.build_seconds,
+        "shadow_offset": tracer.offset,
+        "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+    }
+    if tracemalloc.is_tracing():
+        stats["peak_traced_bytes"] = tracemalloc.get_traced_memory()[1]
+    return Frame.from_hits(hits, scene.camera.resolution, shadow, image, stats)
