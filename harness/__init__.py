@@ -1,0 +1,10 @@
+"""harness: comparison, metrics, reports, gates, sweeps, figures and the ``idm-harness`` CLI.
+
+``harness.compare(test, ref, scene=None)`` is the comparison of DESIGN §4; the
+implementation lives in ``harness/compare.py`` (import its other names with
+``from harness.compare import Comparison``).
+"""
+
+from .compare import Comparison, compare
+
+__all__ = ["Comparison", "compare"]

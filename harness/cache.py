@@ -1,0 +1,128 @@
+"""On-disk cache of reference frames.
+
+A reference render depends on the scene's content, the reference parameters
+(subdivisions, dicing rate) and the code that made it.  The cache key is a
+digest of all three: ``Scene.content_hash()``, the parameters as JSON, and the
+*version* — ``reference_mesh.__version__`` plus a digest of the source files of
+``reference_mesh/`` and of the shared scene model in ``idm/`` it builds on, so
+editing the reference invalidates its cached frames without anyone bumping a
+number.
+
+Frames are stored as ``<key>.npz`` (every Frame array, ``stats`` as JSON),
+written to a temporary file and renamed, so a crashed run never leaves a
+half-written entry; an unreadable entry is treated as missing.
+
+Location: ``$IDM_HARNESS_CACHE`` if set, else ``$XDG_CACHE_HOME/idm-harness``,
+else ``~/.cache/idm-harness``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+from idm.hits import Frame
+
+CACHE_FORMAT = 1
+_MODEL_FILES = ("hits.py", "scene.py", "surfaces.py", "textures.py", "reconstruction.py", "shading.py")
+
+
+def default_cache_dir():
+    env = os.environ.get("IDM_HARNESS_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "idm-harness"
+
+
+def _digest_files(paths):
+    h = hashlib.sha256()
+    for p in sorted(paths):
+        try:
+            h.update(p.name.encode())
+            h.update(p.read_bytes())
+        except OSError:
+            h.update(b"?")
+    return h.hexdigest()[:16]
+
+
+def code_version(package):
+    """``<__version__>+<digest of the package's .py files>`` of an imported package."""
+    import importlib
+
+    mod = importlib.import_module(package)
+    root = Path(mod.__file__).parent
+    files = list(root.rglob("*.py"))
+    if package == "idm":
+        files = [root / f for f in _MODEL_FILES]
+    return f"{getattr(mod, '__version__', '0')}+{_digest_files(files)}"
+
+
+def reference_version():
+    """Version string of the reference engine and the scene model it uses."""
+    return f"reference_mesh {code_version('reference_mesh')}; idm-model {code_version('idm')}"
+
+
+def frame_key(scene, engine, params, version):
+    payload = json.dumps({"scene": scene.content_hash(), "engine": engine, "params": params,
+                          "version": version, "format": CACHE_FORMAT}, sort_keys=True, default=str)
+    return hashlib.sha256(payload.encode()).hexdigest()[:32]
+
+
+class FrameCache:
+    """Frames on disk under ``root``; ``enabled=False`` makes every lookup miss and
+    every store a no-op (the ``--no-cache`` flag)."""
+
+    def __init__(self, root=None, enabled=True):
+        self.root = Path(root) if root is not None else default_cache_dir()
+        self.enabled = enabled
+        self.hits = 0
+        self.misses = 0
+
+    def path(self, key):
+        return self.root / f"{key}.npz"
+
+    def load(self, key):
+        if not self.enabled:
+            return None
+        p = self.path(key)
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                arrays = {f.name: z[f.name] for f in fields(Frame) if f.name != "stats"}
+                stats = json.loads(str(z["stats"]))
+        except (OSError, KeyError, ValueError, EOFError):
+            self.misses += 1
+            return None
+        except Exception:                      # a corrupt zip member raises zipfile errors
+            self.misses += 1
+            return None
+        self.hits += 1
+        stats["cache"] = {"hit": True, "key": key}
+        return Frame(**arrays, stats=stats)
+
+    def store(self, key, frame):
+        """Write atomically; a cache that cannot be written is skipped with no error
+        (the render is still valid), and False is returned."""
+        if not self.enabled:
+            return False
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            arrays = {f.name: getattr(frame, f.name) for f in fields(Frame) if f.name != "stats"}
+            stats = json.dumps(frame.stats, default=str)
+            fd, tmp = tempfile.mkstemp(prefix=f".{key}.", suffix=".npz.tmp", dir=self.root)
+            try:
+                with os.fdopen(fd, "wb") as fh:
+                    np.savez_compressed(fh, stats=np.array(stats), **arrays)
+                os.replace(tmp, self.path(key))
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
+        except OSError:
+            return False
+        return True

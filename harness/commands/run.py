@@ -1,0 +1,106 @@
+"""``idm-harness run [SCENE…]``: render IDM, the reference mesh and bump mapping,
+compare them pixel by pixel and write an HTML report.
+
+With no SCENE the built-in ``default`` scene is used.  The report goes to
+``--out`` (default ``reports/<scene>/`` for one scene, ``reports/run/`` for
+several), written completely or not at all; an existing folder that is not a
+previous report is refused (exit 2).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..cli import UsageError
+
+
+def add_arguments(parser):
+    parser.add_argument("scenes", nargs="*", metavar="SCENE",
+                        help="scene files or built-in scene names (default: the built-in 'default')")
+    parser.add_argument("--out", metavar="DIR", help="report folder (default reports/<scene>/)")
+    parser.add_argument("--method", default="minmax", choices=("minmax", "paper"), help="IDM method")
+    parser.add_argument("--tolerance", type=float, default=None, help="IDM tolerance (default: idm's own)")
+    parser.add_argument("--subdivisions", "-k", type=int, default=None, metavar="K",
+                        help="reference mesh grid steps per texel (default: reference_mesh's own)")
+    parser.add_argument("--dicing-rate", type=float, default=None, metavar="PX",
+                        help="reference mesh dicing rate in pixels (instead of --subdivisions)")
+    parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution, e.g. 128x128")
+    parser.add_argument("--interpolation", choices=("bilinear", "midpoint4", "bicubic"),
+                        help="override every object's reconstruction")
+    parser.add_argument("--no-bump", action="store_true", help="skip the bump-mapping baseline")
+    parser.add_argument("--cache", action="store_true",
+                        help="reuse reference frames from the on-disk cache (see harness/cache.py)")
+    parser.add_argument("--cache-dir", metavar="DIR", help="cache folder (implies --cache)")
+    parser.add_argument("--no-annotated", action="store_true",
+                        help="skip the annotated (colour bar) PNG copies of the error maps")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+
+
+def parse_resolution(text):
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+        if w < 1 or h < 1:
+            raise ValueError
+    except ValueError:
+        raise UsageError(f"--resolution: expected WIDTHxHEIGHT with positive integers, got {text!r}") from None
+    return w, h
+
+
+def scene_overrides(resolution=None, interpolation=None, extra=None):
+    over = dict(extra or {})
+    if resolution:
+        over.setdefault("camera", {})["resolution"] = [int(resolution[0]), int(resolution[1])]
+    if interpolation:
+        over.setdefault("objects", {}).setdefault("displacement", {})["interpolation"] = interpolation
+    return over
+
+
+def main(args):
+    import idm
+
+    from ..cache import FrameCache
+    from ..progress import Progress
+    from ..report import build_report, check_output_folder
+    from .. import runner
+    from ..runner import command_line, run_scene, slugify
+
+    names = args.scenes or ["default"]
+    if args.subdivisions is not None and args.subdivisions < 1:
+        raise UsageError(f"--subdivisions: expected a positive integer, got {args.subdivisions}")
+    if args.subdivisions is not None and args.dicing_rate is not None:
+        raise UsageError("--subdivisions and --dicing-rate: expected at most one of them")
+    if args.dicing_rate is not None and not args.dicing_rate > 0:
+        raise UsageError(f"--dicing-rate: expected a positive number, got {args.dicing_rate}")
+    if args.tolerance is not None and not args.tolerance > 0:
+        raise UsageError(f"--tolerance: expected a positive number, got {args.tolerance}")
+    res = parse_resolution(args.resolution) if args.resolution else None
+    over = scene_overrides(res, args.interpolation)
+    scenes = [idm.load_scene(n, overrides=over or None) for n in names]      # SceneError -> exit 2
+    out = Path(args.out) if args.out else Path("reports") / (slugify(scenes[0].name) if len(scenes) == 1 else "run")
+    check_output_folder(out)                                                 # before any long work
+    if runner.ENGINES["idm"] is runner._idm_render:
+        runner.check_method(args.method)
+    cache = None
+    if args.cache or args.cache_dir:
+        cache = FrameCache(args.cache_dir)
+
+    progress = Progress(total=len(scenes) + 1, enabled=False if args.quiet else None)
+    results = []
+    with progress:
+        for scene in scenes:
+            results.append(run_scene(scene, method=args.method, tolerance=args.tolerance,
+                                     subdivisions=args.subdivisions, dicing_rate=args.dicing_rate,
+                                     bump=not args.no_bump, cache=cache, progress=progress))
+            progress.advance()
+        command = command_line("run", names)
+        index = build_report(out, results, title="idm-harness run: " + ", ".join(r.label for r in results),
+                             command=command, progress=progress, annotated=not args.no_annotated)
+    for r in results:
+        m = r.comparison.metrics
+        print(f"{r.label}: coverage mismatch {m['coverage_mismatch']:.4%} "
+              f"({m['coverage_mismatch_interior']:.4%} away from silhouettes), "
+              f"position error p99 {m['position_error_texels_p99']:.3g} texels, "
+              f"normal p99 {m['normal_angle_deg_p99']:.3g} deg, shadow mismatch {m['shadow_mismatch']:.4%}, "
+              f"PSNR {m['image_psnr']:.2f} dB, SSIM {m['image_ssim']:.4f}")
+    print(f"report: {index}")
+    return 0

@@ -1,0 +1,483 @@
+"""The HTML report: an index page, one page per scene, and extra pages.
+
+Layout of a report folder ``DIR``::
+
+    DIR/index.html            scenes table (thumbnails, key metrics, gate verdicts), links
+    DIR/<scene>.html          one page per scene (see ``scene_page``)
+    DIR/<scene>/              its images: previews (PNG + EXR), error maps (EXR, PNG,
+                              annotated PNG with a colour bar), coverage, shadow and
+                              flag maps, metrics.json
+    DIR/<page>.html, DIR/<page>/   extra pages (``Page``), e.g. the special-cases page
+    DIR/summary.json          every scene's metrics (and whatever root_files adds)
+    DIR/.idm-harness-report   marker: this folder may be replaced by the next run
+
+Every page is self-contained: CSS and JavaScript are inline, images are
+relative ``<img src>`` files inside DIR, nothing refers to the network, and it
+works from ``file://``.
+
+Extension points for other commands (e.g. the special-cases page):
+
+* ``Section`` (title + an HTML fragment): appended to a scene page via
+  ``SceneResult.extra_sections``, or to the index via ``index_sections``;
+* ``Page``: a whole extra page with its own files, via ``pages``;
+* ``PAGE_PROVIDERS`` / ``SECTION_PROVIDERS``: callables registered by a module
+  that want to add to *every* report — ``provider(results) -> [Page]`` and
+  ``provider(result) -> [Section]`` (per scene).  Register with
+  ``register_page_provider`` / ``register_section_provider``.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from idm.shading import srgb_preview
+
+from .. import metrics as M
+from ..runner import ENGINE_TITLES, slugify
+from . import images as I
+from .html import esc, fmt, gradient_legend, page, svg_histogram, swatch_legend, table
+from .inspector import pack, script_tags
+from .outdir import report_folder
+
+
+@dataclass
+class Section:
+    """A titled block of trusted HTML (escape your own text with ``harness.report.esc``)."""
+
+    title: str
+    html: str
+    anchor: str = ""
+
+
+@dataclass
+class Page:
+    """An extra page: ``DIR/<slug>.html`` with ``files`` written under ``DIR/<slug>/``.
+
+    files : {relative path: bytes | str | pathlib.Path (copied)}; refer to them from
+        the sections as ``<slug>/<relative path>``.
+    summary : one line shown next to the link on the index page
+    scripts : extra inline JavaScript sources
+    """
+
+    slug: str
+    title: str
+    sections: list = field(default_factory=list)
+    files: dict = field(default_factory=dict)
+    summary: str = ""
+    scripts: list = field(default_factory=list)
+
+
+PAGE_PROVIDERS = []        # callables: (results) -> [Page]
+SECTION_PROVIDERS = []     # callables: (SceneResult) -> [Section]
+
+
+def register_page_provider(fn):
+    """Add ``fn(results) -> [Page]`` to every report built from now on; returns fn (a decorator)."""
+    if fn not in PAGE_PROVIDERS:
+        PAGE_PROVIDERS.append(fn)
+    return fn
+
+
+def register_section_provider(fn):
+    """Add ``fn(result) -> [Section]`` to every scene page built from now on; returns fn."""
+    if fn not in SECTION_PROVIDERS:
+        SECTION_PROVIDERS.append(fn)
+    return fn
+
+
+# Metrics shown in the key tables, in order (the gate may check others too).
+KEY_METRICS = (
+    "coverage_mismatch", "coverage_mismatch_interior", "coverage_mismatch_near_silhouette",
+    "object_mismatch", "shadow_mismatch", "shadow_mismatch_interior", "shadow_mismatch_near_boundary",
+    "position_error_max", "position_error_texels_p99", "position_error_texels_max", "depth_error_p99",
+    "normal_angle_deg_median", "normal_angle_deg_p99", "shading_normal_angle_deg_p99",
+    "blinn_vs_geometric_deg_p99", "uv_error_texels_p99", "height_error_p99", "image_error_p99",
+    "image_psnr", "image_ssim",
+)
+INDEX_METRICS = ("coverage_mismatch", "coverage_mismatch_interior", "position_error_texels_p99",
+                 "normal_angle_deg_p99", "shadow_mismatch", "image_psnr", "image_ssim")
+
+
+def _flatten(d, prefix=""):
+    out = {}
+    for k, v in (d or {}).items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _write_file(path, content):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif isinstance(content, Path):
+        shutil.copyfile(content, path)
+    else:
+        path.write_text(str(content), encoding="utf-8")
+
+
+def _jsonable(x):
+    from ..compare import _jsonable as j
+
+    return j(x)
+
+
+def _pix(src, alt):
+    return f'<div class="pix"><img src="{esc(src)}" alt="{esc(alt)}"><div class="mark"></div></div>'
+
+
+def _figure(src, alt, caption, extra=""):
+    return f"<figure>{_pix(src, alt)}{extra}<figcaption>{caption}</figcaption></figure>"
+
+
+def _links(pairs):
+    return '<div class="links">' + "".join(f'<a href="{esc(h)}">{esc(t)}</a>' for t, h in pairs) + "</div>"
+
+
+def _px_link(x, y, text=None):
+    return f'<a href="#" class="px" data-x="{x}" data-y="{y}">{esc(text or f"({x}, {y})")}</a>'
+
+
+# --------------------------------------------------------------------------- scene page
+
+def scene_page(result, root, nav, annotated=True):
+    """Write the images of one scene under ``root/<slug>/`` and return the page's HTML.
+
+    Sections: parameters; the three images side by side; IDM-vs-reference
+    heatmaps of every error map (+ bump mapping's image error); coverage and
+    shadow mismatch maps; the special-case overlay from ``flags`` with a per-flag
+    error table; key metrics (IDM and bump mapping against the reference, gate
+    thresholds); full summaries with the worst pixels; histograms; timings and
+    mesh size; gate checks; extra sections.  A pixel inspector runs over every image.
+    """
+    slug = result.slug
+    folder = root / slug
+    folder.mkdir(parents=True, exist_ok=True)
+    scene, cmp, bcmp = result.scene, result.comparison, result.bump_comparison
+    frames = result.frames
+    W, H = scene.camera.resolution
+    body = []
+
+    # ---- header
+    checks = result.checks
+    verdict = ""
+    if checks:
+        bad = [c for c in checks if not c.ok]
+        verdict = (f' <span class="verdict fail">{len(bad)} breach{"es" * (len(bad) != 1)}</span>' if bad
+                   else f' <span class="verdict pass">all {len(checks)} checks pass</span>')
+    body.append(f"<h1>{esc(result.label)}{verdict}</h1>")
+    body.append(f'<p class="sub">{esc(scene.description)} — <code>{esc(scene.source)}</code></p>')
+    p = result.params
+    kv = [("resolution", f"{W} × {H}"), ("surfaces", ", ".join(p.get("surfaces", []))),
+          ("reconstruction", ", ".join(p.get("interpolation", []))),
+          ("IDM method", p.get("method")), ("IDM tolerance", "default" if p.get("tolerance") is None else p["tolerance"]),
+          ("reference", ", ".join(f"{k} = {v}" for k, v in p.items() if k in ("subdivisions", "dicing_rate")) or "default"),
+          ("reference frame", "from the cache" if result.cached.get("reference") else "rendered now"),
+          ("lights", len(scene.lights)), ("scene hash", scene.content_hash())]
+    body.append('<table class="kv">' + "".join(f"<tr><td>{esc(k)}</td><td>{esc(v)}</td></tr>" for k, v in kv)
+                + "</table>")
+
+    main = []
+    # ---- images
+    figs = []
+    for e in ("idm", "reference", "bump"):
+        if e not in frames:
+            continue
+        rgb = srgb_preview(frames[e].image)
+        I.write_png(folder / f"{e}.png", rgb)
+        I.write_exr(folder / f"{e}.exr", frames[e].image)
+        figs.append(_figure(f"{slug}/{e}.png", ENGINE_TITLES[e],
+                            f"{esc(ENGINE_TITLES[e])} · {fmt(result.wall.get(e))} s"
+                            + _links([("EXR (linear)", f"{slug}/{e}.exr")])))
+    main.append('<h2 id="images">Images</h2><p class="muted">Hover any image to inspect a pixel in every '
+                'engine; click to pin it.</p><div class="figs">' + "".join(figs) + "</div>")
+
+    # ---- heatmaps
+    figs = []
+    maps_dir = folder / "maps"
+    for name, values in cmp.maps.items():
+        label, unit, desc = M.METRICS[name]
+        hm = I.heatmap(values, unit=unit)
+        I.write_png(maps_dir / f"{name}.png", hm.rgb)
+        I.write_exr(maps_dir / f"{name}.exr", values)
+        links = [("EXR", f"{slug}/maps/{name}.exr")]
+        if annotated:
+            I.write_legend_png(maps_dir / f"{name}.legend.png", hm, title=f"{result.label}: {label}")
+            links.append(("PNG with colour bar", f"{slug}/maps/{name}.legend.png"))
+        s = cmp.summaries[name]
+        cap = (f"<b>{esc(label)}</b> — {esc(desc)}. p99 {fmt(s['p99'])}, max {fmt(s['max'])} {esc(unit)}"
+               + _links(links))
+        figs.append(_figure(f"{slug}/maps/{name}.png", label, cap, gradient_legend(hm, label)))
+    if bcmp is not None:
+        hm = I.heatmap(bcmp.maps["image_error"], unit="sRGB")
+        I.write_png(maps_dir / "bump_image_error.png", hm.rgb)
+        I.write_exr(maps_dir / "bump_image_error.exr", bcmp.maps["image_error"])
+        figs.append(_figure(f"{slug}/maps/bump_image_error.png", "bump image error",
+                            "<b>bump mapping: image error</b> against the reference (what IDM is for)"
+                            + _links([("EXR", f"{slug}/maps/bump_image_error.exr")]),
+                            gradient_legend(hm, "bump image error")))
+    main.append('<h2 id="differences">Differences: IDM against the reference</h2>'
+                '<div class="figs">' + "".join(figs) + "</div>")
+
+    # ---- coverage and shadows
+    m = cmp.masks
+    cov_rgb = I.coverage_image(m["test_hit"], m["ref_hit"])
+    I.write_png(folder / "coverage.png", cov_rgb)
+    n_test_only = int((m["test_hit"] & ~m["ref_hit"]).sum())
+    n_ref_only = int((~m["test_hit"] & m["ref_hit"]).sum())
+    counts = {"both": int(m["both_hit"].sum()), "test only": n_test_only, "reference only": n_ref_only}
+    cov_cap = (f"<b>coverage</b>: {fmt(cmp.metrics['coverage_mismatch_pixels'])} mismatched pixels "
+               f"({fmt(100 * cmp.metrics['coverage_mismatch'])} % of the union), "
+               f"{fmt(100 * cmp.metrics['coverage_mismatch_near_silhouette'])} % of them within 1 px of a "
+               f"reference silhouette" + swatch_legend({k: I.COVERAGE_COLOURS[k] for k in counts}, counts))
+    figs = [_figure(f"{slug}/coverage.png", "coverage mismatch", cov_cap)]
+    for k in range(len(scene.lights)):
+        sh = I.shadow_image(frames["idm"].shadow[..., k], frames["reference"].shadow[..., k], m["both_hit"])
+        I.write_png(folder / f"shadow_{k}.png", sh)
+        n = int(m["shadow_mismatch"][..., k].sum())
+        near = int((m["shadow_mismatch"][..., k] & m["near_shadow_boundary"][..., k]).sum())
+        light = scene.lights[k]
+        figs.append(_figure(f"{slug}/shadow_{k}.png", f"shadow mismatch light {k}",
+                            f"<b>shadows, light {k}</b> ({esc(light.kind)} {esc(np.round(light.vector, 3).tolist())}): "
+                            f"{n} mismatched pixels, {near} within 1 px of a shadow boundary"
+                            + swatch_legend(I.SHADOW_COLOURS)))
+    main.append('<h2 id="coverage">Coverage and shadow mismatch</h2><div class="figs">' + "".join(figs) + "</div>")
+
+    # ---- special cases
+    ov, fcounts = I.flag_overlay(frames["idm"].flags, srgb_preview(frames["idm"].image))
+    I.write_png(folder / "flags.png", ov)
+    used = {k: v for k, v in I.FLAG_COLOURS.items() if k in fcounts}
+    flag_cap = ("<b>special cases</b> met by IDM (its <code>flags</code>; a pixel with several shows the "
+                "highest bit's colour)" + (swatch_legend(used, fcounts) if used else "<br>no flags set"))
+    rows = [[r["flag"], r["pixels"], r["coverage_mismatch"], r["shadow_mismatch"],
+             r["position_error_texels_mean"], r["position_error_texels_max"], r["normal_angle_deg_mean"],
+             r["normal_angle_deg_max"], r["image_error_mean"]] for r in cmp.by_flag]
+    ftable = table(["flag", "pixels", "coverage mismatch", "shadow mismatch", "pos. err. texels mean",
+                    "pos. err. texels max", "normal ° mean", "normal ° max", "image err. mean"], rows)
+    main.append('<h2 id="flags">Special cases</h2><div class="figs">'
+                + _figure(f"{slug}/flags.png", "special-case flags", flag_cap)
+                + f'<div><h3>Errors by flag</h3>{ftable}</div></div>')
+
+    # ---- metric tables
+    thresholds = {c.metric: c for c in checks}
+    rows = []
+    for name in KEY_METRICS + tuple(k for k in thresholds if k not in KEY_METRICS):
+        label, unit, desc = M.metric_info(name)
+        c = thresholds.get(name)
+        thr = f"{'≥' if c.direction == 'min' else '≤'} {fmt(c.threshold)}" if c else ""
+        status = ("" if c is None else '<span class="ok">ok</span>' if c.ok else '<b class="bad">BREACH</b>')
+        rows.append([f'<span title="{esc(desc)}">{esc(label)}</span> <code>{esc(name)}</code>', unit,
+                     cmp.metrics.get(name, float("nan")),
+                     bcmp.metrics.get(name, float("nan")) if bcmp is not None else float("nan"), thr, status])
+    key_table = table(["metric", "unit", "IDM vs reference", "bump vs reference", "threshold", "gate"],
+                      rows, raw_cols=(0, 5))
+    srows = []
+    for name, s in cmp.summaries.items():
+        label, unit, _ = M.METRICS[name]
+        worst = " ".join(_px_link(x, y) for x, y, _ in s["worst"][:3])
+        srows.append([label, unit, s["count"], s["mean"], s["median"], s["p95"], s["p99"], s["max"], worst])
+    sum_table = table(["map", "unit", "pixels", "mean", "median", "p95", "p99", "max", "worst pixels"],
+                      srows, raw_cols=(8,))
+    main.append(f'<h2 id="metrics">Metrics</h2>{key_table}<h3>Per-pixel error summaries (IDM vs reference)</h3>'
+                f'{sum_table}<p class="muted">Definitions: see <code>harness/metrics.py</code>. Over pixels hit in '
+                f'both unless stated; texel units use the reference hit point.</p>')
+
+    # ---- worst pixels
+    blocks = []
+    for name in ("position_error_texels", "normal_angle_deg", "uv_error_texels", "image_error"):
+        s = cmp.summaries[name]
+        label, unit, _ = M.METRICS[name]
+        items = "".join(f"<tr><td>{_px_link(x, y)}</td><td class=num>{fmt(v)}</td></tr>" for x, y, v in s["worst"])
+        blocks.append(f"<div><h3>{esc(label)} ({esc(unit)})</h3><table><tr><th>pixel</th><th>value</th></tr>"
+                      f"{items}</table></div>")
+    main.append('<h2 id="worst">Worst pixels</h2><p class="muted">Click a pixel to pin it in the inspector.</p>'
+                '<div class="figs">' + "".join(blocks) + "</div>")
+
+    # ---- histograms
+    hists = []
+    for name, values in cmp.maps.items():
+        label, unit, _ = M.METRICS[name]
+        s = cmp.summaries[name]
+        hists.append(svg_histogram(values, label, unit, markers={"p95": s["p95"], "p99": s["p99"]}))
+    main.append('<h2 id="histograms">Histograms</h2><div class="hists">' + "".join(hists) + "</div>")
+
+    # ---- timings and mesh
+    blocks = []
+    for e in sorted(frames, key=lambda k: ("idm", "reference", "bump").index(k) if k in ENGINE_TITLES else 9):
+        f = frames[e]
+        st = _flatten(f.stats)
+        rows = [["wall time (measured by the harness)", result.wall.get(e), "s"]]
+        if e == "reference":
+            rows.append(["from cache", "yes" if result.cached.get("reference") else "no", ""])
+        for k, v in st.items():
+            unit = "s" if k.startswith(("timings.", "time")) else "bytes" if "bytes" in k else ""
+            val = v if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) else str(v)
+            rows.append([k, val, unit])
+        if np.any(f.hit):
+            rows.append(["steps per hit pixel (mean)", float(np.mean(f.steps[f.hit])), ""])
+        blocks.append(f"<div><h3>{esc(ENGINE_TITLES.get(e, e))}</h3>{table(['', 'value', 'unit'], rows)}</div>")
+    main.append('<h2 id="timings">Timings and mesh size</h2><div class="figs">' + "".join(blocks) + "</div>")
+
+    # ---- gate checks
+    if checks:
+        rows = [[c.metric, c.value, f"{'≥' if c.direction == 'min' else '≤'} {fmt(c.threshold)}",
+                 c.note, '<span class="ok">ok</span>' if c.ok else '<b class="bad">BREACH</b>'] for c in checks]
+        main.append('<h2 id="gate">Gate checks</h2>' + table(["metric", "value", "threshold", "note", ""], rows,
+                                                              raw_cols=(4,)))
+    sections = list(result.extra_sections)
+    for provider in SECTION_PROVIDERS:
+        sections += list(provider(result) or [])
+    for sec in sections:
+        anchor = f' id="{esc(sec.anchor)}"' if sec.anchor else ""
+        main.append(f"<h2{anchor}>{esc(sec.title)}</h2>{sec.html}")
+
+    # ---- metrics.json and the inspector
+    (folder / "metrics.json").write_text(json.dumps(_scene_json(result), indent=1), encoding="utf-8")
+    maps_meta = [(n, M.METRICS[n][0], M.METRICS[n][1]) for n in cmp.maps]
+    manifest, blob = pack(result, maps_meta)
+    inspector = ('<aside class="inspector" id="inspector"><div class="ins-head">Pixel <b class="ins-xy">—</b>'
+                 '<span class="ins-state">loading pixel data…</span></div><div class="ins-body">'
+                 '<p class="muted">Hover an image.</p></div></aside>')
+    body.append(f'<div class="layout"><div>{"".join(main)}</div>{inspector}</div>')
+    body.append(script_tags(manifest, blob))
+    from .html import asset_text
+
+    return page(f"{result.label} — idm-harness", "".join(body), nav=nav, scripts=[asset_text("inspector.js")])
+
+
+def _scene_json(result):
+    return {"label": result.label, "scene": result.scene.name, "source": result.scene.source,
+            "hash": result.scene.content_hash(), "params": result.params, "wall_s": result.wall,
+            "cached": result.cached, "idm_vs_reference": result.comparison.to_dict(),
+            "bump_vs_reference": result.bump_comparison.to_dict() if result.bump_comparison else None,
+            "stats": {e: _jsonable(_flatten(f.stats)) for e, f in result.frames.items()},
+            "checks": [c.to_dict() for c in result.checks]}
+
+
+# --------------------------------------------------------------------------- index
+
+def index_page(results, title, nav, pages=(), sections=(), gate=None, command=None, files=()):
+    body = [f"<h1>{esc(title)}</h1>"]
+    info = [("generated", time.strftime("%Y-%m-%d %H:%M:%S")), ("command", command or "—"),
+            ("python", platform.python_version()), ("numpy", np.__version__), ("host", platform.node())]
+    try:
+        import idm
+
+        info.insert(2, ("idm", getattr(idm, "__version__", "?")))
+    except ImportError:
+        pass
+    if gate:
+        n_bad = len(gate["breaches"])
+        v = (f'<span class="verdict fail">{n_bad} breach{"es" * (n_bad != 1)}</span>' if n_bad
+             else '<span class="verdict pass">pass</span>')
+        body.append(f'<p>Gate <b>{esc(gate["suite"])}</b>: {v} — {gate["n_checks"]} checks over '
+                    f'{len(results)} scenes, {esc(gate.get("wall", ""))}</p>')
+    body.append('<table class="kv">' + "".join(f"<tr><td>{esc(k)}</td><td>{esc(v)}</td></tr>" for k, v in info)
+                + "</table>")
+    rows = []
+    for r in results:
+        thumb = f'<img class="thumb" src="{esc(r.slug)}/idm.png" alt="{esc(r.label)}">'
+        link = f'<a href="{esc(r.slug)}.html">{esc(r.label)}</a>'
+        status = ""
+        if r.checks:
+            status = (f'<b class="bad">{len(r.breaches)} breach{"es" * (len(r.breaches) != 1)}</b>' if r.breaches
+                      else '<span class="ok">pass</span>')
+        rows.append([thumb, link, ", ".join(r.params.get("surfaces", [])), ", ".join(r.params.get("interpolation", [])),
+                     r.params.get("method"), f"{r.scene.camera.resolution[0]}×{r.scene.camera.resolution[1]}"]
+                    + [r.comparison.metrics.get(m) for m in INDEX_METRICS]
+                    + [r.wall.get("idm"),
+                       f"{fmt(r.wall.get('reference'))} (cache)" if r.cached.get("reference") else r.wall.get("reference"),
+                       status])
+    heads = ["", "scene", "surfaces", "reconstruction", "method", "pixels"] + \
+            [M.metric_info(m)[0] for m in INDEX_METRICS] + ["IDM s", "reference s", "gate"]
+    body.append('<h2 id="scenes">Scenes</h2>' + table(heads, rows, raw_cols=(0, 1, len(heads) - 1)))
+    if gate and gate["breaches"]:
+        rows = [[c.scene, c.metric, c.value, f"{'≥' if c.direction == 'min' else '≤'} {fmt(c.threshold)}", c.note]
+                for c in gate["breaches"]]
+        body.append('<h2 id="breaches">Breaches</h2>' + table(["scene", "metric", "value", "threshold", "note"], rows))
+    if pages:
+        items = "".join(f'<li><a href="{esc(pg.slug)}.html">{esc(pg.title)}</a> {esc(pg.summary)}</li>' for pg in pages)
+        body.append(f'<h2 id="pages">More pages</h2><ul>{items}</ul>')
+    for sec in sections:
+        anchor = f' id="{esc(sec.anchor)}"' if sec.anchor else ""
+        body.append(f"<h2{anchor}>{esc(sec.title)}</h2>{sec.html}")
+    if files:
+        body.append('<h2 id="files">Files</h2><p>' + " · ".join(f'<a href="{esc(f)}">{esc(f)}</a>' for f in files)
+                    + "</p>")
+    return page(title, "".join(body), nav=nav)
+
+
+# --------------------------------------------------------------------------- whole report
+
+def build_report(out, results, *, title="idm-harness report", pages=(), index_sections=(), root_files=None,
+                 gate=None, command=None, progress=None, annotated=True, meta=None):
+    """Write a complete report folder at ``out`` (atomically; see ``outdir``).
+
+    Parameters
+    ----------
+    out : report folder (created, or replaced if it is a previous report)
+    results : [runner.SceneResult], one page each
+    pages : [Page] extra pages (linked from every page's navigation)
+    index_sections : [Section] appended to the index page
+    root_files : {name: bytes | str} written at the top of the folder (junit.xml ...)
+    gate : {"suite", "breaches": [Check], "n_checks", "wall"} for the index verdict
+    command : the command line, shown on the index page
+    progress : harness.progress.Progress or None
+    annotated : also write the error maps as PNGs with a colour bar (slower)
+
+    Returns
+    -------
+    Path of ``out/index.html``
+    """
+    out = Path(out)
+    pages = list(pages)
+    for provider in PAGE_PROVIDERS:
+        pages += list(provider(results) or [])
+    labels = [r.label for r in results]
+    for i, r in enumerate(results):                 # two scenes with one name get distinct pages
+        if [slugify(x) for x in labels].count(slugify(labels[i])) > 1:
+            r.label = f"{labels[i]}-{i + 1}"
+    slugs = [r.slug for r in results]
+    reserved = {"index", "summary", "junit"} | set(slugs)
+    for pg in pages:
+        if pg.slug in reserved:
+            raise ValueError(f"extra page slug {pg.slug!r} collides with another page")
+
+    def nav(current):
+        items = [("index.html", "index", current == "index")]
+        items += [(f"{s}.html", r.label, current == s) for r, s in zip(results, slugs)]
+        items += [(f"{pg.slug}.html", pg.title, current == pg.slug) for pg in pages]
+        return items
+
+    with report_folder(out, meta={"command": command, **(meta or {})}) as tmp:
+        for r, s in zip(results, slugs):
+            if progress is not None:
+                progress.step(f"{r.label}: writing the report page")
+            (tmp / f"{s}.html").write_text(scene_page(r, tmp, nav(s), annotated=annotated), encoding="utf-8")
+        for pg in pages:
+            for rel, content in pg.files.items():
+                _write_file(tmp / pg.slug / rel, content)
+            body = f"<h1>{esc(pg.title)}</h1>" + "".join(
+                f'<h2{f" id={esc(sec.anchor)!r}" if sec.anchor else ""}>{esc(sec.title)}</h2>{sec.html}'
+                for sec in pg.sections)
+            (tmp / f"{pg.slug}.html").write_text(page(pg.title, body, nav=nav(pg.slug), scripts=pg.scripts),
+                                                 encoding="utf-8")
+        summary = {"title": title, "command": command,
+                   "scenes": {s: _scene_json(r) for r, s in zip(results, slugs)}}
+        files = dict(root_files or {})
+        files.setdefault("summary.json", json.dumps(summary, indent=1))
+        for name, content in files.items():
+            _write_file(tmp / name, content)
+        (tmp / "index.html").write_text(index_page(results, title, nav("index"), pages, index_sections, gate,
+                                                   command, files=sorted(files)), encoding="utf-8")
+    return out / "index.html"

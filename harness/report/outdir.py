@@ -1,0 +1,120 @@
+"""Write a report folder completely or not at all.
+
+``report_folder(out)`` is a context manager that yields a fresh temporary folder
+next to ``out`` (same file system, so the final move is a rename).  When the
+block succeeds the folder gets the marker file and replaces ``out``; when it
+fails the temporary folder is removed and ``out`` is left as it was.
+
+``out`` may be missing, an empty folder, or a previous report of ours (it holds
+``MARKER``).  Anything else — a file, a symlink, a folder of the user's — is
+refused with a UsageError (exit 2) rather than overwritten.  Nothing outside
+``out`` is touched except the hidden temporary siblings ``.<name>.tmp-*`` /
+``.<name>.old-*``, which exist only while the swap runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from ..cli import UsageError
+
+MARKER = ".idm-harness-report"
+
+
+def is_report_folder(path):
+    """True if ``path`` is a folder written by this tool (it holds a valid marker)."""
+    path = Path(path)
+    if path.is_symlink() or not path.is_dir():
+        return False
+    try:
+        data = json.loads((path / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and data.get("tool") == "idm-harness"
+
+
+def check_output_folder(out):
+    """Raise UsageError unless ``out`` may be (re)written; call before any long work."""
+    out = Path(out)
+    if out.is_symlink():
+        raise UsageError(f"{out}: output folder is a symbolic link; refusing to replace it")
+    if out.exists():
+        if not out.is_dir():
+            raise UsageError(f"{out}: output path exists and is not a folder; refusing to overwrite it")
+        if not is_report_folder(out) and any(out.iterdir()):
+            raise UsageError(f"{out}: output folder exists and is not an idm-harness report "
+                             f"(no {MARKER} marker); refusing to overwrite it, choose another --out")
+    parent = _existing_ancestor(out.absolute().parent)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{out}: cannot write the output folder ({parent} is not writable)")
+
+
+def _existing_ancestor(p):
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _umask_mode():
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o777 & ~mask
+
+
+@contextmanager
+def report_folder(out, meta=None):
+    """Yield a temporary folder; on success it atomically becomes ``out``.
+
+    Parameters
+    ----------
+    out : the report folder to create or replace
+    meta : optional dict stored in the marker file (command, version ...)
+    """
+    out = Path(out)
+    check_output_folder(out)
+    parent = out.absolute().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
+    except OSError as exc:
+        raise UsageError(f"{out}: cannot create the output folder ({exc.strerror or exc})") from None
+    try:
+        os.chmod(tmp, _umask_mode())
+        yield tmp
+        marker = {"tool": "idm-harness", "kind": "report", "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        marker.update(meta or {})
+        (tmp / MARKER).write_text(json.dumps(marker, indent=1, default=str), encoding="utf-8")
+        _swap_in(tmp, out)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise UsageError(f"{out}: cannot write the report ({exc.strerror or exc})") from None
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _swap_in(tmp, out):
+    """Replace ``out`` (missing, empty, or ours) by ``tmp`` with renames only."""
+    check_output_folder(out)                       # it may have changed while we worked
+    if not out.exists():
+        os.rename(tmp, out)
+        return
+    if not any(out.iterdir()):
+        out.rmdir()
+        os.rename(tmp, out)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.absolute().parent))
+    old.rmdir()
+    os.rename(out, old)
+    try:
+        os.rename(tmp, out)
+    except OSError:
+        os.rename(old, out)                        # put the previous report back
+        raise
+    shutil.rmtree(old, ignore_errors=True)         # verified ours: it held the marker

@@ -1,0 +1,133 @@
+"""The run command and bad input: `idm-harness run` works with no arguments, writes
+only its output folder, and every bad input is one clear line with exit 2."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from harness.cli import main
+from harness.report import MARKER
+
+from harness_support import install_engines
+
+
+@pytest.fixture()
+def engines(monkeypatch):
+    install_engines(monkeypatch)
+
+
+def test_run_without_arguments_renders_the_default_scene(tmp_path, monkeypatch, engines, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "-q", "--no-annotated"]) == 0
+    out = tmp_path / "reports" / "default"
+    assert (out / "index.html").is_file() and (out / "default.html").is_file() and (out / MARKER).is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["reports"]           # nothing else touched
+    assert sorted(p.name for p in (tmp_path / "reports").iterdir()) == ["default"]
+    printed = capsys.readouterr().out
+    assert "default: coverage mismatch" in printed and "report: reports/default/index.html" in printed
+    m = json.loads((out / "default" / "metrics.json").read_text())
+    assert m["params"]["resolution"] == [256, 256]
+
+
+def test_run_several_scenes_with_overrides(tmp_path, engines, capsys):
+    out = tmp_path / "two"
+    assert main(["run", "fig6-spikes", "cone-noise", "--resolution", "24x16", "--out", str(out), "-q",
+                 "--no-annotated", "--no-bump", "--interpolation", "bicubic", "--subdivisions", "2"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["scenes"]) == {"fig6-spikes", "cone-noise"}
+    for s in summary["scenes"].values():
+        assert s["params"]["resolution"] == [24, 16] and s["params"]["interpolation"] == ["bicubic"]
+        assert s["params"]["subdivisions"] == 2 and s["bump_vs_reference"] is None
+
+
+def test_run_replaces_its_own_report(tmp_path, engines):
+    out = tmp_path / "rep"
+    args = ["run", "fig6-spikes", "--resolution", "16x16", "--out", str(out), "-q", "--no-annotated", "--no-bump"]
+    assert main(args) == 0
+    first = (out / MARKER).read_text()
+    assert main(args) == 0
+    assert (out / MARKER).is_file() and sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+    assert json.loads((out / MARKER).read_text())["tool"] == json.loads(first)["tool"]
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["run", "no-such-scene"], "no-such-scene: file: expected an existing scene file"),
+    (["run", "default", "--resolution", "big"], "--resolution: expected WIDTHxHEIGHT"),
+    (["run", "default", "--subdivisions", "0"], "--subdivisions: expected a positive integer"),
+    (["run", "default", "--tolerance", "-1"], "--tolerance: expected a positive number"),
+    (["gate", "no-such-suite"], "expected an existing suite file"),
+])
+def test_bad_input_is_one_line_and_exit_2(argv, needle, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_scene_file_names_file_and_key(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[camera]\neye = [0, 0, 3]\nlook_at = [0, 0, 0]\nresolution = [8, "x"]\n'
+                   '[[objects]]\nsurface = "sphere"\n')
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}: camera.resolution: expected" in err and len(err.strip().splitlines()) == 1
+
+
+def test_run_refuses_an_output_folder_that_is_not_a_report(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    assert main(["run", "default", "--out", str(out)]) == 2
+    assert "not an idm-harness report" in capsys.readouterr().err
+    assert (out / "notes.txt").read_text() == "keep me" and sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_run_refuses_an_unwritable_output(tmp_path, capsys):
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    assert main(["run", "default", "--out", str(a_file)]) == 2
+    assert "is not a folder" in capsys.readouterr().err
+    assert main(["run", "default", "--out", str(a_file / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write" in err and len(err.strip().splitlines()) == 1
+    assert a_file.read_text() == "x"
+
+
+def test_command_line_entry_point_reports_bad_input_without_traceback(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "harness.cli", "run", "no-such-scene"], cwd=tmp_path,
+                       capture_output=True, text=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    assert p.returncode == 2
+    assert p.stderr.strip().startswith("idm-harness run: error: no-such-scene:")
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_progress_is_quiet_unless_the_stream_is_a_terminal():
+    import io
+
+    from harness.progress import Progress
+
+    plain = io.StringIO()
+    with Progress(3, stream=plain) as p:
+        p.step("rendering")
+        p.advance()
+    assert plain.getvalue() == ""
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty = Tty()
+    with Progress(3, stream=tty) as p:
+        p.step("scene: rendering the reference mesh")
+    text = tty.getvalue()
+    assert "[1/3 0:00] scene: rendering the reference mesh" in text and text.endswith("\r")
+
+
+def test_run_prints_no_progress_when_stderr_is_not_a_terminal(tmp_path, engines, capsys):
+    assert main(["run", "fig6-spikes", "--resolution", "16x16", "--out", str(tmp_path / "r"), "--no-bump",
+                 "--no-annotated"]) == 0
+    assert capsys.readouterr().err == ""
