@@ -159,37 +159,55 @@ def check_subdivisions(subdivisions):
     return int(subdivisions)
 
 
-def build(scene, subdivisions):
-    """Tessellate every object of a scene on the uniform grid with k steps per texel interval.
+def build(scene, subdivisions=None, *, dicing_rate=None):
+    """Tessellate every object of a scene on a uniform grid.
 
     Parameters
     ----------
     scene : idm.Scene
     subdivisions : int
-        k >= 1.
+        k >= 1 steps per texel interval, the same for every object.
+    dicing_rate : float, optional
+        Instead of ``subdivisions``: the largest projected edge length in pixels; each
+        object gets the smallest k that meets it where the camera sees it
+        (``dicing.subdivisions_for_rate``).
 
     Returns
     -------
     MeshSet
+        ``subdivisions`` is k when every object has the same k, else None;
+        ``stats["subdivisions_per_object"]`` lists them.
     """
-    k = check_subdivisions(subdivisions)
+    from .dicing import subdivisions_for_rate
+
+    extra = {}
+    if dicing_rate is not None:
+        if subdivisions is not None:
+            raise ValueError("subdivisions and dicing_rate: expected one of them, got both")
+        ks, texel_px, clamped = subdivisions_for_rate(scene, dicing_rate)
+        extra = {"dicing_rate": float(dicing_rate), "texel_pixels_per_object": texel_px,
+                 "dicing_clamped": clamped}
+    else:
+        ks = [check_subdivisions(subdivisions)] * len(scene.objects)
     start = time.perf_counter()
     meshes, per_object = [], []
-    for index, obj in enumerate(scene.objects):
+    for index, (obj, k) in enumerate(zip(scene.objects, ks)):
         t0 = time.perf_counter()
         u_lines, v_lines = object_grid_lines(obj, k)
         mesh = tessellate(obj, u_lines, v_lines, object_id=index)
         meshes.append(mesh)
-        per_object.append({"name": obj.name, "triangles": mesh.n_triangles,
+        per_object.append({"name": obj.name, "subdivisions": k, "triangles": mesh.n_triangles,
                            "vertices": len(mesh.vertices), "bytes": mesh.nbytes,
                            "build_seconds": time.perf_counter() - t0})
-    stats = {"subdivisions": k,
+    k_all = ks[0] if len(set(ks)) == 1 else None
+    stats = {"subdivisions": k_all,
+             "subdivisions_per_object": list(ks),
              "triangles": sum(p["triangles"] for p in per_object),
              "vertices": sum(p["vertices"] for p in per_object),
              "bytes": sum(p["bytes"] for p in per_object),
              "build_seconds": time.perf_counter() - start,
-             "per_object": per_object}
-    return MeshSet(meshes, k, scene.content_hash(), stats)
+             "per_object": per_object, **extra}
+    return MeshSet(meshes, k_all, scene.content_hash(), stats)
 
 
 def tessellate(obj, u_lines, v_lines, object_id=0):

@@ -51,8 +51,9 @@ def check_rays(origins, directions):
     return np.ascontiguousarray(o), np.ascontiguousarray(d / length[:, None])
 
 
-def mesh_for(scene, subdivisions=None, mesh=None):
-    """The MeshSet to trace: ``mesh`` if given (checked against the scene), else a new one at k.
+def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None):
+    """The MeshSet to trace: ``mesh`` if given (checked against the scene), else a new one at k
+    (or at the per-object k that ``dicing_rate`` pixels asks for).
 
     Returns
     -------
@@ -69,13 +70,15 @@ def mesh_for(scene, subdivisions=None, mesh=None):
         if mesh.scene_hash != scene.content_hash() or len(mesh.objects) != len(scene.objects):
             raise ValueError("mesh: it was built for another scene (content hash differs)")
         return mesh, 0.0
-    k = DEFAULT_SUBDIVISIONS if subdivisions is None else subdivisions
     start = time.perf_counter()
-    mesh = build(scene, k)
+    if dicing_rate is not None:
+        mesh = build(scene, subdivisions, dicing_rate=dicing_rate)
+    else:
+        mesh = build(scene, DEFAULT_SUBDIVISIONS if subdivisions is None else subdivisions)
     return mesh, time.perf_counter() - start
 
 
-def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=None):
+def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
     """First hit of each ray with the reference mesh of the scene.
 
     Parameters
@@ -90,6 +93,9 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
         A mesh from ``build(scene, k)`` to reuse (its Embree scene is cached on it).
     threads : int, optional
         Threads tracing in parallel (default ``os.cpu_count()``); results do not depend on it.
+    dicing_rate : float, optional
+        Instead of ``subdivisions``: mesh density as the largest projected edge in pixels
+        (see ``reference_mesh.dicing``).
 
     Returns
     -------
@@ -97,7 +103,7 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
         ``flags`` 0 and ``steps`` 1 for every ray.
     """
     origins, directions = check_rays(origins, directions)
-    mesh, _ = mesh_for(scene, subdivisions, mesh)
+    mesh, _ = mesh_for(scene, subdivisions, mesh, dicing_rate)
     return _trace(scene, mesh, origins, directions, threads)
 
 
@@ -229,8 +235,9 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
     scene : idm.Scene
     subdivisions, mesh, threads
         As for ``intersect``.
-    dicing_rate : None
-        Reserved for tessellation by screen-space rate (DESIGN §8); not implemented yet.
+    dicing_rate : float, optional
+        Instead of ``subdivisions``: mesh density as the largest projected edge in pixels
+        (see ``reference_mesh.dicing``; one k per object).
 
     Returns
     -------
@@ -244,13 +251,10 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
         high-water mark, Embree's memory included) and, when tracemalloc is tracing,
         ``peak_traced_bytes``.
     """
-    if dicing_rate is not None:
-        raise NotImplementedError("reference_mesh.render: dicing_rate is not implemented yet; "
-                                  "pass subdivisions=k (uniform grid) instead")
     threads = resolve_threads(threads)
     start = time.perf_counter()
     timings = {}
-    mesh, timings["tessellate"] = mesh_for(scene, subdivisions, mesh)
+    mesh, timings["tessellate"] = mesh_for(scene, subdivisions, mesh, dicing_rate)
     bvh_cached = mesh.has_tracer
     tracer = mesh.tracer()
     timings["bvh_build"] = 0.0 if bvh_cached else tracer.build_seconds
@@ -281,6 +285,8 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
     stats = {
         "engine": "reference_mesh",
         "subdivisions": mesh.subdivisions,
+        "subdivisions_per_object": mesh.stats.get("subdivisions_per_object"),
+        "dicing_rate": mesh.stats.get("dicing_rate"),
         "threads": threads,
         "timings": timings,
         "rays_cast": rays,
