@@ -33,6 +33,9 @@ def add_arguments(parser):
     parser.add_argument("--cache-dir", metavar="DIR", help="cache folder (implies --cache)")
     parser.add_argument("--no-annotated", action="store_true",
                         help="skip the annotated (colour bar) PNG copies of the error maps")
+    parser.add_argument("--special-cases", action="store_true",
+                        help="add the 'special cases' page: per-case error tables of paper vs minmax vs "
+                             "the reference and the brute-force oracle (renders the other method too)")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
 
 
@@ -93,8 +96,13 @@ def main(args):
                                      bump=not args.no_bump, cache=cache, progress=progress))
             progress.advance()
         command = command_line("run", names)
+        pages = []
+        if args.special_cases:
+            from .. import special_cases
+
+            pages = special_cases.report_pages(results)
         index = build_report(out, results, title="idm-harness run: " + ", ".join(r.label for r in results),
-                             command=command, progress=progress, annotated=not args.no_annotated)
+                             command=command, progress=progress, annotated=not args.no_annotated, pages=pages)
     for r in results:
         m = r.comparison.metrics
         print(f"{r.label}: coverage mismatch {m['coverage_mismatch']:.4%} "
