@@ -8,11 +8,12 @@ from .hits import Frame, Hits, flag_names
 from .scene import Camera, Light, Scene, SceneError, SceneObject, Transform, builtin_scenes, load_scene
 from .surfaces import SURFACES, Cone, Cylinder, Plane, Sphere
 from .textures import HeightTexture
+from .render import default_tolerance, intersect, render
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Camera", "Cone", "Cylinder", "Frame", "HeightTexture", "Hits", "Light", "Plane", "SURFACES",
     "Scene", "SceneError", "SceneObject", "Sphere", "Transform", "builtin_scenes", "flag_names",
-    "load_scene",
+    "load_scene", "intersect", "render", "default_tolerance",
 ]

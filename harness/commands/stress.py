@@ -1,0 +1,172 @@
+"""``idm-harness stress``: the hard-case suite for every IDM method (``harness/stress.py``).
+
+Per case: finite outputs, bitwise-identical repeats (and one-thread runs), agreement
+with the brute-force oracle (disagreements adjudicated by a fine local march), time
+and work per method; a per-case table on stdout, ``stress.json`` and an HTML page in
+``--out`` (default ``reports/stress/``).
+
+``--scenes SCENE…`` adds the per-case error tables of whole scenes (the camera's
+rays; paper vs minmax vs the reference mesh and the oracle) and their flag overlays
+on a "special cases" page, e.g. ``idm-harness stress --fast --scenes fig6-spikes
+fig13-cube``.
+
+Exit status (the policy is explicit): 1 when a method named in ``--fail-on``
+(default ``minmax``) fails any check; the paper method's failures are expected and
+reported, not fatal, unless ``--fail-on paper`` (or ``all``).  2 on bad input.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from ..cli import UsageError
+
+METHODS = ("paper", "minmax")
+
+
+def add_arguments(parser):
+    parser.add_argument("--fast", action="store_true", help="the CI subset (fewer cases and rays)")
+    parser.add_argument("--methods", default=",".join(METHODS), metavar="M[,M]",
+                        help="methods to check (default paper,minmax)")
+    parser.add_argument("--fail-on", default="minmax", metavar="M[,M]|all|none",
+                        help="methods whose failures make the exit status 1 (default minmax: the paper "
+                             "method's failures are reported, not fatal)")
+    parser.add_argument("--case", action="append", default=None, metavar="TEXT",
+                        help="run only the cases whose name contains TEXT (repeatable)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the ray sets (default 0)")
+    parser.add_argument("--scenes", nargs="*", default=(), metavar="SCENE",
+                        help="also build per-case tables for these scenes' camera rays")
+    parser.add_argument("--resolution", metavar="WxH", help="camera resolution for --scenes (default: the scene's)")
+    parser.add_argument("--interpolation", choices=("bilinear", "midpoint4", "bicubic"),
+                        help="override the reconstruction of the --scenes")
+    parser.add_argument("--out", metavar="DIR", help="report folder (default reports/stress/)")
+    parser.add_argument("--no-report", action="store_true", help="print only; write no files")
+    parser.add_argument("--list", action="store_true", help="list the cases and exit")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no per-case progress lines")
+
+
+def _methods(text, name):
+    from idm.search import METHODS as REGISTERED
+
+    if text in ("none", ""):
+        return ()
+    if text == "all":
+        return tuple(REGISTERED)
+    out = tuple(m.strip() for m in text.split(",") if m.strip())
+    bad = [m for m in out if m not in REGISTERED]
+    if bad:
+        raise UsageError(f"{name}: unknown method {bad[0]!r} (registered: {', '.join(REGISTERED)})")
+    return out
+
+
+def _stress_page(results, methods, totals_, policy):
+    from .. import stress as S
+    from ..report import Page, Section, esc, table
+
+    heads = ["case", "rays", "oracle hits"]
+    for m in methods:
+        heads += [f"{m}: finite", "repeat", "miss", "false", "early/late", "approx", "oracle missed",
+                  "max |dt| (texels)", "ms", "steps"]
+    rows = []
+    for r in results:
+        row = [f"<b>{esc(r.case.name)}</b><br><small>{esc(r.case.description)}</small>", r.case.n, r.oracle_hits]
+        for m in methods:
+            x = r.methods[m]
+            c = x.counts
+            bad = lambda v: f'<b class="bad">{v}</b>' if v else "0"     # noqa: E731
+            row += ["ok" if x.finite else '<b class="bad">NO</b>', "ok" if x.repeat else '<b class="bad">NO</b>',
+                    bad(c["miss"]), bad(c["false"]), bad(c["early"] + c["late"]), bad(c["approx"]),
+                    c["oracle_missed"], x.dt_max_texels, round(1000 * x.seconds, 1), round(x.steps_mean, 1)]
+        rows.append(row)
+    raw = {0} | {3 + 10 * k + j for k in range(len(methods)) for j in range(6)}
+    html = table(heads, rows, raw_cols=raw)
+    tot = "".join(f"<li><b>{esc(m)}</b>: {t['rays']} rays, {t['failures']} failing checks/rays, "
+                  f"{t['seconds']:.3f} s</li>" for m, t in totals_.items())
+    sections = [Section("Policy", f"<p>{esc(policy)}</p><ul>{tot}</ul>"),
+                Section("Cases", html + "<p>" + esc(S.format_results.__doc__ or "") + "</p>")]
+    worst = []
+    for r in results:
+        for m in methods:
+            for i, kind, tm, to in r.methods[m].worst[:5]:
+                worst.append([r.case.name, m, i, kind, tm, to, " ".join(f"{v:.17g}" for v in r.case.origins[i]),
+                              " ".join(f"{v:.17g}" for v in r.case.directions[i])])
+    if worst:
+        sections.append(Section("Worst rays (replay with idm-harness trace --ray …)", table(
+            ["case", "method", "ray", "outcome", "t method", "t oracle", "origin", "direction"], worst)))
+    return Page(slug="stress", title="Stress: hard cases", sections=sections,
+                summary="per-case checks of every method (finite, repeatable, against the oracle)")
+
+
+def main(args):
+    import idm
+
+    from .. import special_cases as SC
+    from .. import stress as S
+    from ..report import build_report, check_output_folder
+    from .run import parse_resolution, scene_overrides
+
+    methods = _methods(args.methods, "--methods")
+    if not methods:
+        raise UsageError("--methods: expected at least one method")
+    fail_on = _methods(args.fail_on, "--fail-on")
+    scenes = []
+    if args.scenes:
+        res = parse_resolution(args.resolution) if args.resolution else None
+        over = scene_overrides(res, args.interpolation)
+        scenes = [idm.load_scene(n, overrides=over or None) for n in args.scenes]  # SceneError -> exit 2
+    out = Path(args.out) if args.out else Path("reports") / "stress"
+    if not args.no_report and not args.list:
+        check_output_folder(out)
+    cases = S.build_cases(fast=args.fast, seed=args.seed, only=args.case)
+    if args.list:
+        for c in cases:
+            print(f"{c.name:26s} {c.n:5d} rays  {c.description}")
+        return 0
+    if not cases and not scenes:
+        raise UsageError("--case: no case matches " + ", ".join(args.case or []))
+    t0 = time.perf_counter()
+    results = []
+    for c in cases:
+        r = S.run_case(c, methods)
+        results.append(r)
+        if not args.quiet:
+            fails = ", ".join(f"{m} {r.methods[m].failures}" for m in methods)
+            print(f"  {c.name}: {c.n} rays, failures: {fails}", flush=True)
+    text = S.format_results(results, methods) if results else ""
+    totals_ = S.totals(results, methods)
+    policy = (f"exit status 1 when a method in --fail-on ({', '.join(fail_on) or 'none'}) fails a check; "
+              f"failures of the others ({', '.join(m for m in methods if m not in fail_on) or 'none'}) are "
+              f"reported, not fatal")
+    if results:
+        print(text)
+    for m, t in (totals_.items() if results else ()):
+        print(f"{m}: {t['rays']} rays, {t['failures']} failures (miss {t.get('miss', 0)}, false "
+              f"{t.get('false', 0)}, early {t.get('early', 0)}, late {t.get('late', 0)}, approx "
+              f"{t.get('approx', 0)}), oracle missed {t.get('oracle_missed', 0)}, {t['seconds']:.3f} s")
+    entries = []
+    for sc in scenes:
+        e = SC.scene_entry(sc, methods=methods)
+        entries.append(e)
+        print(f"\nspecial cases of {sc.name} ({sc.camera.resolution[0]}x{sc.camera.resolution[1]}):")
+        print(SC.format_table(e["table"]))
+    print(f"policy: {policy}")
+    failed = [m for m in fail_on if m in totals_ and totals_[m]["failures"] > 0]
+    doc = {"fast": args.fast, "seed": args.seed, "methods": list(methods), "fail_on": list(fail_on),
+           "failed": failed, "wall_seconds": time.perf_counter() - t0, "totals": totals_,
+           "cases": [r.to_dict() for r in results],
+           "scenes": [{"label": e["label"], **e["table"].to_dict()} for e in entries]}
+    if not args.no_report:
+        pages = [_stress_page(results, methods, totals_, policy)] if results else []
+        if entries:
+            pages.append(SC.special_cases_page(entries))
+        index = build_report(out, [], title="idm-harness stress", pages=pages,
+                             root_files={"stress.json": json.dumps(doc, indent=1, default=float),
+                                         "stress.txt": text + "\n" + policy + "\n"},
+                             command="idm-harness stress" + (" --fast" if args.fast else ""))
+        print(f"report: {index}")
+    if failed:
+        print(f"FAILED: {', '.join(failed)}")
+        return 1
+    return 0

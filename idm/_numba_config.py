@@ -1,0 +1,94 @@
+"""The one place for numba flags used by every kernel of the renderer.
+
+* ``cache=True``: compiled kernels are cached on disk (CI compile time).
+* ``fastmath=False``: fast-math would break conservative bounds, signed zeros and
+  NaN/inf handling that the search relies on.
+* ``nogil=True``: kernels release the GIL.
+* ``error_model="numpy"``: division by zero gives inf/NaN instead of raising
+  (the geometry code handles those values explicitly).
+* numba's on-disk cache is keyed on each kernel's *own* source file only, not on
+  the modules it calls: a changed ``_geometry.py`` would leave stale machine code
+  in the cache of ``_kernels_minmax.py``.  ``purge_stale_caches`` (run at import)
+  keeps a digest of every kernel source of the package and deletes the package's
+  numba cache files when it changes.
+* ``JIT_PARALLEL`` adds ``parallel=True`` for the ray-loop drivers (``prange``);
+  per-ray work is independent, so results do not depend on the thread count.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+JIT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
+JIT_PARALLEL = dict(JIT, parallel=True)
+
+njit = numba.njit
+
+
+def kernel(fn=None, **extra):
+    """``numba.njit`` with the project's flags (``@kernel`` or ``@kernel(inline="always")``)."""
+    opts = dict(JIT, **extra)
+    if fn is None:
+        return lambda f: numba.njit(**opts)(f)
+    return numba.njit(**opts)(fn)
+
+
+def parallel_kernel(fn):
+    """``numba.njit(parallel=True)`` with the project's flags, for ray-loop drivers."""
+    return numba.njit(**JIT_PARALLEL)(fn)
+
+
+def set_threads(threads):
+    """Set numba's thread count (None leaves it); returns the previous value."""
+    prev = numba.get_num_threads()
+    if threads is not None:
+        numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    return prev
+
+
+_PACKAGE = Path(__file__).resolve().parent
+_STAMP = "numba-sources.sha256"
+
+
+def _kernel_sources():
+    # the modules that hold kernels (private modules by convention) and the constants they read
+    files = [_PACKAGE / "_numba_config.py", _PACKAGE / "hits.py"]
+    files += sorted(_PACKAGE.glob("_kernels*.py"))
+    files += sorted(f for f in (_PACKAGE / "search").glob("_*.py") if not f.name.startswith("__"))
+    return [f for f in files if f.is_file()]
+
+
+def purge_stale_caches():
+    """Delete the package's numba cache files if any kernel source changed since they were written."""
+    h = hashlib.sha256()
+    for f in _kernel_sources():
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    digest = h.hexdigest()
+    cache_dir = _PACKAGE / "__pycache__"
+    stamp = cache_dir / _STAMP
+    try:
+        if stamp.is_file() and stamp.read_text().strip() == digest:
+            return False
+        for folder in (_PACKAGE / "__pycache__", _PACKAGE / "search" / "__pycache__"):
+            if folder.is_dir():
+                for f in folder.iterdir():
+                    if f.suffix in (".nbi", ".nbc"):
+                        try:
+                            f.unlink()
+                        except OSError:
+                            pass
+        cache_dir.mkdir(exist_ok=True)
+        tmp = cache_dir / f"{_STAMP}.{os.getpid()}"
+        tmp.write_text(digest)
+        os.replace(tmp, stamp)
+        return True
+    except OSError:          # a read-only install: nothing to purge
+        return False
+
+
+purge_stale_caches()

@@ -1,0 +1,713 @@
+"""Per-surface ray geometry in numba, shared read-only by every search method.
+
+Everything is in the object's local frame (z the axis).  A ray is
+``X(t) = o + t d`` with ``d`` *not* normalised (t keeps its world meaning).  The
+height coordinate ``h`` of a point is the one of ``Surface.to_uvh`` (DESIGN §2):
+
+* sphere   h = |X| - R
+* cylinder h = rho - R                       (rho = hypot(x, y))
+* cone     h = rho cos a - z sin a,  v from z_s = cos a (rho sin a + z cos a)
+* plane    h = z
+
+Along any line ``h`` is a convex function of ``t`` (a norm of an affine map plus
+a linear term), so ``{t : h(X(t)) <= c}`` -- the inside of the offset surface at
+height ``c``, a quadric (a plane for the plane) -- is one interval; the cone's
+``z_s`` is convex along a line too.  These facts give every conservative bound
+below.
+
+Accuracy: pass an origin recentred near the object (``recentre``) -- the
+quadratics are then well conditioned; rays from 1e4 radii away lose nothing.
+
+Surface encoding (``pack_surface``): an integer ``kind`` and a float64 vector
+``sp`` of ``SP_SIZE`` entries:
+
+====== ===================================================================
+index  meaning
+====== ===================================================================
+0..6   sphere: R | cylinder: R, z_min, z_max, L | cone: alpha, z_min,
+       z_max, L, cos a, sin a, tan a | plane: s_x, s_y
+8      local length scale (``Surface.length_scale``)
+9..11  centre of a local ball holding the shell; 12 its radius
+13, 14 T_min, T_max: height bounds of the shell (inner, outer offset)
+====== ===================================================================
+
+Functions (all ``@njit``; scalars in, tuples out):
+
+``to_uvh(kind, sp, x, y, z) -> (u, v, h)``
+    exactly the formulas of ``Surface.to_uvh`` (same operations, same rounding).
+``in_domain(kind, u, v)``
+``sublevel(kind, sp, o, d, c) -> (lo, hi)``
+    ray vs the offset surface at height ``c``: t interval where ``h <= c``
+    (empty: lo > hi; unbounded ends are +-inf).
+``shell_intervals(kind, sp, o, d, t_lo, t_hi, pad, out) -> (n, flags)``
+    the ray's t intervals inside the shell ``T_min <= h <= T_max`` and the
+    domain (cylinder/cone v range, plane edges), at most 3, sorted, written to
+    ``out[k, 0:2]``; conservative (outer parts widened by ``pad``, holes only
+    removed where verified); flags: silhouette, grazing, inside-shell, open-end.
+``segment_extent(kind, sp, o, d, a, b) -> (h_lo, h_hi, u_lo, u_len, v_lo, v_hi)``
+    conservative bounds of the ray on ``[a, b]``: exact height interval (cone:
+    the tangent-line bound, exact to second order); (u, v) extent with u as an
+    arc ``[u_lo, u_lo + u_len]`` (periodic surfaces: may pass 1 = the seam;
+    longitude is monotone along a line, sweeping less than 1/2, unless the line
+    meets the axis), v including the sphere's latitude extremum (where the
+    linear function ``v_numerator`` vanishes) or the cone's v minimum; padded
+    by the rounding of the endpoint evaluations.
+``point_record(kind, sp, o, d, t) -> (u, v, h, rho)`` and
+``segment_extent_cached(kind, sp, o, d, a, b, *record_a, *record_b)``
+    the same from the cached records of the two ends (one new point per split).
+``segment_rates(kind, sp, o, d, a, b) -> (dh_lo, dh_hi, du_lo, du_hi, dv_lo, dv_hi)``
+    intervals of dh/dt, du/dt, dv/dt on ``[a, b]`` (inf where unbounded).
+``range_flags(kind, sp, o, d, a, b, H) -> flags``
+    pole / equator / seam / turning-point flags of the ray on ``[a, b]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from idm import hits as _hits
+from idm._numba_config import kernel
+
+SPHERE, CYLINDER, CONE, PLANE = 0, 1, 2, 3
+SURFACE_CODES = {"sphere": SPHERE, "cylinder": CYLINDER, "cone": CONE, "plane": PLANE}
+SP_SIZE = 16
+SP_SCALE, SP_CENTRE, SP_RADIUS, SP_TMIN, SP_TMAX = 8, 9, 12, 13, 14
+
+TWO_PI = 2.0 * math.pi
+EPS = 2.0 ** -52
+# A ray whose chord through an offset bound is shorter than this (relative to the
+# object's length scale) is "grazing" that bound (flag only).
+GRAZE_REL = 1e-3
+# Relative size (to the local length scale) of the padding of clipped intervals:
+# the shell clip only saves work, so it errs on the generous side.
+CLIP_PAD_REL = 1e-10
+# A line is "in a plane containing the axis" when |(X x d)_z| <= AXIS_REL |X| |d|.
+AXIS_REL = 1e-12
+
+POLE = _hits.POLE
+EQUATOR = _hits.EQUATOR
+SEAM = _hits.SEAM
+AXIS_PLANE = _hits.AXIS_PLANE
+SILHOUETTE = _hits.SILHOUETTE
+GRAZING = _hits.GRAZING
+THROUGH_AXIS = _hits.THROUGH_AXIS
+INSIDE_SHELL = _hits.INSIDE_SHELL
+OPEN_END = _hits.OPEN_END
+TURNING_POINT = _hits.TURNING_POINT
+
+INF = np.inf
+
+
+def surface_code(surface):
+    """Integer kind of an ``idm.surfaces.Surface``."""
+    return SURFACE_CODES[surface.name]
+
+
+def pack_surface(surface, t_min, t_max):
+    """(kind, sp) for a surface and the height bounds (T_min, T_max) of its texture."""
+    kind = surface_code(surface)
+    sp = np.zeros(SP_SIZE)
+    if kind == SPHERE:
+        sp[0] = surface.radius
+    elif kind == CYLINDER:
+        sp[0:4] = surface.radius, surface.z_min, surface.z_max, surface.length
+    elif kind == CONE:
+        a = surface.alpha
+        sp[0:7] = a, surface.z_min, surface.z_max, surface.length, math.cos(a), math.sin(a), math.tan(a)
+    else:
+        sp[0:2] = surface.size
+    centre, radius = surface.bounding_ball(t_min, t_max)
+    sp[SP_SCALE] = surface.length_scale()
+    sp[SP_CENTRE:SP_CENTRE + 3] = centre
+    sp[SP_RADIUS] = radius
+    sp[SP_TMIN], sp[SP_TMAX] = t_min, t_max
+    return kind, sp
+
+
+# --------------------------------------------------------------------------- points
+
+@kernel(inline="always")
+def _wrap_u(a):
+    # the same result as numpy's mod(a, 1.0) followed by the u >= 1 -> 0 rule
+    if a < 0.0:
+        a = a + 1.0
+    if a >= 1.0:
+        a = 0.0
+    return a
+
+
+@kernel
+def to_uvh(kind, sp, x, y, z):
+    """(u, v, h) of a local point, as ``Surface.to_uvh``."""
+    if kind == PLANE:
+        return x / sp[0] + 0.5, y / sp[1] + 0.5, z
+    rho = math.hypot(x, y)
+    u = _wrap_u(math.atan2(y, x) / TWO_PI)
+    if kind == SPHERE:
+        v = math.atan2(z, rho) / math.pi + 0.5
+        return u, v, math.hypot(rho, z) - sp[0]
+    if kind == CYLINDER:
+        return u, (z - sp[1]) / sp[3], rho - sp[0]
+    ca, sa = sp[4], sp[5]
+    h = rho * ca - z * sa
+    z_s = ca * (rho * sa + z * ca)
+    return u, (z_s - sp[1]) / sp[3], h
+
+
+@kernel
+def height(kind, sp, x, y, z):
+    """h of a local point (see module docstring)."""
+    if kind == PLANE:
+        return z
+    if kind == SPHERE:
+        return math.hypot(math.hypot(x, y), z) - sp[0]
+    rho = math.hypot(x, y)
+    if kind == CYLINDER:
+        return rho - sp[0]
+    return rho * sp[4] - z * sp[5]
+
+
+@kernel
+def in_domain(kind, u, v):
+    """Is (u, v) on the surface (v in [0, 1]; plane: u too)."""
+    if kind == SPHERE:
+        return True
+    if kind == PLANE and not (0.0 <= u <= 1.0):
+        return False
+    return 0.0 <= v <= 1.0
+
+
+@kernel
+def recentre(sp, ox, oy, oz, dx, dy, dz):
+    """(t_c, X(t_c)): the point of the line closest to the shell's ball centre.
+
+    Geometry on ``X(t_c) + s d`` is well conditioned; ``t = t_c + s``.
+    """
+    dd = dx * dx + dy * dy + dz * dz
+    tc = -((ox - sp[9]) * dx + (oy - sp[10]) * dy + (oz - sp[11]) * dz) / dd
+    return tc, ox + tc * dx, oy + tc * dy, oz + tc * dz
+
+
+# --------------------------------------------------------------------------- offset surfaces
+
+@kernel
+def _radial_sublevel(r, ox, oy, dx, dy, oz, dz, use_z):
+    """t where |X| <= r (use_z) or rho <= r (not use_z), by the closest approach."""
+    if not (r >= 0.0):
+        return INF, -INF
+    a = dx * dx + dy * dy
+    if use_z:
+        a += dz * dz
+    if a == 0.0:
+        rr = math.hypot(math.hypot(ox, oy), oz) if use_z else math.hypot(ox, oy)
+        if rr <= r:
+            return -INF, INF
+        return INF, -INF
+    b = ox * dx + oy * dy
+    if use_z:
+        b += oz * dz
+    t0 = -b / a
+    px, py, pz = ox + t0 * dx, oy + t0 * dy, oz + t0 * dz
+    rho0 = math.hypot(math.hypot(px, py), pz) if use_z else math.hypot(px, py)
+    if rho0 > r:
+        return INF, -INF
+    half = math.sqrt((r - rho0) * (r + rho0) / a)
+    return t0 - half, t0 + half
+
+
+@kernel
+def _cone_sublevel(alpha, beta, c, ox, oy, oz, dx, dy, dz):
+    """t where alpha rho + beta z <= c (alpha > 0): an interval (a convex function).
+
+    alpha rho <= w = c - beta z  <=>  w >= 0 and Q(t) = alpha^2 rho^2 - w^2 <= 0.
+    """
+    A = dx * dx + dy * dy
+    B = ox * dx + oy * dy
+    C = ox * ox + oy * oy
+    w0 = c - beta * oz
+    w1 = -beta * dz
+    a2 = alpha * alpha
+    q2 = a2 * A - w1 * w1
+    q1 = a2 * B - w0 * w1
+    q0 = a2 * C - w0 * w0
+    if w1 > 0.0:
+        hl_lo, hl_hi = -w0 / w1, INF
+    elif w1 < 0.0:
+        hl_lo, hl_hi = -INF, -w0 / w1
+    elif w0 >= 0.0:
+        hl_lo, hl_hi = -INF, INF
+    else:
+        return INF, -INF
+    disc = q1 * q1 - q2 * q0
+    if q2 > 0.0:
+        if disc < 0.0:
+            return INF, -INF
+        sq = math.sqrt(disc)
+        k = -(q1 + math.copysign(sq, q1))
+        if k == 0.0:
+            r1 = r2 = 0.0
+        else:
+            r1, r2 = k / q2, q0 / k
+        lo, hi = min(r1, r2), max(r1, r2)
+        return max(lo, hl_lo), min(hi, hl_hi)
+    if q2 < 0.0:
+        if disc <= 0.0:
+            return hl_lo, hl_hi
+        sq = math.sqrt(disc)
+        k = -(q1 + math.copysign(sq, q1))
+        r1, r2 = k / q2, q0 / k
+        lo, hi = min(r1, r2), max(r1, r2)
+        # Q <= 0 on (-inf, lo] and [hi, inf); in exact arithmetic only one of the
+        # two pieces meets the half-line w >= 0.  Take the hull (conservative).
+        p1_lo, p1_hi = hl_lo, min(lo, hl_hi)
+        p2_lo, p2_hi = max(hi, hl_lo), hl_hi
+        ok1, ok2 = p1_lo <= p1_hi, p2_lo <= p2_hi
+        if ok1 and ok2:
+            return p1_lo, p2_hi
+        if ok1:
+            return p1_lo, p1_hi
+        if ok2:
+            return p2_lo, p2_hi
+        return INF, -INF
+    # q2 == 0: 2 q1 t + q0 <= 0
+    if q1 > 0.0:
+        return hl_lo, min(hl_hi, -q0 / (2.0 * q1))
+    if q1 < 0.0:
+        return max(hl_lo, -q0 / (2.0 * q1)), hl_hi
+    if q0 <= 0.0:
+        return hl_lo, hl_hi
+    return INF, -INF
+
+
+@kernel
+def _slab(o, d, lo, hi):
+    """t where lo <= o + t d <= hi."""
+    if d == 0.0:
+        if lo <= o <= hi:
+            return -INF, INF
+        return INF, -INF
+    t1, t2 = (lo - o) / d, (hi - o) / d
+    return min(t1, t2), max(t1, t2)
+
+
+@kernel
+def sublevel(kind, sp, ox, oy, oz, dx, dy, dz, c):
+    """Ray vs the offset surface at height c: the t interval where h(X(t)) <= c."""
+    if kind == SPHERE:
+        return _radial_sublevel(sp[0] + c, ox, oy, dx, dy, oz, dz, True)
+    if kind == CYLINDER:
+        return _radial_sublevel(sp[0] + c, ox, oy, dx, dy, oz, dz, False)
+    if kind == CONE:
+        return _cone_sublevel(sp[4], -sp[5], c, ox, oy, oz, dx, dy, dz)
+    # plane: z <= c
+    if dz > 0.0:
+        return -INF, (c - oz) / dz
+    if dz < 0.0:
+        return (c - oz) / dz, INF
+    if oz <= c:
+        return -INF, INF
+    return INF, -INF
+
+
+@kernel
+def _domain_convex(kind, sp, ox, oy, oz, dx, dy, dz):
+    """The convex part of the domain constraint along the ray (plane: the box's
+    x/y slabs, cylinder: the z slab, cone: z_s <= z_max); sphere: everything."""
+    if kind == CYLINDER:
+        return _slab(oz, dz, sp[1], sp[2])
+    if kind == CONE:
+        ca, sa = sp[4], sp[5]
+        # z_s = ca (rho sa + z ca) <= z_max  <=>  (ca sa) rho + ca^2 z <= z_max
+        return _cone_sublevel(ca * sa, ca * ca, sp[2], ox, oy, oz, dx, dy, dz)
+    if kind == PLANE:
+        a1, b1 = _slab(ox, dx, -0.5 * sp[0], 0.5 * sp[0])
+        a2, b2 = _slab(oy, dy, -0.5 * sp[1], 0.5 * sp[1])
+        return max(a1, a2), min(b1, b2)
+    return -INF, INF
+
+
+@kernel
+def _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, lo, hi, pad, c, zs):
+    """Shrink a hole {f < c} (f = h, or the cone's z_s when zs) by pad and keep it
+    only if f < c at both (finite) ends: f is convex along the line, so it is then
+    below c on the whole hole.  Returns (lo, hi), empty as lo > hi."""
+    lo, hi = lo + pad, hi - pad
+    if not (lo < hi):
+        return INF, -INF
+    for t in (lo, hi):
+        x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
+        if zs:
+            f = sp[4] * (math.hypot(x, y) * sp[5] + z * sp[4])
+        else:
+            f = height(kind, sp, x, y, z)
+        if not (f < c):
+            return INF, -INF
+    return lo, hi
+
+
+@kernel
+def _subtract(n, out, lo, hi):
+    """Remove the open interval (lo, hi) from the n sorted intervals in out[0:n]
+    (rows 4..7 of out are scratch).  Returns the new count."""
+    if not (lo < hi):
+        return n
+    m = 0
+    for k in range(n):
+        a, b = out[k, 0], out[k, 1]
+        if hi <= a or lo >= b:
+            out[4 + m, 0], out[4 + m, 1] = a, b
+            m += 1
+            continue
+        if a < lo:
+            out[4 + m, 0], out[4 + m, 1] = a, lo
+            m += 1
+        if hi < b:
+            out[4 + m, 0], out[4 + m, 1] = hi, b
+            m += 1
+    for k in range(m):
+        out[k, 0], out[k, 1] = out[4 + k, 0], out[4 + k, 1]
+    return m
+
+
+@kernel
+def shell_intervals(kind, sp, ox, oy, oz, dx, dy, dz, t_lo, t_hi, pad, out):
+    """t intervals of the ray inside the shell and the domain (see module docstring).
+
+    out : (8, 2) float64 array (rows 4..7 scratch).  Returns (n, flags).
+    """
+    flags = 0
+    ell = sp[SP_SCALE]
+    dl = math.sqrt(dx * dx + dy * dy + dz * dz)
+    t_min_b, t_max_b = sp[SP_TMIN], sp[SP_TMAX]
+    o_lo, o_hi = sublevel(kind, sp, ox, oy, oz, dx, dy, dz, t_max_b)
+    if not (o_lo <= o_hi):
+        return 0, flags
+    if kind != PLANE and (o_hi - o_lo) * dl < GRAZE_REL * ell:
+        flags |= GRAZING
+    # inner bound (a hole for the quadrics; for the plane: z >= T_min is a half-line)
+    i_lo, i_hi = sublevel(kind, sp, ox, oy, oz, dx, dy, dz, t_min_b)
+    if kind == PLANE:
+        # h >= T_min: complement of {z < T_min}
+        if dz > 0.0:
+            o_lo = max(o_lo, (t_min_b - oz) / dz)
+        elif dz < 0.0:
+            o_hi = min(o_hi, (t_min_b - oz) / dz)
+        elif oz < t_min_b:
+            return 0, flags
+    d_lo, d_hi = _domain_convex(kind, sp, ox, oy, oz, dx, dy, dz)
+    lo = max(o_lo, d_lo) - pad
+    hi = min(o_hi, d_hi) + pad
+    if d_lo > o_lo or d_hi < o_hi:
+        if max(o_lo, d_lo) <= min(o_hi, d_hi):
+            flags |= OPEN_END
+    lo = max(lo, t_lo)
+    hi = min(hi, t_hi)
+    if not (lo <= hi):
+        return 0, flags
+    out[0, 0], out[0, 1] = lo, hi
+    n = 1
+    if kind != PLANE:
+        if not (i_lo <= i_hi):
+            flags |= SILHOUETTE
+        else:
+            if (i_hi - i_lo) * dl < GRAZE_REL * ell:
+                flags |= GRAZING
+            a, b = _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, max(i_lo, lo), min(i_hi, hi),
+                                  pad, t_min_b, False)
+            n = _subtract(n, out, a, b)
+    if kind == CONE and n > 0:
+        ca, sa = sp[4], sp[5]
+        z_lo, z_hi = _cone_sublevel(ca * sa, ca * ca, sp[1], ox, oy, oz, dx, dy, dz)
+        if z_lo <= z_hi:
+            if z_hi > out[0, 0] and z_lo < out[n - 1, 1]:
+                flags |= OPEN_END
+            a, b = _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, max(z_lo, out[0, 0]),
+                                  min(z_hi, out[n - 1, 1]), pad, sp[1], True)
+            n = _subtract(n, out, a, b)
+    if n > 0 and t_lo > -INF and out[0, 0] == t_lo:
+        # the search starts inside the (padded) shell: flag it if truly inside
+        x, y, z = ox + t_lo * dx, oy + t_lo * dy, oz + t_lo * dz
+        hh = height(kind, sp, x, y, z)
+        if t_min_b <= hh <= t_max_b:
+            flags |= INSIDE_SHELL
+    return n, flags
+
+
+# --------------------------------------------------------------------------- segments
+
+@kernel(inline="always")
+def _arc(ua, ub, cz):
+    """The arc of longitudes swept from ua to ub by a line with (X x d)_z = cz."""
+    if cz > 0.0:
+        lo, ln = ua, ub - ua
+    elif cz < 0.0:
+        lo, ln = ub, ua - ub
+    else:
+        lo, ln = ua, ub - ua
+    if ln < 0.0:
+        ln += 1.0
+    if ln > 0.5 + 1e-6:
+        # a line sweeps less than half a turn: the rounding reversed a tiny sweep
+        lo = ub if lo == ua else ua
+        ln = 1.0 - ln
+    elif ln > 0.5 - 1e-6:
+        # (nearly) through the axis: both half-turns are possible
+        lo, ln = 0.0, 1.0
+    return lo, ln
+
+
+@kernel(inline="always")
+def _convex_min(fa, fb, da, db, a, b):
+    """Lower bound of a convex function on [a, b] from its values and one-sided
+    derivatives at the ends: the meeting point of the two tangent lines."""
+    if da >= 0.0:
+        return fa
+    if db <= 0.0:
+        return fb
+    tcross = (fb - fa + da * a - db * b) / (da - db)
+    m = fa + da * (tcross - a)
+    return min(m, fa, fb)
+
+
+@kernel(inline="always")
+def _rho_rate(x, y, dx, dy, right):
+    """d rho / dt at (x, y); at rho = 0 the one-sided value (right: +, left: -)."""
+    rho = math.hypot(x, y)
+    if rho > 0.0:
+        return (x * dx + y * dy) / rho
+    s = math.hypot(dx, dy)
+    return s if right else -s
+
+
+@kernel
+def point_record(kind, sp, ox, oy, oz, dx, dy, dz, t):
+    """(u, v, h, rho) of X(t): ``to_uvh`` plus the distance to the axis (plane: 0).
+
+    The search caches these per segment end, so that splitting a segment costs
+    one new point."""
+    x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
+    u, v, h = to_uvh(kind, sp, x, y, z)
+    if kind == PLANE:
+        return u, v, h, 0.0
+    return u, v, h, math.hypot(x, y)
+
+
+@kernel
+def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b):
+    """``segment_extent`` from the ``point_record`` of both ends."""
+    if kind == PLANE:
+        e = 4.0 * EPS
+        return (min(ha, hb), max(ha, hb), min(ua, ub) - e, abs(ub - ua) + 2 * e,
+                min(va, vb) - e, max(va, vb) + e)
+    dl = math.sqrt(dx * dx + dy * dy + dz * dz)
+    tmax = max(abs(a), abs(b))
+    # rounding of the end positions, for the angle paddings (u: of x and y only)
+    perr = 4.0 * EPS * (math.sqrt(ox * ox + oy * oy + oz * oz) + tmax * dl)
+    A2 = dx * dx + dy * dy
+    B2 = ox * dx + oy * dy
+    perr_xy = 4.0 * EPS * (math.hypot(ox, oy) + tmax * math.sqrt(A2))
+    cz = ox * dy - oy * dx
+    ulo, ulen = _arc(ua, ub, cz)
+    rmin_end = min(rho_a, rho_b)
+    if A2 == 0.0:
+        # parallel to the axis: x and y are the same numbers at every t, so is u
+        # (on the axis itself signed zeros may still flip it by 1/2)
+        if ua == ub:
+            ulo, ulen = ua, 0.0
+        else:
+            ulo, ulen = 0.0, 1.0
+    elif ulen < 1.0:
+        du = perr_xy / (TWO_PI * rmin_end) + 4.0 * EPS if rmin_end > 0.0 else 1.0
+        if ulen + 2.0 * du >= 1.0:
+            ulo, ulen = 0.0, 1.0
+        else:
+            ulo = ulo - du
+            if ulo < 0.0:
+                ulo += 1.0
+            ulen = ulen + 2.0 * du
+    if kind == SPHERE:
+        R = sp[0]
+        AA = A2 + dz * dz
+        tr = -(B2 + oz * dz) / AA if AA > 0.0 else a
+        if a < tr < b:
+            rmin = math.sqrt(ox * ox + oy * oy + oz * oz)   # the origin is the closest approach
+            if tr != 0.0:
+                rmin = math.hypot(math.hypot(ox + tr * dx, oy + tr * dy), oz + tr * dz)
+            h_lo = rmin - R
+        else:
+            h_lo = min(ha, hb)
+            rmin = h_lo + R
+        h_hi = max(ha, hb)
+        v_lo, v_hi = min(va, vb), max(va, vb)
+        # latitude extremum: v' = N(t) / (pi rho |X|^2) with N linear in t
+        C2 = ox * ox + oy * oy
+        n0 = dz * C2 - oz * B2
+        n1 = dz * B2 - oz * A2
+        if n1 != 0.0:
+            ts = -n0 / n1
+            if a < ts < b:
+                xs, ys, zs = ox + ts * dx, oy + ts * dy, oz + ts * dz
+                vs = math.atan2(zs, math.hypot(xs, ys)) / math.pi + 0.5
+                v_lo, v_hi = min(v_lo, vs), max(v_hi, vs)
+        dv = perr / (math.pi * max(rmin, 1e-300)) + 4.0 * EPS
+        h_err = 4.0 * EPS * (abs(ha) + abs(hb) + 2.0 * R)
+        return h_lo - h_err, h_hi + h_err, ulo, ulen, v_lo - dv, v_hi + dv
+    if kind == CYLINDER:
+        R = sp[0]
+        t_ax = -B2 / A2 if A2 > 0.0 else a
+        if a < t_ax < b:
+            h_lo = math.hypot(ox + t_ax * dx, oy + t_ax * dy) - R
+        else:
+            h_lo = min(ha, hb)
+        h_hi = max(ha, hb)
+        h_err = 4.0 * EPS * (max(rho_a, rho_b) + R)
+        dv = 4.0 * EPS * (abs(va) + abs(vb) + 1.0)
+        return h_lo - h_err, h_hi + h_err, ulo, ulen, min(va, vb) - dv, max(va, vb) + dv
+    # cone: h = ca rho - sa z and v = (ca (sa rho + ca z) - z_min) / L are convex in t
+    ca, sa, L = sp[4], sp[5], sp[3]
+    pa = _rho_rate(ox + a * dx, oy + a * dy, dx, dy, True)
+    pb = _rho_rate(ox + b * dx, oy + b * dy, dx, dy, False)
+    h_lo = _convex_min(ha, hb, ca * pa - sa * dz, ca * pb - sa * dz, a, b)
+    v_lo = _convex_min(va, vb, ca * (sa * pa + ca * dz) / L, ca * (sa * pb + ca * dz) / L, a, b)
+    za, zb = oz + a * dz, oz + b * dz
+    err = 8.0 * EPS * (max(rho_a, rho_b) + abs(za) + abs(zb))
+    return (h_lo - err, max(ha, hb) + err, ulo, ulen, v_lo - err / L - 4.0 * EPS,
+            max(va, vb) + err / L + 4.0 * EPS)
+
+
+@kernel
+def segment_extent(kind, sp, ox, oy, oz, dx, dy, dz, a, b):
+    """Conservative (h_lo, h_hi, u_lo, u_len, v_lo, v_hi) of the ray on [a, b]."""
+    ua, va, ha, ra = point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
+    ub, vb, hb, rb = point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
+    return segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, ra, ub, vb, hb, rb)
+
+
+@kernel(inline="always")
+def _inv_range(lo, hi):
+    """[1/hi, 1/lo] for 0 <= lo <= hi (inf where lo = 0)."""
+    return (1.0 / hi if hi > 0.0 else INF), (1.0 / lo if lo > 0.0 else INF)
+
+
+@kernel(inline="always")
+def _mul(a_lo, a_hi, b_lo, b_hi):
+    """Interval product; NaN-free (0 * inf -> inf, conservative)."""
+    lo = INF
+    hi = -INF
+    for x in (a_lo, a_hi):
+        for y in (b_lo, b_hi):
+            if (x == 0.0 and math.isinf(y)) or (y == 0.0 and math.isinf(x)):
+                return -INF, INF
+            p = x * y
+            lo = min(lo, p)
+            hi = max(hi, p)
+    return lo, hi
+
+
+@kernel
+def segment_rates(kind, sp, ox, oy, oz, dx, dy, dz, a, b):
+    """Intervals of dh/dt, du/dt, dv/dt on [a, b]."""
+    if kind == PLANE:
+        return dz, dz, dx / sp[0], dx / sp[0], dy / sp[1], dy / sp[1]
+    xa, ya, za = ox + a * dx, oy + a * dy, oz + a * dz
+    xb, yb, zb = ox + b * dx, oy + b * dy, oz + b * dz
+    A2 = dx * dx + dy * dy
+    B2 = ox * dx + oy * dy
+    rho2_a, rho2_b = xa * xa + ya * ya, xb * xb + yb * yb
+    t_ax = -B2 / A2 if A2 > 0.0 else a
+    if a < t_ax < b:
+        xm, ym = ox + t_ax * dx, oy + t_ax * dy
+        rho2_min = xm * xm + ym * ym
+    else:
+        rho2_min = min(rho2_a, rho2_b)
+    rho2_max = max(rho2_a, rho2_b)
+    cz = ox * dy - oy * dx
+    i_lo, i_hi = _inv_range(rho2_min, rho2_max)
+    if cz == 0.0:
+        du_lo, du_hi = 0.0, 0.0
+    else:
+        k = cz / TWO_PI
+        du_lo, du_hi = _mul(k, k, i_lo, i_hi)
+    pa = _rho_rate(xa, ya, dx, dy, True)
+    pb = _rho_rate(xb, yb, dx, dy, False)
+    w = 1.0 + 1e-12
+    if kind == SPHERE:
+        ra = math.sqrt(rho2_a + za * za)
+        rb = math.sqrt(rho2_b + zb * zb)
+        AA = A2 + dz * dz
+        # |X| is convex: its rate grows from a to b (one-sided values at the centre)
+        ha = (xa * dx + ya * dy + za * dz) / ra if ra > 0.0 else math.sqrt(AA)
+        hb = (xb * dx + yb * dy + zb * dz) / rb if rb > 0.0 else -math.sqrt(AA)
+        # v' = N(t) / (pi rho |X|^2)
+        C2 = ox * ox + oy * oy
+        n0 = dz * C2 - oz * B2
+        n1 = dz * B2 - oz * A2
+        na, nb = n0 + n1 * a, n0 + n1 * b
+        tr = -(B2 + oz * dz) / AA if AA > 0.0 else a
+        r2a, r2b = rho2_a + za * za, rho2_b + zb * zb
+        if a < tr < b:
+            xm, ym, zm = ox + tr * dx, oy + tr * dy, oz + tr * dz
+            r2min = xm * xm + ym * ym + zm * zm
+        else:
+            r2min = min(r2a, r2b)
+        r2max = max(r2a, r2b)
+        den_lo = math.sqrt(rho2_min) * r2min * math.pi
+        den_hi = math.sqrt(rho2_max) * r2max * math.pi
+        j_lo, j_hi = _inv_range(den_lo, den_hi)
+        n_lo, n_hi = min(na, nb), max(na, nb)
+        n_lo -= 1e-12 * (abs(na) + abs(nb))
+        n_hi += 1e-12 * (abs(na) + abs(nb))
+        dv_lo, dv_hi = _mul(n_lo, n_hi, j_lo, j_hi)
+        return min(ha, hb) * w - 1e-300, max(ha, hb) * w + 1e-300, du_lo * w, du_hi * w, dv_lo, dv_hi
+    if kind == CYLINDER:
+        L = sp[3]
+        return pa - abs(pa) * 1e-12, pb + abs(pb) * 1e-12, du_lo * w, du_hi * w, dz / L, dz / L
+    ca, sa, L = sp[4], sp[5], sp[3]
+    h_lo, h_hi = ca * pa - sa * dz, ca * pb - sa * dz
+    e = 1e-12 * (abs(pa) + abs(pb) + abs(dz))
+    v_lo = ca * (sa * pa + ca * dz) / L
+    v_hi = ca * (sa * pb + ca * dz) / L
+    return h_lo - e, h_hi + e, du_lo * w, du_hi * w, v_lo - e / L, v_hi + e / L
+
+
+@kernel
+def range_flags(kind, sp, ox, oy, oz, dx, dy, dz, a, b, H):
+    """Pole, equator, seam, turning-point and through-axis flags of the ray on [a, b]."""
+    flags = 0
+    if not (a <= b) or kind == PLANE:
+        return flags
+    h_lo, h_hi, ulo, ulen, v_lo, v_hi = segment_extent(kind, sp, ox, oy, oz, dx, dy, dz, a, b)
+    if ulo + ulen > 1.0 or ulen >= 1.0:
+        flags |= SEAM
+    cz = ox * dy - oy * dx
+    dl = math.sqrt(dx * dx + dy * dy + dz * dz)
+    ol = math.sqrt(ox * ox + oy * oy + oz * oz)
+    A2 = dx * dx + dy * dy
+    B2 = ox * dx + oy * dy
+    if abs(cz) <= AXIS_REL * (ol + sp[SP_SCALE]) * dl:
+        flags |= AXIS_PLANE
+        t_ax = -B2 / A2 if A2 > 0.0 else a
+        if a <= t_ax <= b:
+            flags |= THROUGH_AXIS
+    if kind == SPHERE:
+        edge = 0.5 / H
+        if v_lo <= edge or v_hi >= 1.0 - edge:
+            flags |= POLE
+        za, zb = oz + a * dz, oz + b * dz
+        if (za < 0.0 < zb) or (zb < 0.0 < za):
+            flags |= EQUATOR
+        C2 = ox * ox + oy * oy
+        n1 = dz * B2 - oz * A2
+        if n1 != 0.0:
+            ts = -(dz * C2 - oz * B2) / n1
+            if a < ts < b:
+                flags |= TURNING_POINT
+    elif kind == CONE:
+        ca, sa = sp[4], sp[5]
+        pa = _rho_rate(ox + a * dx, oy + a * dy, dx, dy, True)
+        pb = _rho_rate(ox + b * dx, oy + b * dy, dx, dy, False)
+        if sa * pa + ca * dz < 0.0 < sa * pb + ca * dz:
+            flags |= TURNING_POINT
+    return flags

@@ -1,0 +1,624 @@
+"""numba kernels of the ``minmax`` method (private; see ``idm.search.minmax``).
+
+Per ray, in the object's local frame:
+
+1. recentre the ray at its closest approach to the shell's ball centre (well
+   conditioned quadratics) and clip it to the shell and the domain
+   (``_geometry.shell_intervals``: at most 3 t intervals);
+2. front-to-back subdivision with an explicit stack: a popped segment ``[a, b]``
+   gets its exact height interval and conservative (u, v) extent
+   (``_geometry.segment_extent``); the texel cells it may touch give the min/max
+   of T from the min-max pyramid (``_pyramid_range``), or, when the segment is in
+   a single cell, the bounds of the reconstruction over the segment's sub-rectangle
+   of that cell (``_subrect_bounds``: exact for bilinear and midpoint4, the
+   Bernstein net of the sub-patch for bicubic).  Segments whose height interval
+   misses the T interval are discarded, the rest split at the middle;
+3. in a single cell, an interval bound of g'(t) = h' - T_u u' - T_v v' that
+   excludes 0 proves g monotone on the segment: its only possible root is then
+   bracketed by a sign change of g at the ends and solved (Illinois regula
+   falsi with bisection safeguard) to the tolerance on t.  Segments that are
+   neither excluded nor monotone are split down to the tolerance; such a
+   segment counts only if g changes sign across it (a double root or a feature
+   thinner than the tolerance is not a crossing, as for the brute-force oracle).
+
+g(t) = h(X(t)) - T(u(X(t)), v(X(t))) with the exact reconstruction throughout;
+no linearisation.  A root counts only where (u, v) lies in the domain.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import prange
+
+from idm._numba_config import kernel, parallel_kernel
+from idm.hits import BUDGET_EXHAUSTED
+
+from . import _geometry as geo
+from ._reconstruction import BICUBIC, BILINEAR, col_index, corners, row_index, value
+
+STACK = 256
+CHUNK = 64
+INF = np.inf
+
+# Catmull-Rom weights in the power basis: weight of sample k (-1..2) = sum_p CR[k, p] t^p
+_CR = np.array([[0.0, -0.5, 1.0, -0.5],
+                [1.0, 0.0, -2.5, 1.5],
+                [0.0, 0.5, 2.0, -1.5],
+                [0.0, 0.0, -0.5, 0.5]])
+_BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
+                   [1.0, 1.0, 0.0, 0.0],
+                   [1.0, 2.0, 1.0, 0.0],
+                   [1.0, 3.0, 3.0, 1.0]])
+
+
+# --------------------------------------------------------------------------- cell bounds
+
+@kernel(inline="always")
+def _ceil_log2(n):
+    L = 0
+    while (1 << L) < n:
+        L += 1
+    return L
+
+
+@kernel
+def _pyramid_range(plo, phi, loff, lrows, lcols, r0, r1, c0, nc, periodic):
+    """(min, max) of the level-0 cell bounds over rows r0..r1 and nc columns from c0
+    (wrapping on periodic textures), from the coarsest level that keeps the query
+    to a few nodes (short side <= 2 nodes, long side <= 5)."""
+    C0 = lcols[0]
+    nr = r1 - r0 + 1
+    if periodic and nc >= C0:
+        c0, nc = 0, C0
+    big, small = max(nr, nc), min(nr, nc)
+    L = max(_ceil_log2(small), _ceil_log2(big) - 2)
+    L = min(L, loff.shape[0] - 1)
+    off, cols = loff[L], lcols[L]
+    lo, hi = INF, -INF
+    rr0, rr1 = r0 >> L, r1 >> L
+    if c0 + nc <= C0:
+        p0a, p1a, p0b, p1b = c0, c0 + nc - 1, 0, -1
+    else:
+        p0a, p1a, p0b, p1b = c0, C0 - 1, 0, c0 + nc - 1 - C0
+    for r in range(rr0, rr1 + 1):
+        base = off + r * cols
+        for c in range(p0a >> L, (p1a >> L) + 1):
+            lo = min(lo, plo[base + c])
+            hi = max(hi, phi[base + c])
+        if p1b >= p0b:
+            for c in range(p0b >> L, (p1b >> L) + 1):
+                lo = min(lo, plo[base + c])
+                hi = max(hi, phi[base + c])
+    return lo, hi
+
+
+@kernel
+def _bicubic_coeffs(A, periodic, i, j, C):
+    """C[p, q]: T(f, g) = sum C[p, q] g^p f^q on cell (i, j) (Catmull-Rom)."""
+    H, W = A.shape
+    for a in range(4):
+        r = row_index(i + a - 1, H)
+        s0 = A[r, col_index(j - 1, W, periodic)]
+        s1 = A[r, col_index(j, W, periodic)]
+        s2 = A[r, col_index(j + 1, W, periodic)]
+        s3 = A[r, col_index(j + 2, W, periodic)]
+        for q in range(4):
+            C[a, q] = _CR[0, q] * s0 + _CR[1, q] * s1 + _CR[2, q] * s2 + _CR[3, q] * s3
+    # along g: rows of C are sample rows a; mix into powers p (in place via columns)
+    for q in range(4):
+        r0, r1, r2, r3 = C[0, q], C[1, q], C[2, q], C[3, q]
+        for p in range(4):
+            C[p, q] = 0.0 + _CR[0, p] * r0 + _CR[1, p] * r1 + _CR[2, p] * r2 + _CR[3, p] * r3
+
+
+@kernel
+def _poly_range(C, ng, nf, g0, dg, f0, df, Wk):
+    """Range of sum_{p<=ng, q<=nf} C[p, q] g^p f^q over [g0, g0+dg] x [f0, f0+df],
+    bounded by the tensor Bernstein coefficients of the reparametrised patch."""
+    # reparametrise and convert along f (rows p)
+    for p in range(ng + 1):
+        for k in range(nf + 1):
+            s = 0.0
+            for q in range(k, nf + 1):
+                s += C[p, q] * _BINOM[q, k] * f0 ** (q - k)
+            Wk[p, k] = s * df ** k
+        # power -> Bernstein, degree nf: b_i = sum_{k<=i} binom(i,k)/binom(nf,k) c_k
+        b0 = Wk[p, 0]
+        if nf == 3:
+            c1, c2, c3 = Wk[p, 1], Wk[p, 2], Wk[p, 3]
+            Wk[p, 1] = b0 + c1 / 3.0
+            Wk[p, 2] = b0 + 2.0 * c1 / 3.0 + c2 / 3.0
+            Wk[p, 3] = b0 + c1 + c2 + c3
+        elif nf == 2:
+            c1, c2 = Wk[p, 1], Wk[p, 2]
+            Wk[p, 1] = b0 + c1 / 2.0
+            Wk[p, 2] = b0 + c1 + c2
+    lo, hi = INF, -INF
+    for k in range(nf + 1):
+        # along g (column k)
+        e0 = 0.0
+        e1 = 0.0
+        e2 = 0.0
+        e3 = 0.0
+        for m in range(ng + 1):
+            s = 0.0
+            for p in range(m, ng + 1):
+                s += Wk[p, k] * _BINOM[p, m] * g0 ** (p - m)
+            s *= dg ** m
+            if m == 0:
+                e0 = s
+            elif m == 1:
+                e1 = s
+            elif m == 2:
+                e2 = s
+            else:
+                e3 = s
+        if ng == 3:
+            bs = (e0, e0 + e1 / 3.0, e0 + 2.0 * e1 / 3.0 + e2 / 3.0, e0 + e1 + e2 + e3)
+        else:
+            bs = (e0, e0 + e1 / 2.0, e0 + e1 + e2, e0 + e1 + e2)
+        for x in bs:
+            lo = min(lo, x)
+            hi = max(hi, x)
+    return lo, hi
+
+
+@kernel(inline="always")
+def _bilinear_at(a00, a10, a01, a11, f, g):
+    return (1 - f) * (1 - g) * a00 + f * (1 - g) * a10 + (1 - f) * g * a01 + f * g * a11
+
+
+@kernel
+def _subrect_values(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk):
+    """(lo, hi) of the reconstruction over the sub-rectangle [f0,f1] x [g0,g1] of cell (i, j)."""
+    if interp == BICUBIC:
+        _bicubic_coeffs(A, periodic, i, j, C)
+        return _poly_range(C, 3, 3, g0, g1 - g0, f0, f1 - f0, Wk)
+    a00, a10, a01, a11 = corners(A, i, j, periodic)
+    if interp == BILINEAR:
+        v00 = _bilinear_at(a00, a10, a01, a11, f0, g0)
+        v10 = _bilinear_at(a00, a10, a01, a11, f1, g0)
+        v01 = _bilinear_at(a00, a10, a01, a11, f0, g1)
+        v11 = _bilinear_at(a00, a10, a01, a11, f1, g1)
+        return min(min(v00, v10), min(v01, v11)), max(max(v00, v10), max(v01, v11))
+    # midpoint4: each triangle meeting the rectangle contributes its linear function's
+    # range over the rectangle's corners
+    m = 0.25 * (a00 + a10 + a01 + a11)
+    lo, hi = INF, -INF
+    fc = min(max(0.5, f0), f1)
+    gc = min(max(0.5, g0), g1)
+    for tri in range(4):
+        if tri == 0:       # bottom: g <= f, g <= 1 - f
+            ok = g0 <= min(fc, 1.0 - fc)
+            base, cf, cg, fo, go = a00, a10 - a00, 2 * m - a00 - a10, 0.0, 0.0
+        elif tri == 1:     # top
+            ok = g1 >= max(fc, 1.0 - fc)
+            base, cf, cg, fo, go = a01, a11 - a01, a01 + a11 - 2 * m, 0.0, 1.0
+        elif tri == 2:     # left
+            ok = f0 <= min(gc, 1.0 - gc)
+            base, cf, cg, fo, go = a00, 2 * m - a00 - a01, a01 - a00, 0.0, 0.0
+        else:              # right
+            ok = f1 >= max(gc, 1.0 - gc)
+            base, cf, cg, fo, go = a10, a10 + a11 - 2 * m, a11 - a10, 1.0, 0.0
+        if ok:
+            for f in (f0, f1):
+                for g in (g0, g1):
+                    val = base + cf * (f - fo) + cg * (g - go)
+                    lo = min(lo, val)
+                    hi = max(hi, val)
+    return lo, hi
+
+
+@kernel
+def _subrect_slopes(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk, E):
+    """Ranges of dT/df and dT/dg over the sub-rectangle (one-sided where T is only C0)."""
+    if interp == BICUBIC:
+        # C must hold the cell's power coefficients (``_bicubic_coeffs``)
+        for p in range(4):
+            for q in range(3):
+                E[p, q] = (q + 1) * C[p, q + 1]
+            E[p, 3] = 0.0
+        tf_lo, tf_hi = _poly_range(E, 3, 2, g0, g1 - g0, f0, f1 - f0, Wk)
+        for p in range(3):
+            for q in range(4):
+                E[p, q] = (p + 1) * C[p + 1, q]
+        for q in range(4):
+            E[3, q] = 0.0
+        tg_lo, tg_hi = _poly_range(E, 2, 3, g0, g1 - g0, f0, f1 - f0, Wk)
+        return tf_lo, tf_hi, tg_lo, tg_hi
+    a00, a10, a01, a11 = corners(A, i, j, periodic)
+    if interp == BILINEAR:
+        x0 = (1 - g0) * (a10 - a00) + g0 * (a11 - a01)
+        x1 = (1 - g1) * (a10 - a00) + g1 * (a11 - a01)
+        y0 = (1 - f0) * (a01 - a00) + f0 * (a11 - a10)
+        y1 = (1 - f1) * (a01 - a00) + f1 * (a11 - a10)
+        return min(x0, x1), max(x0, x1), min(y0, y1), max(y0, y1)
+    m = 0.25 * (a00 + a10 + a01 + a11)
+    fc = min(max(0.5, f0), f1)
+    gc = min(max(0.5, g0), g1)
+    flo, fhi, glo, ghi = INF, -INF, INF, -INF
+    if g0 <= min(fc, 1.0 - fc):
+        cf, cg = a10 - a00, 2 * m - a00 - a10
+        flo, fhi, glo, ghi = min(flo, cf), max(fhi, cf), min(glo, cg), max(ghi, cg)
+    if g1 >= max(fc, 1.0 - fc):
+        cf, cg = a11 - a01, a01 + a11 - 2 * m
+        flo, fhi, glo, ghi = min(flo, cf), max(fhi, cf), min(glo, cg), max(ghi, cg)
+    if f0 <= min(gc, 1.0 - gc):
+        cf, cg = 2 * m - a00 - a01, a01 - a00
+        flo, fhi, glo, ghi = min(flo, cf), max(fhi, cf), min(glo, cg), max(ghi, cg)
+    if f1 >= max(gc, 1.0 - gc):
+        cf, cg = a10 + a11 - 2 * m, a11 - a10
+        flo, fhi, glo, ghi = min(flo, cf), max(fhi, cf), min(glo, cg), max(ghi, cg)
+    return flo, fhi, glo, ghi
+
+
+# --------------------------------------------------------------------------- the search
+
+@kernel(inline="always")
+def _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, t):
+    """g(t) = h - T at X(t), with the point's (u, v)."""
+    u, v, h = geo.to_uvh(kind, sp, ox + t * dx, oy + t * dy, oz + t * dz)
+    return h - value(A, interp, periodic, u, v), u, v
+
+
+@kernel(inline="always")
+def _crossing(ga, gb, sense):
+    """Does g change sign from ga to gb in the requested sense (as the brute-force oracle)?"""
+    if sense >= 0 and ga > 0.0 and gb <= 0.0:
+        return True
+    if sense <= 0 and ga < 0.0 and gb >= 0.0:
+        return True
+    return False
+
+
+@kernel
+def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol):
+    """Root of g bracketed by [a, b] (g(a) = ga != 0, g(b) = gb of the other sign or 0),
+    to |t - root| <= tol / 2: Illinois regula falsi, bisection when it stalls.
+    Returns (t, evaluations)."""
+    if gb == 0.0:
+        return b, 0
+    evals = 0
+    side = 0
+    width = 2.0 * (b - a)      # the first step is a secant step
+    for _ in range(200):
+        if b - a <= tol:
+            break
+        m = a + (b - a) * (ga / (ga - gb))
+        if not (a < m < b) or (b - a) > 0.5 * width:
+            # bisect when the secant leaves the bracket or the last two steps shrank it too little
+            if (b - a) > 0.5 * width:
+                width = b - a
+            m = 0.5 * (a + b)
+            side = 0
+        gm, _, _ = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m)
+        evals += 1
+        if gm == 0.0:
+            return m, evals
+        if (gm > 0.0) == (ga > 0.0):
+            a, ga = m, gm
+            if side == -1:
+                gb *= 0.5
+            side = -1
+        else:
+            b, gb = m, gm
+            if side == 1:
+                ga *= 0.5
+            side = 1
+    return 0.5 * (a + b), evals
+
+
+@kernel(inline="always")
+def _slope_envelope_excludes(a, b, ga, gb, gp_lo, gp_hi):
+    """True if g cannot vanish on [a, b] given g(a), g(b) and gp_lo <= g' <= gp_hi.
+
+    g >= max(ga + gp_lo (t - a), gb - gp_hi (b - t)) and
+    g <= min(ga + gp_hi (t - a), gb - gp_lo (b - t)); the envelopes' extreme
+    values are where the two lines meet."""
+    if not (gp_lo < 0.0 < gp_hi) or math.isinf(gp_lo) or math.isinf(gp_hi):
+        return False
+    w = b - a
+    if ga > 0.0 and gb > 0.0:
+        # lower envelope: the lines meet at a + s
+        s = (ga - gb + gp_hi * w) / (gp_hi - gp_lo)
+        s = min(max(s, 0.0), w)
+        low = max(ga + gp_lo * s, gb - gp_hi * (w - s))
+        return low > 0.0
+    if ga < 0.0 and gb < 0.0:
+        s = (gb - ga - gp_lo * w) / (gp_hi - gp_lo)
+        s = min(max(s, 0.0), w)
+        high = min(ga + gp_hi * s, gb - gp_lo * (w - s))
+        return high < 0.0
+    return False
+
+
+@kernel(inline="always")
+def _push(S, top, a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb):
+    S[top, 10] = ga
+    S[top, 11] = gb
+    S[top, 0] = a
+    S[top, 1] = ua
+    S[top, 2] = va
+    S[top, 3] = ha
+    S[top, 4] = ra
+    S[top, 5] = b
+    S[top, 6] = ub
+    S[top, 7] = vb
+    S[top, 8] = hb
+    S[top, 9] = rb
+    return top + 1
+
+
+# event log of ``trace_one`` (rows of N_EV floats): type, decision, stack depth, t_a, t_b
+# (world t), h_lo, h_hi, T_lo, T_hi, cell rows i0..i1, columns j0..j1, and two extras
+# (g' bounds, g at the ends, or the hit's (u, v)); names in ``idm.search.minmax``.
+N_EV = 17
+EV_PIECE, EV_SEGMENT, EV_CELLS, EV_SOLVE, EV_HIT, EV_BUDGET = 0, 1, 2, 3, 4, 5
+(DEC_NONE, DEC_DOMAIN, DEC_BOUNDS, DEC_SPLIT, DEC_ENVELOPE, DEC_MONOTONE_NONE, DEC_TOL_NONE, DEC_CROSSING,
+ DEC_OUTSIDE) = range(9)
+
+
+@kernel(inline="always")
+def _rec(ev, nev, typ, dec, depth, ta, tb, h_lo, h_hi, T_lo, T_hi, i0, i1, j0, j1, x1, x2):
+    """Write one event row if there is room; returns the new event count."""
+    if nev < ev.shape[0]:
+        r = ev[nev]
+        r[0] = typ
+        r[1] = dec
+        r[2] = depth
+        r[3] = ta
+        r[4] = tb
+        r[5] = h_lo
+        r[6] = h_hi
+        r[7] = T_lo
+        r[8] = T_hi
+        r[9] = i0
+        r[10] = i1
+        r[11] = j0
+        r[12] = j1
+        r[13] = x1
+        r[14] = x2
+        r[15] = 0.0
+        r[16] = 0.0
+    return nev + 1
+
+
+@kernel
+def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
+               ox0, oy0, oz0, dx, dy, dz, t_lo, t_hi, sense, tol, max_steps,
+               S, ivl, C, Wk, E, ev):
+    """(t, u, v, flags, steps, events) of the first root of g on (t_lo, t_hi); t = inf on a miss.
+
+    ev : (m, N_EV) float64 event log (m = 0: none); ``events`` counts the events
+        that happened (rows beyond m are not written).
+
+    S : (STACK, 12) scratch stack of segments: the point records of both ends
+        (columns 0-4 and 5-9) and g at both ends (10, 11; NaN until evaluated).
+    """
+    H, W = A.shape
+    flags = 0
+    dd = dx * dx + dy * dy + dz * dz
+    if not (dd > 0.0) or not (t_lo < t_hi):
+        return INF, np.nan, np.nan, flags, 0, 0
+    tc, ox, oy, oz = geo.recentre(sp, ox0, oy0, oz0, dx, dy, dz)
+    dl = math.sqrt(dd)
+    ell = sp[geo.SP_SCALE]
+    pad = geo.CLIP_PAD_REL * (ell + math.sqrt(ox * ox + oy * oy + oz * oz)) / dl
+    n, flags = geo.shell_intervals(kind, sp, ox, oy, oz, dx, dy, dz, t_lo - tc, t_hi - tc, pad, ivl)
+    nev = 0
+    for k in range(n):
+        nev = _rec(ev, nev, EV_PIECE, 0, 0, tc + ivl[k, 0], tc + ivl[k, 1], 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0,
+                   float(k), float(n))
+    if n == 0:
+        return INF, np.nan, np.nan, flags, 0, 0
+    # the tolerance can be no finer than the float spacing of s
+    span = max(abs(ivl[0, 0]), abs(ivl[n - 1, 1]))
+    tol = max(tol, 8.0 * geo.EPS * span)
+    top = 0
+    for k in range(n - 1, -1, -1):
+        a, b = ivl[k, 0], ivl[k, 1]
+        ua, va, ha, ra = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
+        ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
+        top = _push(S, top, a, ua, va, ha, ra, np.nan, b, ub, vb, hb, rb, np.nan)
+    steps = 0
+    t_hit = INF
+    u_hit = np.nan
+    v_hit = np.nan
+    xW = float(W)
+    yH = float(H)
+    plane = kind == geo.PLANE
+    wrap = periodic and not plane
+    while top > 0:
+        top -= 1
+        a, ua, va, ha, ra = S[top, 0], S[top, 1], S[top, 2], S[top, 3], S[top, 4]
+        b, ub, vb, hb, rb = S[top, 5], S[top, 6], S[top, 7], S[top, 8], S[top, 9]
+        ga, gb = S[top, 10], S[top, 11]      # g at the ends, NaN until evaluated
+        steps += 1
+        if steps > max_steps:
+            flags |= BUDGET_EXHAUSTED
+            nev = _rec(ev, nev, EV_BUDGET, 0, top, tc + a, tc + b, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, 0.0, 0.0)
+            break
+        h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent_cached(
+            kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, ra, ub, vb, hb, rb)
+        if kind != geo.SPHERE:
+            if v_hi < 0.0 or v_lo > 1.0 or (plane and (u_lo + u_len < 0.0 or u_lo > 1.0)):
+                nev = _rec(ev, nev, EV_SEGMENT, DEC_DOMAIN, top, tc + a, tc + b, h_lo, h_hi, 0.0, 0.0,
+                           0, 0, 0, 0, v_lo, v_hi)
+                continue
+        x_lo = u_lo * xW - 0.5
+        x_hi = (u_lo + u_len) * xW - 0.5
+        y_lo = max(v_lo * yH - 0.5, -0.5)
+        y_hi = min(v_hi * yH - 0.5, yH - 0.5)
+        if plane:
+            x_lo = max(x_lo, -0.5)
+            x_hi = min(x_hi, xW - 0.5)
+            if x_lo > x_hi:
+                x_lo = x_hi
+        if y_lo > y_hi:
+            y_lo = y_hi
+        i0 = int(math.floor(y_lo))
+        i1 = int(math.floor(y_hi))
+        j0 = int(math.floor(x_lo))
+        j1 = int(math.floor(x_hi))
+        small = b - a <= tol or top >= STACK - 2
+        split = False
+        ev_kind = EV_CELLS
+        if i1 - i0 <= 1 and j1 - j0 <= 1:
+            # at most 2 x 2 cells: bounds of the reconstruction over the segment's
+            # sub-rectangle of each cell (these shrink with the segment)
+            T_lo, T_hi = INF, -INF
+            for i in range(i0, i1 + 1):
+                g0 = min(max(y_lo - i, 0.0), 1.0)
+                g1 = min(max(y_hi - i, 0.0), 1.0)
+                for j in range(j0, j1 + 1):
+                    f0 = min(max(x_lo - j, 0.0), 1.0)
+                    f1 = min(max(x_hi - j, 0.0), 1.0)
+                    lo_c, hi_c = _subrect_values(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk)
+                    T_lo = min(T_lo, lo_c)
+                    T_hi = max(T_hi, hi_c)
+            if h_lo > T_hi + pad_T or h_hi < T_lo - pad_T:
+                nev = _rec(ev, nev, EV_CELLS, DEC_BOUNDS, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
+                           i0, i1, j0, j1, 0.0, 0.0)
+                continue
+            gp_lo, gp_hi = -INF, INF
+            if not small:
+                tf_lo, tf_hi, tg_lo, tg_hi = INF, -INF, INF, -INF
+                for i in range(i0, i1 + 1):
+                    g0 = min(max(y_lo - i, 0.0), 1.0)
+                    g1 = min(max(y_hi - i, 0.0), 1.0)
+                    for j in range(j0, j1 + 1):
+                        f0 = min(max(x_lo - j, 0.0), 1.0)
+                        f1 = min(max(x_hi - j, 0.0), 1.0)
+                        if interp == BICUBIC:
+                            _bicubic_coeffs(A, periodic, i, j, C)
+                        a1, a2, a3, a4 = _subrect_slopes(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk, E)
+                        tf_lo = min(tf_lo, a1)
+                        tf_hi = max(tf_hi, a2)
+                        tg_lo = min(tg_lo, a3)
+                        tg_hi = max(tg_hi, a4)
+                dh_lo, dh_hi, du_lo, du_hi, dv_lo, dv_hi = geo.segment_rates(kind, sp, ox, oy, oz,
+                                                                             dx, dy, dz, a, b)
+                p_lo, p_hi = geo._mul(tf_lo * xW, tf_hi * xW, du_lo, du_hi)
+                q_lo, q_hi = geo._mul(tg_lo * yH, tg_hi * yH, dv_lo, dv_hi)
+                gp_lo = dh_lo - p_hi - q_hi
+                gp_hi = dh_hi - p_lo - q_lo
+                # g' >= 0 or g' <= 0 on the segment: g is monotone (weakly suffices)
+                if not (gp_lo >= 0.0 or gp_hi <= 0.0):
+                    # not provably monotone: bound g by the lines through its end values
+                    # with the extreme slopes (mean-value form; tight where g' is nearly
+                    # constant, e.g. rays grazing the surface)
+                    if math.isnan(ga):
+                        ga = ha - value(A, interp, periodic, ua, va)
+                        steps += 1
+                    if math.isnan(gb):
+                        gb = hb - value(A, interp, periodic, ub, vb)
+                        steps += 1
+                    if _slope_envelope_excludes(a, b, ga, gb, gp_lo, gp_hi):
+                        nev = _rec(ev, nev, EV_CELLS, DEC_ENVELOPE, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
+                                   i0, i1, j0, j1, gp_lo, gp_hi)
+                        continue
+                    split = True
+            if split:
+                nev = _rec(ev, nev, EV_CELLS, DEC_SPLIT, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
+                           i0, i1, j0, j1, gp_lo, gp_hi)
+            ev_kind = EV_CELLS
+        else:
+            if wrap:
+                c0 = j0 % W
+                if c0 < 0:
+                    c0 += W
+            else:
+                c0 = j0 + 1
+            T_lo, T_hi = _pyramid_range(plo, phi, loff, lrows, lcols, i0 + 1, i1 + 1, c0, j1 - j0 + 1, wrap)
+            gp_lo, gp_hi = -INF, INF
+            ev_kind = EV_SEGMENT
+            if h_lo > T_hi + pad_T or h_hi < T_lo - pad_T:
+                nev = _rec(ev, nev, EV_SEGMENT, DEC_BOUNDS, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
+                           i0, i1, j0, j1, 0.0, 0.0)
+                continue
+            split = not small
+            if split:
+                nev = _rec(ev, nev, EV_SEGMENT, DEC_SPLIT, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
+                           i0, i1, j0, j1, 0.0, 0.0)
+        if split:
+            m = 0.5 * (a + b)
+            um, vm, hm, rm = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, m)
+            top = _push(S, top, m, um, vm, hm, rm, np.nan, b, ub, vb, hb, rb, gb)
+            top = _push(S, top, a, ua, va, ha, ra, ga, m, um, vm, hm, rm, np.nan)
+            continue
+        # a monotone segment or one at the tolerance: a root iff g changes sign
+        if math.isnan(ga):
+            ga = ha - value(A, interp, periodic, ua, va)
+            steps += 1
+        if math.isnan(gb):
+            gb = hb - value(A, interp, periodic, ub, vb)
+            steps += 1
+        if not _crossing(ga, gb, sense):
+            dec = DEC_TOL_NONE if small else DEC_MONOTONE_NONE
+            nev = _rec(ev, nev, ev_kind, dec, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
+                       i0, i1, j0, j1, ga, gb)
+            continue
+        nev = _rec(ev, nev, ev_kind, DEC_CROSSING, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
+                   i0, i1, j0, j1, ga, gb)
+        tr, n_eval = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol)
+        steps += n_eval
+        u, v, _ = geo.to_uvh(kind, sp, ox + tr * dx, oy + tr * dy, oz + tr * dz)
+        if not geo.in_domain(kind, u, v):
+            nev = _rec(ev, nev, EV_SOLVE, DEC_OUTSIDE, top, tc + tr, tc + tr, 0.0, 0.0, 0.0, 0.0,
+                       0, 0, 0, 0, u, v)
+            continue
+        nev = _rec(ev, nev, EV_HIT, 0, top, tc + tr, tc + tr, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, u, v)
+        t_hit, u_hit, v_hit = tr, u, v
+        break
+    # flags of the part of the ray that was searched
+    for k in range(n):
+        a = ivl[k, 0]
+        b = min(ivl[k, 1], t_hit)
+        if a > b:
+            break
+        flags |= geo.range_flags(kind, sp, ox, oy, oz, dx, dy, dz, a, b, H)
+    if t_hit < INF:
+        return tc + t_hit, u_hit, v_hit, flags, steps, nev
+    return INF, np.nan, np.nan, flags, steps, nev
+
+
+@parallel_kernel
+def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
+                O, D, t_lo, t_hi, sense, tol, max_steps,
+                out_t, out_u, out_v, out_flags, out_steps):
+    """Trace every ray (rows of O, D) in parallel; results into the out_* arrays."""
+    n = O.shape[0]
+    nchunks = (n + CHUNK - 1) // CHUNK
+    for c in prange(nchunks):
+        S = np.empty((STACK, 12))
+        ivl = np.empty((8, 2))
+        C = np.empty((4, 4))
+        Wk = np.empty((4, 4))
+        E = np.empty((4, 4))
+        ev = np.empty((0, N_EV))
+        for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            t, u, v, fl, st, _ = _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols,
+                                         pad_T, O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2],
+                                         t_lo[r], t_hi[r], sense[r], tol, max_steps,
+                                         S, ivl, C, Wk, E, ev)
+            out_t[r] = t
+            out_u[r] = u
+            out_v[r] = v
+            out_flags[r] = fl
+            out_steps[r] = st
+
+
+@kernel
+def trace_one(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
+              o, d, t_lo, t_hi, sense, tol, max_steps, ev):
+    """One ray with its event log (``ev``: (m, N_EV)); returns (t, u, v, flags, steps, events)."""
+    S = np.empty((STACK, 12))
+    ivl = np.empty((8, 2))
+    C = np.empty((4, 4))
+    Wk = np.empty((4, 4))
+    E = np.empty((4, 4))
+    return _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
+                      o[0], o[1], o[2], d[0], d[1], d[2], t_lo, t_hi, sense, tol, max_steps,
+                      S, ivl, C, Wk, E, ev)

@@ -1,0 +1,1153 @@
+"""numba kernels of the paper's method: Patterson, Hoggar & Logie (1991), "Inverse
+Displacement Mapping", sections 3 and 4 (private; the public face is
+``idm.search.paper``).
+
+Everything here works in the object's local frame ("sphere space" in the paper, §3):
+the ray is ``X(t) = o + t d`` with ``t`` in world units, the surface is one of the
+four quadrics of the surface contract, and a point's texture-space coordinates
+``(u, v, h)`` come from the surface's inverse map (the paper's Appendix 2 "safe
+formulae" are ``atan2``-based, as here).
+
+Structure of one ray's search (the section of the paper each step follows):
+
+1. **Bounding volumes (§2, §3, §4).**  The global ``T_min``/``T_max`` of the
+   texture (found a priori by scanning the whole texture) give an inner and an outer
+   offset surface; for the sphere, cylinder and cone these are again quadrics, so the
+   ray meets them by solving a quadratic.  The ray's part inside the shell (and
+   inside the surface's domain: the open ends of cylinder/cone, the plane's edges)
+   is a list of t-intervals, the *pieces*.
+2. **Rays that miss the inner bound (§4, silhouettes).**  A piece is split at the
+   ray's point of closest approach to the inner bound (the minimum of the ray's
+   height ``h(t)``; the paper's "midpoint between the two intersections with the
+   outer bounding volume"), and the halves are searched front first.  Every piece
+   therefore has a monotone ray height.
+3. **The repetitive step (§4, Figures 11, 12).**  A piece starts as segment HD with
+   the bounds ``[T_min, T_max]``; M is the ray's point on the middle offset surface
+   (height half-way between the bounds).  The texel rectangle spanned by the
+   projections of H and M is *scanned* for its min and max height (no precomputed
+   structure: the paper's method); if the ray's heights on HM overlap that range an
+   intersection is possible on HM, the min/max become the new bounding volumes (the
+   segment is cut to where the ray's height lies between them) and the step repeats
+   on HM; otherwise HM is abandoned and MD is tried.  Both failing returns to the
+   previous level (backtracking).  The recursion is an explicit stack here.
+4. **Search boxes of a curved trajectory (§3 eq. 13, §4, Figures 9, 10).**  The
+   projected ray is a curve in (u, v).  The box of the two end points is correct when
+   u and v are monotone; the *tangent test* compares the signs of dv/du at the two
+   ends, and where they differ (a turning point, case iii) the box is the smallest
+   rectangle holding both end points and the intersection of the two tangents.
+   Where the end points straddle the equator (case iv; an inflection) the mid point
+   is taken on the equator instead.  Rays in a plane containing the axis have a
+   vertical trajectory (u constant, jumping by 1/2 at a pole, case i); their boxes
+   are single columns and the segment is split at the pole.  The u seam is handled
+   by unwrapping u across it.
+5. **The final texel (§4).**  When the two end points fall in one texel (the cell
+   bounded by four samples), the texel's mid point is synthesised, the projected
+   ray is taken as the straight chord between the end points in (u, v, h), it is
+   intersected with the one of the four triangles (an edge and the mid point) that
+   holds the crossing, and ``t`` follows by linear interpolation along the chord.
+   End points in neighbouring texels are split on the shared texel edge (the limit
+   the literal recursion approaches, reached in one step).
+
+Robustness that the paper leaves implicit: the end points of segments on a bounding
+volume carry that bound's height exactly, and the search keeps the sign of h - T
+at its frontier (segments are visited in t order and tile the piece), so a crossing
+that rounding puts exactly on a segment's end (a flat texture at a bound's height,
+a shell of zero thickness) is found, and found once.
+
+Choices where the paper is ambiguous are marked ``CHOICE:`` in the code; the
+module ``idm.search.paper`` lists them.  Events of one ray's search can be
+recorded into an array (``ev``) for ``idm-harness trace``; the batch driver passes
+an empty one, so traced and untraced runs execute the same code.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import prange
+
+from idm._numba_config import kernel, parallel_kernel
+
+# ----------------------------------------------------------------------------- constants
+
+SPHERE, CYLINDER, CONE, PLANE = 0, 1, 2, 3
+BILINEAR, MIDPOINT4, BICUBIC = 0, 1, 2
+
+# flag bits (idm.hits; duplicated as literals because numba freezes globals anyway)
+F_POLE = 1 << 0
+F_EQUATOR = 1 << 1
+F_SEAM = 1 << 2
+F_AXIS_PLANE = 1 << 3
+F_SILHOUETTE = 1 << 4
+F_GRAZING = 1 << 5
+F_THROUGH_AXIS = 1 << 6
+F_INSIDE_SHELL = 1 << 7
+F_OPEN_END = 1 << 8
+F_TURNING_POINT = 1 << 9
+F_BUDGET = 1 << 15
+
+MAX_DEPTH = 60          # levels of the HM/MD recursion (each halves the height range)
+STACK_SIZE = 2 * MAX_DEPTH + 8   # a level pushes two halves and maybe a sign marker
+MAX_PIECES = 8
+DEFAULT_MAX_NODES = 1 << 13   # step budget: nodes visited per ray
+GRAZING_FRACTION = 1e-3  # ray's lowest height within this share of the shell from a bound
+EPS = 2.220446049250313e-16
+CELL_TOL = 1e-9         # texel units: a point this close to a texel edge is on it
+
+# event rows (trace): see EVENT_FIELDS in idm.search.paper
+N_EV = 16
+EV_PIECE, EV_SCAN, EV_REJECT, EV_REFINE, EV_SPLIT, EV_FINAL, EV_HIT, EV_BUDGET = 1, 2, 3, 4, 5, 6, 7, 8
+SPLIT_MIDDLE, SPLIT_EQUATOR, SPLIT_POLE, SPLIT_T, SPLIT_TEXEL = 0, 1, 2, 3, 4
+
+TWO_PI = 2.0 * math.pi
+INF = np.inf
+
+
+# ----------------------------------------------------------------------------- geometry (§3)
+
+@kernel
+def _uvh(kind, g, x, y, z):
+    """(u, v, h) of a local point: the inverse map of ``idm.surfaces`` (Appendix 2)."""
+    if kind == PLANE:
+        return x / g[0] + 0.5, y / g[1] + 0.5, z
+    rho = math.hypot(x, y)
+    u = math.atan2(y, x) / TWO_PI
+    u = u - math.floor(u)
+    if u >= 1.0:
+        u = 0.0
+    if kind == SPHERE:
+        return u, math.atan2(z, rho) / math.pi + 0.5, math.hypot(rho, z) - g[0]
+    if kind == CYLINDER:
+        return u, (z - g[1]) / (g[2] - g[1]), rho - g[0]
+    ca, sa = g[3], g[4]
+    zs = ca * (rho * sa + z * ca)
+    return u, (zs - g[1]) / (g[2] - g[1]), rho * ca - z * sa
+
+
+@kernel
+def _height(kind, g, x, y, z):
+    """h of a local point (distance along the normal from the base surface)."""
+    if kind == PLANE:
+        return z
+    if kind == SPHERE:
+        return math.hypot(math.hypot(x, y), z) - g[0]
+    if kind == CYLINDER:
+        return math.hypot(x, y) - g[0]
+    return math.hypot(x, y) * g[3] - z * g[4]
+
+
+@kernel
+def _ball_interval(ox, oy, oz, dx, dy, dz, r):
+    """t interval where |o + t d| <= r (a sphere; with oz = dz = 0 a cylinder).
+
+    Empty as (inf, -inf).  The discriminant is formed as (r - |f|)(r + |f|) with f
+    the closest point to the centre, and the roots by the stable q-formula.
+    """
+    if not r > 0.0:
+        return INF, -INF
+    a = dx * dx + dy * dy + dz * dz
+    oo = ox * ox + oy * oy + oz * oz
+    if a == 0.0:
+        if oo <= r * r:
+            return -INF, INF
+        return INF, -INF
+    b = ox * dx + oy * dy + oz * dz
+    tc = -b / a
+    fx, fy, fz = ox + tc * dx, oy + tc * dy, oz + tc * dz
+    fl = math.sqrt(fx * fx + fy * fy + fz * fz)
+    disc = (r - fl) * (r + fl)
+    if disc < 0.0:
+        return INF, -INF
+    sq = math.sqrt(a * disc)
+    q = -(b + math.copysign(sq, b))
+    if q == 0.0:
+        return tc, tc
+    ol = math.sqrt(oo)
+    c = (ol - r) * (ol + r)
+    t1, t2 = q / a, c / q
+    if t1 > t2:
+        t1, t2 = t2, t1
+    return t1, t2
+
+
+@kernel
+def _cone_interval(ca, sa, ox, oy, oz, dx, dy, dz, c):
+    """t interval where rho cos(a) - z sin(a) <= c (a solid cone; convex, so one interval).
+
+    With w(t) = c + z(t) sin(a) the set is {w >= 0 and rho^2 cos^2(a) <= w^2}:
+    the quadratic Q(t) = A t^2 + 2 B t + C <= 0 on the nappe where w >= 0.
+    """
+    w0 = c + oz * sa
+    w1 = dz * sa
+    cc = ca * ca
+    A = cc * (dx * dx + dy * dy) - w1 * w1
+    B = cc * (ox * dx + oy * dy) - w0 * w1
+    C = cc * (ox * ox + oy * oy) - w0 * w0
+    # {w >= 0}
+    if w1 > 0.0:
+        wl, wh = -w0 / w1, INF
+    elif w1 < 0.0:
+        wl, wh = -INF, -w0 / w1
+    elif w0 >= 0.0:
+        wl, wh = -INF, INF
+    else:
+        return INF, -INF
+    # {Q <= 0} as one interval (the nappe's side for A < 0)
+    if A == 0.0:
+        if B == 0.0:
+            if C <= 0.0:
+                ql, qh = -INF, INF
+            else:
+                return INF, -INF
+        elif B > 0.0:
+            ql, qh = -INF, -C / (2.0 * B)
+        else:
+            ql, qh = -C / (2.0 * B), INF
+    else:
+        disc = B * B - A * C
+        if disc < 0.0:
+            if A > 0.0:
+                return INF, -INF
+            ql, qh = -INF, INF
+        else:
+            q = -(B + math.copysign(math.sqrt(disc), B))
+            if q == 0.0:
+                r1 = r2 = -B / A
+            else:
+                r1, r2 = q / A, C / q
+                if r1 > r2:
+                    r1, r2 = r2, r1
+            if A > 0.0:
+                ql, qh = r1, r2
+            elif w1 > 0.0:          # the nappe holding w -> +inf lies towards t -> +inf
+                ql, qh = r2, INF
+            else:
+                ql, qh = -INF, r1
+    lo = max(ql, wl)
+    hi = min(qh, wh)
+    if lo > hi:
+        return INF, -INF
+    return lo, hi
+
+
+@kernel
+def _sublevel(kind, g, ox, oy, oz, dx, dy, dz, c):
+    """t interval where the ray's height h(t) <= c: the inside of the offset surface at
+    height c (§3: "scaled or translated versions of the original surface")."""
+    if kind == SPHERE:
+        return _ball_interval(ox, oy, oz, dx, dy, dz, g[0] + c)
+    if kind == CYLINDER:
+        return _ball_interval(ox, oy, 0.0, dx, dy, 0.0, g[0] + c)
+    if kind == CONE:
+        return _cone_interval(g[3], g[4], ox, oy, oz, dx, dy, dz, c)
+    if dz > 0.0:
+        return -INF, (c - oz) / dz
+    if dz < 0.0:
+        return (c - oz) / dz, INF
+    if oz <= c:
+        return -INF, INF
+    return INF, -INF
+
+
+@kernel
+def _slab(o, d, lo, hi):
+    if d == 0.0:
+        if lo <= o <= hi:
+            return -INF, INF
+        return INF, -INF
+    t1, t2 = (lo - o) / d, (hi - o) / d
+    if t1 > t2:
+        t1, t2 = t2, t1
+    return t1, t2
+
+
+@kernel
+def _domain(kind, g, ox, oy, oz, dx, dy, dz):
+    """Up to two t intervals where the ray is inside the surface's (u, v) domain."""
+    if kind == SPHERE:
+        return -INF, INF, INF, -INF
+    if kind == CYLINDER:
+        a, b = _slab(oz, dz, g[1], g[2])
+        return a, b, INF, -INF
+    if kind == PLANE:
+        a1, b1 = _slab(ox, dx, -0.5 * g[0], 0.5 * g[0])
+        a2, b2 = _slab(oy, dy, -0.5 * g[1], 0.5 * g[1])
+        return max(a1, a2), min(b1, b2), INF, -INF
+    # cone: z_s = cos(a) (rho sin(a) + z cos(a)) in [z_min, z_max]; rho sin a + z cos a
+    # <= k is a solid cone of half angle 90deg - a opening to -z (mirror z).
+    ca, sa = g[3], g[4]
+    o1, o2 = _cone_interval(sa, ca, ox, oy, -oz, dx, dy, -dz, g[2] / ca)
+    i1, i2 = _cone_interval(sa, ca, ox, oy, -oz, dx, dy, -dz, g[1] / ca)
+    if o1 > o2:
+        return INF, -INF, INF, -INF
+    if i1 > i2:
+        return o1, o2, INF, -INF
+    return o1, min(i1, o2), max(i2, o1), o2
+
+
+@kernel
+def _height_argmin(kind, g, ox, oy, oz, dx, dy, dz):
+    """t of the ray's lowest height (closest approach to the inner bound), NaN if h is
+    monotone or constant along the ray."""
+    if kind == PLANE:
+        return np.nan
+    if kind == SPHERE:
+        return -(ox * dx + oy * dy + oz * dz) / (dx * dx + dy * dy + dz * dz)
+    a = dx * dx + dy * dy
+    if a == 0.0:
+        return np.nan
+    b = ox * dx + oy * dy
+    if kind == CYLINDER:
+        return -b / a
+    ca, sa = g[3], g[4]
+    Aq = a * ca * ca - sa * sa * dz * dz
+    if not Aq > 0.0:
+        return np.nan
+    ex, ey = ox - (b / a) * dx, oy - (b / a) * dy
+    e = ex * ex + ey * ey
+    s = math.copysign(sa * abs(dz) * math.sqrt(e / (a * Aq)), dz)
+    return -b / a + s
+
+
+@kernel
+def _rates(kind, g, x, y, z, dx, dy, dz, nz):
+    """(du/dt, dv/dt) of the projected ray at the point (x, y, z): its tangent in texture
+    space (§3, the derivatives of equation 13)."""
+    if kind == PLANE:
+        return dx / g[0], dy / g[1]
+    rr = x * x + y * y
+    du = nz / (TWO_PI * rr)          # (p x d)_z is the same at every point of the line
+    rho = math.sqrt(rr)
+    if kind == CYLINDER:
+        return du, dz / (g[2] - g[1])
+    drho = (x * dx + y * dy) / rho
+    if kind == SPHERE:
+        return du, (rho * dz - z * drho) / (math.pi * (rr + z * z))
+    ca, sa = g[3], g[4]
+    return du, ca * (sa * drho + ca * dz) / (g[2] - g[1])
+
+
+@kernel
+def _level_t(kind, g, ox, oy, oz, dx, dy, dz, c, ta, tb, decreasing):
+    """t in [ta, tb] where the monotone ray height equals c: the ray's intersection with
+    the offset surface at height c (a new bounding volume of §4)."""
+    t1, t2 = _sublevel(kind, g, ox, oy, oz, dx, dy, dz, c)
+    if t1 > t2:
+        # rounding at the very bottom of the ray's height: the level is not reached
+        return tb if decreasing else ta
+    t = t1 if decreasing else t2
+    if not (t == t):
+        return 0.5 * (ta + tb)
+    return min(max(t, ta), tb)
+
+
+# ----------------------------------------------------------------------------- texture access
+
+@kernel
+def _col(j, W, periodic):
+    if periodic:
+        j = j % W
+        return j + W if j < 0 else j
+    return min(max(j, 0), W - 1)
+
+
+@kernel
+def _row(i, H):
+    return min(max(i, 0), H - 1)
+
+
+@kernel
+def _scan(A, clo, chi, interp, periodic, u_lo, u_hi, v_lo, v_hi):
+    """Min and max height over the texel rectangle covering the (u, v) box: the paper's
+    scan of the rectangle of sample points (§4, Figure 12), O(area).
+
+    For bilinear and midpoint4 the reconstruction over a cell lies between its corner
+    samples, so scanning the samples of every cell the box touches is exact.  Bicubic
+    overshoots its samples, so its cells are scanned through their per-cell bounds
+    (``idm.reconstruction.cell_bounds``; CHOICE: the paper knew only linear
+    interpolation).  Returns (lo, hi, values read).
+    """
+    H, W = A.shape
+    if not (math.isfinite(u_lo) and math.isfinite(u_hi) and math.isfinite(v_lo) and math.isfinite(v_hi)):
+        u_lo, u_hi, v_lo, v_hi = 0.0, 2.0, -1.0, 2.0      # no usable box: the whole texture
+    u_lo = max(u_lo, -2.0)
+    u_hi = min(u_hi, 3.0)
+    v_lo = max(v_lo, -2.0)
+    v_hi = min(v_hi, 3.0)
+    j0 = int(math.floor(u_lo * W - 0.5))
+    j1 = int(math.floor(u_hi * W - 0.5))
+    i0 = int(math.floor(v_lo * H - 0.5))
+    i1 = int(math.floor(v_hi * H - 0.5))
+    i0 = min(max(i0, -1), H - 1)
+    i1 = min(max(i1, -1), H - 1)
+    lo = INF
+    hi = -INF
+    count = 0
+    if interp == BICUBIC:
+        if periodic:
+            if j1 - j0 + 1 >= W:
+                j0, j1 = 0, W - 1
+        else:
+            j0 = min(max(j0, -1), W - 1)
+            j1 = min(max(j1, -1), W - 1)
+        for i in range(i0, i1 + 1):
+            r = i + 1
+            for j in range(j0, j1 + 1):
+                c = _col(j, W, True) if periodic else j + 1
+                a = clo[r, c]
+                b = chi[r, c]
+                if a < lo:
+                    lo = a
+                if b > hi:
+                    hi = b
+                count += 1
+        return lo, hi, count
+    r0 = _row(i0, H)
+    r1 = _row(i1 + 1, H)
+    if periodic:
+        c0, c1 = j0, j1 + 1
+        if c1 - c0 + 1 >= W:
+            c0, c1 = 0, W - 1
+    else:
+        c0 = min(max(j0, 0), W - 1)
+        c1 = min(max(j1 + 1, 0), W - 1)
+    for r in range(r0, r1 + 1):
+        for cj in range(c0, c1 + 1):
+            a = A[r, _col(cj, W, periodic)]
+            if a < lo:
+                lo = a
+            if a > hi:
+                hi = a
+            count += 1
+    return lo, hi, count
+
+
+@kernel
+def _crossing(qa, qb, sense):
+    if sense > 0:
+        return qa > 0.0 and qb <= 0.0
+    if sense < 0:
+        return qa < 0.0 and qb >= 0.0
+    return (qa > 0.0 and qb <= 0.0) or (qa < 0.0 and qb >= 0.0)
+
+
+@kernel
+def _tri_height(a00, a10, a01, a11, m, f, gg):
+    """The paper's reconstruction (midpoint4) at (f, g) in the cell: the texel split by
+    its diagonals into four triangles, each an edge plus the synthesised mid point."""
+    d1 = gg - f
+    d2 = gg + f - 1.0
+    if d1 <= 0.0 and d2 <= 0.0:      # bottom: a00, a10, m
+        return a00 + (a10 - a00) * f + (2.0 * m - a00 - a10) * gg
+    if d1 > 0.0 and d2 > 0.0:        # top: a01, a11, m
+        return a01 + (a11 - a01) * f + (a01 + a11 - 2.0 * m) * (gg - 1.0)
+    if d1 > 0.0:                     # left: a00, a01, m
+        return a00 + (a01 - a00) * gg + (2.0 * m - a00 - a01) * f
+    return a10 + (a11 - a10) * gg + (a10 + a11 - 2.0 * m) * (f - 1.0)   # right
+
+
+@kernel
+def _catmull_rom(p0, p1, p2, p3, t):
+    t2 = t * t
+    t3 = t2 * t
+    return 0.5 * ((-t3 + 2.0 * t2 - t) * p0 + (3.0 * t3 - 5.0 * t2 + 2.0) * p1
+                  + (-3.0 * t3 + 4.0 * t2 + t) * p2 + (t3 - t2) * p3)
+
+
+@kernel
+def _bicubic_row(A, r, j, periodic, f):
+    W = A.shape[1]
+    return _catmull_rom(A[r, _col(j - 1, W, periodic)], A[r, _col(j, W, periodic)],
+                        A[r, _col(j + 1, W, periodic)], A[r, _col(j + 2, W, periodic)], f)
+
+
+@kernel
+def _bicubic_at(A, i, j, periodic, f, gg):
+    """Catmull-Rom patch of cell (i, j) at (f, g) (idm.reconstruction's bicubic)."""
+    H = A.shape[0]
+    return _catmull_rom(_bicubic_row(A, _row(i - 1, H), j, periodic, f),
+                        _bicubic_row(A, _row(i, H), j, periodic, f),
+                        _bicubic_row(A, _row(i + 1, H), j, periodic, f),
+                        _bicubic_row(A, _row(i + 2, H), j, periodic, f), gg)
+
+
+@kernel
+def _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s):
+    """g(s) = h - T on the chord at s (bilinear / bicubic; midpoint4 has its own path)."""
+    f = fa + s * (fb - fa)
+    gg = ga + s * (gb - ga)
+    h = ha + s * (hb - ha)
+    if interp == BILINEAR:
+        T = ((1.0 - f) * (1.0 - gg) * a00 + f * (1.0 - gg) * a10
+             + (1.0 - f) * gg * a01 + f * gg * a11)
+    else:
+        T = _bicubic_at(A, i, j, periodic, f, gg)
+    return h - T
+
+
+@kernel
+def _chord_root_generic(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb,
+                        sense, nsub):
+    """First crossing of h - T on the chord, by sub-interval sign tests and bisection.
+
+    bilinear: g(s) is quadratic, so the chord is split at its vertex and each half is
+    monotone (nsub is ignored); bicubic: ``nsub`` equal sub-intervals (CHOICE).
+    """
+    if interp == BILINEAR:
+        df, dg, dh = fb - fa, gb - ga, hb - ha
+        c = a00 - a10 - a01 + a11
+        # q(s) = q0 + q1 s + q2 s^2
+        q2 = -c * df * dg
+        q1 = dh - ((a10 - a00) * df + (a01 - a00) * dg + c * (fa * dg + ga * df))
+        cuts = np.empty(3)
+        cuts[0] = 0.0
+        n = 1
+        if q2 != 0.0:
+            sv = -q1 / (2.0 * q2)
+            if 0.0 < sv < 1.0:
+                cuts[n] = sv
+                n += 1
+        cuts[n] = 1.0
+        n += 1
+    else:
+        cuts = np.empty(nsub + 1)
+        for k in range(nsub + 1):
+            cuts[k] = k / nsub
+        n = nsub + 1
+    s0 = cuts[0]
+    q0 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s0)
+    for k in range(1, n):
+        s1 = cuts[k]
+        q1v = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s1)
+        if _crossing(q0, q1v, sense):
+            lo, hi, qlo = s0, s1, q0
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if mid <= lo or mid >= hi:
+                    break
+                qm = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, mid)
+                if qm != 0.0 and (qm > 0.0) == (qlo > 0.0):
+                    lo, qlo = mid, qm
+                else:
+                    hi = mid
+            return True, 0.5 * (lo + hi), q1v
+        s0, q0 = s1, q1v
+    return False, 0.0, q0
+
+
+@kernel
+def _cell_solve(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in, q_out):
+    """Returns (found, s, q at the chord's end)."""
+    found, s, q_end = _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in)
+    if found or q_out == 0.0:
+        return found, s, q_end
+    # the segment was also cut at its end: beyond it the ray is on the side q_out of
+    # every height of the rectangle, so a crossing there belongs to this chord's end
+    # ("continuous sheet", §4)
+    H, W = A.shape
+    c0, c1 = _col(j, W, periodic), _col(j + 1, W, periodic)
+    r0, r1 = _row(i, H), _row(i + 1, H)
+    a00, a10, a01, a11 = A[r0, c0], A[r0, c1], A[r1, c0], A[r1, c1]
+    if interp == MIDPOINT4:
+        q1 = hb - _tri_height(a00, a10, a01, a11, 0.25 * (a00 + a10 + a01 + a11), fb, gb)
+    else:
+        q1 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, 1.0)
+    if _crossing(q1, q_out, sense):
+        return True, 1.0, q1
+    return False, 0.0, q1
+
+
+@kernel
+def _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in):
+    """The final step of §4: the projected ray inside one texel, taken as the straight
+    chord from (fa, ga, ha) to (fb, gb, hb) in cell coordinates, intersected with the
+    texel's surface.  Returns (found, s) with s in [0, 1] along the chord.
+
+    midpoint4 (the paper's): the mid point m = mean of the four samples is synthesised;
+    along the chord the triangle changes where the chord crosses a diagonal, and on
+    each triangle both the surface and the chord are linear, so the root is exact.
+
+    ``q_in`` is the sign of h - T just before the chord's start as the search knows it
+    (the segments already passed, or a bound: +1 above the rectangle's max, -1 below
+    its min; 0 if unknown); ``q_out`` likewise just after its end where the segment was
+    cut there by a bound.  A chord that starts or ends on the surface then still counts
+    as the crossing it is (a ray meeting a flat texture exactly at a bound's height,
+    where rounding alone decides the sign of h - T at the chord's end point).
+    """
+    H, W = A.shape
+    c0, c1 = _col(j, W, periodic), _col(j + 1, W, periodic)
+    r0, r1 = _row(i, H), _row(i + 1, H)
+    a00, a10, a01, a11 = A[r0, c0], A[r0, c1], A[r1, c0], A[r1, c1]
+    if q_in != 0.0:
+        if interp == MIDPOINT4:
+            T0 = _tri_height(a00, a10, a01, a11, 0.25 * (a00 + a10 + a01 + a11), fa, ga)
+        else:
+            T0 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, 0.0, fb, gb, 0.0, 0.0)
+            T0 = -T0
+        if _crossing(q_in, ha - T0, sense):
+            return True, 0.0, ha - T0
+    if interp != MIDPOINT4:
+        return _chord_root_generic(A, interp, periodic, i, j, a00, a10, a01, a11,
+                                   fa, ga, ha, fb, gb, hb, sense, 16)
+    m = 0.25 * (a00 + a10 + a01 + a11)
+    df, dg, dh = fb - fa, gb - ga, hb - ha
+    cuts = np.empty(4)
+    cuts[0] = 0.0
+    n = 1
+    k1, c1d = dg - df, ga - fa          # diagonal g = f
+    if k1 != 0.0:
+        s = -c1d / k1
+        if 0.0 < s < 1.0:
+            cuts[n] = s
+            n += 1
+    k2, c2d = dg + df, ga + fa - 1.0    # diagonal g = 1 - f
+    if k2 != 0.0:
+        s = -c2d / k2
+        if 0.0 < s < 1.0:
+            cuts[n] = s
+            n += 1
+    cuts[n] = 1.0
+    n += 1
+    if n == 4 and cuts[1] > cuts[2]:
+        cuts[1], cuts[2] = cuts[2], cuts[1]
+    q_end = 0.0
+    for k in range(n - 1):
+        s0, s1 = cuts[k], cuts[k + 1]
+        sm = 0.5 * (s0 + s1)
+        # the triangle holding this part of the chord, evaluated as one plane
+        fm, gm = fa + sm * df, ga + sm * dg
+        d1 = gm - fm
+        d2 = gm + fm - 1.0
+        f0, g0 = fa + s0 * df, ga + s0 * dg
+        f1, g1 = fa + s1 * df, ga + s1 * dg
+        if d1 <= 0.0 and d2 <= 0.0:
+            T0 = a00 + (a10 - a00) * f0 + (2.0 * m - a00 - a10) * g0
+            T1 = a00 + (a10 - a00) * f1 + (2.0 * m - a00 - a10) * g1
+        elif d1 > 0.0 and d2 > 0.0:
+            T0 = a01 + (a11 - a01) * f0 + (a01 + a11 - 2.0 * m) * (g0 - 1.0)
+            T1 = a01 + (a11 - a01) * f1 + (a01 + a11 - 2.0 * m) * (g1 - 1.0)
+        elif d1 > 0.0:
+            T0 = a00 + (a01 - a00) * g0 + (2.0 * m - a00 - a01) * f0
+            T1 = a00 + (a01 - a00) * g1 + (2.0 * m - a00 - a01) * f1
+        else:
+            T0 = a10 + (a11 - a10) * g0 + (a10 + a11 - 2.0 * m) * (f0 - 1.0)
+            T1 = a10 + (a11 - a10) * g1 + (a10 + a11 - 2.0 * m) * (f1 - 1.0)
+        q0 = ha + s0 * dh - T0
+        q1 = ha + s1 * dh - T1
+        q_end = q1
+        if _crossing(q0, q1, sense):
+            # linear on the triangle: the paper's linear interpolation
+            if q0 == q1:
+                return True, s0, q1
+            s = s0 + (s1 - s0) * (q0 / (q0 - q1))
+            return True, min(max(s, s0), s1), q1
+    return False, 0.0, q_end
+
+
+# ----------------------------------------------------------------------------- search boxes (§4)
+
+@kernel
+def _unwrap(ua, ub, s_dir):
+    """ub moved by a whole number of turns next to ua: the u seam.
+
+    A line subtends less than half a turn seen from the axis, so the shorter way
+    round is the ray's way, except within rounding of half a turn (a ray passing very
+    close to the axis): there the turning direction sign((o x d)_z) decides.
+    """
+    du = ub - ua
+    du = du - math.floor(du + 0.5)
+    if s_dir != 0 and abs(du) > 0.25 and (du > 0.0) != (s_dir > 0):
+        du = du + (1.0 if s_dir > 0 else -1.0)
+    return ua + du
+
+
+@kernel
+def _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, t, axis_plane, u_fixed):
+    x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
+    u, v, h = _uvh(kind, g, x, y, z)
+    if axis_plane:
+        u = u_fixed
+    return u, v, h
+
+
+@kernel
+def _box(kind, g, periodic, ox, oy, oz, dx, dy, dz, nz, s_dir, axis_plane, ta, tb):
+    """(u_lo, u_hi, v_lo, v_hi, flags) of the texture-space box searched for segment [ta, tb].
+
+    u is unwrapped next to the first end point (u_lo may be < 0 or u_hi > 1).
+    """
+    flags = 0
+    u_fix = 0.0
+    if axis_plane:
+        # §4: "a continuous vertical trajectory between two points with the same u";
+        # the segment never holds the pole in its interior (it is split there), so u
+        # is that of the segment's middle.
+        tm = 0.5 * (ta + tb)
+        u_fix, _, _ = _uvh(kind, g, ox + tm * dx, oy + tm * dy, oz + tm * dz)
+    ua, va, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, ta, axis_plane, u_fix)
+    ub, vb, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, tb, axis_plane, u_fix)
+    if periodic:
+        ub = _unwrap(ua, ub, s_dir)
+    u_lo, u_hi = min(ua, ub), max(ua, ub)
+    v_lo, v_hi = min(va, vb), max(va, vb)
+    if (kind == SPHERE or kind == CONE) and not axis_plane:
+        # §4 tangent test: tangents at both ends; dv/du of the same sign -> the box of the
+        # two points is right; otherwise there is a turning point between them (case iii)
+        # and the box must also hold the intersection of the two tangents.
+        xa, ya, za = ox + ta * dx, oy + ta * dy, oz + ta * dz
+        xb, yb, zb = ox + tb * dx, oy + tb * dy, oz + tb * dz
+        dua, dva = _rates(kind, g, xa, ya, za, dx, dy, dz, nz)
+        dub, dvb = _rates(kind, g, xb, yb, zb, dx, dy, dz, nz)
+        if dva * dvb < 0.0:
+            flags |= F_TURNING_POINT
+            # a + lam (dua, dva) = b + mu (dub, dvb)
+            det = dua * (-dvb) + dub * dva
+            ok = False
+            if det != 0.0 and det == det:
+                lam = ((ub - ua) * (-dvb) + dub * (vb - va)) / det
+                xu, xv = ua + lam * dua, va + lam * dva
+                if lam >= 0.0 and xu == xu and xv == xv and abs(xu - ua) <= 1.0:
+                    ok = True
+                    u_lo, u_hi = min(u_lo, xu), max(u_hi, xu)
+                    v_lo, v_hi = min(v_lo, xv), max(v_hi, xv)
+            if not ok:
+                # CHOICE: parallel (or diverging) tangents: extend to the edge of the map
+                # in the direction the trajectory turns towards.
+                if dva > 0.0:
+                    v_hi = 1.0
+                else:
+                    v_lo = 0.0
+    if kind == SPHERE:
+        v_lo = max(v_lo, 0.0)
+        v_hi = min(v_hi, 1.0)
+    if periodic and math.floor(u_lo) != math.floor(u_hi):
+        flags |= F_SEAM
+    return u_lo, u_hi, v_lo, v_hi, flags
+
+
+@kernel
+def _u_edge_t(kind, g, ox, oy, oz, dx, dy, dz, ta, tb, ua, x_edge, W, periodic):
+    """t in (ta, tb) where the ray crosses the texel column edge x = u W - 1/2 = x_edge
+    (a plane through the axis, or a plane x = const for the plane: linear in t)."""
+    u_e = (x_edge + 0.5) / W
+    if kind == PLANE:
+        if dx == 0.0:
+            return np.nan
+        return ((u_e - 0.5) * g[0] - ox) / dx
+    phi = TWO_PI * u_e
+    nx, ny = -math.sin(phi), math.cos(phi)
+    den = nx * dx + ny * dy
+    if den == 0.0:
+        return np.nan
+    return -(nx * ox + ny * oy) / den
+
+
+@kernel
+def _v_edge_t(kind, g, ox, oy, oz, dx, dy, dz, ta, tb, ya, y_edge, H):
+    """t in (ta, tb) where the ray crosses the texel row edge y = v H - 1/2 = y_edge, by
+    bisection (v is taken as monotone between the two end points)."""
+    side = ya < y_edge
+    lo, hi = ta, tb
+    for _ in range(64):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        _, v, _ = _uvh(kind, g, ox + mid * dx, oy + mid * dy, oz + mid * dz)
+        if (v * H - 0.5 < y_edge) == side:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+# ----------------------------------------------------------------------------- events
+
+@kernel
+def _rec(ev, nev, typ, depth, ta, tb, a, b, c, e, lo, hi, ha, hb, extra, code, count, piece):
+    if nev < ev.shape[0]:
+        ev[nev, 0] = typ
+        ev[nev, 1] = depth
+        ev[nev, 2] = ta
+        ev[nev, 3] = tb
+        ev[nev, 4] = a
+        ev[nev, 5] = b
+        ev[nev, 6] = c
+        ev[nev, 7] = e
+        ev[nev, 8] = lo
+        ev[nev, 9] = hi
+        ev[nev, 10] = ha
+        ev[nev, 11] = hb
+        ev[nev, 12] = extra
+        ev[nev, 13] = code
+        ev[nev, 14] = count
+        ev[nev, 15] = piece
+    return nev + 1
+
+
+# ----------------------------------------------------------------------------- one ray
+
+@kernel
+def _bound_height(kind, g, ox, oy, oz, dx, dy, dz, t, o1, o2, i1, i2, t_lo_h, t_hi_h):
+    """The ray's height at t: exactly the bound's height where t is on a bounding volume."""
+    if t == o1 or t == o2:
+        return t_hi_h
+    if t == i1 or t == i2:
+        return t_lo_h
+    return _height(kind, g, ox + t * dx, oy + t * dy, oz + t * dz)
+
+
+@kernel
+def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
+    """The ray's pieces inside shell and domain, split where its height is lowest.
+
+    out: (MAX_PIECES, 7) rows (t0, t1, code, h0, h1, s0, s1); returns (count, flags).  An
+    end on a bounding volume carries that bound's height exactly (H on the outer, D on
+    the inner bound, as in §4), other ends the ray's computed height there.  s0 / s1:
+    the sign of h - T just outside the piece's start / end where a bound makes it known
+    (+1 outside the outer bound, -1 inside the inner bound), else 0.  Pieces may have
+    zero length (a shell of zero thickness: a constant texture).
+    """
+    flags = 0
+    o1, o2 = _sublevel(kind, g, ox, oy, oz, dx, dy, dz, t_hi_h)    # outer bound (H)
+    if not (o1 <= o2):
+        return 0, flags
+    i1, i2 = _sublevel(kind, g, ox, oy, oz, dx, dy, dz, t_lo_h)    # inner bound (D)
+    sh = np.empty((2, 2))
+    ns = 0
+    if not (i1 <= i2):
+        sh[0, 0], sh[0, 1] = o1, o2
+        ns = 1
+        if kind != PLANE:
+            flags |= F_SILHOUETTE
+    else:
+        sh[0, 0], sh[0, 1] = o1, min(i1, o2)
+        sh[1, 0], sh[1, 1] = max(i2, o1), o2
+        ns = 2
+    d1a, d1b, d2a, d2b = _domain(kind, g, ox, oy, oz, dx, dy, dz)
+    dom = np.empty((2, 2))
+    dom[0, 0], dom[0, 1], dom[1, 0], dom[1, 1] = d1a, d1b, d2a, d2b
+    ts = _height_argmin(kind, g, ox, oy, oz, dx, dy, dz)
+    n = 0
+    for a in range(ns):
+        for b in range(2):
+            lo = max(sh[a, 0], dom[b, 0])
+            hi = min(sh[a, 1], dom[b, 1])
+            if dom[b, 0] > dom[b, 1]:
+                continue
+            if dom[b, 0] > sh[a, 0] or dom[b, 1] < sh[a, 1]:
+                if lo < hi and lo < t_max and hi > t_min:
+                    flags |= F_OPEN_END
+            if lo < t_min:
+                lo = t_min
+                if hi > t_min:
+                    flags |= F_INSIDE_SHELL
+            hi = min(hi, t_max)
+            if not (lo <= hi and math.isfinite(lo) and math.isfinite(hi)):
+                continue
+            s0 = 1.0 if lo == o1 else (-1.0 if lo == i2 else 0.0)
+            s1 = -1.0 if hi == i1 else (1.0 if hi == o2 else 0.0)
+            h0 = _bound_height(kind, g, ox, oy, oz, dx, dy, dz, lo, o1, o2, i1, i2, t_lo_h, t_hi_h)
+            h1 = _bound_height(kind, g, ox, oy, oz, dx, dy, dz, hi, o1, o2, i1, i2, t_lo_h, t_hi_h)
+            # §4: split at the closest approach to the inner bound, front half first
+            if ts == ts and lo < ts < hi and n + 2 <= MAX_PIECES:
+                hs = _height(kind, g, ox + ts * dx, oy + ts * dy, oz + ts * dz)
+                out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = lo, ts, 1.0, h0, hs
+                out[n, 5], out[n, 6] = s0, 0.0
+                out[n + 1, 0], out[n + 1, 1], out[n + 1, 2], out[n + 1, 3], out[n + 1, 4] = ts, hi, 2.0, hs, h1
+                out[n + 1, 5], out[n + 1, 6] = 0.0, s1
+                n += 2
+            elif n < MAX_PIECES:
+                out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = lo, hi, 0.0, h0, h1
+                out[n, 5], out[n, 6] = s0, s1
+                n += 1
+    # grazing: the ray's lowest height within a small share of the shell from a bound
+    if ts == ts and n > 0:
+        hmin = _height(kind, g, ox + ts * dx, oy + ts * dy, oz + ts * dz)
+        band = GRAZING_FRACTION * (t_hi_h - t_lo_h)
+        if abs(hmin - t_hi_h) <= band or abs(hmin - t_lo_h) <= band:
+            flags |= F_GRAZING
+    # sort by t0 (pieces of different shell parts can interleave with domain parts)
+    for a in range(1, n):
+        k = a
+        while k > 0 and out[k - 1, 0] > out[k, 0]:
+            for c in range(7):
+                out[k - 1, c], out[k, c] = out[k, c], out[k - 1, c]
+            k -= 1
+    return n, flags
+
+
+@kernel
+def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
+                ox, oy, oz, dx, dy, dz, t_min, t_max, sense, max_nodes, ev):
+    """The paper's search for one ray.  Returns (t, u, v, flags, steps, n_events)."""
+    H, W = A.shape
+    nev = 0
+    if not (math.isfinite(ox) and math.isfinite(oy) and math.isfinite(oz)
+            and math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dz)):
+        return INF, np.nan, np.nan, 0, 0, nev
+    if dx == 0.0 and dy == 0.0 and dz == 0.0:
+        return INF, np.nan, np.nan, 0, 0, nev
+    pieces = np.empty((MAX_PIECES, 7))
+    npieces, flags = _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, pieces)
+    steps = 0
+    # §4 "rays in a plane containing the axis": (o x d)_z = 0.  CHOICE: "close to it" is
+    # taken as "its sign is not determined by the arithmetic" (|n_z| within the rounding
+    # error of its two products); otherwise the tangent machinery is well conditioned.
+    nz = ox * dy - oy * dx
+    axis_plane = periodic and abs(nz) <= 4.0 * EPS * (abs(ox * dy) + abs(oy * dx))
+    s_dir = 0 if axis_plane else (1 if nz > 0.0 else -1)
+    if axis_plane and npieces > 0:
+        flags |= F_AXIS_PLANE
+    # closest approach to the axis (for the pole split and the through-axis flag)
+    axy = dx * dx + dy * dy
+    t_axis = -(ox * dx + oy * dy) / axy if axy > 0.0 else np.nan
+    if kind == SPHERE and t_axis == t_axis:
+        px, py, pz = ox + t_axis * dx, oy + t_axis * dy, oz + t_axis * dz
+        rho_a = math.hypot(px, py)
+        rad = math.hypot(rho_a, pz)
+        for p in range(npieces):
+            if pieces[p, 0] <= t_axis <= pieces[p, 1]:
+                if rho_a <= rad * math.sin(0.5 * math.pi / H):
+                    flags |= F_THROUGH_AXIS
+    st_a = np.empty(STACK_SIZE)
+    st_b = np.empty(STACK_SIZE)
+    st_lo = np.empty(STACK_SIZE)
+    st_hi = np.empty(STACK_SIZE)
+    st_ha = np.empty(STACK_SIZE)
+    st_hb = np.empty(STACK_SIZE)
+    st_d = np.empty(STACK_SIZE, np.int64)
+    st_s = np.empty(STACK_SIZE, np.bool_)
+    nodes = 0
+    q_front = 0.0
+    for p in range(npieces):
+        nev = _rec(ev, nev, EV_PIECE, 0, pieces[p, 0], pieces[p, 1], 0.0, 0.0, 0.0, 0.0,
+                   t_lo_h, t_hi_h, 0.0, 0.0, 0.0, pieces[p, 2], 0, p)
+        # the root segment HD: bounds a priori [T_min, T_max], nothing to scan
+        sp = 0
+        # a piece ending on the inner bound (outer bound) has the ray below (above) every
+        # height just after it: a sign marker at its end, like a cut segment's
+        if pieces[p, 6] != 0.0:
+            st_a[sp], st_d[sp], st_lo[sp] = pieces[p, 1], -1, pieces[p, 6]
+            sp += 1
+        st_a[sp], st_b[sp], st_lo[sp], st_hi[sp], st_d[sp], st_s[sp] = pieces[p, 0], pieces[p, 1], t_lo_h, t_hi_h, 0, True
+        st_ha[sp], st_hb[sp] = pieces[p, 3], pieces[p, 4]
+        sp += 1
+        # q_front: the sign of h - T just before the next segment in t order (segments are
+        # visited in t order and tile the piece).  It decides crossings that rounding puts
+        # exactly on a segment's start (flat textures at a bound's height).  Outside the
+        # outer bound the ray is above the surface, inside the inner bound below it.
+        if p == 0 or pieces[p, 0] != pieces[p - 1, 1] or pieces[p, 5] != 0.0:
+            q_front = pieces[p, 5]
+        while sp > 0:
+            sp -= 1
+            ta, tb, lo, hi, depth, scanned = st_a[sp], st_b[sp], st_lo[sp], st_hi[sp], st_d[sp], st_s[sp]
+            ha, hb = st_ha[sp], st_hb[sp]
+            if depth < 0:
+                # marker: the part of a segment cut off at its end (beyond the rectangle's
+                # bounds) has been passed; a sign change there is a crossing at the cut
+                if _crossing(q_front, lo, sense) and t_min < ta < t_max:
+                    u, v, _ = _uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
+                    nev = _rec(ev, nev, EV_HIT, 0, ta, ta, u, u, v, v, lo, lo, 0.0, 0.0, 0.0, 1, 0, p)
+                    return ta, u, v, flags, steps, nev
+                q_front = lo
+                continue
+            nodes += 1
+            if nodes > max_nodes:
+                flags |= F_BUDGET
+                nev = _rec(ev, nev, EV_BUDGET, depth, ta, tb, 0.0, 0.0, 0.0, 0.0, lo, hi, 0.0, 0.0,
+                           0.0, 0, 0, p)
+                return INF, np.nan, np.nan, flags, steps, nev
+            steps += 1
+            if not scanned:
+                bu0, bu1, bv0, bv1, bfl = _box(kind, g, periodic, ox, oy, oz, dx, dy, dz, nz, s_dir,
+                                               axis_plane, ta, tb)
+                flags |= bfl
+                if kind == SPHERE and (bv0 <= 0.5 / H or bv1 >= 1.0 - 0.5 / H):
+                    flags |= F_POLE
+                lo, hi, cnt = _scan(A, clo, chi, interp, periodic, bu0, bu1, bv0, bv1)
+                steps += cnt
+                nev = _rec(ev, nev, EV_SCAN, depth, ta, tb, bu0, bu1, bv0, bv1, lo, hi, ha, hb,
+                           0.0, bfl, cnt, p)
+            # §4: an intersection is possible on the segment only if the ray's heights on it
+            # overlap [min, max] of its rectangle (on a descending segment this is the paper's
+            # "the height for M is not greater than the max").
+            r_lo, r_hi = min(ha, hb), max(ha, hb)
+            if r_lo > hi or r_hi < lo:
+                q_new = 1.0 if r_lo > hi else -1.0
+                if _crossing(q_front, q_new, sense) and t_min < ta < t_max:
+                    u, v, _ = _uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
+                    nev = _rec(ev, nev, EV_HIT, depth, ta, ta, u, u, v, v, lo, hi, ha, hb, 0.0, 2, 0, p)
+                    return ta, u, v, flags, steps, nev
+                q_front = q_new
+                nev = _rec(ev, nev, EV_REJECT, depth, ta, tb, 0.0, 0.0, 0.0, 0.0, lo, hi, ha, hb,
+                           0.0, 0, 0, p)
+                continue
+            # §4: "the values min, max are now used to establish new bounding volumes":
+            # the segment is cut to where the ray lies between them.
+            dec = ha >= hb
+            na, nb = ta, tb
+            if dec:
+                if ha > hi:
+                    na, ha = _level_t(kind, g, ox, oy, oz, dx, dy, dz, hi, ta, tb, True), hi
+                if hb < lo:
+                    nb, hb = _level_t(kind, g, ox, oy, oz, dx, dy, dz, lo, ta, tb, True), lo
+            else:
+                if ha < lo:
+                    na, ha = _level_t(kind, g, ox, oy, oz, dx, dy, dz, lo, ta, tb, False), lo
+                if hb > hi:
+                    nb, hb = _level_t(kind, g, ox, oy, oz, dx, dy, dz, hi, ta, tb, False), hi
+            if nb < na:
+                nb = na
+            if na > ta:
+                q_new = 1.0 if dec else -1.0
+                if _crossing(q_front, q_new, sense) and t_min < ta < t_max:
+                    u, v, _ = _uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
+                    nev = _rec(ev, nev, EV_HIT, depth, ta, ta, u, u, v, v, lo, hi, ha, hb, 0.0, 3, 0, p)
+                    return ta, u, v, flags, steps, nev
+                q_front = q_new
+            u_fix = 0.0
+            if axis_plane:
+                tmid = 0.5 * (na + nb)
+                u_fix, _, _ = _uvh(kind, g, ox + tmid * dx, oy + tmid * dy, oz + tmid * dz)
+            ua, va, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, na, axis_plane, u_fix)
+            ub, vb, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, nb, axis_plane, u_fix)
+            if periodic:
+                ub = _unwrap(ua, ub, s_dir)
+            nev = _rec(ev, nev, EV_REFINE, depth, na, nb, ua, ub, va, vb, lo, hi, ha, hb, 0.0, 0, 0, p)
+            xa, ya = ua * W - 0.5, va * H - 0.5
+            xb, yb = ub * W - 0.5, vb * H - 0.5
+            # cells of the two end points; a point within CELL_TOL of a texel edge belongs
+            # to both texels (rounding must not make one texel look like two)
+            j_lo = np.floor(min(xa, xb) + CELL_TOL)
+            j_hi = np.floor(max(xa, xb) - CELL_TOL)
+            i_lo = min(max(np.floor(min(ya, yb) + CELL_TOL), -1.0), H - 1.0)
+            i_hi = min(max(np.floor(max(ya, yb) - CELL_TOL), -1.0), H - 1.0)
+            if not periodic:
+                j_lo = min(max(j_lo, -1.0), W - 1.0)
+                j_hi = min(max(j_hi, -1.0), W - 1.0)
+            one_texel = j_hi <= j_lo and i_hi <= i_lo
+            # a vertical trajectory through a pole jumps by half a turn inside the segment:
+            # its end points are not in one texel whatever their (fixed) u says
+            pole_inside = kind == SPHERE and axis_plane and t_axis == t_axis and na < t_axis < nb
+            if pole_inside:
+                one_texel = False
+            ja, ia = j_lo, i_lo
+            tm = 0.5 * (na + nb)
+            stuck = not (na < tm < nb)
+            if one_texel or depth >= MAX_DEPTH or stuck:
+                # §4 final step: both end points in one texel (or no progress possible:
+                # the result is flagged as unreliable)
+                if not one_texel:
+                    flags |= F_BUDGET
+                fa = min(max(xa - ja, 0.0), 1.0)
+                ga = min(max(ya - ia, 0.0), 1.0)
+                fb = min(max(xb - ja, 0.0), 1.0)
+                gb = min(max(yb - ia, 0.0), 1.0)
+                q_out = 0.0
+                if nb < tb:
+                    q_out = -1.0 if dec else 1.0
+                found, s, q_end = _cell_solve(A, interp, periodic, int(ia), int(ja), fa, ga, ha, fb, gb,
+                                              hb, sense, q_front, q_out)
+                if q_end != 0.0:
+                    q_front = 1.0 if q_end > 0.0 else -1.0
+                if q_out != 0.0:
+                    q_front = q_out
+                steps += 4
+                t_hit = na + s * (nb - na)
+                nev = _rec(ev, nev, EV_FINAL, depth, na, nb, ia, ja, s, 1.0 if found else 0.0,
+                           lo, hi, ha, hb, t_hit, 0, 4, p)
+                if found and t_min < t_hit < t_max:
+                    u = ua + s * (ub - ua)
+                    v = va + s * (vb - va)
+                    if periodic:
+                        u = u - math.floor(u)
+                        if u >= 1.0:
+                            u = 0.0
+                    if kind == SPHERE:
+                        v = min(max(v, 0.0), 1.0)
+                    nev = _rec(ev, nev, EV_HIT, depth, t_hit, t_hit, u, u, v, v, lo, hi, ha, hb,
+                               s, 0, 0, p)
+                    return t_hit, u, v, flags, steps, nev
+                continue
+            # §4: the mid point M on the middle offset surface; on the sphere the equator is
+            # taken as the mid point when the end points straddle it (case iv), and a
+            # vertical trajectory is split at the pole it passes (the u jump).
+            reason = SPLIT_MIDDLE
+            za, zb = oz + na * dz, oz + nb * dz
+            hm = 0.5 * (ha + hb)
+            t_edge = np.nan
+            if j_hi - j_lo <= 1.0 and i_hi - i_lo <= 1.0:
+                # CHOICE: end points in neighbouring texels.  Taken literally, the recursion
+                # would halve the height range ~50 times onto the shared texel edge (a
+                # segment straddling it never lies in one texel); its limit is the ray cut
+                # at the edge with each part solved in its own texel.  So, as the paper
+                # does with the equator, M is taken on the edge.
+                if j_hi > j_lo:
+                    t_edge = _u_edge_t(kind, g, ox, oy, oz, dx, dy, dz, na, nb, ua, j_hi, W, periodic)
+                else:
+                    t_edge = _v_edge_t(kind, g, ox, oy, oz, dx, dy, dz, na, nb, ya, i_hi, H)
+            if kind == SPHERE and za * zb < 0.0 and (na < -oz / dz < nb):
+                tm = -oz / dz
+                reason = SPLIT_EQUATOR
+                flags |= F_EQUATOR
+            elif pole_inside:
+                tm = t_axis
+                reason = SPLIT_POLE
+                flags |= F_POLE | F_THROUGH_AXIS
+            elif t_edge == t_edge and na < t_edge < nb:
+                tm = t_edge
+                reason = SPLIT_TEXEL
+            else:
+                tmm = _level_t(kind, g, ox, oy, oz, dx, dy, dz, hm, na, nb, ha >= hb)
+                if na < tmm < nb:
+                    tm = tmm
+                else:
+                    reason = SPLIT_T   # CHOICE: constant height: M half-way in t
+            if reason != SPLIT_MIDDLE:
+                hm = _height(kind, g, ox + tm * dx, oy + tm * dy, oz + tm * dz)
+                # keep the heights monotone along the segment despite rounding
+                hm = min(max(hm, min(ha, hb)), max(ha, hb))
+            nev = _rec(ev, nev, EV_SPLIT, depth, na, nb, 0.0, 0.0, 0.0, 0.0, lo, hi, ha, hb, tm,
+                       reason, 0, p)
+            if sp + 3 > STACK_SIZE:
+                flags |= F_BUDGET
+                continue
+            if nb < tb:
+                st_a[sp], st_d[sp], st_lo[sp] = nb, -1, (-1.0 if dec else 1.0)
+                sp += 1
+            # push MD then HM: HM (the part nearer the ray's origin) is searched first
+            st_a[sp], st_b[sp], st_lo[sp], st_hi[sp], st_d[sp], st_s[sp] = tm, nb, lo, hi, depth + 1, False
+            st_ha[sp], st_hb[sp] = hm, hb
+            sp += 1
+            st_a[sp], st_b[sp], st_lo[sp], st_hi[sp], st_d[sp], st_s[sp] = na, tm, lo, hi, depth + 1, False
+            st_ha[sp], st_hb[sp] = ha, hm
+            sp += 1
+    return INF, np.nan, np.nan, flags, steps, nev
+
+
+# ----------------------------------------------------------------------------- drivers
+
+@parallel_kernel
+def trace_batch(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, O, D, t_min, t_max, sense,
+                max_nodes, out_t, out_u, out_v, out_flags, out_steps):
+    """Every ray independently (prange): results do not depend on the thread count."""
+    n = O.shape[0]
+    ev = np.empty((0, N_EV))
+    for k in prange(n):
+        t, u, v, fl, st, _ = _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
+                                         O[k, 0], O[k, 1], O[k, 2], D[k, 0], D[k, 1], D[k, 2],
+                                         t_min[k], t_max[k], sense[k], max_nodes, ev)
+        out_t[k] = t
+        out_u[k] = u
+        out_v[k] = v
+        out_flags[k] = fl
+        out_steps[k] = st
+
+
+@kernel
+def trace_one(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, o, d, t_min, t_max, sense,
+              max_nodes, ev):
+    """One ray with its events recorded into ``ev`` (rows beyond its length are dropped)."""
+    return _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
+                       o[0], o[1], o[2], d[0], d[1], d[2], t_min, t_max, sense, max_nodes, ev)

@@ -1,0 +1,126 @@
+"""numba versions of ``idm.reconstruction`` (DESIGN §2), shared read-only by every method.
+
+``reconstruct(A, interp, periodic, u, v) -> (T, dT/du, dT/dv)`` evaluates the same
+formulas, in the same order of operations, as ``idm.reconstruction.reconstruct``
+(tested to agree to rounding in ``tests/test_idm_kernels.py``).  ``A`` is the
+(H, W) float64 array of heights (``HeightTexture.heights``), ``interp`` one of
+the codes below, ``periodic`` wraps columns (else clamps); rows always clamp.
+"""
+
+from __future__ import annotations
+
+import math
+
+from idm._numba_config import kernel
+
+BILINEAR, MIDPOINT4, BICUBIC = 0, 1, 2
+INTERP_CODES = {"bilinear": BILINEAR, "midpoint4": MIDPOINT4, "bicubic": BICUBIC}
+
+
+@kernel(inline="always")
+def col_index(j, W, periodic):
+    """Sample column of (unwrapped) column index j: wrap or clamp."""
+    if periodic:
+        j = j % W
+        return j + W if j < 0 else j
+    return min(max(j, 0), W - 1)
+
+
+@kernel(inline="always")
+def row_index(i, H):
+    return min(max(i, 0), H - 1)
+
+
+@kernel(inline="always")
+def _cr_weights(t):
+    t2 = t * t
+    t3 = t * t * t
+    w0 = (-t3 + 2 * t2 - t) * 0.5
+    w1 = (3 * t3 - 5 * t2 + 2) * 0.5
+    w2 = (-3 * t3 + 4 * t2 + t) * 0.5
+    w3 = (t3 - t2) * 0.5
+    d0 = (-3 * t2 + 4 * t - 1) * 0.5
+    d1 = (9 * t2 - 10 * t) * 0.5
+    d2 = (-9 * t2 + 8 * t + 1) * 0.5
+    d3 = (3 * t2 - 2 * t) * 0.5
+    return w0, w1, w2, w3, d0, d1, d2, d3
+
+
+@kernel
+def cell_of(A, u, v):
+    """(i, j, f, g): the cell holding (u, v) (unwrapped indices) and the fractions."""
+    H, W = A.shape
+    x = u * W - 0.5
+    y = v * H - 0.5
+    j = math.floor(x)
+    i = math.floor(y)
+    return int(i), int(j), x - j, y - i
+
+
+@kernel
+def corners(A, i, j, periodic):
+    """a00, a10, a01, a11 of cell (i, j)."""
+    H, W = A.shape
+    j0, j1 = col_index(j, W, periodic), col_index(j + 1, W, periodic)
+    i0, i1 = row_index(i, H), row_index(i + 1, H)
+    return A[i0, j0], A[i0, j1], A[i1, j0], A[i1, j1]
+
+
+@kernel
+def cell_value(A, interp, periodic, i, j, f, g):
+    """(T, dT/df, dT/dg) inside cell (i, j) at fractions (f, g)."""
+    if interp == BICUBIC:
+        H, W = A.shape
+        wf0, wf1, wf2, wf3, df0, df1, df2, df3 = _cr_weights(f)
+        wg0, wg1, wg2, wg3, dg0, dg1, dg2, dg3 = _cr_weights(g)
+        wf = (wf0, wf1, wf2, wf3)
+        dwf = (df0, df1, df2, df3)
+        wg = (wg0, wg1, wg2, wg3)
+        dwg = (dg0, dg1, dg2, dg3)
+        val = 0.0
+        vf = 0.0
+        vg = 0.0
+        for a in range(4):
+            r = row_index(i + a - 1, H)
+            for b in range(4):
+                s = A[r, col_index(j + b - 1, W, periodic)]
+                val = val + wg[a] * wf[b] * s
+                vf = vf + wg[a] * dwf[b] * s
+                vg = vg + dwg[a] * wf[b] * s
+        return val, vf, vg
+    a00, a10, a01, a11 = corners(A, i, j, periodic)
+    if interp == BILINEAR:
+        val = (1 - f) * (1 - g) * a00 + f * (1 - g) * a10 + (1 - f) * g * a01 + f * g * a11
+        df = (1 - g) * (a10 - a00) + g * (a11 - a01)
+        dg = (1 - f) * (a01 - a00) + f * (a11 - a10)
+        return val, df, dg
+    m = 0.25 * (a00 + a10 + a01 + a11)
+    d1 = g - f
+    d2 = g + f - 1.0
+    if d1 <= 0 and d2 <= 0:
+        cf, cg = a10 - a00, 2 * m - a00 - a10
+        return a00 + cf * f + cg * g, cf, cg
+    if d1 > 0 and d2 > 0:
+        cf, cg = a11 - a01, a01 + a11 - 2 * m
+        return a01 + cf * f + cg * (g - 1), cf, cg
+    if d1 > 0:
+        cf, cg = 2 * m - a00 - a01, a01 - a00
+        return a00 + cg * g + cf * f, cf, cg
+    cf, cg = a10 + a11 - 2 * m, a11 - a10
+    return a10 + cg * g + cf * (f - 1), cf, cg
+
+
+@kernel
+def reconstruct(A, interp, periodic, u, v):
+    """(T, dT/du, dT/dv) at (u, v), as ``idm.reconstruction.reconstruct``."""
+    H, W = A.shape
+    i, j, f, g = cell_of(A, u, v)
+    val, df, dg = cell_value(A, interp, periodic, i, j, f, g)
+    return val, df * W, dg * H
+
+
+@kernel
+def value(A, interp, periodic, u, v):
+    """T at (u, v)."""
+    i, j, f, g = cell_of(A, u, v)
+    return cell_value(A, interp, periodic, i, j, f, g)[0]

@@ -1,0 +1,192 @@
+"""The ``minmax`` method: robust inverse displacement mapping by min-max subdivision.
+
+"Beyond the paper" (DESIGN §7): per object, a min-max pyramid over the texture's
+cells (built on ``idm.reconstruction.cell_bounds``, so valid for every
+reconstruction, bicubic overshoot included); per ray, front-to-back subdivision
+of the ray's t interval inside the shell with an explicit stack, exact
+conservative (u, v) extents and height intervals of every segment, and a
+bracketed root solve of h_ray(t) = T(u(t), v(t)) once a segment is proven
+monotone inside a single cell.  The kernels are in ``_kernels_minmax``; the
+surface math in ``_geometry``.  Interface: see ``idm.search``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from idm._numba_config import set_threads
+
+from . import _geometry as geo
+from ._reconstruction import INTERP_CODES
+
+# Work budget per ray (popped segments + evaluations); exceeding it sets the
+# budget-exhausted flag and reports a miss.
+MAX_STEPS = 200_000
+# Padding of every T bound against the rounding of the bound computations
+# (Bernstein conversions, h from a point), relative to the texture's and the
+# object's magnitude.
+PAD_T_REL = 1e-12
+
+
+@dataclass
+class MinMaxPrepared:
+    """Per-object data of the minmax method.
+
+    kind, sp : the surface encoding of ``_geometry``.
+    heights : (H, W) float64 texture heights (shared with the texture, not copied).
+    interp, periodic : reconstruction code, column wrap.
+    lo, hi : flat float64 min-max pyramid over the (H + 1) x Wc cells; level L at
+        ``offsets[L]``, shaped ``(rows[L], cols[L])``; level 0 = ``cell_bounds``.
+    pad_T : the padding added to T bounds.
+    """
+
+    kind: int
+    sp: np.ndarray
+    heights: np.ndarray
+    interp: int
+    periodic: bool
+    lo: np.ndarray
+    hi: np.ndarray
+    offsets: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    pad_T: float
+
+    @property
+    def nbytes(self):
+        """Extra memory of the method for this object (the pyramid and small arrays)."""
+        return int(self.lo.nbytes + self.hi.nbytes + self.offsets.nbytes + self.rows.nbytes
+                   + self.cols.nbytes + self.sp.nbytes)
+
+    def level(self, L):
+        """(lo, hi) of pyramid level L as 2-D arrays (views)."""
+        o, r, c = int(self.offsets[L]), int(self.rows[L]), int(self.cols[L])
+        return self.lo[o:o + r * c].reshape(r, c), self.hi[o:o + r * c].reshape(r, c)
+
+
+def build_pyramid(lo0, hi0):
+    """Min-max pyramid: level L+1 holds the min / max of 2 x 2 nodes of level L
+    (odd edges: the last node alone).  Returns (lo, hi, offsets, rows, cols)."""
+    los, his = [np.ascontiguousarray(lo0, dtype=np.float64)], [np.ascontiguousarray(hi0, dtype=np.float64)]
+    while los[-1].shape[0] > 1 or los[-1].shape[1] > 1:
+        lo, hi = los[-1], his[-1]
+        r, c = lo.shape
+        if r % 2:
+            lo, hi = np.vstack([lo, lo[-1:]]), np.vstack([hi, hi[-1:]])
+        if c % 2:
+            lo, hi = np.hstack([lo, lo[:, -1:]]), np.hstack([hi, hi[:, -1:]])
+        los.append(np.minimum(np.minimum(lo[0::2, 0::2], lo[1::2, 0::2]),
+                              np.minimum(lo[0::2, 1::2], lo[1::2, 1::2])))
+        his.append(np.maximum(np.maximum(hi[0::2, 0::2], hi[1::2, 0::2]),
+                              np.maximum(hi[0::2, 1::2], hi[1::2, 1::2])))
+    rows = np.array([x.shape[0] for x in los], dtype=np.int64)
+    cols = np.array([x.shape[1] for x in los], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(rows * cols)[:-1]]).astype(np.int64)
+    return (np.concatenate([x.ravel() for x in los]), np.concatenate([x.ravel() for x in his]),
+            offsets, rows, cols)
+
+
+def prepare(obj):
+    """Build the per-object data (min-max pyramid over the cell bounds)."""
+    tex = obj.texture
+    lo0, hi0 = tex.cell_bounds()
+    t_min, t_max = float(lo0.min()), float(hi0.max())
+    kind, sp = geo.pack_surface(obj.surface, t_min, t_max)
+    lo, hi, offsets, rows, cols = build_pyramid(lo0, hi0)
+    heights = np.ascontiguousarray(tex.heights, dtype=np.float64)
+    mag = float(np.max(np.abs(heights))) + float(sp[geo.SP_SCALE])
+    return MinMaxPrepared(kind=kind, sp=sp, heights=heights, interp=INTERP_CODES[tex.interpolation],
+                          periodic=bool(tex.periodic_u), lo=lo, hi=hi, offsets=offsets, rows=rows,
+                          cols=cols, pad_T=PAD_T_REL * mag)
+
+
+def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads=None, sense=None):
+    """First root of g on each ray (interface: ``idm.search``)."""
+    from ._kernels_minmax import trace_batch
+
+    p = prepared
+    o = np.ascontiguousarray(o_local, dtype=np.float64)
+    d = np.ascontiguousarray(d_local, dtype=np.float64)
+    n = len(o)
+    t_lo = np.ascontiguousarray(np.broadcast_to(np.asarray(t_min, dtype=np.float64), (n,)))
+    t_hi = np.ascontiguousarray(np.broadcast_to(np.asarray(t_max, dtype=np.float64), (n,)))
+    if sense is None:
+        sense = np.zeros(n, np.int8)
+    sense = np.ascontiguousarray(sense, dtype=np.int8)
+    out_t = np.empty(n)
+    out_u = np.empty(n)
+    out_v = np.empty(n)
+    out_flags = np.zeros(n, np.uint32)
+    out_steps = np.zeros(n, np.int64)
+    prev = set_threads(threads)
+    try:
+        trace_batch(p.kind, p.sp, p.heights, p.interp, p.periodic, p.lo, p.hi, p.offsets, p.rows, p.cols,
+                    p.pad_T, o, d, t_lo, t_hi, sense, float(tolerance), MAX_STEPS,
+                    out_t, out_u, out_v, out_flags, out_steps)
+    finally:
+        set_threads(prev)
+    return out_t, out_u, out_v, out_flags, out_steps
+
+
+EVENT_FIELDS = ("type", "decision", "depth", "ta", "tb", "h_lo", "h_hi", "T_lo", "T_hi",
+                "i0", "i1", "j0", "j1", "x1", "x2")
+EVENT_NAMES = {0: "piece", 1: "segment", 2: "cells", 3: "solve", 4: "hit", 5: "budget"}
+DECISION_NAMES = {0: "", 1: "outside the domain", 2: "discarded: heights miss the texture's bounds",
+                  3: "split", 4: "discarded: the slope envelope of g excludes a root",
+                  5: "monotone, no sign change", 6: "at the tolerance, no sign change",
+                  7: "sign change: root solve", 8: "root outside the domain"}
+
+
+def _describe(e):
+    typ, dec = e["type"], e["decision_name"]
+    if typ == "piece":
+        return f"piece {int(e['x1']) + 1} of {int(e['x2'])} of the ray inside the shell and the domain"
+    if typ == "budget":
+        return "step budget exhausted: the search stops (reported as a miss)"
+    if typ == "hit":
+        return f"HIT t = {e['ta']:.12g} at (u, v) = ({e['x1']:.6f}, {e['x2']:.6f})"
+    if typ == "solve":
+        return f"root at t = {e['ta']:.12g} has (u, v) = ({e['x1']:.6f}, {e['x2']:.6f}): {dec}"
+    cells = (f"cells rows {int(e['i0'])}..{int(e['i1'])} x cols {int(e['j0'])}..{int(e['j1'])}"
+             if typ in ("segment", "cells") and e["decision"] != 1 else "")
+    txt = f"{'pyramid' if typ == 'segment' else 'sub-rectangles'}: h [{e['h_lo']:.6g}, {e['h_hi']:.6g}]"
+    if e["decision"] != 1:
+        txt += f", T [{e['T_lo']:.6g}, {e['T_hi']:.6g}], {cells}"
+    txt += f": {dec}"
+    if e["decision"] in (4,) or (typ == "cells" and e["decision"] == 3 and abs(e["x1"]) < float("inf")):
+        txt += f" (g' in [{e['x1']:.3g}, {e['x2']:.3g}])"
+    if e["decision"] in (5, 6, 7):
+        txt += f" (g {e['x1']:.3g} -> {e['x2']:.3g})"
+    return txt
+
+
+def trace_ray(obj, o_local, d_local, t_min=0.0, t_max=np.inf, sense=0, prepared=None, tolerance=None,
+              max_events=20000):
+    """One ray's search with every step recorded (for ``idm-harness trace``).
+
+    Returns a dict: ``t, u, v, flags, steps`` (as ``trace``), ``events`` (a list of
+    dicts with the fields ``EVENT_FIELDS``, ``type`` and ``decision_name`` named, and a
+    ``text`` describing the step) and ``truncated`` (more events than ``max_events``).
+    """
+    from ._kernels_minmax import N_EV, trace_one
+
+    p = prepared if prepared is not None else prepare(obj)
+    tol = 1e-9 * obj.length_scale() if tolerance is None else float(tolerance)
+    ev = np.zeros((int(max_events), N_EV))
+    o = np.ascontiguousarray(o_local, dtype=np.float64).reshape(3)
+    d = np.ascontiguousarray(d_local, dtype=np.float64).reshape(3)
+    t, u, v, flags, steps, nev = trace_one(p.kind, p.sp, p.heights, p.interp, p.periodic, p.lo, p.hi,
+                                           p.offsets, p.rows, p.cols, p.pad_T, o, d, float(t_min),
+                                           float(t_max), int(sense), tol, MAX_STEPS, ev)
+    events = []
+    for r in ev[:min(nev, len(ev))]:
+        e = dict(zip(EVENT_FIELDS, (float(x) for x in r)))
+        e["type"] = EVENT_NAMES.get(int(r[0]), str(int(r[0])))
+        e["decision_name"] = DECISION_NAMES.get(int(r[1]), "")
+        e["depth"] = int(r[2])
+        e["text"] = _describe(e)
+        events.append(e)
+    return {"t": float(t), "u": float(u), "v": float(v), "flags": int(flags), "steps": int(steps),
+            "events": events, "truncated": nev > len(ev)}

@@ -1,0 +1,220 @@
+"""The numba building blocks of the renderer against the numpy scene model and brute force.
+
+Every bound is checked as a claim: sampled values of the bounded quantity never
+leave the bound (seeded; a failing case prints its seed / index).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import idm
+from idm.reconstruction import INTERPOLATIONS, reconstruct
+from idm.search import _geometry as geo
+from idm.search import _kernels_minmax as km
+from idm.search import _reconstruction as rec
+from idm.search import minmax
+
+RNG = np.random.default_rng(2024)
+
+SURFACE_OBJECTS = {
+    "sphere": {"surface": "sphere", "radius": 1.0},
+    "cylinder": {"surface": "cylinder", "radius": 0.8, "z_min": -1.0, "z_max": 1.0},
+    "cone": {"surface": "cone", "half_angle_deg": 30.0, "z_min": 0.4, "z_max": 1.8},
+    "plane": {"surface": "plane", "size": [2.0, 3.0]},
+}
+
+
+def _scene(surface, interpolation="bilinear", size=(12, 7), scale=0.2):
+    obj = dict(SURFACE_OBJECTS[surface])
+    obj["displacement"] = {"texture": "noise", "params": {"size": list(size), "seed": 4},
+                           "scale": scale, "interpolation": interpolation}
+    return idm.load_scene({"camera": {"eye": [0, -4, 1], "look_at": [0, 0, 0], "up": [0, 0, 1],
+                                      "resolution": [4, 4]}, "objects": [obj]})
+
+
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+@pytest.mark.parametrize("periodic", [True, False])
+def test_reconstruct_numba_matches_numpy(interpolation, periodic):
+    A = RNG.normal(size=(7, 11))
+    u = np.concatenate([RNG.uniform(-0.1, 1.1, 300), [0.0, 1.0, 0.5 / 11, 1 - 0.5 / 11, 0.25]])
+    v = np.concatenate([RNG.uniform(-0.1, 1.1, 300), [0.0, 1.0, 0.5 / 7, 1 - 0.5 / 7, 0.0]])
+    ref = reconstruct(A, u, v, interpolation, periodic)
+    code = rec.INTERP_CODES[interpolation]
+    got = np.array([rec.reconstruct(A, code, periodic, a, b) for a, b in zip(u, v)]).T
+    for k in range(3):
+        np.testing.assert_allclose(got[k], ref[k], rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
+def test_to_uvh_numba_matches_surface(surface):
+    sc = _scene(surface)
+    s = sc.objects[0].surface
+    kind, sp = geo.pack_surface(s, *sc.objects[0].height_bounds)
+    x = RNG.normal(size=(200, 3)) * 1.5
+    x[:10, :2] = 0.0                        # on the axis
+    x[10:20, 1] = 0.0                       # on the seam's plane
+    u, v, h = s.to_uvh(x)
+    got = np.array([geo.to_uvh(kind, sp, *p) for p in x]).T
+    # numpy's vectorised arctan2 may differ from libm's by an ulp
+    du = np.abs(got[0] - u)
+    assert np.all(np.minimum(du, 1.0 - du) <= 1e-15)
+    if s.periodic_u:
+        assert np.all((got[0] >= 0.0) & (got[0] < 1.0))
+    np.testing.assert_allclose(got[1], v, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got[2], h, rtol=0, atol=1e-15)
+
+
+def _random_lines(n, scale=1.5):
+    o = RNG.normal(size=(n, 3)) * scale
+    d = RNG.normal(size=(n, 3))
+    d[: n // 8, :2] = 0.0                   # parallel to the axis
+    o[n // 8: n // 4, :2] = 0.0             # through the axis
+    d[n // 4: 3 * n // 8, 2] = 0.0          # horizontal
+    return o, d
+
+
+@pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
+def test_segment_extent_contains_sampled_points(surface):
+    sc = _scene(surface)
+    s = sc.objects[0].surface
+    kind, sp = geo.pack_surface(s, *sc.objects[0].height_bounds)
+    o, d = _random_lines(160)
+    for k in range(len(o)):
+        tc, ox, oy, oz = geo.recentre(sp, *o[k], *d[k])
+        a, b = np.sort(RNG.uniform(-2, 2, 2))
+        h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent(kind, sp, ox, oy, oz, *d[k], a, b)
+        ts = np.linspace(a, b, 401)
+        x = np.array([ox, oy, oz]) + ts[:, None] * d[k]
+        u, v, h = s.to_uvh(x)
+        assert np.all((h >= h_lo) & (h <= h_hi)), k
+        assert np.all((v >= v_lo) & (v <= v_hi)), k
+        if s.periodic_u:
+            rel = np.mod(u - u_lo, 1.0)
+            assert np.all((rel <= u_len) | (u_len >= 1.0) | (rel >= 1.0 - 1e-15)), k
+        else:
+            assert np.all((u >= u_lo) & (u <= u_lo + u_len)), k
+
+
+@pytest.mark.parametrize("surface", ["sphere", "cylinder", "cone"])
+def test_segment_rates_contain_finite_differences(surface):
+    sc = _scene(surface)
+    s = sc.objects[0].surface
+    kind, sp = geo.pack_surface(s, *sc.objects[0].height_bounds)
+    o, d = _random_lines(80)
+    for k in range(len(o)):
+        tc, ox, oy, oz = geo.recentre(sp, *o[k], *d[k])
+        a, b = np.sort(RNG.uniform(-1, 1, 2))
+        r = geo.segment_rates(kind, sp, ox, oy, oz, *d[k], a, b)
+        ts = np.linspace(a, b, 201)
+        e = 1e-7
+        x0 = np.array([ox, oy, oz]) + (ts - e)[:, None] * d[k]
+        x1 = np.array([ox, oy, oz]) + (ts + e)[:, None] * d[k]
+        u0, v0, h0 = s.to_uvh(x0)
+        u1, v1, h1 = s.to_uvh(x1)
+        du = np.mod(u1 - u0 + 0.5, 1.0) - 0.5
+        ok = np.hypot(x0[:, 0], x0[:, 1]) > 1e-3          # away from the axis (u jumps)
+        for val, lo, hi in ((h1 - h0, r[0], r[1]), (du, r[2], r[3]), (v1 - v0, r[4], r[5])):
+            rate = val[ok] / (2 * e)
+            slack = 1e-5 * (1 + np.abs(rate))
+            assert np.all(rate >= lo - slack) and np.all(rate <= hi + slack), k
+
+
+@pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
+def test_shell_intervals_hold_every_shell_point(surface):
+    """Points of the line inside the shell and the domain lie in the clipped intervals."""
+    sc = _scene(surface, scale=0.3)
+    obj = sc.objects[0]
+    s = obj.surface
+    t_lo, t_hi = obj.height_bounds
+    kind, sp = geo.pack_surface(s, t_lo, t_hi)
+    o, d = _random_lines(200, scale=1.0)
+    out = np.empty((8, 2))
+    for k in range(len(o)):
+        tc, ox, oy, oz = geo.recentre(sp, *o[k], *d[k])
+        n, flags = geo.shell_intervals(kind, sp, ox, oy, oz, *d[k], -np.inf, np.inf, 1e-12, out)
+        ts = np.linspace(-4, 4, 4001)
+        x = np.array([ox, oy, oz]) + ts[:, None] * d[k]
+        u, v, h = s.to_uvh(x)
+        inside = (h >= t_lo) & (h <= t_hi) & s.in_domain(u, v)
+        covered = np.zeros(len(ts), bool)
+        for j in range(n):
+            covered |= (ts >= out[j, 0]) & (ts <= out[j, 1])
+        assert np.all(covered[inside]), k
+
+
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+def test_subrect_bounds_contain_samples(interpolation):
+    A = RNG.normal(size=(6, 9))
+    code = rec.INTERP_CODES[interpolation]
+    C, Wk, E = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    H, W = A.shape
+    for _ in range(150):
+        i, j = int(RNG.integers(-1, H)), int(RNG.integers(-1, W))
+        f0, f1 = np.sort(RNG.uniform(0, 1, 2))
+        g0, g1 = np.sort(RNG.uniform(0, 1, 2))
+        if RNG.random() < 0.2:
+            f1 = f0                                   # degenerate (constant u)
+        lo, hi = km._subrect_values(A, code, True, i, j, f0, f1, g0, g1, C, Wk)
+        if code == rec.BICUBIC:
+            km._bicubic_coeffs(A, True, i, j, C)
+        tf_lo, tf_hi, tg_lo, tg_hi = km._subrect_slopes(A, code, True, i, j, f0, f1, g0, g1, C, Wk, E)
+        ff, gg = np.meshgrid(np.linspace(f0, f1, 9), np.linspace(g0, g1, 9))
+        vals = np.array([rec.cell_value(A, code, True, i, j, f, g) for f, g in zip(ff.ravel(), gg.ravel())])
+        pad = 1e-12
+        assert np.all(vals[:, 0] >= lo - pad) and np.all(vals[:, 0] <= hi + pad)
+        assert np.all(vals[:, 1] >= tf_lo - pad) and np.all(vals[:, 1] <= tf_hi + pad)
+        assert np.all(vals[:, 2] >= tg_lo - pad) and np.all(vals[:, 2] <= tg_hi + pad)
+
+
+@pytest.mark.parametrize("periodic", [True, False])
+def test_pyramid_range_equals_min_max_of_cells(periodic):
+    A = RNG.normal(size=(13, 21))
+    from idm.reconstruction import cell_bounds
+
+    lo0, hi0 = cell_bounds(A, "bicubic", periodic)
+    lo, hi, off, rows, cols = minmax.build_pyramid(lo0, hi0)
+    R, Cc = lo0.shape
+    for _ in range(300):
+        r0 = int(RNG.integers(0, R))
+        r1 = int(RNG.integers(r0, R))
+        c0 = int(RNG.integers(0, Cc))
+        nc = int(RNG.integers(1, Cc + 3 if periodic else Cc - c0 + 1))
+        got = km._pyramid_range(lo, hi, off, rows, cols, r0, r1, c0, nc, periodic)
+        if periodic:
+            cidx = np.arange(c0, c0 + min(nc, Cc)) % Cc
+        else:
+            cidx = np.arange(c0, c0 + nc)
+        want_lo = lo0[r0:r1 + 1][:, cidx].min()
+        want_hi = hi0[r0:r1 + 1][:, cidx].max()
+        # the pyramid may only widen the range (coarse nodes), never narrow it
+        assert got[0] <= want_lo and got[1] >= want_hi
+        assert got[0] >= lo0.min() and got[1] <= hi0.max()
+
+
+def test_prepared_memory_within_four_times_the_texture():
+    sc = idm.load_scene("default")
+    p = minmax.prepare(sc.objects[0])
+    assert p.nbytes <= 4 * sc.objects[0].texture.nbytes
+
+
+def test_cone_sublevel_is_the_offset_cone():
+    """Ray vs the offset cone h = c: the interval ends lie on it, interior points are inside."""
+    sc = _scene("cone")
+    kind, sp = geo.pack_surface(sc.objects[0].surface, 0.0, 0.1)
+    s = sc.objects[0].surface
+    for _ in range(200):
+        o = RNG.normal(size=3) * 2
+        d = RNG.normal(size=3)
+        c = RNG.uniform(-0.2, 0.3)
+        lo, hi = geo.sublevel(kind, sp, *o, *d, c)
+        ts = np.linspace(-6, 6, 2001)
+        h = s.to_uvh(o + ts[:, None] * d)[2]
+        inside = h <= c
+        if lo <= hi:
+            assert np.all(inside[(ts > lo + 1e-9) & (ts < hi - 1e-9)])
+            for t in (lo, hi):
+                if math.isfinite(t):
+                    assert abs(s.to_uvh(o + t * d)[2] - c) < 1e-9 * (1 + abs(t))
+        assert not np.any(inside & ((ts < lo - 1e-9) | (ts > hi + 1e-9)))

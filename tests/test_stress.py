@@ -1,0 +1,83 @@
+"""``idm-harness stress``: the hard-case suite runs (fast subset) in CI, its policy is
+explicit, and it writes its table, JSON and pages only into its output folder."""
+
+import json
+
+import numpy as np
+
+from harness import stress as S
+from harness.cli import main
+from idm import hits as H
+
+
+def test_stress_fast_subset_passes_for_minmax(capsys):
+    # the CI gate: every fast case, both methods; exit 0 unless minmax fails a check
+    # (the paper method's failures are reported, not fatal: --fail-on minmax)
+    rc = main(["stress", "--fast", "--no-report", "-q"])
+    out = capsys.readouterr().out
+    assert "sphere-pole-hit" in out and "plane-grazing-edges" in out and "policy:" in out
+    assert rc == 0, out[-3000:]
+
+
+def test_stress_policy_flag_decides_which_failures_are_fatal(capsys):
+    # the paper's chord in the final texel puts its hits off by up to half a texel on
+    # this case: reported always, fatal only when asked for
+    args = ["stress", "--fast", "--no-report", "-q", "--case", "sphere-equator", "--methods", "paper"]
+    assert main(args + ["--fail-on", "none"]) == 0
+    assert main(args + ["--fail-on", "paper"]) == 1
+    assert "FAILED: paper" in capsys.readouterr().out
+
+
+def test_stress_writes_json_text_and_pages(tmp_path, capsys):
+    out = tmp_path / "st"
+    assert main(["stress", "--fast", "-q", "--case", "pole", "--scenes", "fig6-spikes", "--resolution", "16x16",
+                 "--fail-on", "none", "--out", str(out)]) == 0
+    doc = json.loads((out / "stress.json").read_text())
+    assert {c["case"] for c in doc["cases"]} == {"sphere-pole-hit", "sphere-pole-near"}
+    for c in doc["cases"]:
+        for m in ("paper", "minmax"):
+            r = c["methods"][m]
+            assert r["finite"] and r["repeat"] and r["n"] == c["rays"]
+    assert doc["scenes"][0]["label"] == "fig6-spikes"
+    assert {"all rays", "silhouette"} <= {r["case"] for r in doc["scenes"][0]["rows"]}
+    for name in ("index.html", "stress.html", "special-cases.html", "stress.txt"):
+        assert (out / name).is_file()
+    assert (out / "special-cases" / "0-paper-flags.png").is_file()
+    assert "special cases of fig6-spikes" in capsys.readouterr().out
+
+
+def test_stress_lists_cases_and_rejects_bad_input(capsys):
+    assert main(["stress", "--list", "--fast"]) == 0
+    listed = capsys.readouterr().out
+    assert "sphere-axis-along" in listed and "cone-apex-ends" in listed
+    assert main(["stress", "--methods", "nope"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown method 'nope'" in err[0]
+
+
+def test_stress_cases_exercise_what_they_claim():
+    # every case's rays meet the special case it is named for (geometric classification)
+    for c in S.build_cases(fast=True):
+        if c.expect == 0:
+            continue
+        r = S.run_case(c, methods=("minmax",))
+        met = sum(r.geometric.get(name, 0) for bit, name in H.FLAG_NAMES.items() if c.expect & bit)
+        assert met > 0, (c.name, r.geometric)
+
+
+def test_stress_repeat_check_catches_nondeterminism(monkeypatch):
+    # a method whose second run differs must fail the repeat check
+    c = S.build_cases(fast=True, only=["sphere-seam"])[0]
+    real = S._method_hits
+    calls = {"n": 0}
+
+    def flaky(case, method, threads=None):
+        h = real(case, method, threads)
+        calls["n"] += 1
+        if calls["n"] % 3 == 0:
+            h.t = np.where(h.hit, np.nextafter(h.t, np.inf), h.t)
+        return h
+
+    monkeypatch.setattr(S, "_method_hits", flaky)
+    r = S.run_case(c, methods=("minmax",))
+    assert not r.methods["minmax"].repeat and r.methods["minmax"].failures >= 1

@@ -1,0 +1,59 @@
+"""``idm-harness trace``: one ray, every step, and its texture-space picture."""
+
+import json
+
+import numpy as np
+import pytest
+
+import idm
+from harness.cli import main
+
+
+def test_trace_pixel_prints_every_step_and_writes_the_picture(tmp_path, capsys):
+    out = tmp_path / "tr"
+    assert main(["trace", "fig6-spikes", "--pixel", "128", "100", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    for word in ("piece", "refine", "texel", "HIT", "decision"):
+        assert word in text
+    assert (out / "trace-object0.png").stat().st_size > 10000
+    doc = json.loads((out / "trace.json").read_text())
+    sc = idm.load_scene("fig6-spikes")
+    d = sc.camera.pixel_directions(np.array([128.0]), np.array([100.0]))
+    ref = idm.intersect(sc, sc.camera.eye[None, :], d, method="paper")
+    assert doc["result"]["t"] == pytest.approx(float(ref.t[0]), abs=0.0)
+    assert doc["objects"][0]["events"][-1]["type"] == "hit"
+
+
+def test_trace_json_for_a_world_ray_and_the_minmax_method(tmp_path, capsys):
+    out = tmp_path / "tr"
+    assert main(["trace", "fig13-cube", "--ray", "0", "0", "3", "0.01", "0.02", "-1", "--method", "minmax",
+                 "--json", "--no-picture", "--out", str(out)]) == 0
+    doc = json.loads(capsys.readouterr().out.split("\ntrace:")[0])
+    assert doc["method"] == "minmax" and doc["result"]["hit"]
+    assert "final result only" in doc["objects"][0]["note"]
+    assert not list(out.glob("*.png"))
+
+
+def test_trace_a_ray_that_misses_everything(tmp_path, capsys):
+    assert main(["trace", "fig6-spikes", "--ray", "5", "5", "5", "1", "0", "0", "--out", str(tmp_path / "m")]) == 0
+    assert "miss" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--pixel", "999", "0"], "--pixel"),
+    (["--ray", "0", "0", "3", "0", "0", "0"], "non-zero direction"),
+    (["--pixel", "1", "1", "--object", "4"], "--object"),
+])
+def test_trace_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, needle):
+    assert main(["trace", "fig6-spikes", *argv, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]
+    assert not (tmp_path / "x").exists()
+
+
+def test_trace_refuses_a_folder_it_did_not_write(tmp_path, capsys):
+    own = tmp_path / "mine"
+    own.mkdir()
+    (own / "notes.txt").write_text("keep")
+    assert main(["trace", "fig6-spikes", "--pixel", "1", "1", "--out", str(own)]) == 2
+    assert (own / "notes.txt").read_text() == "keep"
