@@ -35,7 +35,7 @@ from .hits import Frame, Hits
 from .scene import Scene, SceneError, load_scene
 from .search import DEFAULT_METHOD, get_method
 from .search import _geometry as geo
-from .shading import fill_attributes, shade
+from .shading import shade
 
 SHADINGS = ("idm", "bump")
 # Default accuracy on t, relative to the scene's length scale (``Scene.length_scale``).
@@ -142,7 +142,39 @@ class _Engine:
         return np.isfinite(t), int(steps.sum())
 
 
-def _make_hits(scene, origins, directions, t, obj_id, uv, flags, steps):
+def _attributes(scene, hits, obj_id, uv, bump=False, threads=None):
+    """Fill normal, shading_normal, height, uv and object_id of the rows that hit.
+
+    The numba twin of ``shading.fill_attributes`` (same contract formulas; ``bump``:
+    the geometric normal is the base surface's N)."""
+    from ._kernels_render import hit_attributes
+    from .search._reconstruction import INTERP_CODES
+
+    for k, obj in enumerate(scene.objects):
+        sel = np.flatnonzero(hits.hit & (obj_id == k))
+        if len(sel) == 0:
+            continue
+        kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
+        u = np.ascontiguousarray(uv[sel, 0])
+        v = np.ascontiguousarray(uv[sel, 1])
+        T = np.empty(len(sel))
+        n_geo = np.empty((len(sel), 3))
+        n_sh = np.empty((len(sel), 3))
+        prev = set_threads(threads)
+        try:
+            hit_attributes(kind, sp, obj.texture.heights, INTERP_CODES[obj.texture.interpolation],
+                           bool(obj.texture.periodic_u), u, v, bool(bump), T, n_geo, n_sh)
+        finally:
+            set_threads(prev)
+        tf = obj.transform
+        hits.normal[sel] = tf.normal_to_world(n_geo)
+        hits.shading_normal[sel] = tf.normal_to_world(n_sh)
+        hits.height[sel] = T
+        hits.uv[sel] = uv[sel]
+        hits.object_id[sel] = k
+
+
+def _make_hits(scene, origins, directions, t, obj_id, uv, flags, steps, threads=None):
     n = len(origins)
     hits = Hits.empty(n)
     hit = np.isfinite(t)
@@ -151,7 +183,7 @@ def _make_hits(scene, origins, directions, t, obj_id, uv, flags, steps):
     hits.flags[:] = flags
     hits.steps[:] = steps
     hits.position[hit] = origins[hit] + t[hit, None] * directions[hit]
-    fill_attributes(scene, hits, obj_id, uv, rows=hit)
+    _attributes(scene, hits, obj_id, uv, threads=threads)
     if np.any(hit):
         dn = directions[hit] / np.linalg.norm(directions[hit], axis=1, keepdims=True)
         cos = np.abs(np.sum(dn * hits.normal[hit], axis=1))
@@ -190,13 +222,13 @@ def intersect(scene, origins, directions, t_min=0.0, t_max=None, method=DEFAULT_
     t_hi = _per_ray(t_max, n, "t_max", np.inf)
     engine = _Engine(scene, method, _tolerance(scene, tolerance), threads)
     t, obj, uv, flags, steps = engine.first_hits(o, d, t_lo, t_hi)
-    return _make_hits(scene, o, d, t, obj, uv, flags, steps)
+    return _make_hits(scene, o, d, t, obj, uv, flags, steps, threads)
 
 
 # --------------------------------------------------------------------------- bump mapping
 
 def _bump_first_hits(scene, origins, directions, t_lo, t_hi, threads, own_object=None, own_sense=None):
-    from ._kernels_bump import base_hits
+    from ._kernels_render import base_hits
 
     n = len(origins)
     best_t = np.full(n, np.inf)
@@ -224,21 +256,6 @@ def _bump_first_hits(scene, origins, directions, t_lo, t_hi, threads, own_object
     finally:
         set_threads(prev)
     return best_t, best_obj, uv
-
-
-def _bump_attributes(scene, hits, obj_id, uv):
-    for k, obj in enumerate(scene.objects):
-        sel = np.flatnonzero(hits.hit & (obj_id == k))
-        if len(sel) == 0:
-            continue
-        u, v = uv[sel, 0], uv[sel, 1]
-        T, T_u, T_v = obj.texture.evaluate(u, v)
-        tf = obj.transform
-        hits.normal[sel] = tf.normal_to_world(obj.surface.N(u, v))
-        hits.shading_normal[sel] = tf.normal_to_world(obj.surface.blinn_normal(u, v, T_u, T_v))
-        hits.height[sel] = T
-        hits.uv[sel] = uv[sel]
-        hits.object_id[sel] = k
 
 
 # --------------------------------------------------------------------------- render
@@ -287,7 +304,7 @@ def render(scene, shading="idm", method=DEFAULT_METHOD, tolerance=None, threads=
         t, obj, uv, flags, steps = engine.first_hits(o, d, zeros, infs)
         timings["trace"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        hits = _make_hits(scene, o, d, t, obj, uv, flags, steps)
+        hits = _make_hits(scene, o, d, t, obj, uv, flags, steps, threads)
         timings["attributes"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         rows = np.flatnonzero(hits.hit)
@@ -312,7 +329,7 @@ def render(scene, shading="idm", method=DEFAULT_METHOD, tolerance=None, threads=
         hits.hit[:] = hit
         hits.t[:] = t
         hits.position[hit] = o[hit] + t[hit, None] * d[hit]
-        _bump_attributes(scene, hits, obj, uv)
+        _attributes(scene, hits, obj, uv, bump=True, threads=threads)
         timings["attributes"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         rows = np.flatnonzero(hit)

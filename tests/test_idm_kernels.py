@@ -218,3 +218,25 @@ def test_cone_sublevel_is_the_offset_cone():
                 if math.isfinite(t):
                     assert abs(s.to_uvh(o + t * d)[2] - c) < 1e-9 * (1 + abs(t))
         assert not np.any(inside & ((ts < lo - 1e-9) | (ts > hi + 1e-9)))
+
+
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+@pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
+def test_hit_attributes_match_the_scene_model(surface, interpolation):
+    """The numba attributes of idm.render equal shading.surface_attributes (poles included)."""
+    from idm._kernels_render import hit_attributes
+    from idm.shading import surface_attributes
+
+    sc = _scene(surface, interpolation)
+    obj = sc.objects[0]
+    kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
+    u = np.concatenate([RNG.random(300), [0.0, 0.5, 0.25, 0.999999]])
+    v = np.concatenate([RNG.random(300), [0.0, 1.0, 0.0, 1.0]])
+    T, n, s = np.empty(len(u)), np.empty((len(u), 3)), np.empty((len(u), 3))
+    hit_attributes(kind, sp, obj.texture.heights, rec.INTERP_CODES[interpolation], obj.texture.periodic_u,
+                   u, v, False, T, n, s)
+    n_ref, s_ref, T_ref = surface_attributes(obj, np.column_stack([u, v]))
+    np.testing.assert_allclose(T, T_ref, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(obj.transform.normal_to_world(n), n_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(obj.transform.normal_to_world(s), s_ref, rtol=0, atol=1e-12)
+    assert np.all(np.isfinite(n)) and np.all(np.isfinite(s))

@@ -488,10 +488,17 @@ def point_record(kind, sp, ox, oy, oz, dx, dy, dz, t):
     The search caches these per segment end, so that splitting a segment costs
     one new point."""
     x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
-    u, v, h = to_uvh(kind, sp, x, y, z)
     if kind == PLANE:
-        return u, v, h, 0.0
-    return u, v, h, math.hypot(x, y)
+        return x / sp[0] + 0.5, y / sp[1] + 0.5, z, 0.0
+    # the operations of to_uvh, with rho computed once
+    rho = math.hypot(x, y)
+    u = _wrap_u(math.atan2(y, x) / TWO_PI)
+    if kind == SPHERE:
+        return u, math.atan2(z, rho) / math.pi + 0.5, math.hypot(rho, z) - sp[0], rho
+    if kind == CYLINDER:
+        return u, (z - sp[1]) / sp[3], rho - sp[0], rho
+    ca, sa = sp[4], sp[5]
+    return u, (ca * (rho * sa + z * ca) - sp[1]) / sp[3], rho * ca - z * sa, rho
 
 
 @kernel

@@ -5,24 +5,31 @@ Per ray, in the object's local frame:
 1. recentre the ray at its closest approach to the shell's ball centre (well
    conditioned quadratics) and clip it to the shell and the domain
    (``_geometry.shell_intervals``: at most 3 t intervals);
-2. front-to-back subdivision with an explicit stack: a popped segment ``[a, b]``
-   gets its exact height interval and conservative (u, v) extent
-   (``_geometry.segment_extent``); the texel cells it may touch give the min/max
-   of T from the min-max pyramid (``_pyramid_range``), or, when the segment is in
-   a single cell, the bounds of the reconstruction over the segment's sub-rectangle
-   of that cell (``_subrect_bounds``: exact for bilinear and midpoint4, the
-   Bernstein net of the sub-patch for bicubic).  Segments whose height interval
-   misses the T interval are discarded, the rest split at the middle;
-3. in a single cell, an interval bound of g'(t) = h' - T_u u' - T_v v' that
-   excludes 0 proves g monotone on the segment: its only possible root is then
-   bracketed by a sign change of g at the ends and solved (Illinois regula
-   falsi with bisection safeguard) to the tolerance on t.  Segments that are
-   neither excluded nor monotone are split down to the tolerance; such a
-   segment counts only if g changes sign across it (a double root or a feature
-   thinner than the tolerance is not a crossing, as for the brute-force oracle).
+2. front-to-back subdivision with an explicit stack (each entry caches the point
+   records and g of its two ends, so a split costs one new point): a popped
+   segment ``[a, b]`` gets its exact height interval and conservative (u, v)
+   extent (``_geometry.segment_extent_cached``); the texel cells it may touch give
+   the min/max of T from the min-max pyramid (``_pyramid_range``) or, when they
+   are at most 2 x 2, the bounds of the reconstruction over the segment's
+   sub-rectangle of each cell (``_subrect_values``: exact for bilinear and
+   midpoint4, the Bernstein net of the reparametrised sub-patch for bicubic),
+   which shrink with the segment.  Segments whose height interval misses the T
+   interval are discarded, the rest split at the middle;
+3. in at most 2 x 2 cells, an interval bound of g'(t) = h' - T_u u' - T_v v'
+   (``_subrect_slopes``, ``_geometry.segment_rates``) that excludes 0 proves g
+   monotone on the segment: its only possible root is then bracketed by a sign
+   change of g at the ends and solved (``_solve``: Illinois regula falsi with a
+   bisection safeguard) to the tolerance on t.  Where the bound contains 0, the
+   lines through g(a), g(b) with the extreme slopes bound g (mean-value form,
+   ``_slope_envelope_excludes``); a segment neither excluded nor monotone is split,
+   down to the tolerance, where it counts only if g changes sign across it (a
+   double root or a feature thinner than the tolerance is not a crossing, as for
+   the brute-force oracle).
 
 g(t) = h(X(t)) - T(u(X(t)), v(X(t))) with the exact reconstruction throughout;
 no linearisation.  A root counts only where (u, v) lies in the domain.
+``trace_batch`` runs rays in parallel (chunks of ``CHUNK``); ``trace_one`` runs one
+ray and logs every decision (``N_EV``-float rows, named in ``minmax.trace_ray``).
 """
 
 from __future__ import annotations
@@ -275,29 +282,29 @@ def _crossing(ga, gb, sense):
 
 @kernel
 def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol):
-    """Root of g bracketed by [a, b] (g(a) = ga != 0, g(b) = gb of the other sign or 0),
-    to |t - root| <= tol / 2: Illinois regula falsi, bisection when it stalls.
-    Returns (t, evaluations)."""
-    if gb == 0.0:
-        return b, 0
+    """First root of g bracketed by [a, b] (g(a) = ga != 0, g(b) = gb of the other sign
+    or 0), to |t - root| <= tol / 2: Illinois regula falsi, bisection when it stalls.
+
+    A zero of g counts as the far side, so where g reaches 0 and stays there (a
+    weakly monotone g, e.g. a ray lying in a flat part of the surface) the first
+    point of that stretch is found.  Returns (t, evaluations)."""
     evals = 0
     side = 0
     width = 2.0 * (b - a)      # the first step is a secant step
+    positive = ga > 0.0
     for _ in range(200):
         if b - a <= tol:
             break
         m = a + (b - a) * (ga / (ga - gb))
         if not (a < m < b) or (b - a) > 0.5 * width:
-            # bisect when the secant leaves the bracket or the last two steps shrank it too little
+            # bisect when the secant leaves the bracket or the last steps shrank it too little
             if (b - a) > 0.5 * width:
                 width = b - a
             m = 0.5 * (a + b)
             side = 0
         gm, _, _ = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m)
         evals += 1
-        if gm == 0.0:
-            return m, evals
-        if (gm > 0.0) == (ga > 0.0):
+        if (gm > 0.0) if positive else (gm < 0.0):
             a, ga = m, gm
             if side == -1:
                 gb *= 0.5

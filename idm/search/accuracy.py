@@ -239,6 +239,8 @@ def compare(scene, o, d, method="minmax", step=None, tolerance=None, refine=16):
         if v == "oracle-missed":
             agree_adj[i] = True
             ok_dt[i] = False
+        elif v == "touch":
+            ok_dt[i] = False        # no sign change near either answer: no first root to compare
     dt_adj = np.abs(h.t[ok_dt] - ref.t[ok_dt]) / scale
     counts = {k: sum(1 for v in verdict.values() if v == k) for k in ("oracle-missed", "method-missed", "touch")}
     return {"n": len(o), "both": int(both.sum()), "agree": float(agree.mean()) if len(o) else 1.0,
@@ -290,7 +292,8 @@ def run(method="minmax", n_random=2000, n_hard=200, seed=0, surfaces=None, inter
     print("agree = hit/miss agreement (raw | adjudicated: the oracle's misses of a verified earlier crossing "
           "count for the method); p99.9 = 99.9th percentile of |dt|/scale over rays hit by both "
           "(raw | adjudicated); <=1e-7 = share of those with |dt| <= 1e-7 scale; "
-          "missed = verified oracle roots the method missed; touch = unverifiable tangential touches", file=out)
+          "missed = verified oracle roots the method missed; touch = unverifiable tangential touches (counted as "
+          "disagreements when one engine misses, left out of |dt| when both hit)", file=out)
     header = (f"{'surface':8s} {'interp':9s} {'rays':6s} | {'agree raw':>9s} {'agree adj':>9s} | "
               f"{'p99.9 raw':>9s} {'p99.9 adj':>9s} {'<=1e-7':>8s} | {'missed':>6s} {'touch':>5s} "
               f"{'oracle-missed':>13s}")

@@ -1,0 +1,133 @@
+"""numba kernels of ``idm.render`` (private): hit attributes, and the bump-mapping
+baseline's first hit of rays with the *undisplaced* base quadrics.
+
+``hit_attributes`` evaluates, in the local frame, the contract's geometric normal
+(normalize(P_u x P_v), the limit N where it vanishes, turned to the side of N) and
+Blinn shading normal, and T, at given (u, v): the same formulas as
+``Surface.geometric_normal`` / ``Surface.blinn_normal`` (tested to agree).
+
+``base_hits``:
+The base surface is the offset surface at height 0, so the ray's hits are the two
+ends of ``_geometry.sublevel(..., 0)``: the first one enters (h goes from + to -,
+sense +1), the second one leaves (sense -1); a hit counts where (u, v) is in the
+domain (open cylinder and cone, the plane's edges).  ``sense`` excludes the
+originating root of a shadow ray exactly as for the displaced surfaces.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import prange
+
+from idm._numba_config import kernel, parallel_kernel
+from idm.search import _geometry as geo
+from idm.search._reconstruction import reconstruct
+
+
+@parallel_kernel
+def base_hits(kind, sp, O, D, t_lo, t_hi, sense, out_t, out_u, out_v):
+    n = O.shape[0]
+    for r in prange(n):
+        ox0, oy0, oz0 = O[r, 0], O[r, 1], O[r, 2]
+        dx, dy, dz = D[r, 0], D[r, 1], D[r, 2]
+        out_t[r] = np.inf
+        out_u[r] = np.nan
+        out_v[r] = np.nan
+        dd = dx * dx + dy * dy + dz * dz
+        if not (dd > 0.0):
+            continue
+        tc, ox, oy, oz = geo.recentre(sp, ox0, oy0, oz0, dx, dy, dz)
+        lo, hi = geo.sublevel(kind, sp, ox, oy, oz, dx, dy, dz, 0.0)
+        if not (lo <= hi):
+            continue
+        for k in range(2):
+            s = lo if k == 0 else hi
+            want = 1 if k == 0 else -1
+            if math.isinf(s):
+                continue
+            if sense[r] != 0 and sense[r] != want:
+                continue
+            t = tc + s
+            if not (t_lo[r] < t < t_hi[r]):
+                continue
+            u, v, _ = geo.to_uvh(kind, sp, ox + s * dx, oy + s * dy, oz + s * dz)
+            if not geo.in_domain(kind, u, v):
+                continue
+            out_t[r] = t
+            out_u[r] = u
+            out_v[r] = v
+            break
+
+
+@kernel(inline="always")
+def _frame(kind, sp, u, v):
+    """N, S_u, S_v, N_u, N_v at (u, v) (DESIGN §2), as 15 scalars."""
+    phi = geo.TWO_PI * u
+    cp, sn = math.cos(phi), math.sin(phi)
+    if kind == geo.SPHERE:
+        R = sp[0]
+        th = math.pi * (v - 0.5)
+        ct, st = math.cos(th), math.sin(th)
+        c = geo.TWO_PI * ct
+        nux, nuy, nuz = -c * sn, c * cp, 0.0
+        nvx, nvy, nvz = math.pi * (-st * cp), math.pi * (-st * sn), math.pi * ct
+        return (ct * cp, ct * sn, st, R * nux, R * nuy, R * nuz, R * nvx, R * nvy, R * nvz,
+                nux, nuy, nuz, nvx, nvy, nvz)
+    if kind == geo.CYLINDER:
+        R, L = sp[0], sp[3]
+        nux, nuy = geo.TWO_PI * -sn, geo.TWO_PI * cp
+        return (cp, sn, 0.0, R * nux, R * nuy, 0.0, 0.0, 0.0, L, nux, nuy, 0.0, 0.0, 0.0, 0.0)
+    if kind == geo.CONE:
+        L, ca, sa, ta = sp[3], sp[4], sp[5], sp[6]
+        z = sp[1] + v * L
+        c = geo.TWO_PI * z * ta
+        cn = geo.TWO_PI * ca
+        return (ca * cp, ca * sn, -sa, -c * sn, c * cp, 0.0, L * ta * cp, L * ta * sn, L,
+                -cn * sn, cn * cp, 0.0, 0.0, 0.0, 0.0)
+    return (0.0, 0.0, 1.0, sp[0], 0.0, 0.0, 0.0, sp[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@kernel(inline="always")
+def _cross(ax, ay, az, bx, by, bz):
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@parallel_kernel
+def hit_attributes(kind, sp, A, interp, periodic, U, V, bump, out_T, out_n, out_s):
+    """T, geometric normal (``bump``: the base normal N) and Blinn normal at (U, V), local frame."""
+    n = U.shape[0]
+    for r in prange(n):
+        u, v = U[r], V[r]
+        T, T_u, T_v = reconstruct(A, interp, periodic, u, v)
+        Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, nux, nuy, nuz, nvx, nvy, nvz = _frame(kind, sp, u, v)
+        out_T[r] = T
+        # geometric normal of P = S + T N
+        if bump:
+            gx, gy, gz = Nx, Ny, Nz
+        else:
+            pux, puy, puz = sux + T_u * Nx + T * nux, suy + T_u * Ny + T * nuy, suz + T_u * Nz + T * nuz
+            pvx, pvy, pvz = svx + T_v * Nx + T * nvx, svy + T_v * Ny + T * nvy, svz + T_v * Nz + T * nvz
+            gx, gy, gz = _cross(pux, puy, puz, pvx, pvy, pvz)
+            ln = math.sqrt(gx * gx + gy * gy + gz * gz)
+            if ln > 0.0 and math.isfinite(ln):
+                gx, gy, gz = gx / ln, gy / ln, gz / ln
+            else:
+                gx, gy, gz = Nx, Ny, Nz
+            if gx * Nx + gy * Ny + gz * Nz < 0.0:
+                gx, gy, gz = -gx, -gy, -gz
+        out_n[r, 0], out_n[r, 1], out_n[r, 2] = gx, gy, gz
+        # Blinn: |S_u x S_v| N + T_u (N x S_v) - T_v (N x S_u)
+        cx, cy, cz = _cross(sux, suy, suz, svx, svy, svz)
+        nl = math.sqrt(cx * cx + cy * cy + cz * cz)
+        ax, ay, az = _cross(Nx, Ny, Nz, svx, svy, svz)
+        bx, by, bz = _cross(Nx, Ny, Nz, sux, suy, suz)
+        bnx = nl * Nx + T_u * ax - T_v * bx
+        bny = nl * Ny + T_u * ay - T_v * by
+        bnz = nl * Nz + T_u * az - T_v * bz
+        ln = math.sqrt(bnx * bnx + bny * bny + bnz * bnz)
+        if ln > 0.0 and math.isfinite(ln):
+            out_s[r, 0], out_s[r, 1], out_s[r, 2] = bnx / ln, bny / ln, bnz / ln
+        else:
+            out_s[r, 0], out_s[r, 1], out_s[r, 2] = Nx, Ny, Nz
