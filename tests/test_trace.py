@@ -30,7 +30,12 @@ def test_trace_json_for_a_world_ray_and_the_minmax_method(tmp_path, capsys):
                  "--json", "--no-picture", "--out", str(out)]) == 0
     doc = json.loads(capsys.readouterr().out.split("\ntrace:")[0])
     assert doc["method"] == "minmax" and doc["result"]["hit"]
-    assert "final result only" in doc["objects"][0]["note"]
+    events = doc["objects"][0]["events"]
+    kinds = [e["type"] for e in events]
+    # the minmax kernel's own recording: shell pieces, searched segments/cells, the root
+    assert kinds[0] == "piece" and kinds[-1] == "hit" and ("segment" in kinds or "cells" in kinds)
+    assert events[-1]["ta"] == doc["result"]["t"]
+    assert any("root solve" in e["text"] for e in events)
     assert not list(out.glob("*.png"))
 
 

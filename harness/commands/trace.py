@@ -5,9 +5,11 @@ texture space over the height map (like the paper's Figures 9 and 10).
 For ``--method paper`` the paper's kernel runs with event recording (the same code
 as the renderer, ``idm.search.paper.trace_ray``): the pieces of the ray inside the
 shell, every searched box with its min/max, the decisions (abandon, new bounds,
-where M was taken), each final texel solve and the root.  ``--method minmax``:
-that kernel records no events, so only its final result is reported (with the
-trajectory and the shell pieces, which are geometry).
+where M was taken), each final texel solve and the root.  ``--method minmax``
+runs the minmax kernel with event recording (``idm.search.minmax.trace_ray``, the
+renderer's own search): the shell pieces, every segment popped from the stack
+with its height interval, the cells its (u, v) extent covers and their T bounds,
+the decision (discarded, split, root solve) and the root.
 
 Output: the steps as a table on stdout (``--json``: the same as JSON), and in the
 ``--out`` folder (default ``reports/trace/<scene>-<ray>-<method>/``) ``trace.json``
@@ -34,7 +36,7 @@ def add_arguments(parser):
     g.add_argument("--ray", nargs=6, type=float, metavar=("OX", "OY", "OZ", "DX", "DY", "DZ"),
                    help="a world ray: origin and direction (normalised here)")
     parser.add_argument("--method", default="paper", choices=("paper", "minmax"),
-                        help="search method to trace (default paper; minmax: final result only)")
+                        help="search method to trace (default paper)")
     parser.add_argument("--object", type=int, default=None, metavar="K",
                         help="trace only object K (default: every object whose shell the ray reaches)")
     parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution (for --pixel)")
@@ -122,6 +124,19 @@ def trace_object(obj, k, o_world, d_world, method, max_events):
             e["text"] = _describe(e, P.SPLIT_NAMES, P.PIECE_NAMES)
         entry.update({"t": r["t"], "u": r["u"], "v": r["v"], "flags": r["flags"], "steps": r["steps"],
                       "events": r["events"], "truncated": r["truncated"], "note": ""})
+    elif method == "minmax":
+        from idm.search import minmax as MM
+
+        r = MM.trace_ray(obj, o, d, max_events=max_events)
+        Ht, Wt = obj.texture.shape
+        for e in r["events"]:
+            if e["type"] in ("segment", "cells") and e["i1"] >= e["i0"] and e["j1"] >= e["j0"]:
+                # cell (i, j) spans u in [(j + 1/2)/W, (j + 3/2)/W], v likewise (reconstruction.py)
+                e["box"] = [(e["j0"] + 0.5) / Wt, (e["j1"] + 1.5) / Wt, (e["i0"] + 0.5) / Ht, (e["i1"] + 1.5) / Ht]
+                e["rejected"] = e["decision_name"].startswith(("discarded", "outside", "monotone, no",
+                                                               "at the tolerance, no", "root outside"))
+        entry.update({"t": r["t"], "u": r["u"], "v": r["v"], "flags": r["flags"], "steps": r["steps"],
+                      "events": r["events"], "truncated": r["truncated"], "note": ""})
     else:
         mod = get_method(method)
         prep = mod.prepare(obj)
@@ -129,7 +144,7 @@ def trace_object(obj, k, o_world, d_world, method, max_events):
                                     1e-9 * obj.length_scale(), None, np.zeros(1, np.int8))
         entry.update({"t": float(t[0]), "u": float(u[0]), "v": float(v[0]), "flags": int(fl[0]),
                       "steps": int(st[0]), "events": [], "truncated": False,
-                      "note": f"the {method} kernel records no events: final result only"})
+                      "note": f"the {method} method records no events: final result only"})
     return entry, o, d
 
 
@@ -211,10 +226,11 @@ def draw(entry, obj, o, d, path, title):
                     ax.plot(uvh[on, 0], uvh[on, 1], "-", color="black", lw=0.8)
                 if len(off):
                     ax.plot(uvh[off, 0], uvh[off, 1], "--", color="white", lw=0.6, alpha=0.7)
-        for e in scans:
-            ok = (e["ta"], e["tb"]) not in rejected
+        boxes = [(e["a"], e["b"], e["c"], e["e"], (e["ta"], e["tb"]) not in rejected) for e in scans]
+        boxes += [(*e["box"], not e["rejected"]) for e in events if "box" in e]      # minmax cells
+        for u0, u1, v0, v1, ok in boxes:
             for shift in (-1.0, 0.0, 1.0):
-                ax.add_patch(Rectangle((e["a"] + shift, e["c"]), e["b"] - e["a"], e["e"] - e["c"], fill=False,
+                ax.add_patch(Rectangle((u0 + shift, v0), u1 - u0, v1 - v0, fill=False,
                                        lw=0.8, ec="lime" if ok else "red", alpha=0.8))
         for e in texels:
             i, j = int(e["a"]), int(e["b"])
