@@ -45,17 +45,18 @@ def default_step(scene, oversample=4.0):
     return min(lengths) / oversample
 
 
-def _ball_interval(o, d, centre, radius):
-    """t interval where o + t d lies inside the ball (NaN-free; empty as lo > hi)."""
+def ball_interval(o, d, centre, radius):
+    """t interval where o + t d lies inside the ball (NaN-free; empty as lo > hi, also for d = 0)."""
     oc = o - centre
     a = np.sum(d * d, axis=1)
     b = np.sum(oc * d, axis=1)
     c = np.sum(oc * oc, axis=1) - radius * radius
     disc = b * b - a * c
-    ok = disc >= 0
+    ok = (disc >= 0) & (a > 0)
     sq = np.sqrt(np.where(ok, disc, 0.0))
-    lo = np.where(ok, (-b - sq) / a, np.inf)
-    hi = np.where(ok, (-b + sq) / a, -np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = np.where(ok, (-b - sq) / a, np.inf)
+        hi = np.where(ok, (-b + sq) / a, -np.inf)
     return lo, hi
 
 
@@ -151,7 +152,7 @@ def intersect(scene, origins, directions, t_min=0.0, t_max=None, step=None, chun
             o = obj.transform.to_local(origins[sl])
             d = obj.transform.vector_to_local(directions[sl])
             # one step beyond the ball that holds the shell: marching starts strictly outside it
-            lo, hi = _ball_interval(o, d, centre, radius + dt * float(np.max(np.linalg.norm(d, axis=1), initial=1.0)))
+            lo, hi = ball_interval(o, d, centre, radius + dt * float(np.max(np.linalg.norm(d, axis=1), initial=1.0)))
             lo = np.maximum(lo, t_min[sl])
             hi = np.minimum(hi, np.minimum(t_max[sl], best_t[sl]))
             t_hit, ev = _march(obj, o, d, lo, hi, dt)

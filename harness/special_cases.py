@@ -42,6 +42,8 @@ import numpy as np
 
 from idm import hits as H
 
+from .brute_force import ball_interval
+
 __all__ = ["CASES", "CaseTable", "case_table", "classify", "format_table", "special_cases_page",
            "texel_length", "verify_crossing"]
 
@@ -67,20 +69,6 @@ GRAZING_BAND = 1e-3
 GRAZING_COS = 0.02
 
 
-def _ball_interval(o, d, centre, radius):
-    oc = o - centre
-    a = np.sum(d * d, axis=1)
-    b = np.sum(oc * d, axis=1)
-    c = np.sum(oc * oc, axis=1) - radius * radius
-    disc = b * b - a * c
-    ok = (disc >= 0) & (a > 0)
-    sq = np.sqrt(np.where(ok, disc, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lo = np.where(ok, (-b - sq) / a, np.inf)
-        hi = np.where(ok, (-b + sq) / a, -np.inf)
-    return lo, hi
-
-
 def _classify_object(obj, o, d, t_lo, t_stop, samples):
     """Geometric flags of rays (local frame) against one object."""
     n = len(o)
@@ -91,7 +79,7 @@ def _classify_object(obj, o, d, t_lo, t_stop, samples):
     name = surf.name
     periodic = surf.periodic_u
     centre, radius = surf.bounding_ball(T_lo, T_hi)
-    lo, hi = _ball_interval(o, d, centre, radius * (1 + 1e-9) + 1e-300)
+    lo, hi = ball_interval(o, d, centre, radius * (1 + 1e-9) + 1e-300)
     lo = np.maximum(lo, t_lo)
     full_hi = hi.copy()
     hi = np.minimum(hi, t_stop)

@@ -69,6 +69,9 @@ from numba import prange
 
 from idm._numba_config import kernel, parallel_kernel
 
+from ._geometry import _slab                                   # t where lo <= o + t d <= hi
+from ._reconstruction import col_index as _col, row_index as _row   # the contract's wrap/clamp rules
+
 # ----------------------------------------------------------------------------- constants
 
 SPHERE, CYLINDER, CONE, PLANE = 0, 1, 2, 3
@@ -251,18 +254,6 @@ def _sublevel(kind, g, ox, oy, oz, dx, dy, dz, c):
 
 
 @kernel
-def _slab(o, d, lo, hi):
-    if d == 0.0:
-        if lo <= o <= hi:
-            return -INF, INF
-        return INF, -INF
-    t1, t2 = (lo - o) / d, (hi - o) / d
-    if t1 > t2:
-        t1, t2 = t2, t1
-    return t1, t2
-
-
-@kernel
 def _domain(kind, g, ox, oy, oz, dx, dy, dz):
     """Up to two t intervals where the ray is inside the surface's (u, v) domain."""
     if kind == SPHERE:
@@ -343,19 +334,6 @@ def _level_t(kind, g, ox, oy, oz, dx, dy, dz, c, ta, tb, decreasing):
 
 
 # ----------------------------------------------------------------------------- texture access
-
-@kernel
-def _col(j, W, periodic):
-    if periodic:
-        j = j % W
-        return j + W if j < 0 else j
-    return min(max(j, 0), W - 1)
-
-
-@kernel
-def _row(i, H):
-    return min(max(i, 0), H - 1)
-
 
 @kernel
 def _scan(A, clo, chi, interp, periodic, u_lo, u_hi, v_lo, v_hi):
