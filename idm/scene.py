@@ -361,7 +361,8 @@ def _build(data, source, base):
     f = look_at - eye
     if not np.linalg.norm(f) > 0:
         rd.fail("camera.look_at", "a point different from camera.eye", look_at.tolist(), True)
-    if not np.linalg.norm(np.cross(f / np.linalg.norm(f), up)) > 1e-12 * max(np.linalg.norm(up), 1e-300):
+    # parallel to within the rounding of the cross product (a few ulps of |up|): no camera frame
+    if not np.linalg.norm(np.cross(f / np.linalg.norm(f), up)) > 16 * np.finfo(float).eps * np.linalg.norm(up):
         rd.fail("camera.up", "a vector not parallel to the view direction (look_at - eye)", up.tolist(), True)
     camera = Camera(eye, look_at, up, fov, (int(res[0]), int(res[1])))
     raw["camera"] = {"eye": eye.tolist(), "look_at": look_at.tolist(), "up": up.tolist(),

@@ -85,6 +85,13 @@ GRAZE_REL = 1e-3
 CLIP_PAD_REL = 1e-10
 # A line is "in a plane containing the axis" when |(X x d)_z| <= AXIS_REL |X| |d|.
 AXIS_REL = 1e-12
+# A longitude sweep within this many turns of half a turn is taken as a line through
+# the axis: both half-turn arcs are kept (conservative; the end longitudes carry
+# rounding of ~1e-16 turns, so this only costs work for rays that close to the axis).
+HALF_TURN_MARGIN = 1e-6
+# Relative padding of the rate intervals (dh/dt, du/dt, dv/dt) against the rounding of
+# the few dozen operations that form them (~1e-14 relative): conservative, costs nothing.
+RATE_PAD_REL = 1e-12
 
 POLE = _hits.POLE
 EQUATOR = _hits.EQUATOR
@@ -448,11 +455,11 @@ def _arc(ua, ub, cz):
         lo, ln = ua, ub - ua
     if ln < 0.0:
         ln += 1.0
-    if ln > 0.5 + 1e-6:
+    if ln > 0.5 + HALF_TURN_MARGIN:
         # a line sweeps less than half a turn: the rounding reversed a tiny sweep
         lo = ub if lo == ua else ua
         ln = 1.0 - ln
-    elif ln > 0.5 - 1e-6:
+    elif ln > 0.5 - HALF_TURN_MARGIN:
         # (nearly) through the axis: both half-turns are possible
         lo, ln = 0.0, 1.0
     return lo, ln
@@ -639,7 +646,7 @@ def segment_rates(kind, sp, ox, oy, oz, dx, dy, dz, a, b):
         du_lo, du_hi = _mul(k, k, i_lo, i_hi)
     pa = _rho_rate(xa, ya, dx, dy, True)
     pb = _rho_rate(xb, yb, dx, dy, False)
-    w = 1.0 + 1e-12
+    w = 1.0 + RATE_PAD_REL
     if kind == SPHERE:
         ra = math.sqrt(rho2_a + za * za)
         rb = math.sqrt(rho2_b + zb * zb)
@@ -664,16 +671,16 @@ def segment_rates(kind, sp, ox, oy, oz, dx, dy, dz, a, b):
         den_hi = math.sqrt(rho2_max) * r2max * math.pi
         j_lo, j_hi = _inv_range(den_lo, den_hi)
         n_lo, n_hi = min(na, nb), max(na, nb)
-        n_lo -= 1e-12 * (abs(na) + abs(nb))
-        n_hi += 1e-12 * (abs(na) + abs(nb))
+        n_lo -= RATE_PAD_REL * (abs(na) + abs(nb))
+        n_hi += RATE_PAD_REL * (abs(na) + abs(nb))
         dv_lo, dv_hi = _mul(n_lo, n_hi, j_lo, j_hi)
         return min(ha, hb) * w - 1e-300, max(ha, hb) * w + 1e-300, du_lo * w, du_hi * w, dv_lo, dv_hi
     if kind == CYLINDER:
         L = sp[3]
-        return pa - abs(pa) * 1e-12, pb + abs(pb) * 1e-12, du_lo * w, du_hi * w, dz / L, dz / L
+        return pa - abs(pa) * RATE_PAD_REL, pb + abs(pb) * RATE_PAD_REL, du_lo * w, du_hi * w, dz / L, dz / L
     ca, sa, L = sp[4], sp[5], sp[3]
     h_lo, h_hi = ca * pa - sa * dz, ca * pb - sa * dz
-    e = 1e-12 * (abs(pa) + abs(pb) + abs(dz))
+    e = RATE_PAD_REL * (abs(pa) + abs(pb) + abs(dz))
     v_lo = ca * (sa * pa + ca * dz) / L
     v_hi = ca * (sa * pb + ca * dz) / L
     return h_lo - e, h_hi + e, du_lo * w, du_hi * w, v_lo - e / L, v_hi + e / L
