@@ -39,8 +39,15 @@ def _available():
     return found
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors as one line on stderr (exit 2), not a usage dump."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser():
-    parser = argparse.ArgumentParser(prog="idm-harness", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="idm-harness", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules = _available()
     for name, (module, help_text) in modules.items():
