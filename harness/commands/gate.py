@@ -44,6 +44,7 @@ from pathlib import Path
 from xml.sax.saxutils import escape as xml_escape
 from xml.sax.saxutils import quoteattr
 
+from idm.reconstruction import INTERPOLATIONS
 from idm.scene import SceneError
 
 from ..cli import UsageError
@@ -54,7 +55,6 @@ _SCENE_KEYS = {"scene", "label", "resolution", "method", "tolerance", "subdivisi
                "interpolation", "overrides", "bump", "thresholds"}
 _DEFAULT_KEYS = _SCENE_KEYS - {"scene", "label", "thresholds"}
 METHODS = ("minmax", "paper")
-INTERPOLATIONS = ("bilinear", "midpoint4", "bicubic")
 
 
 # --------------------------------------------------------------------------- suite model

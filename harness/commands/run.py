@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from idm.reconstruction import INTERPOLATIONS
+
 from ..cli import UsageError
 
 
@@ -25,7 +27,7 @@ def add_arguments(parser):
     parser.add_argument("--dicing-rate", type=float, default=None, metavar="PX",
                         help="reference mesh dicing rate in pixels (instead of --subdivisions)")
     parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution, e.g. 128x128")
-    parser.add_argument("--interpolation", choices=("bilinear", "midpoint4", "bicubic"),
+    parser.add_argument("--interpolation", choices=INTERPOLATIONS,
                         help="override every object's reconstruction")
     parser.add_argument("--no-bump", action="store_true", help="skip the bump-mapping baseline")
     parser.add_argument("--cache", action="store_true",

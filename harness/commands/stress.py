@@ -21,6 +21,8 @@ import json
 import time
 from pathlib import Path
 
+from idm.reconstruction import INTERPOLATIONS
+
 from ..cli import UsageError
 
 METHODS = ("paper", "minmax")
@@ -39,7 +41,7 @@ def add_arguments(parser):
     parser.add_argument("--scenes", nargs="*", default=(), metavar="SCENE",
                         help="also build per-case tables for these scenes' camera rays")
     parser.add_argument("--resolution", metavar="WxH", help="camera resolution for --scenes (default: the scene's)")
-    parser.add_argument("--interpolation", choices=("bilinear", "midpoint4", "bicubic"),
+    parser.add_argument("--interpolation", choices=INTERPOLATIONS,
                         help="override the reconstruction of the --scenes")
     parser.add_argument("--out", metavar="DIR", help="report folder (default reports/stress/)")
     parser.add_argument("--no-report", action="store_true", help="print only; write no files")

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from idm.reconstruction import INTERPOLATIONS
+
 from ..cli import UsageError
 
 
@@ -40,7 +42,7 @@ def add_arguments(parser):
     parser.add_argument("--object", type=int, default=None, metavar="K",
                         help="trace only object K (default: every object whose shell the ray reaches)")
     parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution (for --pixel)")
-    parser.add_argument("--interpolation", choices=("bilinear", "midpoint4", "bicubic"),
+    parser.add_argument("--interpolation", choices=INTERPOLATIONS,
                         help="override every object's reconstruction")
     parser.add_argument("--out", metavar="DIR", help="output folder (default reports/trace/<scene>-<ray>-<method>/)")
     parser.add_argument("--json", action="store_true", help="print the trace as JSON instead of a table")
