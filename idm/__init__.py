@@ -7,7 +7,7 @@ Public API (DESIGN §4): ``load_scene``, ``intersect``, ``render``; the types
 from .hits import Frame, Hits, flag_names
 from .scene import Camera, Light, Scene, SceneError, SceneObject, Transform, builtin_scenes, load_scene
 from .surfaces import SURFACES, Cone, Cylinder, Plane, Sphere
-from .textures import HeightTexture
+from .texture import HeightTexture
 from .render import default_tolerance, intersect, render
 
 __version__ = "0.1.0"

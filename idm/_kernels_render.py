@@ -8,7 +8,7 @@ Blinn shading normal, and T, at given (u, v): the same formulas as
 
 ``base_hits``:
 The base surface is the offset surface at height 0, so the ray's hits are the two
-ends of ``_geometry.sublevel(..., 0)``: the first one enters (h goes from + to -,
+ends of ``idm.surfaces._kernels.sublevel(..., 0)``: the first one enters (h goes from + to -,
 sense +1), the second one leaves (sense -1); a hit counts where (u, v) is in the
 domain (open cylinder and cone, the plane's edges).  ``sense`` excludes the
 originating root of a shadow ray exactly as for the displaced surfaces.
@@ -22,8 +22,8 @@ import numpy as np
 from numba import prange
 
 from idm._numba_config import kernel, parallel_kernel
-from idm.search import _geometry as geo
-from idm.search._reconstruction import reconstruct
+from idm.surfaces import _kernels as geo
+from idm.texture._kernels import reconstruct
 
 
 @parallel_kernel

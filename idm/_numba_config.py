@@ -7,7 +7,7 @@
 * ``error_model="numpy"``: division by zero gives inf/NaN instead of raising
   (the geometry code handles those values explicitly).
 * numba's on-disk cache is keyed on each kernel's *own* source file only, not on
-  the modules it calls: a changed ``_geometry.py`` would leave stale machine code
+  the modules it calls: a changed ``idm.surfaces._kernels.py`` would leave stale machine code
   in the cache of ``_kernels_minmax.py``.  ``purge_stale_caches`` (run at import)
   keeps a digest of every kernel source of the package and deletes the package's
   numba cache files when it changes.
@@ -57,9 +57,12 @@ _STAMP = "numba-sources.sha256"
 def _kernel_sources():
     # the modules that hold kernels (private modules by convention) and the constants they read
     files = [_PACKAGE / "_numba_config.py", _PACKAGE / "hits.py"]
-    files += sorted(_PACKAGE.glob("_kernels*.py"))
-    files += sorted(f for f in (_PACKAGE / "search").glob("_*.py") if not f.name.startswith("__"))
-    return [f for f in files if f.is_file()]
+    files += sorted(f for f in _PACKAGE.rglob("_*.py") if not f.name.startswith("__"))
+    return [f for f in dict.fromkeys(files) if f.is_file()]
+
+
+def _cache_folders():
+    return [d for d in _PACKAGE.rglob("__pycache__") if d.is_dir()]
 
 
 def purge_stale_caches():
@@ -74,14 +77,13 @@ def purge_stale_caches():
     try:
         if stamp.is_file() and stamp.read_text().strip() == digest:
             return False
-        for folder in (_PACKAGE / "__pycache__", _PACKAGE / "search" / "__pycache__"):
-            if folder.is_dir():
-                for f in folder.iterdir():
-                    if f.suffix in (".nbi", ".nbc"):
-                        try:
-                            f.unlink()
-                        except OSError:
-                            pass
+        for folder in _cache_folders():
+            for f in folder.iterdir():
+                if f.suffix in (".nbi", ".nbc"):
+                    try:
+                        f.unlink()
+                    except OSError:
+                        pass
         cache_dir.mkdir(exist_ok=True)
         tmp = cache_dir / f"{_STAMP}.{os.getpid()}"
         tmp.write_text(digest)

@@ -34,7 +34,7 @@ from ._numba_config import set_threads
 from .hits import Frame, Hits
 from .scene import Scene, SceneError, load_scene
 from .search import DEFAULT_METHOD, get_method
-from .search import _geometry as geo
+from .surfaces import _kernels as geo
 from .shading import shade
 
 SHADINGS = ("idm", "bump")
@@ -148,7 +148,7 @@ def _attributes(scene, hits, obj_id, uv, bump=False, threads=None):
     The numba twin of ``shading.fill_attributes`` (same contract formulas; ``bump``:
     the geometric normal is the base surface's N)."""
     from ._kernels_render import hit_attributes
-    from .search._reconstruction import INTERP_CODES
+    from .texture._kernels import INTERP_CODES
 
     for k, obj in enumerate(scene.objects):
         sel = np.flatnonzero(hits.hit & (obj_id == k))

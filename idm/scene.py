@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .reconstruction import INTERPOLATIONS
+from .texture.reconstruction import INTERPOLATIONS
 from .surfaces import SURFACES, Surface
-from .textures import GENERATORS, HeightTexture, TextureError, generate, read_image
+from .texture.textures import GENERATORS, HeightTexture, TextureError, generate, read_image
 
 
 class SceneError(ValueError):

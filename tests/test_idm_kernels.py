@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import idm
-from idm.reconstruction import INTERPOLATIONS, reconstruct
-from idm.search import _geometry as geo
+from idm.texture.reconstruction import INTERPOLATIONS, reconstruct
+from idm.surfaces import _kernels as geo
 from idm.search import _kernels_minmax as km
-from idm.search import _reconstruction as rec
+from idm.texture import _kernels as rec
 from idm.search import minmax
 
 RNG = np.random.default_rng(2024)
@@ -171,7 +171,7 @@ def test_subrect_bounds_contain_samples(interpolation):
 @pytest.mark.parametrize("periodic", [True, False])
 def test_pyramid_range_equals_min_max_of_cells(periodic):
     A = RNG.normal(size=(13, 21))
-    from idm.reconstruction import cell_bounds
+    from idm.texture.reconstruction import cell_bounds
 
     lo0, hi0 = cell_bounds(A, "bicubic", periodic)
     lo, hi, off, rows, cols = minmax.build_pyramid(lo0, hi0)

@@ -9,7 +9,7 @@ import idm
 from harness import brute_force
 from harness.special_cases import texel_length
 from idm import hits as H
-from idm.reconstruction import reconstruct
+from idm.texture.reconstruction import reconstruct
 from idm.search import METHODS, get_method
 from idm.search import _kernels_paper as K
 from idm.search import paper

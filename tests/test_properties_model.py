@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from idm.reconstruction import INTERPOLATIONS, cell_bounds, reconstruct
+from idm.texture.reconstruction import INTERPOLATIONS, cell_bounds, reconstruct
 from idm.surfaces import Cone, Cylinder, Plane, Sphere
 
 log_scale = st.floats(-3, 3).map(lambda e: 10.0 ** e)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from idm.reconstruction import INTERPOLATIONS, cell_bounds, reconstruct
+from idm.texture.reconstruction import INTERPOLATIONS, cell_bounds, reconstruct
 
 RNG = np.random.default_rng(1234)
 A = RNG.random((6, 10))

@@ -44,7 +44,7 @@ from pathlib import Path
 from xml.sax.saxutils import escape as xml_escape
 from xml.sax.saxutils import quoteattr
 
-from idm.reconstruction import INTERPOLATIONS
+from idm.texture.reconstruction import INTERPOLATIONS
 from idm.scene import SceneError
 
 from ..cli import UsageError

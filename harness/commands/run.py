@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from idm.reconstruction import INTERPOLATIONS
+from idm.texture.reconstruction import INTERPOLATIONS
 
 from ..cli import UsageError
 

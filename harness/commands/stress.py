@@ -21,7 +21,7 @@ import json
 import time
 from pathlib import Path
 
-from idm.reconstruction import INTERPOLATIONS
+from idm.texture.reconstruction import INTERPOLATIONS
 
 from ..cli import UsageError
 

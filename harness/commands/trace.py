@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from idm.reconstruction import INTERPOLATIONS
+from idm.texture.reconstruction import INTERPOLATIONS
 
 from ..cli import UsageError
 

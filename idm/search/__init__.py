@@ -39,12 +39,12 @@ steps``, ``events`` (a list of dicts; minmax events carry a ready ``text``) and
 
 Shared numba building blocks (read-only for every method; keep them stable):
 
-* ``idm.search._geometry`` -- per-surface math in numba: surface kind codes and the
+* ``idm.surfaces._kernels`` -- per-surface math in numba: surface kind codes and the
   packed parameter vector (``surface_code``, ``pack_surface``), ``to_uvh``,
   ray vs offset surface ``{h(X) = c}`` (quadrics; planes for the plane), the ray's
   shell/domain intervals, exact conservative (u, v) extents and height ranges of
   a ray segment, and rates du/dt, dv/dt, dh/dt.
-* ``idm.search._reconstruction`` -- numba versions of ``idm.reconstruction``
+* ``idm.texture._kernels`` -- numba versions of ``idm.texture.reconstruction``
   (value and partials for bilinear / midpoint4 / bicubic), tested against it.
 * ``idm._numba_config`` -- the numba flags (``JIT``, ``JIT_PARALLEL``).
 """

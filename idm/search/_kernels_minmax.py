@@ -4,11 +4,11 @@ Per ray, in the object's local frame:
 
 1. recentre the ray at its closest approach to the shell's ball centre (well
    conditioned quadratics) and clip it to the shell and the domain
-   (``_geometry.shell_intervals``: at most 3 t intervals);
+   (``idm.surfaces._kernels.shell_intervals``: at most 3 t intervals);
 2. front-to-back subdivision with an explicit stack (each entry caches the point
    records and g of its two ends, so a split costs one new point): a popped
    segment ``[a, b]`` gets its exact height interval and conservative (u, v)
-   extent (``_geometry.segment_extent_cached``); the texel cells it may touch give
+   extent (``idm.surfaces._kernels.segment_extent_cached``); the texel cells it may touch give
    the min/max of T from the min-max pyramid (``_pyramid_range``) or, when they
    are at most 2 x 2, the bounds of the reconstruction over the segment's
    sub-rectangle of each cell (``_subrect_values``: exact for bilinear and
@@ -16,7 +16,7 @@ Per ray, in the object's local frame:
    which shrink with the segment.  Segments whose height interval misses the T
    interval are discarded, the rest split at the middle;
 3. in at most 2 x 2 cells, an interval bound of g'(t) = h' - T_u u' - T_v v'
-   (``_subrect_slopes``, ``_geometry.segment_rates``) that excludes 0 proves g
+   (``_subrect_slopes``, ``idm.surfaces._kernels.segment_rates``) that excludes 0 proves g
    monotone on the segment: its only possible root is then bracketed by a sign
    change of g at the ends and solved (``_solve``: Illinois regula falsi with a
    bisection safeguard) to the tolerance on t.  Where the bound contains 0, the
@@ -42,8 +42,8 @@ from numba import prange
 from idm._numba_config import kernel, parallel_kernel
 from idm.hits import BUDGET_EXHAUSTED
 
-from . import _geometry as geo
-from ._reconstruction import BICUBIC, BILINEAR, col_index, corners, row_index, value
+from idm.surfaces import _kernels as geo
+from idm.texture._kernels import BICUBIC, BILINEAR, col_index, corners, row_index, value
 
 STACK = 256
 CHUNK = 64

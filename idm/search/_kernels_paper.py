@@ -69,8 +69,8 @@ from numba import prange
 
 from idm._numba_config import kernel, parallel_kernel
 
-from ._geometry import _slab                                   # t where lo <= o + t d <= hi
-from ._reconstruction import col_index as _col, row_index as _row   # the contract's wrap/clamp rules
+from idm.surfaces._kernels import _slab                                   # t where lo <= o + t d <= hi
+from idm.texture._kernels import col_index as _col, row_index as _row   # the contract's wrap/clamp rules
 
 # ----------------------------------------------------------------------------- constants
 
@@ -343,7 +343,7 @@ def _scan(A, clo, chi, interp, periodic, u_lo, u_hi, v_lo, v_hi):
     For bilinear and midpoint4 the reconstruction over a cell lies between its corner
     samples, so scanning the samples of every cell the box touches is exact.  Bicubic
     overshoots its samples, so its cells are scanned through their per-cell bounds
-    (``idm.reconstruction.cell_bounds``; CHOICE: the paper knew only linear
+    (``idm.texture.reconstruction.cell_bounds``; CHOICE: the paper knew only linear
     interpolation).  Returns (lo, hi, values read).
     """
     H, W = A.shape
@@ -442,7 +442,7 @@ def _bicubic_row(A, r, j, periodic, f):
 
 @kernel
 def _bicubic_at(A, i, j, periodic, f, gg):
-    """Catmull-Rom patch of cell (i, j) at (f, g) (idm.reconstruction's bicubic)."""
+    """Catmull-Rom patch of cell (i, j) at (f, g) (idm.texture.reconstruction's bicubic)."""
     H = A.shape[0]
     return _catmull_rom(_bicubic_row(A, _row(i - 1, H), j, periodic, f),
                         _bicubic_row(A, _row(i, H), j, periodic, f),

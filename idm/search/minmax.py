@@ -1,13 +1,13 @@
 """The ``minmax`` method: robust inverse displacement mapping by min-max subdivision.
 
 "Beyond the paper" (DESIGN §7): per object, a min-max pyramid over the texture's
-cells (built on ``idm.reconstruction.cell_bounds``, so valid for every
+cells (built on ``idm.texture.reconstruction.cell_bounds``, so valid for every
 reconstruction, bicubic overshoot included); per ray, front-to-back subdivision
 of the ray's t interval inside the shell with an explicit stack, exact
 conservative (u, v) extents and height intervals of every segment, and a
 bracketed root solve of h_ray(t) = T(u(t), v(t)) once a segment is proven
 monotone inside a single cell.  The kernels are in ``_kernels_minmax``; the
-surface math in ``_geometry``.  Interface: see ``idm.search``.
+surface math in ``idm.surfaces._kernels``.  Interface: see ``idm.search``.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import numpy as np
 
 from idm._numba_config import set_threads
 
-from . import _geometry as geo
-from ._reconstruction import INTERP_CODES
+from idm.surfaces import _kernels as geo
+from idm.texture._kernels import INTERP_CODES
 
 # Work budget per ray (popped segments + evaluations); exceeding it sets the
 # budget-exhausted flag and reports a miss.
@@ -34,7 +34,7 @@ PAD_T_REL = 1e-12
 class MinMaxPrepared:
     """Per-object data of the minmax method.
 
-    kind, sp : the surface encoding of ``_geometry``.
+    kind, sp : the surface encoding of ``idm.surfaces._kernels``.
     heights : (H, W) float64 texture heights (shared with the texture, not copied).
     interp, periodic : reconstruction code, column wrap.
     lo, hi : flat float64 min-max pyramid over the (H + 1) x Wc cells; level L at

@@ -1,7 +1,7 @@
-"""numba versions of ``idm.reconstruction`` (DESIGN §2), shared read-only by every method.
+"""numba versions of ``idm.texture.reconstruction`` (DESIGN §2), shared read-only by every method.
 
 ``reconstruct(A, interp, periodic, u, v) -> (T, dT/du, dT/dv)`` evaluates the same
-formulas, in the same order of operations, as ``idm.reconstruction.reconstruct``
+formulas, in the same order of operations, as ``idm.texture.reconstruction.reconstruct``
 (tested to agree to rounding in ``tests/test_idm_kernels.py``).  ``A`` is the
 (H, W) float64 array of heights (``HeightTexture.heights``), ``interp`` one of
 the codes below, ``periodic`` wraps columns (else clamps); rows always clamp.
@@ -112,7 +112,7 @@ def cell_value(A, interp, periodic, i, j, f, g):
 
 @kernel
 def reconstruct(A, interp, periodic, u, v):
-    """(T, dT/du, dT/dv) at (u, v), as ``idm.reconstruction.reconstruct``."""
+    """(T, dT/du, dT/dv) at (u, v), as ``idm.texture.reconstruction.reconstruct``."""
     H, W = A.shape
     i, j, f, g = cell_of(A, u, v)
     val, df, dg = cell_value(A, interp, periodic, i, j, f, g)
