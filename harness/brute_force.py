@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from idm.engine import Engine, Occlusion, register_engine
 from idm.hits import Hits
 from idm.shading import fill_attributes
 
@@ -174,3 +175,37 @@ def intersect(scene, origins, directions, t_min=0.0, t_max=None, step=None, chun
             uv[sel] = np.stack([u, v], axis=1)
     fill_attributes(scene, hits, best_obj, uv, rows=hit)
     return hits
+
+
+@register_engine
+class OracleEngine(Engine):
+    """The brute-force marcher as an engine (``idm.engine``), so tests and the harness
+    can render it like any other (slow: keep resolutions tiny).
+
+    Shadow rays start two marching steps off the surface along the geometric normal
+    turned toward the light: the oracle has no robust self-intersection handling, and a
+    crossing thinner than its step is invisible to it anyway.
+    """
+
+    name = "brute_force"
+    role = "oracle"
+    label = "brute-force"
+
+    def __init__(self, scene, step=None):
+        super().__init__(scene)
+        self.step = default_step(scene) if step is None else float(step)
+        if not self.step > 0:
+            raise ValueError(f"step: expected a positive number, got {step!r}")
+
+    def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
+        return intersect(self.scene, origins, directions, t_min=t_min, t_max=t_max, step=self.step)
+
+    def occluded(self, hits, light):
+        l_dir, dist = light.towards(hits.position)
+        side = np.sign(np.sum(hits.normal * l_dir, axis=1))[:, None]
+        start = hits.position + 2 * self.step * side * hits.normal
+        sh = intersect(self.scene, start, l_dir, t_min=0.0, t_max=dist, step=self.step)
+        return Occlusion(sh.hit, len(hits), int(sh.steps.sum()))
+
+    def stats(self):
+        return {"step": self.step}

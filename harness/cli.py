@@ -13,6 +13,8 @@ import sys
 
 from idm.scene import SceneError
 
+from .errors import UsageError
+
 COMMANDS = {
     "run": "render IDM, the reference mesh and bump mapping, compare, write an HTML report",
     "gate": "run a suite of scenes against metric thresholds (exit 1 on a breach)",
@@ -22,10 +24,6 @@ COMMANDS = {
     "figures": "the paper's figures reproduced side by side",
     "trace": "every step of the search for one ray",
 }
-
-
-class UsageError(ValueError):
-    """Bad command-line input (exit 2)."""
 
 
 def _available():
@@ -55,8 +53,6 @@ def build_parser():
         module.add_arguments(p)
         p.set_defaults(_main=module.main)
     return parser
-
-
 
 
 def main(argv=None):

@@ -1,82 +1,21 @@
-"""Render one scene with every engine and compare: the work shared by ``run`` and ``gate``.
+"""Render one scene with every role's engine and compare: the work shared by ``run`` and ``gate``.
 
 ``run_scene`` renders IDM (the system under test), the reference mesh (the
 truth) and, optionally, bump mapping (the baseline), compares IDM and bump
 mapping against the reference and returns a ``SceneResult`` that the report
-builder turns into a page.
-
-Engines are looked up in ``ENGINES`` (name -> callable(scene, **options) ->
-Frame) so tests can substitute frames (a perturbed IDM, a brute-force
-reference) without touching the command code.
+builder turns into a page.  Engines come from ``harness.engines`` (its
+``RENDERERS`` map a role to a renderer; a test may override one with
+``engines=``).
 """
 
 from __future__ import annotations
 
-import re
 import time
 from dataclasses import dataclass, field
 
-from .cli import UsageError
 from .compare import compare
-
-
-class EngineUnavailable(UsageError):
-    """An engine's package is missing or does not provide ``render`` yet."""
-
-
-def _idm_render(scene, method="minmax", tolerance=None, shading="idm"):
-    try:
-        import idm
-
-        render = idm.render
-    except (ImportError, AttributeError) as exc:
-        raise EngineUnavailable(f"idm.render is not available ({exc})") from None
-    kw = {"method": method, "shading": shading}
-    if tolerance is not None:
-        kw["tolerance"] = tolerance
-    return render(scene, **kw)
-
-
-def available_methods():
-    """IDM methods registered in ``idm.search.METHODS`` (empty if idm has none yet)."""
-    try:
-        from idm.search import METHODS
-    except ImportError:
-        return ()
-    return tuple(METHODS)
-
-
-def check_method(method):
-    """Raise EngineUnavailable (exit 2) before any work if ``method`` is not registered."""
-    have = available_methods()
-    if method not in have:
-        raise EngineUnavailable(f"IDM method {method!r} is not available in this build "
-                                f"(registered: {', '.join(have) or 'none'})")
-
-
-def _reference_render(scene, subdivisions=None, dicing_rate=None):
-    try:
-        import reference_mesh
-
-        render = reference_mesh.render
-    except (ImportError, AttributeError) as exc:
-        raise EngineUnavailable(f"reference_mesh.render is not available ({exc})") from None
-    kw = {}
-    if subdivisions is not None:
-        kw["subdivisions"] = subdivisions
-    if dicing_rate is not None:
-        kw["dicing_rate"] = dicing_rate
-    return render(scene, **kw)
-
-
-def _bump_render(scene, method="minmax"):
-    return _idm_render(scene, method=method, shading="bump")
-
-
-ENGINES = {"idm": _idm_render, "reference": _reference_render, "bump": _bump_render}
-
-ENGINE_TITLES = {"idm": "IDM (inverse displacement mapping)", "reference": "Reference (Embree mesh)",
-                 "bump": "Bump mapping (baseline)"}
+from .engines import DEFAULT_METHOD, RENDERERS
+from .report.outdir import slugify
 
 
 def command_line(command, operands):
@@ -87,11 +26,6 @@ def command_line(command, operands):
     if len(sys.argv) > 1 and sys.argv[0].endswith("idm-harness") and sys.argv[1] == command:
         return "idm-harness " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     return f"idm-harness {command} " + " ".join(shlex.quote(str(a)) for a in operands)
-
-
-def slugify(text):
-    s = re.sub(r"[^A-Za-z0-9._-]+", "-", str(text)).strip("-.")
-    return s or "scene"
 
 
 @dataclass
@@ -106,7 +40,7 @@ class SceneResult:
     comparison: object                # IDM vs reference
     bump_comparison: object = None    # bump mapping vs reference
     cached: dict = field(default_factory=dict)
-    checks: list = field(default_factory=list)          # gate checks (harness.commands.gate.Check)
+    checks: list = field(default_factory=list)          # gate checks (harness.gate.Check)
     extra_sections: list = field(default_factory=list)  # harness.report.Section, appended to the page
 
     @property
@@ -122,7 +56,7 @@ def reference_params(subdivisions=None, dicing_rate=None):
     return {k: v for k, v in (("subdivisions", subdivisions), ("dicing_rate", dicing_rate)) if v is not None}
 
 
-def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivisions=None, dicing_rate=None,
+def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdivisions=None, dicing_rate=None,
               bump=True, cache=None, progress=None, engines=None):
     """Render ``scene`` with IDM, the reference and (``bump``) bump mapping; compare.
 
@@ -134,11 +68,9 @@ def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivision
     subdivisions, dicing_rate : passed to reference_mesh.render
     cache : harness.cache.FrameCache for reference frames, or None
     progress : harness.progress.Progress, or None
-    engines : mapping overriding ``ENGINES`` entries (tests)
+    engines : mapping overriding ``harness.engines.RENDERERS`` entries (tests)
     """
-    eng = dict(ENGINES, **(engines or {}))
-    if eng["idm"] is _idm_render:
-        check_method(method)
+    eng = dict(RENDERERS, **(engines or {}))
     label = label or scene.name
     ref_params = reference_params(subdivisions, dicing_rate)
     frames, wall, cached = {}, {}, {}
@@ -151,10 +83,7 @@ def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivision
     if cache is not None and cache.enabled and "reference" not in (engines or {}):
         from .cache import frame_key, reference_version
 
-        try:
-            key = frame_key(scene, "reference_mesh", ref_params, reference_version())
-        except ImportError as exc:
-            raise EngineUnavailable(f"reference_mesh is not available ({exc})") from None
+        key = frame_key(scene, "reference_mesh", ref_params, reference_version())
         step("reference (cache lookup)")
         t0 = time.perf_counter()
         frame = cache.load(key)

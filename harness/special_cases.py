@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idm import hits as H
+from idm.search import DEFAULT_METHOD, METHODS
 
 from .brute_force import ball_interval
 
@@ -539,7 +540,7 @@ def _png_bytes(rgb):
 
 # --------------------------------------------------------------------------- reports of other commands
 
-def scene_entry(scene, frames=None, reference=None, methods=("paper", "minmax"), label=None, brute=True,
+def scene_entry(scene, frames=None, reference=None, methods=tuple(METHODS), label=None, brute=True,
                 max_brute_rays=20000):
     """Everything the special-cases page shows for one scene: renders the methods (and the
     reference) that ``frames`` / ``reference`` do not already hold, times them, and builds the
@@ -569,20 +570,12 @@ def scene_entry(scene, frames=None, reference=None, methods=("paper", "minmax"),
 
 
 def report_pages(results):
-    """Page provider for ``harness.report`` (``register_page_provider``): the special-cases
-    page for the scenes of a ``run`` report.  The method ``run`` rendered is reused, the
+    """The special-cases page for the scenes of a ``run`` report (``run --special-cases``).  The method ``run`` rendered is reused, the
     other one and the brute-force oracle are computed here."""
     entries = []
     for r in results:
-        method = r.params.get("method", "minmax")
+        method = r.params.get("method", DEFAULT_METHOD)
         frames = {method: r.frames["idm"]}
-        frames.update({k: v for k, v in r.frames.items() if k in ("paper", "minmax")})
+        frames.update({k: v for k, v in r.frames.items() if k in METHODS})
         entries.append(scene_entry(r.scene, frames, r.frames.get("reference"), label=r.label))
     return [special_cases_page(entries)] if entries else []
-
-
-def enable_in_reports():
-    """Add the special-cases page to every report built from now on (``run --special-cases``)."""
-    from .report import register_page_provider
-
-    register_page_provider(report_pages)

@@ -36,6 +36,7 @@ import numpy as np
 
 import idm
 from idm import hits as H
+from idm.search import METHODS
 
 from . import brute_force
 from .special_cases import classify, texel_length, verify_crossing
@@ -476,15 +477,9 @@ def _method_hits(case, method, threads=None):
         return idm.intersect(sc, case.origins, case.directions, t_min=case.t_min, method=method, threads=threads)
     # rays leaving the surface: the method interface with the sense that excludes the
     # originating root (as idm/render.py does for shadow rays)
-    from idm.render import _Engine, _make_hits, default_tolerance
-
-    eng = _Engine(sc, method, default_tolerance(sc), threads)
+    eng = idm.get_engine(method)(sc, threads=threads)
     n = case.n
-    own = np.zeros(n, np.int64)
-    sense = np.ones(n, np.int8)
-    t, obj, uv, flags, steps = eng.first_hits(case.origins, case.directions, np.zeros(n), np.full(n, np.inf),
-                                              own, sense)
-    return _make_hits(sc, case.origins, case.directions, t, obj, uv, flags, steps)
+    return eng.leaving_hits(case.origins, case.directions, np.zeros(n, np.int64), np.ones(n, np.int8))
 
 
 def _oracle(case):
@@ -531,7 +526,7 @@ def _adjudicate(case, tm, to, dt_tol, texel, step):
     return kinds
 
 
-def run_case(case, methods=("paper", "minmax"), repeat_threads=1):
+def run_case(case, methods=tuple(METHODS), repeat_threads=1):
     """Run every check of ``case`` for each method; returns a CaseResult."""
     t0 = time.perf_counter()
     oracle, step = _oracle(case)

@@ -1,52 +1,11 @@
-"""Frames for testing the harness itself: the brute-force oracle as an engine, and
-deliberately perturbed copies of a frame (to prove a gate catches a regression).
-
-Neither is used by ``idm-harness run`` or ``gate`` unless a test injects them.
-"""
+"""Deliberately perturbed copies of a frame, to prove that a comparison or a gate
+catches a regression (used by the tests; never by ``run`` or ``gate`` themselves)."""
 
 from __future__ import annotations
 
 import copy
-import time
 
 import numpy as np
-
-from idm.hits import Frame
-from idm.shading import shade
-
-from . import brute_force
-
-
-def brute_force_frame(scene, step=None):
-    """Render ``scene`` with the brute-force marcher (slow; keep resolutions tiny).
-
-    Shadow rays start one marching step off the surface (the oracle has no robust
-    self-intersection handling), which is good enough for harness tests.
-    """
-    t0 = time.perf_counter()
-    origins, dirs = scene.camera.rays()
-    dt = brute_force.default_step(scene) if step is None else step
-    hits = brute_force.intersect(scene, origins, dirs, step=dt)
-    t1 = time.perf_counter()
-    n = len(hits)
-    shadow = np.zeros((n, len(scene.lights)), bool)
-    h = np.flatnonzero(hits.hit)
-    for k, light in enumerate(scene.lights):
-        if h.size == 0:
-            break
-        p = hits.position[h]
-        l_dir, dist = light.towards(p)
-        # step off along the geometric normal turned towards the light
-        n_geo = hits.normal[h]
-        side = np.sign(np.sum(n_geo * l_dir, axis=1))[:, None]
-        start = p + 2 * dt * side * n_geo
-        sh = brute_force.intersect(scene, start, l_dir, t_min=0.0, t_max=dist, step=dt)
-        shadow[h, k] = sh.hit
-    t2 = time.perf_counter()
-    image = shade(scene, hits, dirs, shadow)
-    stats = {"timings": {"primary": t1 - t0, "shadow": t2 - t1, "shade": time.perf_counter() - t2},
-             "rays": int(n + h.size * len(scene.lights)), "engine": "brute-force"}
-    return Frame.from_hits(hits, scene.camera.resolution, shadow, image, stats)
 
 
 def perturb(frame, *, position=0.0, normal_deg=0.0, drop_silhouette=0, drop_interior=0,

@@ -22,20 +22,19 @@ an occluder.
 from __future__ import annotations
 
 import math
-import resource
 import time
-import tracemalloc
 
 import numba
 import numpy as np
 
 from . import hits as _hits
 from ._numba_config import set_threads
-from .hits import Frame, Hits
+from .engine import Engine, Occlusion, get_engine, register_engine
+from .engine import render as render_engine
+from .hits import Hits
 from .scene import Scene, SceneError, load_scene
-from .search import DEFAULT_METHOD, get_method
+from .search import DEFAULT_METHOD, METHODS, get_method
 from .surfaces import _kernels as geo
-from .shading import shade
 
 SHADINGS = ("idm", "bump")
 # Default accuracy on t, relative to the scene's length scale (``Scene.length_scale``).
@@ -85,24 +84,36 @@ def _per_ray(value, n, name, default):
     return np.ascontiguousarray(v)
 
 
-class _Engine:
-    """A method bound to a scene: per-object prepared data, tracing in local frames."""
+class IDMEngine(Engine):
+    """Inverse displacement mapping with one search method of ``idm.search.METHODS``.
 
-    def __init__(self, scene, method, tolerance, threads):
-        self.scene = scene
-        self.method_name = method
-        self.module = get_method(method)
-        self.tolerance = tolerance
+    Per-object preparation is the method's ``prepare`` (e.g. the min-max pyramid);
+    every object is searched in its local frame.  Subclasses, one per method, are
+    registered under the method's name (``minmax``, ``paper``).
+    """
+
+    role = "idm"
+    label = "idm"
+    method = ""
+
+    def __init__(self, scene, tolerance=None, threads=None):
+        super().__init__(_scene(scene))
+        self.module = get_method(self.method)
+        self.tolerance = _tolerance(self.scene, tolerance)
         self.threads = threads
         t0 = time.perf_counter()
-        self.prepared = [self.module.prepare(obj) for obj in scene.objects]
-        self.prepare_seconds = time.perf_counter() - t0
+        self.prepared = [self.module.prepare(obj) for obj in self.scene.objects]
+        self.prepare_timings = {"prepare": time.perf_counter() - t0}
 
     @property
     def nbytes(self):
         return int(sum(getattr(p, "nbytes", 0) for p in self.prepared))
 
-    def first_hits(self, origins, directions, t_min, t_max, own_object=None, own_sense=None):
+    def stats(self):
+        return {"shading": "idm", "method": self.method, "tolerance": self.tolerance,
+                "threads": _threads(self.threads), "structure_bytes": self.nbytes}
+
+    def nearest(self, origins, directions, t_min, t_max, own_object=None, own_sense=None):
         """(t, object_id, uv, flags, steps): nearest root over all objects.
 
         own_object / own_sense : (n,) int arrays; rows whose ray starts on object k get
@@ -134,12 +145,44 @@ class _Engine:
             steps += st
         return best_t, best_obj, uv, flags, steps
 
-    def occluded(self, points, light, own_object, normals):
-        """(n,) bool: is the open segment from each point toward the light blocked?"""
-        l_dir, dist = light.towards(points)
-        sense = np.where(np.sum(normals * l_dir, axis=1) >= 0, 1, -1).astype(np.int8)
-        t, obj, _, _, steps = self.first_hits(points, l_dir, 0.0, dist, own_object, sense)
-        return np.isfinite(t), int(steps.sum())
+    def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
+        n = len(origins)
+        t_lo = _per_ray(t_min, n, "t_min", 0.0)
+        t_hi = _per_ray(t_max, n, "t_max", np.inf)
+        t, obj, uv, flags, steps = self.nearest(origins, directions, t_lo, t_hi)
+        t0 = time.perf_counter()
+        hits = _make_hits(self.scene, origins, directions, t, obj, uv, flags, steps, self.threads)
+        self.last_phases["attributes"] = time.perf_counter() - t0
+        return hits
+
+    def leaving_hits(self, origins, directions, object_id, sense):
+        """First hits of rays that start on the surface of object ``object_id`` (n,) and leave
+        it: only a crossing of the given ``sense`` (n,) counts on that object (see
+        ``idm.search``), so the originating root is never returned, with no epsilon."""
+        n = len(origins)
+        t, obj, uv, flags, steps = self.nearest(origins, directions, np.zeros(n), np.full(n, np.inf),
+                                                np.asarray(object_id, np.int64), np.asarray(sense, np.int8))
+        return _make_hits(self.scene, origins, directions, t, obj, uv, flags, steps, self.threads)
+
+    def occluded(self, hits, light):
+        l_dir, dist = light.towards(hits.position)
+        sense = _leaving_sense(hits.normal, l_dir)
+        t, _, _, _, steps = self.nearest(hits.position, l_dir, np.zeros(len(hits)), dist, hits.object_id, sense)
+        return Occlusion(np.isfinite(t), len(hits), int(steps.sum()))
+
+
+def _leaving_sense(normals, l_dir):
+    """The sense of the crossing a shadow ray leaving its own surface may accept (see
+    ``idm.search``): +1 (only entering the solid) when it leaves along the normal."""
+    return np.where(np.sum(normals * l_dir, axis=1) >= 0, 1, -1).astype(np.int8)
+
+
+def _threads(threads):
+    return int(threads) if threads is not None else numba.get_num_threads()
+
+
+for _name in METHODS:
+    register_engine(type(f"IDMEngine_{_name}", (IDMEngine,), {"name": _name, "method": _name}))
 
 
 def _attributes(scene, hits, obj_id, uv, bump=False, threads=None):
@@ -195,7 +238,7 @@ def _make_hits(scene, origins, directions, t, obj_id, uv, flags, steps, threads=
 
 def intersect(scene, origins, directions, t_min=0.0, t_max=None, method=DEFAULT_METHOD,
               tolerance=None, threads=None):
-    """First hit of each world ray with the displaced surfaces (DESIGN §4).
+    """First hit of each world ray with the displaced surfaces (``docs/design.md``, Engines).
 
     Parameters
     ----------
@@ -217,51 +260,88 @@ def intersect(scene, origins, directions, t_min=0.0, t_max=None, method=DEFAULT_
     """
     scene = _scene(scene)
     o, d = _rays(origins, directions)
-    n = len(o)
-    t_lo = _per_ray(t_min, n, "t_min", 0.0)
-    t_hi = _per_ray(t_max, n, "t_max", np.inf)
-    engine = _Engine(scene, method, _tolerance(scene, tolerance), threads)
-    t, obj, uv, flags, steps = engine.first_hits(o, d, t_lo, t_hi)
-    return _make_hits(scene, o, d, t, obj, uv, flags, steps, threads)
+    get_method(method)
+    engine = get_engine(method)(scene, tolerance=tolerance, threads=threads)
+    return engine.first_hits(o, d, t_min, t_max)
 
 
 # --------------------------------------------------------------------------- bump mapping
 
-def _bump_first_hits(scene, origins, directions, t_lo, t_hi, threads, own_object=None, own_sense=None):
-    from ._kernels_render import base_hits
+@register_engine
+class BumpEngine(Engine):
+    """Blinn bump mapping: the undisplaced base quadrics, shaded with the Blinn normal of
+    the height map; shadows come from the base surfaces (the baseline of the paper)."""
 
-    n = len(origins)
-    best_t = np.full(n, np.inf)
-    best_obj = np.full(n, -1, np.int64)
-    uv = np.full((n, 2), np.nan)
-    prev = set_threads(threads)
-    try:
-        for k, obj in enumerate(scene.objects):
-            kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
-            o_l = np.ascontiguousarray(obj.transform.to_local(origins))
-            d_l = np.ascontiguousarray(obj.transform.vector_to_local(directions))
-            sense = np.zeros(n, np.int8)
-            if own_object is not None:
-                mine = own_object == k
-                sense[mine] = own_sense[mine]
-            t = np.empty(n)
-            u = np.empty(n)
-            v = np.empty(n)
-            base_hits(kind, sp, o_l, d_l, t_lo, np.minimum(t_hi, best_t), sense, t, u, v)
-            closer = t < best_t
-            best_t[closer] = t[closer]
-            best_obj[closer] = k
-            uv[closer, 0] = u[closer]
-            uv[closer, 1] = v[closer]
-    finally:
-        set_threads(prev)
-    return best_t, best_obj, uv
+    name = "bump"
+    role = "baseline"
+    label = "idm"
+
+    def __init__(self, scene, tolerance=None, threads=None):
+        super().__init__(_scene(scene))
+        self.tolerance = _tolerance(self.scene, tolerance)
+        self.threads = threads
+        self.prepare_timings = {"prepare": 0.0}
+
+    def stats(self):
+        return {"shading": "bump", "method": "bump", "tolerance": self.tolerance,
+                "threads": _threads(self.threads), "structure_bytes": 0}
+
+    def nearest(self, origins, directions, t_lo, t_hi, own_object=None, own_sense=None):
+        from ._kernels_render import base_hits
+
+        scene = self.scene
+        n = len(origins)
+        best_t = np.full(n, np.inf)
+        best_obj = np.full(n, -1, np.int64)
+        uv = np.full((n, 2), np.nan)
+        prev = set_threads(self.threads)
+        try:
+            for k, obj in enumerate(scene.objects):
+                kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
+                o_l = np.ascontiguousarray(obj.transform.to_local(origins))
+                d_l = np.ascontiguousarray(obj.transform.vector_to_local(directions))
+                sense = np.zeros(n, np.int8)
+                if own_object is not None:
+                    mine = own_object == k
+                    sense[mine] = own_sense[mine]
+                t = np.empty(n)
+                u = np.empty(n)
+                v = np.empty(n)
+                base_hits(kind, sp, o_l, d_l, t_lo, np.minimum(t_hi, best_t), sense, t, u, v)
+                closer = t < best_t
+                best_t[closer] = t[closer]
+                best_obj[closer] = k
+                uv[closer, 0] = u[closer]
+                uv[closer, 1] = v[closer]
+        finally:
+            set_threads(prev)
+        return best_t, best_obj, uv
+
+    def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
+        n = len(origins)
+        t, obj, uv = self.nearest(origins, directions, _per_ray(t_min, n, "t_min", 0.0),
+                                  _per_ray(t_max, n, "t_max", np.inf))
+        t0 = time.perf_counter()
+        hits = Hits.empty(n)
+        hit = np.isfinite(t)
+        hits.hit[:] = hit
+        hits.t[:] = t
+        hits.position[hit] = origins[hit] + t[hit, None] * directions[hit]
+        _attributes(self.scene, hits, obj, uv, bump=True, threads=self.threads)
+        self.last_phases["attributes"] = time.perf_counter() - t0
+        return hits
+
+    def occluded(self, hits, light):
+        l_dir, dist = light.towards(hits.position)
+        sense = _leaving_sense(hits.normal, l_dir)
+        t, _, _ = self.nearest(hits.position, l_dir, np.zeros(len(hits)), dist, hits.object_id, sense)
+        return Occlusion(np.isfinite(t), len(hits), 0)
 
 
 # --------------------------------------------------------------------------- render
 
 def render(scene, shading="idm", method=DEFAULT_METHOD, tolerance=None, threads=None):
-    """Render the scene's camera view (DESIGN §2, §4).
+    """Render the scene's camera view (``docs/design.md``, Engines).
 
     Parameters
     ----------
@@ -272,93 +352,17 @@ def render(scene, shading="idm", method=DEFAULT_METHOD, tolerance=None, threads=
 
     Returns
     -------
-    Frame with ``stats`` (key names shared with ``reference_mesh.render``):
-    ``engine`` ("idm"), ``shading``, ``method``, ``tolerance``, ``threads``,
-    ``timings`` (seconds per phase: ``prepare``, ``trace`` (primary rays),
-    ``attributes``, ``shadow``, ``shade``, ``total``), ``rays_cast`` (primary +
-    shadow), ``primary_rays``, ``shadow_rays``, ``rays_per_s`` (rays cast over
-    trace + shadow time), ``structure_bytes`` (the method's extra memory: the
-    min-max pyramid), ``texture_bytes``, ``steps_mean``, ``shadow_steps_mean``,
-    ``peak_rss_bytes`` (the process's high-water mark) and, when tracemalloc is
-    tracing, ``peak_traced_bytes``.
+    Frame with the driver's ``stats`` (``idm.engine.render_frame``) and ``engine``
+    ("idm"), ``shading``, ``method`` ("bump" for bump mapping), ``tolerance``,
+    ``threads``, ``structure_bytes`` (the method's extra memory: the min-max pyramid).
     """
     if shading not in SHADINGS:
         raise ValueError(f"shading: expected one of {SHADINGS}, got {shading!r}")
     scene = _scene(scene)
-    tol = _tolerance(scene, tolerance)
-    start = time.perf_counter()
-    timings = {}
-    stats = {"engine": "idm", "shading": shading, "tolerance": tol,
-             "threads": int(threads) if threads is not None else numba.get_num_threads()}
-    o, d = scene.camera.rays()
-    n = len(o)
-    zeros, infs = np.zeros(n), np.full(n, np.inf)
-    shadow = np.zeros((n, len(scene.lights)), bool)
-    shadow_rays = 0
     if shading == "idm":
-        engine = _Engine(scene, method, tol, threads)
-        stats["method"] = method
-        timings["prepare"] = engine.prepare_seconds
-        stats["structure_bytes"] = engine.nbytes
-        t0 = time.perf_counter()
-        t, obj, uv, flags, steps = engine.first_hits(o, d, zeros, infs)
-        timings["trace"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        hits = _make_hits(scene, o, d, t, obj, uv, flags, steps, threads)
-        timings["attributes"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        rows = np.flatnonzero(hits.hit)
-        shadow_steps = 0
-        for k, light in enumerate(scene.lights):
-            blocked, st = engine.occluded(hits.position[rows], light, hits.object_id[rows], hits.normal[rows])
-            shadow[rows, k] = blocked
-            shadow_rays += len(rows)
-            shadow_steps += st
-        timings["shadow"] = time.perf_counter() - t0
-        stats["steps_mean"] = float(np.mean(steps)) if n else 0.0
-        stats["shadow_steps_mean"] = shadow_steps / shadow_rays if shadow_rays else 0.0
-    else:
-        stats["method"] = "bump"
-        stats["structure_bytes"] = 0
-        t0 = time.perf_counter()
-        t, obj, uv = _bump_first_hits(scene, o, d, zeros, infs, threads)
-        timings["trace"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        hits = Hits.empty(n)
-        hit = np.isfinite(t)
-        hits.hit[:] = hit
-        hits.t[:] = t
-        hits.position[hit] = o[hit] + t[hit, None] * d[hit]
-        _attributes(scene, hits, obj, uv, bump=True, threads=threads)
-        timings["attributes"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        rows = np.flatnonzero(hit)
-        for k, light in enumerate(scene.lights):
-            p = hits.position[rows]
-            l_dir, dist = light.towards(p)
-            sense = np.where(np.sum(hits.normal[rows] * l_dir, axis=1) >= 0, 1, -1).astype(np.int8)
-            ts, _, _ = _bump_first_hits(scene, p, l_dir, np.zeros(len(rows)), dist, threads,
-                                        hits.object_id[rows], sense)
-            shadow[rows, k] = np.isfinite(ts)
-            shadow_rays += len(rows)
-        timings["shadow"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    image = shade(scene, hits, d, shadow)
-    timings["shade"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - start
-    trace_time = timings["trace"] + timings["shadow"]
-    stats.update({
-        "timings": timings,
-        "rays_cast": int(n + shadow_rays),
-        "primary_rays": int(n),
-        "shadow_rays": int(shadow_rays),
-        "rays_per_s": (n + shadow_rays) / trace_time if trace_time > 0 else float("inf"),
-        "texture_bytes": int(sum(ob.texture.nbytes for ob in scene.objects)),
-        "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-    })
-    if tracemalloc.is_tracing():
-        stats["peak_traced_bytes"] = tracemalloc.get_traced_memory()[1]
-    return Frame.from_hits(hits, scene.camera.resolution, shadow, image, stats)
+        get_method(method)
+    return render_engine("bump" if shading == "bump" else method, scene, tolerance=tolerance, threads=threads)
 
 
-__all__ = ["SHADINGS", "TOLERANCE_REL", "default_tolerance", "intersect", "render", "SceneError"]
+__all__ = ["BumpEngine", "IDMEngine", "SHADINGS", "TOLERANCE_REL", "default_tolerance", "intersect", "render",
+           "SceneError"]

@@ -11,7 +11,6 @@ import copy
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 
 from .texture.reconstruction import INTERPOLATIONS
 from .surfaces import SURFACES, Surface
+from .toml_input import Reader, read_toml
 from .texture.textures import GENERATORS, HeightTexture, TextureError, generate, read_image
 
 
@@ -196,73 +196,6 @@ class Scene:
 
 # --------------------------------------------------------------------------- loader
 
-class _Reader:
-    """Typed access to a TOML table with errors naming the file and key."""
-
-    def __init__(self, source):
-        self.source = source
-
-    def fail(self, key, expected, got=None, have_got=False):
-        msg = f"{self.source}: {key}: expected {expected}"
-        if have_got:
-            msg += f", got {got!r}"
-        raise SceneError(msg)
-
-    def table(self, data, key, allowed, required=()):
-        if not isinstance(data, dict):
-            self.fail(key, "a table", data, True)
-        for k in data:
-            if k not in allowed:
-                self.fail(f"{key}.{k}" if key else k, f"no such key (allowed: {', '.join(sorted(allowed))})")
-        for k in required:
-            if k not in data:
-                self.fail(f"{key}.{k}" if key else k, "this key to be present")
-        return data
-
-    def number(self, data, key, path, default=None, lo=None, lo_open=False, hi=None):
-        if key not in data:
-            if default is None:
-                self.fail(path, "a number (missing)")
-            return float(default)
-        val = data[key]
-        if isinstance(val, bool) or not isinstance(val, (int, float)):
-            self.fail(path, "a number", val, True)
-        val = float(val)
-        if not math.isfinite(val):
-            self.fail(path, "a finite number", val, True)
-        if lo is not None and (val < lo or (lo_open and val == lo)):
-            self.fail(path, f"a number {'>' if lo_open else '>='} {lo:g}", val, True)
-        if hi is not None and val > hi:
-            self.fail(path, f"a number <= {hi:g}", val, True)
-        return val
-
-    def vector(self, data, key, path, n=3, default=None):
-        if key not in data:
-            if default is None:
-                self.fail(path, f"a list of {n} numbers (missing)")
-            return np.asarray(default, dtype=np.float64)
-        val = data[key]
-        if (not isinstance(val, list) or len(val) != n
-                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in val)):
-            self.fail(path, f"a list of {n} numbers", val, True)
-        arr = np.asarray(val, dtype=np.float64)
-        if not np.all(np.isfinite(arr)):
-            self.fail(path, f"a list of {n} finite numbers", val, True)
-        return arr
-
-    def string(self, data, key, path, default=None, choices=None):
-        if key not in data:
-            if default is None:
-                self.fail(path, "a string (missing)")
-            return default
-        val = data[key]
-        if not isinstance(val, str):
-            self.fail(path, "a string", val, True)
-        if choices is not None and val not in choices:
-            self.fail(path, f"one of {', '.join(choices)}", val, True)
-        return val
-
-
 _SURFACE_KEYS = {
     "sphere": {"radius"},
     "cylinder": {"radius", "z_min", "z_max"},
@@ -320,12 +253,7 @@ def load_scene(scene, overrides=None, base_dir=None):
         if not path.is_file():
             raise SceneError(f"{source}: file: expected an existing scene file or one of the built-in "
                              f"scenes ({', '.join(builtin_scenes())})")
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise SceneError(f"{source}: TOML syntax: {exc}") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise SceneError(f"{source}: file: expected a readable UTF-8 TOML file ({exc})") from None
+        data = read_toml(path, source, SceneError)
         base = path.parent
     if overrides:
         overrides = copy.deepcopy(overrides)
@@ -339,7 +267,7 @@ def load_scene(scene, overrides=None, base_dir=None):
 
 
 def _build(data, source, base):
-    rd = _Reader(source)
+    rd = Reader(source, SceneError)
     rd.table(data, "", {"name", "description", "camera", "objects", "lights", "render"},
              required=("camera", "objects"))
     name = rd.string(data, "name", "name", default=Path(source).stem if source != "<dict>" else "scene")
@@ -354,10 +282,7 @@ def _build(data, source, base):
     fov = rd.number(cam, "fov_y_deg", "camera.fov_y_deg", default=35.0, lo=0.0, lo_open=True)
     if fov >= 180.0:
         rd.fail("camera.fov_y_deg", "a number in (0, 180)", fov, True)
-    res = cam.get("resolution", [256, 256])
-    if (not isinstance(res, list) or len(res) != 2
-            or any(isinstance(x, bool) or not isinstance(x, int) for x in res) or min(res) < 1):
-        rd.fail("camera.resolution", "[width, height], two positive integers", res, True)
+    res = rd.resolution(cam.get("resolution", [256, 256]), "camera.resolution")
     f = look_at - eye
     if not np.linalg.norm(f) > 0:
         rd.fail("camera.look_at", "a point different from camera.eye", look_at.tolist(), True)

@@ -13,14 +13,14 @@ float32 bound of ``tolerances``) and shading (``idm.shading.shade``).
 
 from __future__ import annotations
 
-import resource
 import time
-import tracemalloc
 
 import numpy as np
 
-from idm.hits import Frame, Hits
-from idm.shading import shade, surface_attributes
+from idm.engine import Engine, Occlusion, register_engine
+from idm.engine import render as render_engine
+from idm.hits import Hits
+from idm.shading import surface_attributes
 
 from .embree import resolve_threads
 from .tessellate import MeshSet, build, check_subdivisions
@@ -227,6 +227,54 @@ def shadow_rays(light, points, normals, offset):
     return origins, directions, tfar
 
 
+@register_engine
+class MeshEngine(Engine):
+    """The reference mesh as an engine (``idm.engine``): tessellation and BVH are its
+    preparation, Embree plus the float64 rebuild its first hits, Embree's occlusion
+    query from an origin moved off the facet by the derived float32 offset of
+    ``tolerances`` its shadow test."""
+
+    name = "reference_mesh"
+    role = "reference"
+    label = "reference_mesh"
+
+    def __init__(self, scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
+        super().__init__(scene)
+        self.threads = resolve_threads(threads)
+        self.mesh, tessellate_s = mesh_for(scene, subdivisions, mesh, dicing_rate)
+        bvh_cached = self.mesh.has_tracer
+        self.tracer = self.mesh.tracer()
+        self.prepare_timings = {"tessellate": tessellate_s,
+                                "bvh_build": 0.0 if bvh_cached else self.tracer.build_seconds}
+
+    def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
+        if np.any(np.asarray(t_min) != 0.0) or np.any(np.isfinite(np.asarray(t_max))):
+            raise ValueError("t_min, t_max: the reference mesh traces whole rays (0, inf) only")
+        return _trace(self.scene, self.mesh, origins, directions, self.threads)
+
+    def occluded(self, hits, light):
+        blocked = np.zeros(len(hits), bool)
+        o, d, tfar = shadow_rays(light, hits.position, hits.normal, self.tracer.offset)
+        live = tfar > 0
+        blocked[live] = self.tracer.occluded(o[live], d[live], tfar[live], self.threads)
+        n = int(np.count_nonzero(live))
+        return Occlusion(blocked, n, n)
+
+    def stats(self):
+        mesh, tracer = self.mesh, self.tracer
+        return {
+            "subdivisions": mesh.subdivisions,
+            "subdivisions_per_object": mesh.stats.get("subdivisions_per_object"),
+            "dicing_rate": mesh.stats.get("dicing_rate"),
+            "threads": self.threads,
+            "triangles": mesh.n_triangles,
+            "bytes": mesh.nbytes,
+            "embree_bytes": tracer.embree_bytes,
+            "build_seconds": mesh.stats.get("build_seconds", 0.0) + tracer.build_seconds,
+            "shadow_offset": tracer.offset,
+        }
+
+
 def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
     """Render the scene's camera view from its reference mesh.
 
@@ -242,64 +290,13 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
     Returns
     -------
     idm.Frame
-        ``stats``: ``engine``, ``subdivisions``, ``threads``, ``timings`` (seconds per phase:
-        ``tessellate``, ``bvh_build``, ``trace``, ``shadow``, ``shade``, ``total``),
-        ``rays_cast`` (primary + shadow), ``primary_rays``, ``shadow_rays``, ``rays_per_s``
-        (rays cast over trace + shadow time), ``triangles``, ``bytes`` (mesh arrays),
-        ``embree_bytes`` (resident memory Embree's build added), ``build_seconds``
-        (tessellation + BVH), ``shadow_offset``, ``peak_rss_bytes`` (the process's
-        high-water mark, Embree's memory included) and, when tracemalloc is tracing,
-        ``peak_traced_bytes``.
+        ``stats``: the driver's (``idm.engine.render_frame``; ``timings`` has the phases
+        ``tessellate``, ``bvh_build``, ``trace`` (Embree and the float64 rebuild),
+        ``shadow``, ``shade``, ``total``) plus ``engine`` ("reference_mesh"),
+        ``subdivisions``, ``subdivisions_per_object``, ``dicing_rate``, ``threads``,
+        ``triangles``, ``bytes`` (mesh arrays), ``embree_bytes`` (resident memory
+        Embree's build added), ``build_seconds`` (tessellation + BVH) and
+        ``shadow_offset``.
     """
-    threads = resolve_threads(threads)
-    start = time.perf_counter()
-    timings = {}
-    mesh, timings["tessellate"] = mesh_for(scene, subdivisions, mesh, dicing_rate)
-    bvh_cached = mesh.has_tracer
-    tracer = mesh.tracer()
-    timings["bvh_build"] = 0.0 if bvh_cached else tracer.build_seconds
-
-    t0 = time.perf_counter()
-    origins, directions = scene.camera.rays()
-    hits = _trace(scene, mesh, origins, directions, threads)
-    timings["trace"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    shadow = np.zeros((len(hits), len(scene.lights)), bool)
-    rows = np.flatnonzero(hits.hit)
-    n_shadow = 0
-    for k, light in enumerate(scene.lights):
-        o, d, tfar = shadow_rays(light, hits.position[rows], hits.normal[rows], tracer.offset)
-        live = tfar > 0
-        shadow[rows[live], k] = tracer.occluded(o[live], d[live], tfar[live], threads)
-        n_shadow += int(np.count_nonzero(live))
-    timings["shadow"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    image = shade(scene, hits, directions, shadow)
-    timings["shade"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - start
-
-    rays = len(hits) + n_shadow
-    trace_time = timings["trace"] + timings["shadow"]
-    stats = {
-        "engine": "reference_mesh",
-        "subdivisions": mesh.subdivisions,
-        "subdivisions_per_object": mesh.stats.get("subdivisions_per_object"),
-        "dicing_rate": mesh.stats.get("dicing_rate"),
-        "threads": threads,
-        "timings": timings,
-        "rays_cast": rays,
-        "primary_rays": len(hits),
-        "shadow_rays": n_shadow,
-        "rays_per_s": rays / trace_time if trace_time > 0 else float("inf"),
-        "triangles": mesh.n_triangles,
-        "bytes": mesh.nbytes,
-        "embree_bytes": tracer.embree_bytes,
-        "build_seconds": mesh.stats.get("build_seconds", 0.0) + tracer.build_seconds,
-        "shadow_offset": tracer.offset,
-        "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-    }
-    if tracemalloc.is_tracing():
-        stats["peak_traced_bytes"] = tracemalloc.get_traced_memory()[1]
-    return Frame.from_hits(hits, scene.camera.resolution, shadow, image, stats)
+    return render_engine("reference_mesh", scene, subdivisions=subdivisions, mesh=mesh, threads=threads,
+                         dicing_rate=dicing_rate)

@@ -1,9 +1,6 @@
 """Shared helpers for the harness tests (compare, report, gate, CLI, browser).
 
 * ``tiny_scene`` — small dict scenes that render in well under a second.
-* ``engines_for_tests`` — the engines the harness tests run: the real ones when
-  ``idm.render`` exists, else stand-ins (a coarse reference mesh plays IDM, and a
-  perturbed copy of it plays bump mapping) so the harness is testable on its own.
 * ``session_report`` — one report built per test session (32x32, two scenes),
   shared by test_report*.py and test_browser*.py.
 """
@@ -47,49 +44,6 @@ def tiny_scene(which="sphere", **overrides):
     return idm.load_scene(base, overrides=overrides or None)
 
 
-def have_idm_render():
-    try:
-        import idm
-
-        idm.render  # noqa: B018
-        return True
-    except AttributeError:
-        return False
-
-
-def stand_in_engines():
-    """Engines that need only reference_mesh: IDM = mesh at k=1, reference at k=2
-    (the harness's default reference parameters are then used unchanged)."""
-    import reference_mesh
-
-    from harness.synthetic import perturb
-
-    def idm_engine(scene, method="minmax", tolerance=None, shading="idm"):
-        frame = reference_mesh.render(scene, subdivisions=1)
-        return perturb(frame, normal_deg=4.0, image=0.03) if shading == "bump" else frame
-
-    def bump_engine(scene, method="minmax"):
-        return idm_engine(scene, shading="bump")
-
-    def reference_engine(scene, subdivisions=None, dicing_rate=None):
-        return reference_mesh.render(scene, subdivisions=subdivisions or 2)
-
-    return {"idm": idm_engine, "bump": bump_engine, "reference": reference_engine}
-
-
-def engines_for_tests():
-    """{} (the real engines) when idm.render exists, else the stand-ins."""
-    return {} if have_idm_render() else stand_in_engines()
-
-
-def install_engines(monkeypatch):
-    """Patch harness.runner.ENGINES for a test (so CLI commands use them)."""
-    from harness import runner
-
-    for k, v in engines_for_tests().items():
-        monkeypatch.setitem(runner.ENGINES, k, v)
-
-
 @functools.lru_cache(maxsize=None)
 def session_report():
     """Build one report (two tiny scenes, 32x32) per test process; returns its folder.
@@ -102,9 +56,7 @@ def session_report():
 
     root = Path(tempfile.mkdtemp(prefix="idm-harness-report-test-"))
     atexit.register(shutil.rmtree, root, True)
-    engines = engines_for_tests()
-    results = [runner.run_scene(tiny_scene("sphere"), engines=engines),
-               runner.run_scene(tiny_scene("plane"), engines=engines)]
+    results = [runner.run_scene(tiny_scene("sphere")), runner.run_scene(tiny_scene("plane"))]
     out = root / "report"
     build_report(out, results, title="test report", command="pytest")
     return out, results

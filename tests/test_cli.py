@@ -11,15 +11,9 @@ import pytest
 from harness.cli import main
 from harness.report import MARKER
 
-from harness_support import install_engines
 
 
-@pytest.fixture()
-def engines(monkeypatch):
-    install_engines(monkeypatch)
-
-
-def test_run_without_arguments_renders_the_default_scene(tmp_path, monkeypatch, engines, capsys):
+def test_run_without_arguments_renders_the_default_scene(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["run", "-q", "--no-annotated"]) == 0
     out = tmp_path / "reports" / "default"
@@ -32,7 +26,7 @@ def test_run_without_arguments_renders_the_default_scene(tmp_path, monkeypatch, 
     assert m["params"]["resolution"] == [256, 256]
 
 
-def test_run_several_scenes_with_overrides(tmp_path, engines, capsys):
+def test_run_several_scenes_with_overrides(tmp_path, capsys):
     out = tmp_path / "two"
     assert main(["run", "fig6-spikes", "cone-noise", "--resolution", "24x16", "--out", str(out), "-q",
                  "--no-annotated", "--no-bump", "--interpolation", "bicubic", "--subdivisions", "2"]) == 0
@@ -43,7 +37,7 @@ def test_run_several_scenes_with_overrides(tmp_path, engines, capsys):
         assert s["params"]["subdivisions"] == 2 and s["bump_vs_reference"] is None
 
 
-def test_run_replaces_its_own_report(tmp_path, engines):
+def test_run_replaces_its_own_report(tmp_path):
     out = tmp_path / "rep"
     args = ["run", "fig6-spikes", "--resolution", "16x16", "--out", str(out), "-q", "--no-annotated", "--no-bump"]
     assert main(args) == 0
@@ -127,7 +121,7 @@ def test_progress_is_quiet_unless_the_stream_is_a_terminal():
     assert "[1/3 0:00] scene: rendering the reference mesh" in text and text.endswith("\r")
 
 
-def test_run_prints_no_progress_when_stderr_is_not_a_terminal(tmp_path, engines, capsys):
+def test_run_prints_no_progress_when_stderr_is_not_a_terminal(tmp_path, capsys):
     assert main(["run", "fig6-spikes", "--resolution", "16x16", "--out", str(tmp_path / "r"), "--no-bump",
                  "--no-annotated"]) == 0
     assert capsys.readouterr().err == ""

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import runner
+from harness import engines as harness_engines, runner
 from harness.cache import FrameCache, frame_key, reference_version
 from harness.cli import UsageError, main
-from harness.commands.gate import Check, load_suite, suggest
+from harness.gate import Check, load_suite, suggest
 from harness.synthetic import perturb
 
-from harness_support import PLANE, SPHERE, have_idm_render, install_engines, tiny_scene
+from harness_support import PLANE, SPHERE, tiny_scene
 
 CI_SUITE = Path(__file__).resolve().parents[1] / "harness" / "suites" / "ci.toml"
 GATED = ("coverage_mismatch", "coverage_mismatch_interior", "position_error_texels_p99",
@@ -71,11 +71,6 @@ def run_gate(tmp_path, suite, *extra):
     return rc, out
 
 
-@pytest.fixture()
-def engines(monkeypatch):
-    install_engines(monkeypatch)
-
-
 def _measure(tmp_path, capsys):
     """Honest metrics of the tiny suite (a calibration run)."""
     suite = write_suite(tmp_path, {m: (1e9 if m != "image_psnr" else 0.0) for m in GATED})
@@ -98,7 +93,7 @@ def _thresholds_from(measured, margin=2.0):
     return thr
 
 
-def test_gate_passes_the_honest_build_and_catches_a_perturbed_frame(tmp_path, engines, capsys, monkeypatch):
+def test_gate_passes_the_honest_build_and_catches_a_perturbed_frame(tmp_path, capsys, monkeypatch):
     measured = _measure(tmp_path, capsys)
     suite = write_suite(tmp_path, _thresholds_from(measured))
     rc, out = run_gate(tmp_path, suite)
@@ -107,12 +102,12 @@ def test_gate_passes_the_honest_build_and_catches_a_perturbed_frame(tmp_path, en
     assert "BREACH" not in printed and "pass" in printed
     assert json.loads((out / "summary.json").read_text())["passed"] is True
 
-    honest_idm = runner.ENGINES["idm"]
+    honest_idm = harness_engines.RENDERERS["idm"]
 
     def regressed(scene, **kw):        # a "change" that moves every hit by 0.1 and loses interior pixels
         return perturb(honest_idm(scene, **kw), position=0.1, drop_interior=6, seed=3)
 
-    monkeypatch.setitem(runner.ENGINES, "idm", regressed)
+    monkeypatch.setitem(harness_engines.RENDERERS, "idm", regressed)
     rc, out = run_gate(tmp_path, suite)
     printed = capsys.readouterr().out
     assert rc == 1
@@ -133,7 +128,6 @@ def test_gate_passes_the_honest_build_and_catches_a_perturbed_frame(tmp_path, en
     assert "BREACH" in (out / "index.html").read_text() or "breach" in (out / "index.html").read_text()
 
 
-@pytest.mark.skipif(not have_idm_render(), reason="idm.render is not available yet")
 def test_gate_catches_idm_with_a_loosened_tolerance(tmp_path, capsys):
     """The shipped CI thresholds pass the honest build on two of the CI scenes and
     fail when IDM's tolerance is loosened to a sizeable fraction of a texel."""
@@ -152,13 +146,13 @@ def test_gate_catches_idm_with_a_loosened_tolerance(tmp_path, capsys):
 
 def test_gate_caches_reference_frames_by_content_parameters_and_version(tmp_path, monkeypatch):
     calls = []
-    real_ref = runner.ENGINES["reference"]
+    real_ref = harness_engines.RENDERERS["reference"]
 
     def counting(scene, **kw):
         calls.append(scene.name)
         return real_ref(scene, **kw)
 
-    monkeypatch.setitem(runner.ENGINES, "reference", counting)
+    monkeypatch.setitem(harness_engines.RENDERERS, "reference", counting)
     cache = FrameCache(tmp_path / "cache")
     scene = tiny_scene("sphere", camera={"resolution": [16, 16]})
     idm_stub = {"idm": lambda s, **kw: real_ref(s, subdivisions=1)}
@@ -188,7 +182,7 @@ def test_gate_caches_reference_frames_by_content_parameters_and_version(tmp_path
     assert not (tmp_path / "cache-off").exists()
 
 
-def test_gate_no_cache_flag_writes_no_cache(tmp_path, engines, capsys):
+def test_gate_no_cache_flag_writes_no_cache(tmp_path, capsys):
     suite = write_suite(tmp_path, {"coverage_mismatch": 1.0},
                         scenes='[[scenes]]\nscene = "sphere.toml"\nresolution = [16, 16]\n')
     rc, _ = run_gate(tmp_path, suite, "--no-cache")
@@ -198,7 +192,7 @@ def test_gate_no_cache_flag_writes_no_cache(tmp_path, engines, capsys):
     assert rc == 0 and any((tmp_path / "cache").glob("*.npz"))
 
 
-def test_gate_calibrate_writes_suggestions(tmp_path, engines, capsys):
+def test_gate_calibrate_writes_suggestions(tmp_path, capsys):
     suite = write_suite(tmp_path, {"coverage_mismatch": 0.0, "image_psnr": 200.0},
                         scenes='[[scenes]]\nscene = "sphere.toml"\nresolution = [16, 16]\n')
     rc, out = run_gate(tmp_path, suite, "--calibrate")

@@ -187,20 +187,6 @@ def test_report_rejects_a_page_slug_that_collides(report, tmp_path):
         build_report(tmp_path / "rep", results[:1], pages=[Page("index", "x")])
 
 
-def test_report_providers_add_pages_and_sections_to_every_report(report, tmp_path, monkeypatch):
-    from harness.report import builder
-
-    _, results = report
-    monkeypatch.setattr(builder, "PAGE_PROVIDERS", [])
-    monkeypatch.setattr(builder, "SECTION_PROVIDERS", [])
-    builder.register_page_provider(lambda rs: [Page("cases", "Cases", [Section("n", f"<p>{len(rs)} scenes</p>")])])
-    builder.register_section_provider(lambda r: [Section("From a provider", f"<p id=prov>{r.label}</p>")])
-    out = tmp_path / "rep"
-    build_report(out, results[:1])
-    assert "<p>1 scenes</p>" in (out / "cases.html").read_text()
-    assert f"<p id=prov>{results[0].label}</p>" in (out / f"{results[0].slug}.html").read_text()
-
-
 def test_report_with_only_extra_pages(tmp_path):
     """Commands without scenes (stress, figures) can still use the builder."""
     out = tmp_path / "rep"

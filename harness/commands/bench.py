@@ -153,7 +153,7 @@ def _mb(x):
 def main(args):
     if args.worker:
         return _worker(args)
-    from harness.cli import UsageError
+    from harness.errors import UsageError
 
     import idm
 

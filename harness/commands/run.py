@@ -11,16 +11,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from idm.search import DEFAULT_METHOD, METHODS
 from idm.texture.reconstruction import INTERPOLATIONS
 
-from ..cli import UsageError
+from ..errors import UsageError
 
 
 def add_arguments(parser):
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
                         help="scene files or built-in scene names (default: the built-in 'default')")
     parser.add_argument("--out", metavar="DIR", help="report folder (default reports/<scene>/)")
-    parser.add_argument("--method", default="minmax", choices=("minmax", "paper"), help="IDM method")
+    parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
+                        help=f"IDM method (default {DEFAULT_METHOD})")
     parser.add_argument("--tolerance", type=float, default=None, help="IDM tolerance (default: idm's own)")
     parser.add_argument("--subdivisions", "-k", type=int, default=None, metavar="K",
                         help="reference mesh grid steps per texel (default: reference_mesh's own)")
@@ -66,8 +68,8 @@ def main(args):
     from ..cache import FrameCache
     from ..progress import Progress
     from ..report import build_report, check_output_folder
-    from .. import runner
-    from ..runner import command_line, run_scene, slugify
+    from ..report.outdir import slugify
+    from ..runner import command_line, run_scene
 
     names = args.scenes or ["default"]
     if args.subdivisions is not None and args.subdivisions < 1:
@@ -83,8 +85,6 @@ def main(args):
     scenes = [idm.load_scene(n, overrides=over or None) for n in names]      # SceneError -> exit 2
     out = Path(args.out) if args.out else Path("reports") / (slugify(scenes[0].name) if len(scenes) == 1 else "run")
     check_output_folder(out)                                                 # before any long work
-    if runner.ENGINES["idm"] is runner._idm_render:
-        runner.check_method(args.method)
     cache = None
     if args.cache or args.cache_dir:
         cache = FrameCache(args.cache_dir)

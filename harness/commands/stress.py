@@ -21,20 +21,19 @@ import json
 import time
 from pathlib import Path
 
+from idm.search import DEFAULT_METHOD, METHODS
 from idm.texture.reconstruction import INTERPOLATIONS
 
-from ..cli import UsageError
-
-METHODS = ("paper", "minmax")
+from ..errors import UsageError
 
 
 def add_arguments(parser):
     parser.add_argument("--fast", action="store_true", help="the CI subset (fewer cases and rays)")
     parser.add_argument("--methods", default=",".join(METHODS), metavar="M[,M]",
-                        help="methods to check (default paper,minmax)")
-    parser.add_argument("--fail-on", default="minmax", metavar="M[,M]|all|none",
-                        help="methods whose failures make the exit status 1 (default minmax: the paper "
-                             "method's failures are reported, not fatal)")
+                        help=f"methods to check (default {','.join(METHODS)})")
+    parser.add_argument("--fail-on", default=DEFAULT_METHOD, metavar="M[,M]|all|none",
+                        help=f"methods whose failures make the exit status 1 (default {DEFAULT_METHOD}: the "
+                             "other methods' failures are reported, not fatal)")
     parser.add_argument("--case", action="append", default=None, metavar="TEXT",
                         help="run only the cases whose name contains TEXT (repeatable)")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the ray sets (default 0)")
@@ -50,16 +49,14 @@ def add_arguments(parser):
 
 
 def _methods(text, name):
-    from idm.search import METHODS as REGISTERED
-
     if text in ("none", ""):
         return ()
     if text == "all":
-        return tuple(REGISTERED)
+        return tuple(METHODS)
     out = tuple(m.strip() for m in text.split(",") if m.strip())
-    bad = [m for m in out if m not in REGISTERED]
+    bad = [m for m in out if m not in METHODS]
     if bad:
-        raise UsageError(f"{name}: unknown method {bad[0]!r} (registered: {', '.join(REGISTERED)})")
+        raise UsageError(f"{name}: unknown method {bad[0]!r} (registered: {', '.join(METHODS)})")
     return out
 
 

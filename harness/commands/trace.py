@@ -25,9 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
+from idm.search import DEFAULT_METHOD, METHODS
 from idm.texture.reconstruction import INTERPOLATIONS
 
-from ..cli import UsageError
+from ..errors import UsageError
 
 
 def add_arguments(parser):
@@ -37,8 +38,8 @@ def add_arguments(parser):
                    help="the camera ray through pixel (X from the left, Y from the top)")
     g.add_argument("--ray", nargs=6, type=float, metavar=("OX", "OY", "OZ", "DX", "DY", "DZ"),
                    help="a world ray: origin and direction (normalised here)")
-    parser.add_argument("--method", default="paper", choices=("paper", "minmax"),
-                        help="search method to trace (default paper)")
+    parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
+                        help=f"search method to trace (default {DEFAULT_METHOD}, as for run)")
     parser.add_argument("--object", type=int, default=None, metavar="K",
                         help="trace only object K (default: every object whose shell the ray reaches)")
     parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution (for --pixel)")
@@ -315,7 +316,7 @@ def main(args):
 
     from ..report import check_output_folder
     from ..report.outdir import report_folder
-    from ..runner import slugify
+    from ..report.outdir import slugify
     from .run import parse_resolution, scene_overrides
 
     res = parse_resolution(args.resolution) if args.resolution else None

@@ -19,11 +19,7 @@ Extension points for other commands (e.g. the special-cases page):
 
 * ``Section`` (title + an HTML fragment): appended to a scene page via
   ``SceneResult.extra_sections``, or to the index via ``index_sections``;
-* ``Page``: a whole extra page with its own files, via ``pages``;
-* ``PAGE_PROVIDERS`` / ``SECTION_PROVIDERS``: callables registered by a module
-  that want to add to *every* report — ``provider(results) -> [Page]`` and
-  ``provider(result) -> [Section]`` (per scene).  Register with
-  ``register_page_provider`` / ``register_section_provider``.
+* ``Page``: a whole extra page with its own files, via ``pages``.
 """
 
 from __future__ import annotations
@@ -40,11 +36,11 @@ import numpy as np
 from idm.shading import srgb_preview
 
 from .. import metrics as M
-from ..runner import ENGINE_TITLES, slugify
+from ..engines import ROLE_TITLES as ENGINE_TITLES
 from . import images as I
 from .html import esc, fmt, gradient_legend, page, svg_histogram, swatch_legend, table
 from .inspector import pack, script_tags
-from .outdir import report_folder
+from .outdir import report_folder, slugify
 
 
 @dataclass
@@ -72,24 +68,6 @@ class Page:
     files: dict = field(default_factory=dict)
     summary: str = ""
     scripts: list = field(default_factory=list)
-
-
-PAGE_PROVIDERS = []        # callables: (results) -> [Page]
-SECTION_PROVIDERS = []     # callables: (SceneResult) -> [Section]
-
-
-def register_page_provider(fn):
-    """Add ``fn(results) -> [Page]`` to every report built from now on; returns fn (a decorator)."""
-    if fn not in PAGE_PROVIDERS:
-        PAGE_PROVIDERS.append(fn)
-    return fn
-
-
-def register_section_provider(fn):
-    """Add ``fn(result) -> [Section]`` to every scene page built from now on; returns fn."""
-    if fn not in SECTION_PROVIDERS:
-        SECTION_PROVIDERS.append(fn)
-    return fn
 
 
 # Metrics shown in the key tables, in order (the gate may check others too).
@@ -334,10 +312,7 @@ def scene_page(result, root, nav, annotated=True):
                  c.note, '<span class="ok">ok</span>' if c.ok else '<b class="bad">BREACH</b>'] for c in checks]
         main.append('<h2 id="gate">Gate checks</h2>' + table(["metric", "value", "threshold", "note", ""], rows,
                                                               raw_cols=(4,)))
-    sections = list(result.extra_sections)
-    for provider in SECTION_PROVIDERS:
-        sections += list(provider(result) or [])
-    for sec in sections:
+    for sec in result.extra_sections:
         anchor = f' id="{esc(sec.anchor)}"' if sec.anchor else ""
         main.append(f"<h2{anchor}>{esc(sec.title)}</h2>{sec.html}")
 
@@ -441,8 +416,6 @@ def build_report(out, results, *, title="idm-harness report", pages=(), index_se
     """
     out = Path(out)
     pages = list(pages)
-    for provider in PAGE_PROVIDERS:
-        pages += list(provider(results) or [])
     labels = [r.label for r in results]
     for i, r in enumerate(results):                 # two scenes with one name get distinct pages
         if [slugify(x) for x in labels].count(slugify(labels[i])) > 1:

@@ -16,15 +16,22 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..cli import UsageError
+from ..errors import UsageError
 
 MARKER = ".idm-harness-report"
+
+
+def slugify(text):
+    """A file-name-safe form of a scene label (letters, digits, '.', '_', '-')."""
+    s = re.sub(r"[^A-Za-z0-9._-]+", "-", str(text)).strip("-.")
+    return s or "scene"
 
 
 def is_report_folder(path):

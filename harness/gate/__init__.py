@@ -1,0 +1,75 @@
+"""``idm-harness gate``: a suite of scenes judged against metric thresholds.
+
+* ``suite`` -- the suite file model and its validation (``load_suite``);
+* ``judge`` -- ``Check`` (one scene, one metric) and ``judge``;
+* ``junit`` -- the JUnit XML of a run;
+* ``calibrate`` -- ``--calibrate``: measured values and suggested thresholds;
+* ``run_suite`` (here) -- render every scene, judge it, write the report with
+  ``summary.json`` and ``junit.xml``.  The command line is ``harness/commands/gate.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+from .calibrate import calibration_rows, calibration_toml, suggest
+from .judge import Check, fmt_number, json_number, judge
+from .junit import junit_xml
+from .suite import Suite, SuiteScene, Threshold, builtin_suites, load_suite
+
+
+def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, tolerance=None,
+              annotated=True, calibrate=False, margin=3.0, command=None):
+    """Run every scene of ``suite``, judge the thresholds and write the report.
+
+    Returns (results, breaches, wall seconds, index path).
+    """
+    from ..report import Section, build_report, table
+    from ..runner import run_scene
+
+    t0 = time.perf_counter()
+    results = []
+    for s in suite.scenes:
+        r = run_scene(s.scene, s.label, method=method or s.method,
+                      tolerance=tolerance if tolerance is not None else s.tolerance,
+                      subdivisions=s.subdivisions, dicing_rate=s.dicing_rate, bump=s.bump, cache=cache,
+                      progress=progress, engines=engines)
+        r.checks = judge(s.label, r.comparison.metrics, s.thresholds)
+        results.append(r)
+        if progress is not None:
+            progress.advance()
+    wall = time.perf_counter() - t0
+    breaches = [c for r in results for c in r.checks if not c.ok]
+    n_checks = sum(len(r.checks) for r in results)
+    summary = {
+        "suite": suite.name, "source": suite.source, "passed": not breaches, "calibrate": calibrate,
+        "n_scenes": len(results), "n_checks": n_checks, "n_breaches": len(breaches), "wall_s": wall,
+        "cache": {"enabled": bool(cache and cache.enabled), "hits": cache.hits if cache else 0,
+                  "misses": cache.misses if cache else 0, "dir": str(cache.root) if cache else None},
+        "breaches": [c.to_dict() for c in breaches],
+        "scenes": {r.label: {"scene": r.scene.name, "params": r.params, "wall_s": r.wall, "cached": r.cached,
+                             "checks": [c.to_dict() for c in r.checks],
+                             "metrics": {k: json_number(v) for k, v in r.comparison.metrics.items()}}
+                   for r in results},
+    }
+    files = {"summary.json": json.dumps(summary, indent=1), "junit.xml": junit_xml(suite, results, wall)}
+    sections = []
+    if calibrate:
+        rows = calibration_rows(results, suite.scenes, margin)
+        files["calibration.toml"] = calibration_toml(suite, rows, margin)
+        sections.append(Section("Calibration", "<p>Measured values and suggested thresholds "
+                                f"(margin {margin:g}×; see <code>calibration.toml</code>).</p>"
+                                + table(["scene", "metric", "bound", "measured", "current threshold", "suggested"],
+                                        [[a, b, c, d, "—" if e is None else e, "—" if f is None else f]
+                                         for a, b, c, d, e, f in rows])))
+    gate = {"suite": suite.name, "breaches": [] if calibrate else breaches, "n_checks": n_checks,
+            "wall": f"{wall:.1f} s"}
+    index = build_report(out, results, title=f"idm-harness gate: {suite.name}", index_sections=sections,
+                         root_files=files, gate=gate, command=command, progress=progress, annotated=annotated,
+                         meta={"suite": suite.name})
+    return results, breaches, wall, index
+
+
+__all__ = ["Check", "Suite", "SuiteScene", "Threshold", "builtin_suites", "calibration_rows", "calibration_toml",
+           "fmt_number", "json_number", "judge", "junit_xml", "load_suite", "run_suite", "suggest"]

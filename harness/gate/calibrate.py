@@ -1,0 +1,88 @@
+"""``gate --calibrate``: measured values and the thresholds they suggest (the policy is ``suggest``)."""
+
+from __future__ import annotations
+
+import math
+
+from ..metrics import HIGHER_IS_BETTER
+from .judge import fmt_number
+
+
+# Metrics that --calibrate measures and proposes thresholds for (besides those already in the suite).
+CALIBRATION_METRICS = (
+    "coverage_mismatch", "coverage_mismatch_interior", "shadow_mismatch", "shadow_mismatch_interior",
+    "position_error_texels_p99", "normal_angle_deg_median", "normal_angle_deg_p99",
+    "shading_normal_angle_deg_p99", "uv_error_texels_p99", "image_psnr", "image_ssim",
+)
+# Smallest proposed bound for a fraction of pixels: one to a few pixels of a 64x64 scene.
+FRACTION_FLOOR = {"coverage_mismatch": 0.002, "shadow_mismatch": 0.002,
+                  "coverage_mismatch_interior": 0.001, "shadow_mismatch_interior": 0.001}
+# Image bounds are never stricter than this: a pixel or two that flips (which the
+# fraction floors above allow) costs a 64x64 image about this much.
+PSNR_CAP = 40.0
+SSIM_CAP = 0.999
+
+
+def _round_up(x, digits=2):
+    if x <= 0:
+        return x
+    e = math.floor(math.log10(x)) - digits + 1
+    return math.ceil(x / 10 ** e - 1e-9) * 10 ** e
+
+
+def suggest(metric, value, direction, factor):
+    """A threshold from a measured value and a margin ``factor`` (the policy --calibrate uses).
+
+    * errors (upper bounds): ``factor`` x the measured value, rounded up to two
+      significant digits; fractions of pixels at least ``FRACTION_FLOOR`` (a
+      measured 0 must not become a threshold of 0: one pixel would fail it);
+    * image PSNR: the measured value minus 10 log10(factor) dB (``factor`` x the
+      mean squared error), rounded down to 0.1 dB, at most ``PSNR_CAP``;
+    * image SSIM: 1 - factor x (1 - measured), rounded down to 1e-4, at most ``SSIM_CAP``.
+    """
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return None
+    if direction == "max":
+        bound = value * factor
+        if metric in FRACTION_FLOOR:
+            bound = max(bound, FRACTION_FLOOR[metric])
+        return _round_up(max(bound, 1e-9))
+    if metric == "image_ssim":
+        return min(math.floor((1.0 - (1.0 - value) * factor) * 1e4) / 1e4, SSIM_CAP)
+    if metric == "image_psnr":
+        return min(math.floor((value - 10.0 * math.log10(factor)) * 10) / 10, PSNR_CAP)
+    return value / factor
+
+
+def calibration_rows(results, suite_scenes, margin):
+    """[(label, metric, direction, measured, current threshold or None, suggested)]."""
+    rows = []
+    by_label = {s.label: s for s in suite_scenes}
+    for r in results:
+        thr = by_label[r.label].thresholds if r.label in by_label else {}
+        names = list(CALIBRATION_METRICS) + [m for m in thr if m not in CALIBRATION_METRICS]
+        for m in names:
+            direction = thr[m].direction if m in thr else ("min" if m in HIGHER_IS_BETTER else "max")
+            value = r.comparison.metrics.get(m, math.nan)
+            rows.append((r.label, m, direction, value, thr[m].value if m in thr else None,
+                         suggest(m, value, direction, margin)))
+    return rows
+
+
+def calibration_toml(suite, rows, margin):
+    """Per-scene ``[scenes.thresholds]`` blocks, ready to paste under each ``[[scenes]]``."""
+    lines = [f"# idm-harness gate --calibrate on suite {suite.name!r}: proposed thresholds, margin {margin:g}x",
+             "# (policy: harness/gate/calibrate.py, suggest).  Paste each block under its [[scenes]].", ""]
+    label = None
+    for lab, m, direction, value, current, proposed in rows:
+        if lab != label:
+            lines += ["", f"# --- {lab}", "[scenes.thresholds]"]
+            label = lab
+        if proposed is None:
+            lines.append(f"# {m}: measured {fmt_number(value)}, no threshold proposed")
+            continue
+        lines.append(f'{m} = {{ {direction} = {proposed:.6g}, note = "measured {fmt_number(value)}, margin {margin:g}x" }}')
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["CALIBRATION_METRICS", "calibration_rows", "calibration_toml", "suggest"]

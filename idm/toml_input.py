@@ -1,0 +1,125 @@
+"""The one TOML reader of the project: scene files and suite files alike.
+
+``read_toml(path, source, error)`` parses a file; ``Reader(source, error)`` gives
+typed access to its tables.  Every problem is raised as ``error`` (``SceneError``
+for scenes, ``harness.errors.UsageError`` for suites) with one message style::
+
+    <file>: <key>: expected <what>, got <value>
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+
+
+def read_toml(path, source, error=ValueError):
+    """The parsed table of the TOML file ``path`` (``source``: the name used in messages)."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{source}: TOML syntax: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{source}: file: expected a readable UTF-8 TOML file ({exc})") from None
+
+
+class Reader:
+    """Typed access to a TOML table with errors naming the file and key."""
+
+    def __init__(self, source, error=ValueError):
+        self.source = source
+        self.error = error
+
+    def fail(self, key, expected, got=None, have_got=False):
+        msg = f"{self.source}: {key}: expected {expected}"
+        if have_got:
+            msg += f", got {got!r}"
+        raise self.error(msg)
+
+    def table(self, data, key, allowed, required=()):
+        if not isinstance(data, dict):
+            self.fail(key, "a table", data, True)
+        for k in data:
+            if allowed is not None and k not in allowed:
+                self.fail(f"{key}.{k}" if key else k, f"no such key (allowed: {', '.join(sorted(allowed))})")
+        for k in required:
+            if k not in data:
+                self.fail(f"{key}.{k}" if key else k, "this key to be present")
+        return data
+
+    def number(self, data, key, path, default=None, lo=None, lo_open=False, hi=None):
+        if key not in data:
+            if default is None:
+                self.fail(path, "a number (missing)")
+            return float(default)
+        val = data[key]
+        if isinstance(val, bool) or not isinstance(val, (int, float)):
+            self.fail(path, "a number", val, True)
+        val = float(val)
+        if not math.isfinite(val):
+            self.fail(path, "a finite number", val, True)
+        if lo is not None and (val < lo or (lo_open and val == lo)):
+            self.fail(path, f"a number {'>' if lo_open else '>='} {lo:g}", val, True)
+        if hi is not None and val > hi:
+            self.fail(path, f"a number <= {hi:g}", val, True)
+        return val
+
+    def vector(self, data, key, path, n=3, default=None):
+        if key not in data:
+            if default is None:
+                self.fail(path, f"a list of {n} numbers (missing)")
+            return np.asarray(default, dtype=np.float64)
+        val = data[key]
+        if (not isinstance(val, list) or len(val) != n
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in val)):
+            self.fail(path, f"a list of {n} numbers", val, True)
+        arr = np.asarray(val, dtype=np.float64)
+        if not np.all(np.isfinite(arr)):
+            self.fail(path, f"a list of {n} finite numbers", val, True)
+        return arr
+
+    def string(self, data, key, path, default=None, choices=None):
+        if key not in data:
+            if default is None:
+                self.fail(path, "a string (missing)")
+            return default
+        val = data[key]
+        if not isinstance(val, str):
+            self.fail(path, "a string", val, True)
+        if choices is not None and val not in choices:
+            self.fail(path, f"one of {', '.join(choices)}", val, True)
+        return val
+
+    def integer(self, data, key, path, default=None, lo=None):
+        if key not in data:
+            if default is None:
+                self.fail(path, "an integer (missing)")
+            return default
+        val = data[key]
+        if isinstance(val, bool) or not isinstance(val, int):
+            self.fail(path, "an integer", val, True)
+        if lo is not None and val < lo:
+            self.fail(path, "a positive integer" if lo == 1 else f"an integer >= {lo}", val, True)
+        return val
+
+    def boolean(self, data, key, path, default=None):
+        if key not in data:
+            if default is None:
+                self.fail(path, "true or false (missing)")
+            return default
+        val = data[key]
+        if not isinstance(val, bool):
+            self.fail(path, "true or false", val, True)
+        return val
+
+    def resolution(self, value, path):
+        """[width, height], two positive integers."""
+        if (not isinstance(value, list) or len(value) != 2
+                or any(isinstance(x, bool) or not isinstance(x, int) for x in value) or min(value) < 1):
+            self.fail(path, "[width, height], two positive integers", value, True)
+        return [int(value[0]), int(value[1])]
+
+
+__all__ = ["Reader", "read_toml"]
