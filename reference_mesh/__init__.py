@@ -9,8 +9,8 @@ Public API (DESIGN §4)::
 Where things live: ``grid`` chooses the (u, v) grid lines, ``tessellate`` builds
 the meshes on them, ``embree`` ray-casts them in float32, ``trace`` rebuilds
 hits in float64 and renders, ``tolerances`` holds every error bound and offset
-with its derivation, ``bench`` prints the measurements
-(``python -m reference_mesh.bench``).  Nothing here uses idm's intersection
+with its derivation (its measurements: ``python -m harness.measure.mesh_bench``).
+Nothing here uses idm's intersection
 code; only its scene model, surfaces, reconstruction and shading.
 """
 

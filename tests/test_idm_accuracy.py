@@ -1,6 +1,6 @@
 """idm.intersect (minmax) against the brute-force oracle, closed forms and the reference mesh.
 
-The full sweep is ``python -m idm.search.accuracy``; this is a smaller version of
+The full sweep is ``python -m harness.measure.accuracy``; this is a smaller version of
 it (same scenes, same ray families, same adjudication: where the oracle and the
 method disagree, the oracle re-traces at a 16x finer step and the sign of g on
 either side of each answer says which root is real).
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import idm
-from idm.search import accuracy as acc
+from harness.measure import accuracy as acc
 
 INTERPOLATIONS = ["bilinear", "midpoint4", "bicubic"]
 SURFACES = ["sphere", "cylinder", "cone", "plane"]

@@ -7,7 +7,9 @@ import pytest
 import idm
 from harness import brute_force
 from idm import hits as H
-from idm.search import METHODS, accuracy as acc, get_method
+from idm.search import METHODS, get_method
+
+from harness.measure import accuracy as acc
 
 
 def _scene(obj, lights=None, resolution=(32, 32), eye=(0.0, -4.0, 1.0)):

@@ -17,7 +17,8 @@ import pytest
 import idm
 import reference_mesh
 from reference_mesh import tolerances
-from reference_mesh.bench import interior_rays, noise_scene
+from harness.measure.mesh_bench import mesh_scene as noise_scene
+from harness.measure.scenes import interior_rays
 from reference_mesh.trace import shadow_rays
 
 

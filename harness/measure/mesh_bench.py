@@ -1,4 +1,4 @@
-"""Measurements of the reference mesh: ``python -m reference_mesh.bench``.
+"""Measurements of the reference mesh: ``python -m harness.measure.mesh_bench``.
 
 1. Convergence: p99 (and median) position error of mesh hits against the
    brute-force tracer (``harness.brute_force``) for k = 1, 2, 4, 8 on seeded,
@@ -24,49 +24,17 @@ import numpy as np
 
 import idm
 
-from . import build, intersect
+from reference_mesh import build, intersect
 
-SURFACES = {
-    "sphere": {"radius": 1.0},
-    "cylinder": {"radius": 0.8, "z_min": -1.0, "z_max": 1.0},
-    "cone": {"half_angle_deg": 30.0, "z_min": 0.4, "z_max": 1.8},
-    "plane": {"size": [2.0, 2.0]},
-}
+from ..brute_force import intersect as brute_force
+from .scenes import SURFACE_PARAMS, interior_rays, noise_scene
 
 
-def noise_scene(surface, size=(32, 16), seed=1, scale=0.1, interpolation="bilinear"):
-    """A one-object scene: ``surface`` displaced by smoothed seeded noise (T in [0, scale])."""
-    obj = {"surface": surface, **SURFACES[surface],
-           "displacement": {"texture": "noise", "params": {"size": list(size), "seed": seed, "smooth": 1},
-                            "scale": scale, "interpolation": interpolation}}
-    return idm.load_scene({"camera": {"eye": [0.0, -4.0, 0.0], "look_at": [0.0, 0.0, 0.0],
-                                      "up": [0.0, 0.0, 1.0]}, "objects": [obj]})
 
-
-def interior_rays(surface, n, seed=0):
-    """(origins, unit directions) aimed well inside the silhouette of the objects of ``noise_scene``.
-
-    Sphere: from radius 4 toward points within 0.4 of the centre; cylinder and cone: from
-    4 off the axis toward points within 0.2 of it, away from the open ends; plane: from
-    3 above toward points of its inner part.
-    """
-    rng = np.random.default_rng(seed)
-    if surface == "sphere":
-        o = rng.normal(size=(n, 3))
-        o *= 4.0 / np.linalg.norm(o, axis=1, keepdims=True)
-        target = rng.uniform(-0.4, 0.4, (n, 3))
-    elif surface in ("cylinder", "cone"):
-        a = rng.uniform(0.0, 2 * np.pi, n)
-        z = rng.uniform(-0.6, 0.6, n) if surface == "cylinder" else rng.uniform(0.7, 1.5, n)
-        o = np.stack([4 * np.cos(a), 4 * np.sin(a), z], axis=1)
-        target = np.stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.2, 0.2, n),
-                           z + rng.uniform(-0.1, 0.1, n)], axis=1)
-    else:
-        xy = rng.uniform(-0.7, 0.7, (n, 2))
-        o = np.column_stack([xy, np.full(n, 3.0)])
-        target = np.column_stack([xy + rng.uniform(-0.3, 0.3, (n, 2)), np.zeros(n)])
-    d = target - o
-    return o, d / np.linalg.norm(d, axis=1, keepdims=True)
+def mesh_scene(surface, size=(32, 16), seed=1, scale=0.1, interpolation="bilinear"):
+    """The convergence scenes: ``surface`` displaced by smoothed seeded noise, T in [0, scale]."""
+    return idm.load_scene(noise_scene(surface, interpolation, seed=seed, size=size, texture_scale=scale,
+                                      offset=0.0))
 
 
 def position_errors(scene, origins, directions, reference, k):
@@ -77,14 +45,12 @@ def position_errors(scene, origins, directions, reference, k):
 
 
 def convergence_table(ks=(1, 2, 4, 8), n_rays=2000, size=(32, 16)):
-    from harness.brute_force import intersect as brute_force
-
     lines = [f"convergence: p99 position error against harness.brute_force (noise {size[0]}x{size[1]}, "
              f"smooth=1, scale 0.1, bilinear; {n_rays} interior rays; world units)",
              f"{'surface':<9}" + "".join(f"{'k=' + str(k):>11}" for k in ks)
              + "   order (p99)   order (median)"]
-    for surface in SURFACES:
-        scene = noise_scene(surface, size=size)
+    for surface in SURFACE_PARAMS:
+        scene = mesh_scene(surface, size=size)
         o, d = interior_rays(surface, n_rays)
         reference = brute_force(scene, o, d)
         errors = [position_errors(scene, o, d, reference, k) for k in ks]

@@ -1,6 +1,6 @@
 """Accuracy sweep of a search method against the brute-force oracle.
 
-``python -m idm.search.accuracy [--method minmax] [--rays N] [--hard N] [--seed S] [--smooth P]``
+``python -m harness.measure.accuracy [--method minmax] [--rays N] [--hard N] [--seed S] [--smooth P]``
 prints, per surface x reconstruction, the hit/miss agreement and the 99.9th
 percentile of |dt| / scale for random rays and for hard rays (poles, through
 and along the axis, the seam, tangent to the bounds, grazing, from inside the
@@ -9,8 +9,8 @@ both engines' answers.  ``--mesh`` prints instead how the reference mesh's
 position error (against the method) falls with its subdivision k.
 ``tests/test_idm_accuracy.py`` asserts a small version of both.
 
-The scenes are single objects with seeded noise textures (``noise_scene``);
-the random set also uses a rotated, translated, non-uniformly scaled copy.
+The scenes and rays come from ``harness.measure.scenes``; the random set also uses a
+rotated, translated, non-uniformly scaled copy.
 """
 
 from __future__ import annotations
@@ -22,152 +22,11 @@ import time
 
 import numpy as np
 
-SURFACE_PARAMS = {
-    "sphere": {"radius": 1.0},
-    "cylinder": {"radius": 0.8, "z_min": -1.0, "z_max": 1.0},
-    "cone": {"half_angle_deg": 30.0, "z_min": 0.4, "z_max": 1.8},
-    "plane": {"size": [2.0, 2.0]},
-}
-TEXTURE = {
-    "sphere": ([32, 16], 0.25, -0.1),
-    "cylinder": ([32, 16], 0.25, -0.1),
-    "cone": ([32, 16], 0.15, 0.0),
-    "plane": ([24, 24], 0.3, 0.0),
-}
+from .scenes import HARD_KINDS, SURFACE_PARAMS, TEXTURE, hard_rays, noise_scene, random_rays  # noqa: F401
+
 # A root is verified when g changes sign across t +- VERIFY_REL * scale (well above
 # the default tolerance of 1e-9 of the scale).
 VERIFY_REL = 1e-8
-HARD_KINDS = ("pole", "through-axis", "along-axis", "seam", "tangent-outer", "tangent-inner",
-              "grazing", "inside-shell", "far")
-
-
-def noise_scene(surface, interpolation="bilinear", seed=1, transformed=False, smooth=1, texture_scale=None):
-    """A one-object scene dict: ``surface`` with a seeded noise displacement."""
-    size, scale, offset = TEXTURE[surface]
-    obj = {"surface": surface, **SURFACE_PARAMS[surface],
-           "displacement": {"texture": "noise", "params": {"size": size, "seed": seed, "smooth": smooth},
-                            "scale": scale if texture_scale is None else texture_scale, "offset": offset,
-                            "interpolation": interpolation}}
-    if transformed:
-        obj.update({"translate": [0.3, -0.2, 0.5], "rotate_deg": [20.0, -35.0, 50.0], "scale": [1.3, 0.8, 1.1]})
-    return {"name": f"{surface}-{interpolation}", "camera": {"eye": [0.0, -4.0, 1.0], "look_at": [0.0, 0.0, 0.0],
-                                                          "up": [0.0, 0.0, 1.0], "resolution": [8, 8]},
-            "objects": [obj], "lights": [{"kind": "point", "position": [3.0, -2.0, 4.0]}]}
-
-
-def _unit(v):
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def _random_dirs(rng, n):
-    return _unit(rng.normal(size=(n, 3)))
-
-
-def random_rays(scene, n, rng):
-    """Rays from a sphere of 3 ball radii around each object toward random points of its ball."""
-    obj = scene.objects[0]
-    c, r = obj.world_bounding_ball()
-    o = c + 3 * r * _random_dirs(rng, n)
-    target = c + r * _random_dirs(rng, n) * rng.random((n, 1)) ** (1 / 3)
-    return o, _unit(target - o)
-
-
-def _local_to_world(obj, o, d):
-    tf = obj.transform
-    return tf.to_world(o), _unit(tf.vector_to_world(d))
-
-
-def hard_rays(scene, n, rng):
-    """dict kind -> (origins, unit directions) in world space, n rays per kind."""
-    obj = scene.objects[0]
-    s = obj.surface
-    t_lo, t_hi = obj.height_bounds
-    name = s.name
-    out = {}
-    c, r = s.bounding_ball(t_lo, t_hi)
-    u = rng.random(n)
-    v = rng.random(n)
-    if name != "plane":
-        # a point on the axis inside / near the shell, lines through it
-        if name == "sphere":
-            zr = s.radius + t_lo + (t_hi - t_lo + 0.05) * rng.random(n)
-            z = np.where(rng.random(n) < 0.5, -zr, zr)
-        else:
-            z = s.z_min + (s.z_max - s.z_min) * rng.random(n)
-        p = np.stack([np.zeros(n), np.zeros(n), z], axis=1)
-        d = _random_dirs(rng, n)
-        if name == "sphere":
-            out["pole"] = _local_to_world(obj, p - 2.5 * r * d, d)
-        zz = c[2] + (rng.random(n) - 0.5) * 2 * r
-        p2 = np.stack([np.zeros(n), np.zeros(n), zz], axis=1)
-        d2 = _random_dirs(rng, n)
-        out["through-axis"] = _local_to_world(obj, p2 - 2.5 * r * d2, d2)
-        # along the axis: parallel to z at radii 0, tiny, and inside the shell
-        if name == "sphere":
-            rad = np.concatenate([np.zeros(n // 4), 1e-9 * rng.random(n // 4),
-                                  (s.radius + t_hi) * rng.random(n - 2 * (n // 4))])
-        elif name == "cylinder":
-            rad = s.radius + t_lo + (t_hi - t_lo) * rng.random(n)
-        else:
-            rad = (s.z_min + (s.z_max - s.z_min) * rng.random(n)) * math.tan(s.alpha) + t_hi * rng.random(n)
-        phi = 2 * np.pi * rng.random(n)
-        sgn = np.where(rng.random(n) < 0.5, -1.0, 1.0)
-        o3 = np.stack([rad * np.cos(phi), rad * np.sin(phi), c[2] - sgn * 2.5 * r], axis=1)
-        d3 = np.stack([np.zeros(n), np.zeros(n), sgn], axis=1)
-        if name == "cone":
-            # the cone's analogue: along a generator (u constant), at a height inside the shell
-            uu, vv = phi / (2 * np.pi), rng.random(n)
-            hh = t_lo + (t_hi - t_lo) * rng.random(n)
-            d3 = _unit(s.S_v(uu, vv)) * sgn[:, None]
-            o3 = s.displaced(uu, vv, hh) - 2.5 * r * d3
-        out["along-axis"] = _local_to_world(obj, o3, d3)
-        # in the seam's half-plane (y = 0, x > 0) and across it
-        half = n // 2
-        o4 = np.stack([(0.2 + 2 * rng.random(half)) * r, np.zeros(half), c[2] + (rng.random(half) - 0.5) * 4 * r], 1)
-        tgt = np.stack([rng.random(half) * r, np.zeros(half), c[2] + (rng.random(half) - 0.5) * r], 1)
-        d4 = _unit(tgt - o4)
-        pts = s.displaced(np.zeros(n - half) + 1e-12 * rng.random(n - half), rng.random(n - half),
-                          np.zeros(n - half))
-        d5 = _unit(np.stack([rng.normal(size=n - half) * 0.2, np.ones(n - half) * np.where(
-            rng.random(n - half) < 0.5, -1, 1), rng.normal(size=n - half) * 0.5], 1))
-        o5 = pts - 2.5 * r * d5
-        out["seam"] = _local_to_world(obj, np.vstack([o4, o5]), np.vstack([d4, d5]))
-    else:
-        # plane: rays in (or almost in) the plane z = const, across the edges and corners
-        z = t_lo + (t_hi - t_lo) * rng.random(n)
-        phi = 2 * np.pi * rng.random(n)
-        d = np.stack([np.cos(phi), np.sin(phi), 1e-3 * rng.normal(size=n)], 1)
-        d = _unit(d)
-        p = np.stack([(rng.random(n) - 0.5) * s.size[0], (rng.random(n) - 0.5) * s.size[1], z], 1)
-        out["along-axis"] = _local_to_world(obj, p - 3 * r * d, d)
-        edge = np.stack([np.where(rng.random(n) < 0.5, -0.5, 0.5) * s.size[0],
-                         (rng.random(n) - 0.5) * s.size[1], z], 1)
-        d2 = _random_dirs(rng, n)
-        out["seam"] = _local_to_world(obj, edge - 2.5 * r * d2, d2)
-    # tangent to the outer / inner offset surfaces and grazing the displaced surface
-    for kind, h in (("tangent-outer", t_hi), ("tangent-inner", t_lo)):
-        p = s.displaced(u, v, np.full(n, h))
-        nrm = s.N(u, v)
-        d = _unit(np.cross(nrm, _random_dirs(rng, n)))
-        out[kind] = _local_to_world(obj, p - 2.5 * r * d, d)
-    # nearly tangent to the displaced surface: offset from an exact tangent line by
-    # a log-uniform 1e-8 .. 1e-3 of the scale, to either side
-    T, T_u, T_v = obj.texture.evaluate(u, v)
-    p = s.displaced(u, v, T)
-    ng = s.geometric_normal(u, v, T, T_u, T_v)
-    d = _unit(np.cross(ng, _random_dirs(rng, n)))
-    off = 10.0 ** rng.uniform(-8, -3, n) * np.where(rng.random(n) < 0.5, -1, 1) * s.length_scale()
-    out["grazing"] = _local_to_world(obj, p + off[:, None] * ng - 2.5 * r * d, d)
-    # from inside the shell
-    hh = t_lo + (t_hi - t_lo) * rng.random(n)
-    p = s.displaced(u, v, hh)
-    out["inside-shell"] = _local_to_world(obj, p, _random_dirs(rng, n))
-    # from 1e4 scales away
-    cw, rw = obj.world_bounding_ball()
-    o = cw + 1e4 * scene.length_scale() * _random_dirs(rng, n)
-    tgt = cw + rw * _random_dirs(rng, n) * rng.random((n, 1)) ** (1 / 3)
-    out["far"] = (o, _unit(tgt - o))
-    return out
 
 
 def g_at(obj, o_world, d_world, t):
