@@ -1,4 +1,4 @@
-"""``idm-harness``: the command line (DESIGN §5).
+"""``idm-harness``: the command line (docs/design.md, Command line and exit codes).
 
 Each subcommand lives in ``harness/commands/<name>.py`` and defines
 ``add_arguments(parser)`` and ``main(args) -> int``.  Exit codes: 0 ok, 1 a gate

@@ -1,4 +1,4 @@
-"""Public rendering API: ``idm.intersect`` and ``idm.render`` (DESIGN §2, §4).
+"""Public rendering API: ``idm.intersect`` and ``idm.render`` (``docs/design.md``, Engines and methods).
 
 ``intersect(scene, origins, directions)`` casts world rays against the displaced
 surfaces of every object with a texture-space search method (``idm.search``;
