@@ -1,0 +1,52 @@
+"""``idm-harness figures [--out DIR] [--only FIG...]``: the paper's figures reproduced side by
+side, and its claims measured (``harness.figures``).
+
+One panel per figure row of the paper (1-2, 3a/3b/6b, 6a, 9-12, 13-14a/b, 15-16), each with
+the paper's captions, what it says, the built-in scene, our images in the paper's pairing
+and the metrics of IDM (and bump mapping) against the reference mesh; a claims table with
+our measurement and a verdict per claim.  ``--only 13`` renders the panel of Figure 13
+(and measures only its claims).  Output (default ``reports/figures/``), written completely
+or not at all: ``index.html`` (claims), ``figures.html`` (panels), ``figures/<panel>/*.png``,
+``claims.json``, ``figures.json``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import UsageError
+
+
+def add_arguments(parser):
+    parser.add_argument("--out", metavar="DIR", help="gallery folder (default reports/figures/)")
+    parser.add_argument("--only", nargs="+", metavar="FIG",
+                        help="render only the panels of these figures (e.g. 13, 14a, 1); default all")
+    parser.add_argument("--resolution", metavar="WxH",
+                        help="override every figure scene's camera resolution (default the scenes' own, 256x256)")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+
+
+def main(args):
+    from ..figures import Context, build_gallery, select
+    from ..progress import Progress
+    from ..report import check_output_folder
+    from ..runner import command_line
+    from .run import parse_resolution
+
+    try:
+        panels = select(args.only)
+    except ValueError as exc:
+        raise UsageError(f"--only: {exc}") from None
+    res = parse_resolution(args.resolution) if args.resolution else None
+    out = Path(args.out) if args.out else Path("reports") / "figures"
+    check_output_folder(out)
+    progress = Progress(total=len(panels), enabled=False if args.quiet else None)
+    with progress:
+        ctx = Context(resolution=res, progress=progress)
+        index, claims = build_gallery(out, panels, ctx, command=command_line("figures", args.only or []))
+    for c in claims:
+        if c["verdict"] != "not measured":
+            print(f"{c['key']}: {c['verdict']} — {c['measurement']}")
+    print(f"figures: {index.parent / 'figures.html'}")
+    print(f"report: {index}")
+    return 0
