@@ -20,7 +20,7 @@ REPEATS = 3
 TIMING_RESOLUTION = (128, 128)
 CONSTANT_TIME_SIZES = ((100, 50), (200, 100), (400, 200), (800, 400), (1600, 800))
 CONSTANT_TIME_RESOLUTION = (64, 64)
-ORACLE_RAYS = 24          # per side: the brute-force claim casts ORACLE_RAYS^2 camera rays
+ORACLE_RAYS = 64          # per side: the brute-force claim casts ORACLE_RAYS^2 camera rays
 FLAT_FACE_POINTS = 200_000
 
 
@@ -237,12 +237,18 @@ def measure_bending(ctx, result):
             f"{nums['blinn_exact_derivatives']['median_deg']:.3g}° (max "
             f"{nums['blinn_exact_derivatives']['max_deg']:.3g}°) even with the exact derivatives: a smooth, "
             f"systematic tilt across each face")
+    rp = nums["rendered_flat_face_pixels"]
+    if {"geo-bilinear", "blinn-bilinear", "geo-bicubic"} <= set(rp):
+        text += (f". In the rendered Figure 13 ({rp['blinn-bilinear']['pixels']} flat-face pixels) the shading "
+                 f"normal is off by median {rp['blinn-bilinear']['median']:.3g}°, the surface's own normal by "
+                 f"{rp['geo-bilinear']['median']:.3g}° (bilinear) and {rp['geo-bicubic']['median']:.3g}° (bicubic)")
     interp_part = bl["geometric_median_deg"]
     formula_part = nums["blinn_exact_derivatives"]["median_deg"]
     if formula_part > 2 * interp_part:
         verdict = "does not hold"
-        text += (". Cubic interpolation reduces the interpolation error, but the bend on the shaded faces "
-                 "comes mostly from Blinn's formula, not from linear interpolation.")
+        text += (f". Cubic interpolation does remove the interpolation error (median {bl['geometric_median_deg']:.3g}° "
+                 f"to {bc['geometric_median_deg']:.3g}°), but the shaded faces bend the same: the bend comes from "
+                 "Blinn's formula, not from linear interpolation.")
     elif bc["blinn_median_deg"] < 0.5 * bl["blinn_median_deg"]:
         verdict = "holds"
         text += "."

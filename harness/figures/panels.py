@@ -269,11 +269,12 @@ def flat_cells(shape):
     k, sign, _ = NM.cube_face(U, V)
     lab = (2 * k + (sign > 0)).astype(np.int64)
     rows = np.clip(np.arange(-2, H + 2), 0, H - 1)
-    P = lab[rows][:, np.arange(-2, W + 2) % W]                        # rows -2 .. H+1, cols -2 .. W+1
+    P = lab[rows][:, np.arange(-1, W + 3) % W]                        # sample rows -2 .. H+1, cols -1 .. W+2
     lo = hi = None
     for a in range(4):
         for b in range(4):
-            win = P[a:a + H + 1, b:b + W]                           # cell (i, j): rows i-1..i+2, cols j-1..j+2
+            # cell (i, j) lies between sample rows i-1, i and columns j, j+1: rows i-2..i+1, cols j-1..j+2
+            win = P[a:a + H + 1, b:b + W]
             lo = win if lo is None else np.minimum(lo, win)
             hi = win if hi is None else np.maximum(hi, win)
     return lo == hi
@@ -390,8 +391,8 @@ def edge_pixels(labels):
 
 def edge_bow(points, centre):
     """Straightness of one edge's pixels: (bow, rms) in pixels.  The chord joins the two
-    extreme points along the principal axis; bow is the signed mean offset of the middle
-    fifth of the points from the chord, positive away from ``centre`` (toward the silhouette)."""
+    extreme points along the principal axis; bow is the signed mean offset from the chord of
+    the fifth of the points nearest its middle, positive away from ``centre`` (toward the silhouette)."""
     p = np.asarray(points, dtype=np.float64)
     m = p.mean(axis=0)
     _, _, vt = np.linalg.svd(p - m, full_matrices=False)
@@ -405,8 +406,8 @@ def edge_bow(points, centre):
     if (mid - centre) @ normal < 0:
         normal, off = -normal, -off
     t = (p - a) @ chord / np.linalg.norm(b - a)
-    middle = (t > 0.4) & (t < 0.6)
-    bow = float(off[middle].mean()) if middle.any() else float("nan")
+    near = np.argsort(np.abs(t - 0.5))[:max(3, len(p) // 5)]          # the fifth of the points nearest the middle
+    bow = float(off[near].mean())
     return bow, float(np.sqrt(np.mean(off ** 2))), float(np.linalg.norm(b - a))
 
 
