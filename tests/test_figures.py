@@ -157,3 +157,21 @@ def test_browser_gallery_shows_the_panel_without_console_errors(gallery, tmp_pat
                 page.close()
         finally:
             b.close()
+
+
+def test_the_traced_rays_meet_the_cases_of_figure_10():
+    """Each ray of the Figures 9-12 panel meets the special case it is chosen to show."""
+    import idm
+    from idm.hits import flag_names
+    from harness.figures.panels import TRACE_RAYS, _trace
+
+    obj = idm.load_scene("fig9-trace").objects[0]
+    want = {"i": "through-axis", "iii": "turning-point", "iv": "equator"}
+    for label, _, o, d in TRACE_RAYS:
+        entry, _, _ = _trace(obj, o, d, "paper")
+        names = flag_names(entry["flags"])
+        if label in want:
+            assert want[label] in names, (label, names)
+        else:
+            assert not names, (label, names)            # ii: the unexceptional case
+        assert entry["events"] and entry["events"][-1]["type"] == "hit"

@@ -16,12 +16,13 @@ import numpy as np
 
 from . import normals as NM
 
-REPEATS = 3
+REPEATS = 5
 TIMING_RESOLUTION = (128, 128)
 CONSTANT_TIME_SIZES = ((100, 50), (200, 100), (400, 200), (800, 400), (1600, 800))
 CONSTANT_TIME_RESOLUTION = (64, 64)
 ORACLE_RAYS = 64          # per side: the brute-force claim casts ORACLE_RAYS^2 camera rays
 FLAT_FACE_POINTS = 200_000
+ORACLE_REPEATS = 3
 
 
 @dataclass
@@ -333,6 +334,9 @@ def measure_edges(ctx, result):
     e_ref, e_bump = result.data["edges_ref"], result.data["edges_bump"]
     from .panels import edge_bow
 
+    # an edge's bow is resolved only on edges long against the pixel: shorter ones (near the
+    # silhouette, foreshortened) are listed but not judged
+    min_len = max(scene.camera.resolution) / 8
     rows = []
     for key in sorted(set(e_ref) & set(e_bump)):
         if len(e_ref[key]) < 8 or len(e_bump[key]) < 8:
@@ -341,19 +345,22 @@ def measure_edges(ctx, result):
         bb, rb, lb = edge_bow(e_bump[key], centre)
         rows.append({"faces": list(key), "reference_bow_px": br, "reference_rms_px": rr, "reference_length_px": lr,
                      "bump_bow_px": bb, "bump_rms_px": rb, "bump_length_px": lb})
-    toward = [r for r in rows if r["bump_bow_px"] > abs(r["reference_bow_px"]) + 1.0]
-    nums = {"edges": rows, "edges_bowed_toward_silhouette": len(toward)}
-    if not rows:
-        return {"measurement": "no cube edge long enough (8 px) is visible in both images at this resolution",
-                "numbers": nums, "verdict": "not measured", "criterion": ""}
+    judged = [r for r in rows if r["bump_length_px"] >= min_len]
+    toward = [r for r in judged if r["bump_bow_px"] > abs(r["reference_bow_px"]) + 1.0]
+    nums = {"edges": rows, "min_length_px": min_len, "edges_judged": len(judged),
+            "edges_bowed_toward_silhouette": len(toward)}
+    if not judged:
+        return {"measurement": f"no cube edge at least {min_len:.0f} px long is visible in both images at this "
+                               "resolution", "numbers": nums, "verdict": "not measured", "criterion": ""}
     text = "; ".join(f"edge {r['faces'][0]}|{r['faces'][1]}: reference bow {r['reference_bow_px']:+.1f} px, bump "
                      f"{r['bump_bow_px']:+.1f} px over {r['bump_length_px']:.0f} px" for r in rows)
-    verdict = "holds" if len(toward) == len(rows) else "holds in part" if toward else "does not hold"
-    return {"measurement": f"{len(toward)} of {len(rows)} visible cube edges bow toward the silhouette in bump "
-            f"mapping (positive: the middle of the edge lies off its chord, away from the sphere's centre): "
-            + text + ".", "numbers": nums, "verdict": verdict,
-            "criterion": "holds if every visible edge of Figure 16 bows outward by more than 1 px beyond the "
-                         "reference edge's own bow (the reference's edges are straight lines)"}
+    verdict = "holds" if len(toward) == len(judged) else "holds in part" if toward else "does not hold"
+    return {"measurement": f"{len(toward)} of the {len(judged)} visible cube edges at least {min_len:.0f} px long "
+            f"bow toward the silhouette in bump mapping (bow: the middle of the edge off its chord, positive away "
+            f"from the sphere's centre): " + text + ". The reference's edges are those of the terraced "
+            "(truncated) cube, straight up to its 0.05 steps.", "numbers": nums, "verdict": verdict,
+            "criterion": "holds if every visible edge of Figure 16 at least 1/8 of the image long bows outward "
+                         "by more than 1 px beyond the reference edge's own bow"}
 
 
 def measure_brute_force(ctx, result):
@@ -371,9 +378,12 @@ def measure_brute_force(ctx, result):
     idm_eng = get_engine("minmax")(scene)
     oracle = get_engine("brute_force")(scene)
     ctx.step(f"claims: brute-force oracle on {n} rays")
-    t0 = time.perf_counter()
-    h_o = oracle.first_hits(o, d, np.zeros(n), np.full(n, np.inf))
-    t_oracle = time.perf_counter() - t0
+    t_o = []
+    for _ in range(ORACLE_REPEATS):
+        t0 = time.perf_counter()
+        h_o = oracle.first_hits(o, d, np.zeros(n), np.full(n, np.inf))
+        t_o.append(time.perf_counter() - t0)
+    t_oracle = float(np.median(t_o))
     times = []
     for _ in range(REPEATS):
         t0 = time.perf_counter()

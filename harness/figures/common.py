@@ -232,9 +232,9 @@ def surface_plot(heights, extent, view, title="", window=(900, 560), z_scale=1.0
         span = max(extent)
         zc = float(np.mean(A)) * z_scale
         if view == "plan":
-            plotter.camera_position = [(cx, cy - 0.15 * span, zc + 1.1 * span), (cx, cy, zc), (0, 1, 0)]
+            plotter.camera_position = [(cx, cy - 0.15 * span, zc + 1.45 * span), (cx, cy, zc), (0, 1, 0)]
         else:
-            plotter.camera_position = [(cx + 0.55 * span, cy - 0.95 * span, zc + 0.55 * span), (cx, cy, zc),
+            plotter.camera_position = [(cx + 0.7 * span, cy - 1.25 * span, zc + 0.75 * span), (cx, cy, zc),
                                        (0, 0, 1)]
         plotter.camera.view_angle = 30.0
         if title:

@@ -170,9 +170,9 @@ def make_fig6a(ctx):
 # for the four cases of Figure 10: (label, origin, direction)
 TRACE_RAYS = (
     ("i", "the ray passes through the axis of the sphere", (2.0, 0.0, 1.08), (-1.0, 0.0, 0.0)),
-    ("ii", "the unexceptional case", (0.2, -3.0, 0.6), (-0.1, 3.0, -0.25)),
-    ("iii", "the ray passes near the pole", (2.0, 0.1, 1.06), (-1.0, 0.0, 0.0)),
-    ("iv", "the ray crosses the equator", (1.1, -3.0, 0.6), (0.0, 3.0, -0.6)),
+    ("ii", "the unexceptional case", (1.5, -3.0, 0.3), (-0.3, 1.0, 0.0)),
+    ("iii", "the ray passes near the pole", (1.5, 0.1, 2.5), (-1.0, 0.0, -1.0)),
+    ("iv", "the ray crosses the equator", (1.05, -3.0, 1.0), (0.0, 3.0, -1.2)),
 )
 
 
