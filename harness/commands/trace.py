@@ -13,7 +13,8 @@ the decision (discarded, split, root solve) and the root.
 
 Output: the steps as a table on stdout (``--json``: the same as JSON), and in the
 ``--out`` folder (default ``reports/trace/<scene>-<ray>-<method>/``) ``trace.json``
-and one ``trace-object<K>.png`` per object the ray reaches.  Nothing is written
+and one ``trace-object<K>.png`` per object the ray reaches (drawn by
+``harness/report/trace_plot.py``, which the ``figures`` gallery's Figures 9-12 share).  Nothing is written
 outside that folder.
 """
 

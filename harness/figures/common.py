@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import time
 from dataclasses import dataclass, field
 
@@ -97,8 +96,9 @@ class Context:
             self.wall[key] = time.perf_counter() - t0
         return self._frames[key]
 
-    def compare(self, name, engine, label, interpolation=None, baseline="bump"):
-        """Comparison row: ``engine`` (and ``baseline`` if given) against the reference mesh."""
+    def compare(self, name, engine, label, interpolation=None, baseline="bump", baseline_label=None):
+        """Comparison row: ``engine`` (and ``baseline`` if given) against the reference mesh;
+        ``label`` / ``baseline_label`` head their columns in the panel's metric table."""
         from ..compare import compare
 
         scene = self.scene(name, interpolation)
@@ -111,6 +111,7 @@ class Context:
         if baseline:
             b = self.frame(name, baseline, interpolation)
             row["baseline"] = compare(b, ref, scene)
+            row["baseline_label"] = baseline_label or f"{baseline} vs reference"
             row["wall"][baseline] = self.wall[(name, baseline, interpolation)]
         return row
 

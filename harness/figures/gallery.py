@@ -15,7 +15,7 @@ import time
 from ..compare import _jsonable
 from ..report import Page, Section, build_report, esc, fmt, table
 from .claims import CLAIMS
-from .common import PANEL_METRICS, Context, png
+from .common import PANEL_METRICS, png
 from .panels import PANELS
 
 VERDICT_CLASS = {"holds": "ok", "does not hold": "bad", "holds in part": "", "not measured": "muted"}
@@ -46,7 +46,7 @@ def _metric_table(rows):
     from .. import metrics as M
 
     heads = ["metric", "unit"] + [r["label"] for r in rows] + \
-            [f"bump vs reference ({r['scene']})" for r in rows if r.get("baseline") is not None]
+            [r["baseline_label"] for r in rows if r.get("baseline") is not None]
     body = []
     for name in PANEL_METRICS:
         label, unit, desc = M.metric_info(name)

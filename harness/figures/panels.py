@@ -51,7 +51,7 @@ def _crop_centres(scene):
 def make_fig1_2(ctx):
     name = "fig1-spikes"
     scene = ctx.scene(name)
-    row = ctx.compare(name, IDM, "Figure 2 (IDM) and Figure 1 (bump mapping) against the reference")
+    row = ctx.compare(name, IDM, "IDM (Figure 2) vs reference", baseline_label="bump mapping (Figure 1) vs reference")
     idm_f, bump_f, ref_f = ctx.frame(name, IDM), ctx.frame(name, "bump"), ctx.frame(name, "reference_mesh")
     imgs = {"bump": preview(bump_f), "idm": preview(idm_f), "ref": preview(ref_f)}
     W, H = scene.camera.resolution
@@ -116,7 +116,7 @@ def make_fig3(ctx):
     name = "fig3-spike-tile"
     scene = ctx.scene(name)
     obj = scene.objects[0]
-    row = ctx.compare(name, IDM, "Figure 3b: the tile shaded (IDM against the reference)", baseline=None)
+    row = ctx.compare(name, IDM, "IDM (Figure 3b) vs reference", baseline=None)
     idm_f, ref_f = ctx.frame(name, IDM), ctx.frame(name, "reference_mesh")
     ctx.step("fig3: the tile as a surface (pyvista)")
     size = obj.surface.size
@@ -125,7 +125,7 @@ def make_fig3(ctx):
     rows = [
         ("Figures 3a, 3b and 6b", [
             Image("fig03a-tile-entries", _tile_entries_image(obj.texture.samples), "Figure 3a (ours): tile entries",
-                  "the 8 × 8 samples of the single-valued spike: one entry 1, the rest 0", width=320),
+                  "the 8 × 8 samples of the single-valued spike: one entry 1, the rest 0", width=380),
             Image("fig03b-idm", preview(idm_f), "Figure 3b (ours): shaded image of the spike tile",
                   f"IDM (minmax) of the tile on a {size[0]:g} × {size[1]:g} square, heights × "
                   f"{obj.texture.scale:g}"),
@@ -142,8 +142,8 @@ def make_fig3(ctx):
 
 def make_fig6a(ctx):
     name = "fig6-spikes"
-    row = ctx.compare(name, IDM, "Figure 6a: IDM with shadows against the reference")
-    prow = ctx.compare(name, "paper", "Figure 6a with the paper's method against the reference", baseline=None)
+    row = ctx.compare(name, IDM, "IDM minmax (Figure 6a) vs reference", baseline_label="bump mapping vs reference")
+    prow = ctx.compare(name, "paper", "the paper's method vs reference", baseline=None)
     idm_f, ref_f, pap_f = ctx.frame(name, IDM), ctx.frame(name, "reference_mesh"), ctx.frame(name, "paper")
     both = row["comparison"].masks["both_hit"]
     sh = shadow_image(idm_f.shadow[..., 0], ref_f.shadow[..., 0], both)
@@ -170,10 +170,12 @@ def make_fig6a(ctx):
 # for the four cases of Figure 10: (label, origin, direction)
 TRACE_RAYS = (
     ("i", "the ray passes through the axis of the sphere", (2.0, 0.0, 1.08), (-1.0, 0.0, 0.0)),
-    ("ii", "the unexceptional case", (1.5, -3.0, 0.3), (-0.3, 1.0, 0.0)),
+    ("ii", "the unexceptional case", (-0.274, -3.0, -0.204), (1.073, 3.0, -0.097)),
     ("iii", "the ray passes near the pole", (1.5, 0.1, 2.5), (-1.0, 0.0, -1.0)),
     ("iv", "the ray crosses the equator", (1.05, -3.0, 1.0), (0.0, 3.0, -1.2)),
 )
+# Figure 9: a ray grazing the shell, whose projection runs far across the map (it misses)
+FIG9_RAY = ((1.15, -3.0, 0.6), (0.0, 3.0, -0.6))
 
 
 def _trace(obj, o, d, method):
@@ -193,7 +195,7 @@ def make_fig9_12(ctx):
     name = "fig9-trace"
     scene = ctx.scene(name)
     obj = scene.objects[0]
-    row = ctx.compare(name, IDM, "the traced scene: IDM against the reference", baseline=None)
+    row = ctx.compare(name, IDM, "IDM vs reference (the traced scene)", baseline=None)
     ctx.step("fig9-12: tracing the four rays (paper's method, minmax)")
     traces = {label: _trace(obj, o, d, "paper") for label, _, o, d in TRACE_RAYS}
     mm = _trace(obj, TRACE_RAYS[1][2], TRACE_RAYS[1][3], "minmax")
@@ -206,9 +208,10 @@ def make_fig9_12(ctx):
         return (f"hit at t = {entry['t']:.6g}" if np.isfinite(entry["t"]) else "miss") + f"; {entry['steps']} steps"
 
     entry, ol, dl = traces["ii"]
+    g9, o9, d9 = _trace(obj, *FIG9_RAY, "paper")
     fig = new_figure(6.4, 5.2)
-    texture_space(fig.add_subplot(1, 1, 1), entry, obj, ol, dl, colorbar=fig,
-                  title="case ii: the ray's projection into texture space")
+    texture_space(fig.add_subplot(1, 1, 1), g9, obj, o9, d9, colorbar=fig,
+                  title="a ray grazing the shell: its projection into texture space")
     fig.tight_layout()
     fig9 = figure_rgb(fig)
 
@@ -239,7 +242,8 @@ def make_fig9_12(ctx):
 
     rows = [("Figures 9 to 12, drawn from the paper method's own event recording (idm.search.paper.trace_ray)", [
         Image("fig09-projection", fig9, "Figure 9 (ours): a typical projection of a ray into texture space",
-              f"case ii over the 64 × 32 height map: {result_text(entry)}", width=480),
+              f"the ray from {FIG9_RAY[0]} along {FIG9_RAY[1]} (local frame) over the 64 × 32 height map: "
+              f"{result_text(g9)} ({flags_text(g9)})", width=480),
         Image("fig11-bounding-volumes", fig11, "Figure 11 (ours): ray intersections with bounding volumes",
               "h(t) of case ii against T along its trajectory; the M surfaces as thin lines", width=480),
         Image("fig10-cases", fig10, "Figure 10 (ours): projections of the ray onto the plane u, v, cases i–iv",
@@ -309,7 +313,7 @@ def make_fig13_14(ctx):
     name = "fig13-cube"
     scene = ctx.scene(name)
     obj = scene.objects[0]
-    row = ctx.compare(name, IDM, "Figure 13: IDM against the reference")
+    row = ctx.compare(name, IDM, "IDM (Figure 13) vs reference", baseline_label="bump mapping vs reference")
     idm_f, ref_f = ctx.frame(name, IDM), ctx.frame(name, "reference_mesh")
     cub_f = ctx.frame(name, IDM, "bicubic")
     errs = {"geo-bilinear": cube_normal_error(scene, idm_f, "normal"),
@@ -342,7 +346,7 @@ def make_fig13_14(ctx):
             Image("fig13-idm-bicubic", preview(cub_f), "IDM, bicubic reconstruction",
                   "the paper's proposed cure: cubic interpolation of the same samples"),
         ] + _error_images("fig13", row, name)),
-        ("The flat faces: shading normal error against the exact cube normal (same scale 0 … "
+        ("The flat faces: normal error against the exact cube normal (same scale 0 … "
          f"{vmax:.3g}°; grey: edges and misses)", [
             Image("fig13-normal-error-geometric-bilinear", heat_rgb["geo-bilinear"],
                   "exact normal of the bilinear surface", cap("geo-bilinear", "normalize(P_u × P_v) of the "
@@ -414,7 +418,8 @@ def edge_bow(points, centre):
 def make_fig15_16(ctx):
     name = "fig15-cube-int"
     scene = ctx.scene(name)
-    row = ctx.compare(name, IDM, "Figure 15 (IDM) and Figure 16 (bump mapping) against the reference")
+    row = ctx.compare(name, IDM, "IDM (Figure 15) vs reference",
+                     baseline_label="bump mapping (Figure 16) vs reference")
     idm_f, bump_f, ref_f = ctx.frame(name, IDM), ctx.frame(name, "bump"), ctx.frame(name, "reference_mesh")
     lab_ref, lab_bump = face_labels(scene, ref_f), face_labels(scene, bump_f)
     e_ref, e_bump = edge_pixels(lab_ref), edge_pixels(lab_bump)

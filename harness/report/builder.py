@@ -375,7 +375,8 @@ def index_page(results, title, nav, pages=(), sections=(), gate=None, command=No
                        status])
     heads = ["", "scene", "surfaces", "reconstruction", "method", "pixels"] + \
             [M.metric_info(m)[0] for m in INDEX_METRICS] + ["IDM s", "reference s", "gate"]
-    body.append('<h2 id="scenes">Scenes</h2>' + table(heads, rows, raw_cols=(0, 1, len(heads) - 1)))
+    if results:                                     # a report of extra pages only (figures) has no scenes
+        body.append('<h2 id="scenes">Scenes</h2>' + table(heads, rows, raw_cols=(0, 1, len(heads) - 1)))
     if gate and gate["breaches"]:
         rows = [[c.scene, c.metric, c.value, f"{'≥' if c.direction == 'min' else '≤'} {fmt(c.threshold)}", c.note]
                 for c in gate["breaches"]]
