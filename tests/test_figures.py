@@ -31,6 +31,7 @@ def test_figures_only_one_panel_writes_the_page_pngs_and_every_claim(gallery):
     for name in ("fig01-bump", "fig02-idm", "fig01-02-reference", "fig01-02-idm-error", "fig01-02-crop-pole"):
         png = gallery / "figures" / "fig1-2" / f"{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert (gallery / "figures" / "fig1-2" / "fig1-2.png").stat().st_size > 10000            # the pairing
     assert not (gallery / "figures" / "fig13-14").exists()                          # --only: one panel
     claims = json.loads((gallery / "claims.json").read_text())
     assert set(claims) == {c.key for c in CLAIMS}
@@ -175,3 +176,23 @@ def test_the_traced_rays_meet_the_cases_of_figure_10():
         else:
             assert not names, (label, names)            # ii: the unexceptional case
         assert entry["events"] and entry["events"][-1]["type"] == "hit"
+
+
+def test_flat_face_cells_are_those_whose_bicubic_samples_share_one_face():
+    """``on_flat_face`` against the 4 x 4 samples a bicubic reconstruction reads at (u, v)."""
+    from harness.figures.panels import on_flat_face
+
+    H, W = 40, 80
+    rng = np.random.default_rng(4)
+    u, v = rng.random(3000), rng.random(3000)
+    flat = on_flat_face(u, v, (H, W))
+    j0 = np.floor(u * W - 0.5).astype(int)
+    i0 = np.floor(v * H - 0.5).astype(int)
+    for k in range(len(u)):
+        cols = (j0[k] + np.arange(-1, 3)) % W
+        rows = np.clip(i0[k] + np.arange(-1, 3), 0, H - 1)
+        U, V = np.meshgrid((cols + 0.5) / W, (rows + 0.5) / H)
+        face, sign, _ = NM.cube_face(U, V)
+        one = len(set(zip(face.ravel().tolist(), sign.ravel().tolist()))) == 1
+        assert flat[k] == one, (u[k], v[k])
+    assert flat.any() and not flat.all()

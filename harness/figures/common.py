@@ -243,3 +243,20 @@ def surface_plot(heights, extent, view, title="", window=(900, 560), z_scale=1.0
         return np.asarray(plotter.screenshot(None, return_img=True))[..., :3].copy()
     finally:
         plotter.close()
+
+
+def pairing(images, title=""):
+    """The images of one panel row side by side with their titles, as one RGB picture
+    (for a paper: the paper's pairing in one file)."""
+    import textwrap
+
+    fig = new_figure(3.4 * len(images), 3.9)
+    for k, im in enumerate(images):
+        ax = fig.add_subplot(1, len(images), k + 1)
+        ax.imshow(im.rgb, interpolation="nearest")
+        ax.set_title("\n".join(textwrap.wrap(im.title, 34)), fontsize=9)
+        ax.set_axis_off()
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return figure_rgb(fig, dpi=110)

@@ -3,7 +3,8 @@
 ``build_gallery(out, keys)`` writes ``out/`` with the report builder
 (``harness.report.build_report``): ``index.html`` (the claims table and the list of
 figures), ``figures.html`` (one panel per figure row), ``figures/<panel>/*.png``
-(every picture, for use in papers), ``claims.json`` and ``figures.json``.
+(every picture, for use in papers, and ``<panel>.png``: the panel's first row, the
+paper's pairing, in one picture), ``claims.json`` and ``figures.json``.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import time
 from ..compare import _jsonable
 from ..report import Page, Section, build_report, esc, fmt, table
 from .claims import CLAIMS
-from .common import PANEL_METRICS, png
+from .common import PANEL_METRICS, pairing, png
 from .panels import PANELS
 
 VERDICT_CLASS = {"holds": "ok", "does not hold": "bad", "holds in part": "", "not measured": "muted"}
@@ -75,7 +76,8 @@ def _panel_section(panel, result, claims):
     html.append(f'<ul class="captions">{caps}</ul>')
     html.append(f'<blockquote>{esc(panel.quote)} <span class="muted">— {esc(panel.section)}</span></blockquote>')
     scenes = ", ".join(f"<code>{esc(s)}</code> (<code>idm/scenes/{esc(s)}.toml</code>)" for s in panel.scenes)
-    html.append(f"<p>Scene: {scenes}.</p>")
+    html.append(f'<p>Scene: {scenes}. The pairing in one picture: <a href="figures/{esc(panel.key)}/'
+                f'{esc(panel.key)}.png">{esc(panel.key)}.png</a>.</p>')
     for title, images in result.rows:
         figs = []
         for im in images:
@@ -146,6 +148,8 @@ def build_gallery(out, panels, ctx, command=None):
         for _, images in result.rows:
             for im in images:
                 files[f"{panel.key}/{im.name}.png"] = png(im.rgb)
+        title, first = result.rows[0]
+        files[f"{panel.key}/{panel.key}.png"] = png(pairing(first, title))
         mine = [c for c in claims if c["panel"] == panel.key]
         sections.append(_panel_section(panel, result, mine))
         summary[panel.key] = {
