@@ -14,12 +14,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from idm.hits import BUDGET_EXHAUSTED
+
 from . import normals as NM
 
 REPEATS = 5
+# Every timed engine runs on one numba thread: steadier on a shared machine, and like for like
+# against the single-threaded numpy oracle.
+TIMING_THREADS = 1
 TIMING_RESOLUTION = (128, 128)
 CONSTANT_TIME_SIZES = ((100, 50), (200, 100), (400, 200), (800, 400), (1600, 800))
 CONSTANT_TIME_RESOLUTION = (64, 64)
+# "constant time": every ray's work within this factor of the median ray's, at one resolution
+CONSTANT_SPREAD = 2.0
 ORACLE_RAYS = 64          # per side: the brute-force claim casts ORACLE_RAYS^2 camera rays
 FLAT_FACE_POINTS = 200_000
 ORACLE_REPEATS = 3
@@ -65,7 +72,7 @@ def _timings(ctx):
             out[name] = {}
             for eng in ("minmax", "paper", "bump"):
                 ctx.step(f"claims: timing {eng} on {name}")
-                engine = get_engine(eng)(scene)
+                engine = get_engine(eng)(scene, threads=TIMING_THREADS)
                 t, frame = _median_ray_time(engine)
                 out[name][eng] = {"ray_seconds": t, "rays": int(frame.stats["rays_cast"]),
                                   "us_per_ray": 1e6 * t / max(frame.stats["rays_cast"], 1),
@@ -91,7 +98,7 @@ def measure_speed(ctx, result):
                      f"({tm[name]['bump']['us_per_ray']:.3g} µs per ray for bump)")
     verdict = "holds" if min(ratios) >= 10 else "does not hold" if max(ratios) < 10 else "holds in part"
     return {"measurement": "; ".join(parts) + f" ({tm['resolution'][0]}×{tm['resolution'][1]} camera rays plus "
-            f"shadow rays, median of {REPEATS}, same process; both renderers are numba-compiled).",
+            f"shadow rays, median of {REPEATS}, same process, one thread each; both renderers are numba-compiled).",
             "numbers": nums, "verdict": verdict,
             "criterion": "holds if IDM's ray time is ≥ 10× bump mapping's on every scene and method"}
 
@@ -145,13 +152,13 @@ def measure_constant_time(ctx, result):
     from ..engines import get_engine
 
     res = _res(ctx, CONSTANT_TIME_RESOLUTION)
-    table, fits = [], {}
+    table, fits, step_fits = [], {}, {}
     for m in ("minmax", "paper"):
         xs, ys = [], []
         for size in CONSTANT_TIME_SIZES:
             ctx.step(f"claims: {m} at texture {size[0]}x{size[1]}")
             scene = _cube_scene(ctx, size, res)
-            eng = get_engine(m)(scene)
+            eng = get_engine(m)(scene, threads=TIMING_THREADS)
             o, d = scene.camera.rays()
             n = len(o)
             times = []
@@ -163,24 +170,38 @@ def measure_constant_time(ctx, result):
             us = 1e6 * float(np.median(times)) / n
             table.append({"method": m, "texture": f"{size[0]}x{size[1]}", "us_per_ray": us,
                           "steps_median": float(np.median(st)), "steps_p99": float(np.percentile(st, 99)),
-                          "steps_max": float(st.max())})
+                          "steps_max": float(st.max()),
+                          "budget_exhausted": int(np.count_nonzero(hits.flags & BUDGET_EXHAUSTED))})
             xs.append(size[0] * size[1])
             ys.append(us)
         fits[m] = float(np.polyfit(np.log(xs), np.log(ys), 1)[0])
+        rows_m = [r for r in table if r["method"] == m]
+        step_fits[m] = float(np.polyfit(np.log(xs), np.log([r["steps_median"] for r in rows_m]), 1)[0])
     by = {m: [r for r in table if r["method"] == m] for m in ("minmax", "paper")}
     spread = {m: max(r["steps_max"] / max(r["steps_median"], 1.0) for r in by[m]) for m in by}
     growth = {m: by[m][-1]["us_per_ray"] / by[m][0]["us_per_ray"] for m in by}
     text = "; ".join(f"{m}: per-ray time grows {growth[m]:.2f}× from {CONSTANT_TIME_SIZES[0][0]}×"
                      f"{CONSTANT_TIME_SIZES[0][1]} to {CONSTANT_TIME_SIZES[-1][0]}×{CONSTANT_TIME_SIZES[-1][1]} "
-                     f"texels (≈ N^{fits[m]:.2f} in the texel count N), and at one size the work of single rays "
+                     f"texels (≈ N^{fits[m]:.2f} in the texel count N; its median work, steps, ≈ N^"
+                     f"{step_fits[m]:.2f}), and at one size the work of single rays "
                      f"varies up to {spread[m]:.0f}× the median" for m in by)
-    verdict = "holds in part"
+    exhausted = sum(r["budget_exhausted"] for r in table)
+    text += f"; {exhausted} rays stopped at the step budget"
+    if exhausted:
+        verdict = "does not hold"
+    elif max(spread.values()) <= CONSTANT_SPREAD:
+        verdict = "holds"
+    else:
+        verdict = "holds in part"
     return {"measurement": text + f" ({res[0]}×{res[1]} camera rays of the Figure 13 view, the cube's height "
-            f"function resampled at each size).", "numbers": {"table": table, "exponent": fits,
-                                                             "max_over_median_steps": spread},
+            f"function resampled at each size; one thread, median of {REPEATS}).",
+            "numbers": {"table": table, "exponent": fits, "steps_exponent": step_fits,
+                        "max_over_median_steps": spread,
+                        "budget_exhausted": exhausted},
             "verdict": verdict,
-            "criterion": "the time per ray is bounded at each resolution (every ray terminates within the "
-                         "step budget) but is not one constant: it depends on the ray and on the resolution"}
+            "criterion": f"holds if at each resolution every ray's work is within {CONSTANT_SPREAD:g}× the median "
+                         "(one time per resolution); in part if every ray terminates but the work varies more "
+                         "from ray to ray; does not hold if some ray runs out of the step budget"}
 
 
 def _flat_face_points(shape, n=FLAT_FACE_POINTS, seed=0):
@@ -375,7 +396,7 @@ def measure_brute_force(ctx, result):
     d = scene.camera.pixel_directions(X.ravel(), Y.ravel())
     o = np.broadcast_to(scene.camera.eye, d.shape).copy()
     n = len(o)
-    idm_eng = get_engine("minmax")(scene)
+    idm_eng = get_engine("minmax")(scene, threads=TIMING_THREADS)     # one thread, like the numpy oracle
     oracle = get_engine("brute_force")(scene)
     ctx.step(f"claims: brute-force oracle on {n} rays")
     t_o = []
@@ -399,7 +420,8 @@ def measure_brute_force(ctx, result):
             "oracle_seconds_per_512x512_frame": t_oracle / n * frame_rays}
     verdict = "holds" if ratio >= 100 else "holds in part" if ratio >= 10 else "does not hold"
     text = (f"On {n} camera rays of Figure 13 the project's brute-force oracle (marching at a quarter texel, "
-            f"{oracle.step:.3g}, then bisection) takes {t_oracle:.3g} s, IDM (minmax) {t_idm:.3g} s: "
+            f"{oracle.step:.3g}, then bisection; numpy, one thread) takes {t_oracle:.3g} s, IDM (minmax, one "
+            f"numba thread) {t_idm:.3g} s (medians of {ORACLE_REPEATS} and {REPEATS}): "
             f"{ratio:.0f}× slower, about {nums['oracle_seconds_per_512x512_frame'] / 60:.1f} min per 512 × 512 "
             f"frame of primary rays; they agree on {100 * nums['hit_agreement']:.1f} % of hits. (The paper's "
             "divide-and-conquer technique is not described; the oracle stands in for it.)")
