@@ -30,7 +30,10 @@ import numpy as np
 from idm.hits import Frame
 
 CACHE_FORMAT = 1
-_MODEL_FILES = ("hits.py", "scene.py", "surfaces.py", "textures.py", "reconstruction.py", "shading.py")
+# the shared model the reference builds on (a missing file would silently drop out of the digest:
+# tests/test_gate.py checks that every one exists)
+_MODEL_FILES = ("hits.py", "scene.py", "toml_input.py", "engine.py", "shading.py", "surfaces/__init__.py",
+                "texture/textures.py", "texture/reconstruction.py")
 
 
 def default_cache_dir():

@@ -275,3 +275,15 @@ def test_ci_suite_covers_surfaces_reconstructions_methods_and_shadows():
         assert W * H <= 96 * 96, f"{s.label}: keep CI scenes small"
         for t in s.thresholds.values():
             assert t.note, f"{s.label}: {t.metric}: state the measured value and margin"
+
+
+def test_reference_version_digests_every_model_file_it_names():
+    """A renamed model file must not silently drop out of the cache key."""
+    from pathlib import Path
+
+    import idm
+    from harness import cache
+
+    root = Path(idm.__file__).parent
+    missing = [f for f in cache._MODEL_FILES if not (root / f).is_file()]
+    assert not missing
