@@ -36,6 +36,8 @@ def add_arguments(parser):
                         help="with --calibrate: suggested threshold = margin x measured error (default 3)")
     parser.add_argument("--no-annotated", action="store_true",
                         help="skip the annotated (colour bar) PNG copies of the error maps")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="run the scenes as tasks on this Dask scheduler (tcp://host:port) instead of here")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
 
 
@@ -67,6 +69,7 @@ def main(args):
         results, breaches, wall, index = run_suite(
             suite, out=out, cache=cache, progress=progress, method=args.method, tolerance=args.tolerance,
             annotated=not args.no_annotated, calibrate=args.calibrate, margin=args.margin,
+            scheduler=args.scheduler,
             command=command_line("gate", [args.suite]))
     n_checks = sum(len(r.checks) for r in results)
     if args.calibrate:

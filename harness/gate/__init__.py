@@ -19,9 +19,42 @@ from .junit import junit_xml
 from .suite import Suite, SuiteScene, Threshold, builtin_suites, load_suite
 
 
+def _run_on_cluster(suite, options, cache, scheduler, progress):
+    """Each scene as one task on the Dask cluster at ``scheduler`` (its workers need this
+    package and the scene files; the reference cache folder is theirs, if they share it)."""
+    from distributed import Client, as_completed
+
+    from ..errors import UsageError
+    from ..runner import run_scene
+
+    try:
+        client = Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise UsageError(f"--scheduler: expected a reachable Dask scheduler at {scheduler!r} "
+                         f"({type(exc).__name__}: {exc})") from None
+    try:
+        futures = {client.submit(run_scene, s.scene, s.label, cache=cache, pure=False, retries=2, **opts): i
+                   for i, (s, opts) in enumerate(zip(suite.scenes, options))}
+        results = [None] * len(futures)
+        for fut in as_completed(list(futures)):
+            results[futures[fut]] = fut.result()
+            if progress is not None:
+                progress.advance()
+                progress.step(f"{results[futures[fut]].label}: done on the cluster")
+    finally:
+        client.close()
+    if cache is not None:                  # the workers' own cache objects counted their lookups
+        cache.hits = sum(1 for r in results if r.cached.get("reference"))
+        cache.misses = len(results) - cache.hits if cache.enabled else 0
+    return results
+
+
 def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, tolerance=None,
-              annotated=True, calibrate=False, margin=3.0, command=None):
+              annotated=True, calibrate=False, margin=3.0, command=None, scheduler=None):
     """Run every scene of ``suite``, judge the thresholds and write the report.
+
+    scheduler : a Dask scheduler address: each scene runs as a task on that cluster
+        (``engines`` overrides are local only and are not sent).
 
     Returns (results, breaches, wall seconds, index path).
     """
@@ -29,16 +62,18 @@ def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, to
     from ..runner import run_scene
 
     t0 = time.perf_counter()
-    results = []
-    for s in suite.scenes:
-        r = run_scene(s.scene, s.label, method=method or s.method,
-                      tolerance=tolerance if tolerance is not None else s.tolerance,
-                      subdivisions=s.subdivisions, dicing_rate=s.dicing_rate, bump=s.bump, cache=cache,
-                      progress=progress, engines=engines)
+    options = [dict(method=method or s.method, tolerance=tolerance if tolerance is not None else s.tolerance,
+                    subdivisions=s.subdivisions, dicing_rate=s.dicing_rate, bump=s.bump) for s in suite.scenes]
+    if scheduler:
+        results = _run_on_cluster(suite, options, cache, scheduler, progress)
+    else:
+        results = []
+        for s, opts in zip(suite.scenes, options):
+            results.append(run_scene(s.scene, s.label, cache=cache, progress=progress, engines=engines, **opts))
+            if progress is not None:
+                progress.advance()
+    for s, r in zip(suite.scenes, results):
         r.checks = judge(s.label, r.comparison.metrics, s.thresholds)
-        results.append(r)
-        if progress is not None:
-            progress.advance()
     wall = time.perf_counter() - t0
     breaches = [c for r in results for c in r.checks if not c.ok]
     n_checks = sum(len(r.checks) for r in results)

@@ -1,0 +1,183 @@
+"""Running a sweep's points as Dask tasks, with a per-point cache.
+
+Every point is an independent task (``measure.measure_point``) that depends on the
+truth task of its scene (``measure.truth``).  By default the tasks run on a
+``distributed.LocalCluster`` on this machine (worker processes, one thread each,
+listening on 127.0.0.1 only); ``scheduler=ADDRESS`` sends them to a running cluster
+(``dask scheduler`` / ``dask worker ADDRESS`` on other machines: each needs this
+package installed and the scene files at the same paths).
+
+Timing points never disturb each other: their timed renders hold one cluster-wide
+``distributed.Lock`` (``measure.TIMING_LOCK``), so at most one timing runs at any
+moment; the oracle's truth and the error evaluation run in parallel around it.  A
+timed render may hold the GIL for long, so the lock's lease timeout is raised
+(``LEASE_TIMEOUT``; start a separate scheduler with the same setting).
+
+Results are cached per point under ``<cache>/sweep/<key>.json``, ``key`` a digest of
+the point, the scene's content hash and the code version (every source file of
+``idm``, ``reference_mesh`` and the harness modules a point runs).  The client writes
+each entry (atomically) as soon as its task finishes, so a rerun after an
+interruption computes only the missing points, and a worker that dies loses only the
+point it was running: the scheduler runs it again on another worker.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from .grid import truth_spec
+
+SWEEP_FORMAT = 1
+LEASE_TIMEOUT = "3600s"
+"""Lease timeout of the timing lock on the local cluster's scheduler; a running scheduler
+needs the same setting (``DASK_DISTRIBUTED__SCHEDULER__LOCKS__LEASE_TIMEOUT=3600s``)."""
+
+
+def code_version():
+    """Digest of every source file a sweep point's figures depend on."""
+    import harness
+    import idm
+    import reference_mesh
+
+    roots = [Path(idm.__file__).parent, Path(reference_mesh.__file__).parent]
+    hroot = Path(harness.__file__).parent
+    files = [f for r in roots for f in r.rglob("*.py")]
+    files += list((hroot / "sweep").glob("*.py")) + [hroot / "brute_force.py", hroot / "metrics.py"]
+    h = hashlib.sha256()
+    for f in sorted(files):
+        h.update(str(f.relative_to(f.parents[1])).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def point_key(point, scene_hash, version):
+    payload = json.dumps({"point": point, "scene": scene_hash, "version": version, "format": SWEEP_FORMAT},
+                         sort_keys=True, default=str)
+    return hashlib.sha256(payload.encode()).hexdigest()[:32]
+
+
+class PointCache:
+    """JSON results per point key under ``root``; ``enabled=False`` reads and writes nothing."""
+
+    def __init__(self, root, enabled=True):
+        self.root = Path(root)
+        self.enabled = enabled
+
+    def load(self, key):
+        if not self.enabled:
+            return None
+        try:
+            data = json.loads((self.root / f"{key}.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        if not isinstance(data, dict) or data.get("key") != key or not isinstance(data.get("result"), dict):
+            return None                      # a foreign or damaged entry: measure again
+        return data["result"]
+
+    def store(self, key, point, result):
+        if not self.enabled:
+            return False
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{key}.", suffix=".tmp", dir=self.root)
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                json.dump({"key": key, "point": point, "result": result}, fh, default=float)
+            os.replace(tmp, self.root / f"{key}.json")
+        except OSError:
+            return False
+        return True
+
+
+def _client(scheduler, workers):
+    """(Client, LocalCluster or None); an unreachable scheduler is a UsageError (exit 2)."""
+    import logging
+
+    import dask
+    from distributed import Client, LocalCluster
+
+    from ..errors import UsageError
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s"), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise UsageError(f"--scheduler: expected a reachable Dask scheduler at {scheduler!r} "
+                             f"({type(exc).__name__}: {exc})") from None
+    # a timed render can hold the GIL for long stretches (tessellation, numpy): the lock's lease
+    # must not expire under it (the scheduler's default lease timeout is 30 s)
+    dask.config.set({"distributed.scheduler.locks.lease-timeout": LEASE_TIMEOUT})
+    cluster = LocalCluster(n_workers=workers or min(2, os.cpu_count() or 1), threads_per_worker=1,
+                           processes=True, host="127.0.0.1", dashboard_address=None,
+                           silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def run_points(points, *, scheduler=None, workers=None, cache=None, progress=None, truth_rays=None):
+    """Measure every point; returns (rows, info).
+
+    rows : one dict per point, in the order given: the point's fields plus its figures
+        (``harness.sweep.measure.measure_point``) and ``cached`` (bool).
+    info : {"computed", "cached", "wall_s", "scheduler", "workers", "version"}.
+    """
+    import idm
+
+    from .measure import TRUTH_RAYS, measure_point, truth
+
+    t0 = time.perf_counter()
+    version = code_version()
+    hashes = {}
+    for p in points:
+        if p["scene"] not in hashes:
+            hashes[p["scene"]] = idm.load_scene(p["scene"]).content_hash()
+    keys = [point_key(p, hashes[p["scene"]], version) for p in points]
+    results = [cache.load(k) if cache is not None else None for k in keys]
+    todo = [i for i, r in enumerate(results) if r is None]
+    info = {"cached": len(points) - len(todo), "computed": len(todo), "scheduler": scheduler or "local",
+            "version": version, "workers": 0}
+    if progress is not None:
+        progress.advance(info["cached"])
+    if todo:
+        from distributed import as_completed
+
+        client, cluster = _client(scheduler, workers)
+        try:
+            info["workers"] = len(client.scheduler_info().get("workers", {}))
+            truths = {}
+            futures = {}
+            for i in todo:
+                spec = truth_spec(points[i])
+                sk = json.dumps(spec, sort_keys=True)
+                if sk not in truths:
+                    truths[sk] = client.submit(truth, spec, truth_rays or TRUTH_RAYS, pure=False, retries=3)
+                fut = client.submit(measure_point, points[i], truths[sk], pure=False, retries=3)
+                futures[fut] = i
+            done, started = 0, time.perf_counter()
+            for fut in as_completed(list(futures)):
+                i = futures[fut]
+                results[i] = fut.result()
+                if cache is not None:
+                    cache.store(keys[i], points[i], results[i])
+                done += 1
+                if progress is not None:
+                    el = time.perf_counter() - started
+                    eta = el / done * (len(todo) - done)
+                    progress.advance()
+                    progress.step(f"{points[i]['series']} {points[i]['value']}: done {done}/{len(todo)} "
+                                  f"computed, ETA {int(eta) // 60}:{int(eta) % 60:02d}")
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    rows = []
+    for p, r, k, i in zip(points, results, keys, range(len(points))):
+        rows.append({**p, **r, "key": k, "cached": i not in todo})
+    info["wall_s"] = time.perf_counter() - t0
+    return rows, info
+
+
+__all__ = ["PointCache", "code_version", "point_key", "run_points"]
