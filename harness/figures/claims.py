@@ -23,7 +23,9 @@ REPEATS = 5
 # against the single-threaded numpy oracle.
 TIMING_THREADS = 1
 TIMING_RESOLUTION = (128, 128)
-CONSTANT_TIME_SIZES = ((100, 50), (200, 100), (400, 200), (800, 400), (1600, 800))
+# texture sizes (N x N) of the constant-time claim: Figure 13's height function resampled
+# (``harness.sweep.measure.build_scene``, as the sweep's texture series)
+CONSTANT_TIME_SIZES = (64, 128, 256, 512, 1024, 2048)
 CONSTANT_TIME_RESOLUTION = (64, 64)
 # "constant time": every ray's work within this factor of the median ray's, at one resolution
 CONSTANT_SPREAD = 2.0
@@ -134,30 +136,17 @@ def measure_mip(ctx, result):
                          "against the reference"}
 
 
-def _cube_scene(ctx, size, res):
-    import copy
-
-    import idm
-
-    raw = copy.deepcopy(ctx.scene("fig13-cube").raw)
-    data = {"name": f"fig13-cube-{size[0]}x{size[1]}", "camera": {**raw["camera"], "resolution": list(res)},
-            "objects": [{"surface": "sphere", "radius": 1.0, "rotate_deg": [-90.0, 0.0, 0.0],
-                         "displacement": {"texture": "cube", "params": {"half_size": 0.62, "size": list(size)},
-                                          "interpolation": "bilinear"}}],
-            "lights": [{"kind": "point", "position": [5.0, 5.0, 5.0]}]}
-    return idm.load_scene(data)
-
-
 def measure_constant_time(ctx, result):
     from ..engines import get_engine
+    from ..sweep.measure import build_scene
 
     res = _res(ctx, CONSTANT_TIME_RESOLUTION)
     table, fits, step_fits = [], {}, {}
     for m in ("minmax", "paper"):
         xs, ys = [], []
         for size in CONSTANT_TIME_SIZES:
-            ctx.step(f"claims: {m} at texture {size[0]}x{size[1]}")
-            scene = _cube_scene(ctx, size, res)
+            ctx.step(f"claims: {m} at texture {size}x{size}")
+            scene = build_scene({"scene": "fig13-cube", "resolution": list(res), "texture_size": size})
             eng = get_engine(m)(scene, threads=TIMING_THREADS)
             o, d = scene.camera.rays()
             n = len(o)
@@ -168,11 +157,11 @@ def measure_constant_time(ctx, result):
                 times.append(time.perf_counter() - t0 - eng.last_phases.get("attributes", 0.0))
             st = hits.steps[hits.hit]
             us = 1e6 * float(np.median(times)) / n
-            table.append({"method": m, "texture": f"{size[0]}x{size[1]}", "us_per_ray": us,
+            table.append({"method": m, "texture": f"{size}x{size}", "us_per_ray": us,
                           "steps_median": float(np.median(st)), "steps_p99": float(np.percentile(st, 99)),
                           "steps_max": float(st.max()),
                           "budget_exhausted": int(np.count_nonzero(hits.flags & BUDGET_EXHAUSTED))})
-            xs.append(size[0] * size[1])
+            xs.append(size * size)
             ys.append(us)
         fits[m] = float(np.polyfit(np.log(xs), np.log(ys), 1)[0])
         rows_m = [r for r in table if r["method"] == m]
@@ -180,8 +169,8 @@ def measure_constant_time(ctx, result):
     by = {m: [r for r in table if r["method"] == m] for m in ("minmax", "paper")}
     spread = {m: max(r["steps_max"] / max(r["steps_median"], 1.0) for r in by[m]) for m in by}
     growth = {m: by[m][-1]["us_per_ray"] / by[m][0]["us_per_ray"] for m in by}
-    text = "; ".join(f"{m}: per-ray time grows {growth[m]:.2f}× from {CONSTANT_TIME_SIZES[0][0]}×"
-                     f"{CONSTANT_TIME_SIZES[0][1]} to {CONSTANT_TIME_SIZES[-1][0]}×{CONSTANT_TIME_SIZES[-1][1]} "
+    lo, hi = CONSTANT_TIME_SIZES[0], CONSTANT_TIME_SIZES[-1]
+    text = "; ".join(f"{m}: per-ray time grows {growth[m]:.2f}× from {lo}² to {hi}² "
                      f"texels (≈ N^{fits[m]:.2f} in the texel count N; its median work, steps, ≈ N^"
                      f"{step_fits[m]:.2f}), and at one size the work of single rays "
                      f"varies up to {spread[m]:.0f}× the median" for m in by)
@@ -193,8 +182,8 @@ def measure_constant_time(ctx, result):
         verdict = "holds"
     else:
         verdict = "holds in part"
-    return {"measurement": text + f" ({res[0]}×{res[1]} camera rays of the Figure 13 view, the cube's height "
-            f"function resampled at each size; one thread, median of {REPEATS}).",
+    return {"measurement": text + f" ({res[0]}×{res[1]} camera rays of the Figure 13 view, its height function "
+            f"resampled at each size; one thread, median of {REPEATS}).",
             "numbers": {"table": table, "exponent": fits, "steps_exponent": step_fits,
                         "max_over_median_steps": spread,
                         "budget_exhausted": exhausted},
