@@ -74,13 +74,12 @@ class Context:
         context's override, else the scene's own), optionally with another reconstruction."""
         import idm
 
-        from ..commands.run import scene_overrides
-
         res = resolution or self.resolution
         key = (name, interpolation, res)
         if key not in self._scenes:
-            over = scene_overrides(res, interpolation)
-            self._scenes[key] = idm.load_scene(name, overrides=over or None)
+            over = {"objects": {"displacement": {"interpolation": interpolation}}} if interpolation else None
+            scene = idm.load_scene(name, overrides=over)
+            self._scenes[key] = scene.with_resolution(*res) if res else scene
         return self._scenes[key]
 
     def frame(self, name, engine, interpolation=None):

@@ -179,7 +179,7 @@ FIG9_RAY = ((1.15, -3.0, 0.6), (0.0, 3.0, -0.6))
 
 
 def _trace(obj, o, d, method):
-    from ..commands.trace import trace_object
+    from ..tracing import trace_object
 
     o_w = obj.transform.to_world(np.asarray(o, dtype=np.float64)[None, :])[0]
     d_w = obj.transform.vector_to_world(np.asarray(d, dtype=np.float64)[None, :])[0]

@@ -1,6 +1,6 @@
 """Pictures of one ray's texture-space search, drawn from a trace entry.
 
-A trace entry is what ``harness.commands.trace.trace_object`` returns for one
+A trace entry is what ``harness.tracing.trace_object`` returns for one
 object: the ray's pieces inside the shell, the search method's own recorded
 events (``idm.search.paper.trace_ray`` / ``idm.search.minmax.trace_ray``) and the
 result.  Two kinds of axes are drawn from it, and both the ``trace`` command and

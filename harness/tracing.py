@@ -1,0 +1,90 @@
+"""One ray's texture-space search recorded as a *trace entry* (``trace_object``).
+
+The entry of one object holds the ray in the object's local frame, its pieces inside
+the shell, the search method's own recorded events (``idm.search.paper.trace_ray`` /
+``idm.search.minmax.trace_ray``: the renderer's kernels with recording on), each with
+a ``text``, and the result.  ``idm-harness trace`` prints and draws entries
+(``harness.report.trace_plot``); the ``figures`` gallery draws Figures 9-12 from them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _pieces(obj, o, d):
+    """The ray's pieces inside shell and domain (local frame): rows (t0, t1, code, h0, h1)."""
+    from idm.search import _kernels_paper as K
+    from idm.search.paper import pack_geometry
+
+    kind, g = pack_geometry(obj.surface)
+    t_lo, t_hi = obj.height_bounds
+    out = np.zeros((K.MAX_PIECES, 7))
+    n, _ = K._pieces(kind, g, t_lo, t_hi, o[0], o[1], o[2], d[0], d[1], d[2], 0.0, np.inf, out)
+    return out[:n]
+
+
+def _describe(e, split_names, piece_names):
+    typ = e["type"]
+    if typ == "piece":
+        return f"piece of the ray inside the shell ({piece_names.get(int(e['code']), '?')})"
+    if typ == "scan":
+        return (f"box u [{e['a']:.6f}, {e['b']:.6f}] v [{e['c']:.6f}, {e['e']:.6f}] scanned: "
+                f"{e['count']} samples, heights [{e['lo']:.6g}, {e['hi']:.6g}]")
+    if typ == "reject":
+        where = "above" if min(e["ha"], e["hb"]) > e["hi"] else "below"
+        return f"abandoned: the ray (h {e['ha']:.6g} .. {e['hb']:.6g}) is {where} every height of the box"
+    if typ == "refine":
+        return (f"new bounds [{e['lo']:.6g}, {e['hi']:.6g}]: segment cut to t [{e['ta']:.9g}, {e['tb']:.9g}], "
+                f"(u, v) ({e['a']:.6f}, {e['c']:.6f}) -> ({e['b']:.6f}, {e['e']:.6f})")
+    if typ == "split":
+        return f"M at t = {e['extra']:.9g} ({split_names.get(int(e['code']), '?')}); HM first, then MD"
+    if typ == "texel":
+        res = f"root at s = {e['c']:.6f}, t = {e['extra']:.9g}" if e["e"] else "no root on the chord"
+        return f"final texel (row {int(e['a'])}, column {int(e['b'])}): chord solve, {res}"
+    if typ == "hit":
+        return f"HIT t = {e['ta']:.12g} at (u, v) = ({e['a']:.6f}, {e['c']:.6f})"
+    if typ == "budget":
+        return "step budget exhausted: the search stops (reported as a miss)"
+    return typ
+
+
+def trace_object(obj, k, o_world, d_world, method, max_events):
+    """The trace of one object: dict with the method's result, events and pieces."""
+    from idm.search import get_method
+    from idm.search import paper as P
+
+    tf = obj.transform
+    o = np.ascontiguousarray(tf.to_local(o_world[None, :])[0])
+    d = np.ascontiguousarray(tf.vector_to_local(d_world[None, :])[0])
+    pieces = _pieces(obj, o, d)
+    entry = {"object": k, "name": obj.name, "surface": obj.surface.name, "o_local": o.tolist(),
+             "d_local": d.tolist(), "pieces": pieces[:, :2].tolist(), "height_bounds": list(obj.height_bounds)}
+    if method == "paper":
+        r = P.trace_ray(obj, o, d, max_events=max_events)
+        for e in r["events"]:
+            e["text"] = _describe(e, P.SPLIT_NAMES, P.PIECE_NAMES)
+        entry.update({"t": r["t"], "u": r["u"], "v": r["v"], "flags": r["flags"], "steps": r["steps"],
+                      "events": r["events"], "truncated": r["truncated"], "note": ""})
+    elif method == "minmax":
+        from idm.search import minmax as MM
+
+        r = MM.trace_ray(obj, o, d, max_events=max_events)
+        Ht, Wt = obj.texture.shape
+        for e in r["events"]:
+            if e["type"] in ("segment", "cells") and e["i1"] >= e["i0"] and e["j1"] >= e["j0"]:
+                # cell (i, j) spans u in [(j + 1/2)/W, (j + 3/2)/W], v likewise (reconstruction.py)
+                e["box"] = [(e["j0"] + 0.5) / Wt, (e["j1"] + 1.5) / Wt, (e["i0"] + 0.5) / Ht, (e["i1"] + 1.5) / Ht]
+                e["rejected"] = e["decision_name"].startswith(("discarded", "outside", "monotone, no",
+                                                               "at the tolerance, no", "root outside"))
+        entry.update({"t": r["t"], "u": r["u"], "v": r["v"], "flags": r["flags"], "steps": r["steps"],
+                      "events": r["events"], "truncated": r["truncated"], "note": ""})
+    else:
+        mod = get_method(method)
+        prep = mod.prepare(obj)
+        t, u, v, fl, st = mod.trace(obj, prep, o[None, :], d[None, :], np.zeros(1), np.full(1, np.inf),
+                                    1e-9 * obj.length_scale(), None, np.zeros(1, np.int8))
+        entry.update({"t": float(t[0]), "u": float(u[0]), "v": float(v[0]), "flags": int(fl[0]),
+                      "steps": int(st[0]), "events": [], "truncated": False,
+                      "note": f"the {method} method records no events: final result only"})
+    return entry, o, d
