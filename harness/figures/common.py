@@ -249,7 +249,7 @@ def pairing(images, title=""):
     (for a paper: the paper's pairing in one file)."""
     import textwrap
 
-    fig = new_figure(3.4 * len(images), 3.9)
+    fig = new_figure(3.4 * len(images), 4.3)
     for k, im in enumerate(images):
         ax = fig.add_subplot(1, len(images), k + 1)
         ax.imshow(im.rgb, interpolation="nearest")
@@ -257,5 +257,5 @@ def pairing(images, title=""):
         ax.set_axis_off()
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.92 if title else 1))
     return figure_rgb(fig, dpi=110)

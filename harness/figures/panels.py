@@ -174,8 +174,8 @@ TRACE_RAYS = (
     ("iii", "the ray passes near the pole", (1.5, 0.1, 2.5), (-1.0, 0.0, -1.0)),
     ("iv", "the ray crosses the equator", (1.05, -3.0, 1.0), (0.0, 3.0, -1.2)),
 )
-# Figure 9: a ray grazing the shell, whose projection runs far across the map (it misses)
-FIG9_RAY = ((1.15, -3.0, 0.6), (0.0, 3.0, -0.6))
+# Figure 9: an inclined ray grazing the shell (the line passes 1.1 from the centre)
+FIG9_RAY = ((1.1, -2.0, 2.0), (0.0, 2.0, -2.0))
 
 
 def _trace(obj, o, d, method):
@@ -210,8 +210,8 @@ def make_fig9_12(ctx):
     entry, ol, dl = traces["ii"]
     g9, o9, d9 = _trace(obj, *FIG9_RAY, "paper")
     fig = new_figure(6.4, 5.2)
-    texture_space(fig.add_subplot(1, 1, 1), g9, obj, o9, d9, colorbar=fig,
-                  title="a ray grazing the shell: its projection into texture space")
+    texture_space(fig.add_subplot(1, 1, 1), g9, obj, o9, d9, colorbar=fig, whole_line=True,
+                  title="a ray's projection into texture space (dotted: the whole line; solid: in the shell)")
     fig.tight_layout()
     fig9 = figure_rgb(fig)
 

@@ -63,7 +63,7 @@ def _searched(entry, t, pieces):
     return t <= t_end if len(t) else np.zeros(0, bool)
 
 
-def texture_space(ax, entry, obj, o, d, zoom=False, colorbar=None, title=None):
+def texture_space(ax, entry, obj, o, d, zoom=False, colorbar=None, title=None, whole_line=False):
     """Draw the texture-space view of one traced ray on ``ax``.
 
     Parameters
@@ -72,6 +72,8 @@ def texture_space(ax, entry, obj, o, d, zoom=False, colorbar=None, title=None):
     zoom : frame the searched part of the trajectory (with the sample grid when readable)
     colorbar : a matplotlib figure to put the height colour bar on (None: no bar)
     title : the axes' title (default: what the view shows)
+    whole_line : also draw the projection of the whole line, far beyond the shell (dotted),
+        the curve of the paper's Figure 9
     """
     A = obj.texture.heights
     Ht, Wt = A.shape
@@ -94,6 +96,15 @@ def texture_space(ax, entry, obj, o, d, zoom=False, colorbar=None, title=None):
     im = ax.imshow(A, origin="lower", extent=(0, 1, 0, 1), aspect="auto", cmap="terrain", interpolation="nearest")
     if colorbar is not None:
         colorbar.colorbar(im, ax=ax, fraction=0.04, pad=0.02, label="height T (object units)")
+    if whole_line:
+        dd = float(d @ d)
+        if dd > 0:
+            tc = -float(o @ d) / dd                        # closest approach to the base's origin
+            span = 50.0 * obj.length_scale() / np.sqrt(dd)
+            tl = tc + span * np.sinh(np.linspace(-6.0, 6.0, 6000)) / np.sinh(6.0)   # dense near tc
+            ul, vl, _ = obj.surface.to_uvh(o[None, :] + tl[:, None] * d[None, :])
+            for seg in _polyline_breaks(ul, vl, tl):
+                ax.plot(ul[seg], vl[seg], ":", color="black", lw=1.0)
     if len(t):
         for seg in _polyline_breaks(uvh[:, 0], uvh[:, 1], t):
             on = seg[searched[seg]]
