@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from idm.shading import srgb_preview
+
 from ..report.images import coverage_image, shadow_image
 from . import normals as NM
 from .common import (Image, Panel, Result, crop, figure_rgb, heat, new_figure, outline, preview, project,
@@ -309,6 +311,21 @@ def cube_normal_error(scene, frame, which="normal"):
     return out.reshape(frame.hit.shape)
 
 
+def shaded_with(scene, frame, normals):
+    """The frame's image shaded again with other (H, W, 3) world normals (``idm.shading.shade``)."""
+    from dataclasses import fields
+
+    from idm.hits import Hits
+    from idm.shading import shade
+
+    n = frame.hit.size
+    hits = Hits(**{f.name: getattr(frame, f.name).reshape((n,) + getattr(frame, f.name).shape[2:])
+                   for f in fields(Hits)})
+    _, d = scene.camera.rays()
+    img = shade(scene, hits, d, frame.shadow.reshape(n, -1), shading_normal=normals.reshape(n, 3))
+    return srgb_preview(img.reshape(frame.image.shape))
+
+
 def make_fig13_14(ctx):
     name = "fig13-cube"
     scene = ctx.scene(name)
@@ -345,6 +362,10 @@ def make_fig13_14(ctx):
             Image("fig13-reference", preview(ref_f), "reference mesh", "Embree on the displaced mesh"),
             Image("fig13-idm-bicubic", preview(cub_f), "IDM, bicubic reconstruction",
                   "the paper's proposed cure: cubic interpolation of the same samples"),
+            Image("fig13-idm-exact-normal", shaded_with(scene, idm_f, idm_f.normal),
+                  "IDM shaded with the surface's exact normal",
+                  "the same hits shaded with normalize(P_u × P_v) instead of Blinn's normal: the faces' "
+                  "shading then varies only with the light direction"),
         ] + _error_images("fig13", row, name)),
         ("The flat faces: normal error against the exact cube normal (same scale 0 … "
          f"{vmax:.3g}°; grey: edges and misses)", [
