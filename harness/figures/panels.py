@@ -336,8 +336,8 @@ def make_fig13_14(ctx):
     errs = {"geo-bilinear": cube_normal_error(scene, idm_f, "normal"),
             "blinn-bilinear": cube_normal_error(scene, idm_f, "shading_normal"),
             "geo-bicubic": cube_normal_error(scene, cub_f, "normal")}
-    vmax = max(float(np.nanmax(e)) for e in errs.values() if np.isfinite(e).any()) if any(
-        np.isfinite(e).any() for e in errs.values()) else 1.0
+    tops = [float(np.nanmax(e)) for e in errs.values() if np.isfinite(e).any()]
+    vmax = max(tops) if tops else 1.0            # one colour scale for the three maps
     stats = {k: {"median": float(np.nanmedian(e)), "p99": float(np.nanpercentile(e, 99)),
                  "max": float(np.nanmax(e)), "pixels": int(np.isfinite(e).sum())}
              for k, e in errs.items() if np.isfinite(e).any()}
