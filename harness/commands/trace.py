@@ -75,10 +75,10 @@ def _ray_from_args(scene, args):
 def _pieces(obj, o, d):
     """The ray's pieces inside shell and domain (local frame): rows (t0, t1, code, h0, h1)."""
     from idm.search import _kernels_paper as K
-    from idm.search.paper import pack_geometry
+    from idm.surfaces._kernels import pack_surface
 
-    kind, g = pack_geometry(obj.surface)
     t_lo, t_hi = obj.height_bounds
+    kind, g = pack_surface(obj.surface, t_lo, t_hi)
     out = np.zeros((K.MAX_PIECES, 7))
     n, _ = K._pieces(kind, g, t_lo, t_hi, o[0], o[1], o[2], d[0], d[1], d[2], 0.0, np.inf, out)
     return out[:n]

@@ -68,27 +68,16 @@ import numpy as np
 from numba import prange
 
 from idm._numba_config import kernel, parallel_kernel
-
-from idm.surfaces._kernels import _slab                                   # t where lo <= o + t d <= hi
+from idm.hits import (AXIS_PLANE as F_AXIS_PLANE, BUDGET_EXHAUSTED as F_BUDGET, EQUATOR as F_EQUATOR,
+                      GRAZING as F_GRAZING, INSIDE_SHELL as F_INSIDE_SHELL, OPEN_END as F_OPEN_END,
+                      POLE as F_POLE, SEAM as F_SEAM, SILHOUETTE as F_SILHOUETTE,
+                      THROUGH_AXIS as F_THROUGH_AXIS, TURNING_POINT as F_TURNING_POINT)
+from idm.surfaces import _kernels as geo
+from idm.surfaces._kernels import CONE, CYLINDER, PLANE, SPHERE
+from idm.texture._kernels import BICUBIC, BILINEAR, MIDPOINT4, cell_value, corners
 from idm.texture._kernels import col_index as _col, row_index as _row   # the contract's wrap/clamp rules
 
 # ----------------------------------------------------------------------------- constants
-
-SPHERE, CYLINDER, CONE, PLANE = 0, 1, 2, 3
-BILINEAR, MIDPOINT4, BICUBIC = 0, 1, 2
-
-# flag bits (idm.hits; duplicated as literals because numba freezes globals anyway)
-F_POLE = 1 << 0
-F_EQUATOR = 1 << 1
-F_SEAM = 1 << 2
-F_AXIS_PLANE = 1 << 3
-F_SILHOUETTE = 1 << 4
-F_GRAZING = 1 << 5
-F_THROUGH_AXIS = 1 << 6
-F_INSIDE_SHELL = 1 << 7
-F_OPEN_END = 1 << 8
-F_TURNING_POINT = 1 << 9
-F_BUDGET = 1 << 15
 
 MAX_DEPTH = 60          # levels of the HM/MD recursion (each halves the height range)
 STACK_SIZE = 2 * MAX_DEPTH + 8   # a level pushes two halves and maybe a sign marker
@@ -97,6 +86,7 @@ DEFAULT_MAX_NODES = 1 << 13   # step budget: nodes visited per ray
 GRAZING_FRACTION = 1e-3  # ray's lowest height within this share of the shell from a bound
 EPS = 2.220446049250313e-16
 CELL_TOL = 1e-9         # texel units: a point this close to a texel edge is on it
+BICUBIC_PARTS = 16      # bicubic chords are searched for a sign change in this many equal parts
 
 # event rows (trace): see EVENT_FIELDS in idm.search.paper
 N_EV = 16
@@ -108,174 +98,6 @@ INF = np.inf
 
 
 # ----------------------------------------------------------------------------- geometry (§3)
-
-@kernel
-def _uvh(kind, g, x, y, z):
-    """(u, v, h) of a local point: the inverse map of ``idm.surfaces`` (Appendix 2)."""
-    if kind == PLANE:
-        return x / g[0] + 0.5, y / g[1] + 0.5, z
-    rho = math.hypot(x, y)
-    u = math.atan2(y, x) / TWO_PI
-    u = u - math.floor(u)
-    if u >= 1.0:
-        u = 0.0
-    if kind == SPHERE:
-        return u, math.atan2(z, rho) / math.pi + 0.5, math.hypot(rho, z) - g[0]
-    if kind == CYLINDER:
-        return u, (z - g[1]) / (g[2] - g[1]), rho - g[0]
-    ca, sa = g[3], g[4]
-    zs = ca * (rho * sa + z * ca)
-    return u, (zs - g[1]) / (g[2] - g[1]), rho * ca - z * sa
-
-
-@kernel
-def _height(kind, g, x, y, z):
-    """h of a local point (distance along the normal from the base surface)."""
-    if kind == PLANE:
-        return z
-    if kind == SPHERE:
-        return math.hypot(math.hypot(x, y), z) - g[0]
-    if kind == CYLINDER:
-        return math.hypot(x, y) - g[0]
-    return math.hypot(x, y) * g[3] - z * g[4]
-
-
-@kernel
-def _ball_interval(ox, oy, oz, dx, dy, dz, r):
-    """t interval where |o + t d| <= r (a sphere; with oz = dz = 0 a cylinder).
-
-    Empty as (inf, -inf).  The discriminant is formed as (r - |f|)(r + |f|) with f
-    the closest point to the centre, and the roots by the stable q-formula.
-    """
-    if not r > 0.0:
-        return INF, -INF
-    a = dx * dx + dy * dy + dz * dz
-    oo = ox * ox + oy * oy + oz * oz
-    if a == 0.0:
-        if oo <= r * r:
-            return -INF, INF
-        return INF, -INF
-    b = ox * dx + oy * dy + oz * dz
-    tc = -b / a
-    fx, fy, fz = ox + tc * dx, oy + tc * dy, oz + tc * dz
-    fl = math.sqrt(fx * fx + fy * fy + fz * fz)
-    disc = (r - fl) * (r + fl)
-    if disc < 0.0:
-        return INF, -INF
-    sq = math.sqrt(a * disc)
-    q = -(b + math.copysign(sq, b))
-    if q == 0.0:
-        return tc, tc
-    ol = math.sqrt(oo)
-    c = (ol - r) * (ol + r)
-    t1, t2 = q / a, c / q
-    if t1 > t2:
-        t1, t2 = t2, t1
-    return t1, t2
-
-
-@kernel
-def _cone_interval(ca, sa, ox, oy, oz, dx, dy, dz, c):
-    """t interval where rho cos(a) - z sin(a) <= c (a solid cone; convex, so one interval).
-
-    With w(t) = c + z(t) sin(a) the set is {w >= 0 and rho^2 cos^2(a) <= w^2}:
-    the quadratic Q(t) = A t^2 + 2 B t + C <= 0 on the nappe where w >= 0.
-    """
-    w0 = c + oz * sa
-    w1 = dz * sa
-    cc = ca * ca
-    A = cc * (dx * dx + dy * dy) - w1 * w1
-    B = cc * (ox * dx + oy * dy) - w0 * w1
-    C = cc * (ox * ox + oy * oy) - w0 * w0
-    # {w >= 0}
-    if w1 > 0.0:
-        wl, wh = -w0 / w1, INF
-    elif w1 < 0.0:
-        wl, wh = -INF, -w0 / w1
-    elif w0 >= 0.0:
-        wl, wh = -INF, INF
-    else:
-        return INF, -INF
-    # {Q <= 0} as one interval (the nappe's side for A < 0)
-    if A == 0.0:
-        if B == 0.0:
-            if C <= 0.0:
-                ql, qh = -INF, INF
-            else:
-                return INF, -INF
-        elif B > 0.0:
-            ql, qh = -INF, -C / (2.0 * B)
-        else:
-            ql, qh = -C / (2.0 * B), INF
-    else:
-        disc = B * B - A * C
-        if disc < 0.0:
-            if A > 0.0:
-                return INF, -INF
-            ql, qh = -INF, INF
-        else:
-            q = -(B + math.copysign(math.sqrt(disc), B))
-            if q == 0.0:
-                r1 = r2 = -B / A
-            else:
-                r1, r2 = q / A, C / q
-                if r1 > r2:
-                    r1, r2 = r2, r1
-            if A > 0.0:
-                ql, qh = r1, r2
-            elif w1 > 0.0:          # the nappe holding w -> +inf lies towards t -> +inf
-                ql, qh = r2, INF
-            else:
-                ql, qh = -INF, r1
-    lo = max(ql, wl)
-    hi = min(qh, wh)
-    if lo > hi:
-        return INF, -INF
-    return lo, hi
-
-
-@kernel
-def _sublevel(kind, g, ox, oy, oz, dx, dy, dz, c):
-    """t interval where the ray's height h(t) <= c: the inside of the offset surface at
-    height c (§3: "scaled or translated versions of the original surface")."""
-    if kind == SPHERE:
-        return _ball_interval(ox, oy, oz, dx, dy, dz, g[0] + c)
-    if kind == CYLINDER:
-        return _ball_interval(ox, oy, 0.0, dx, dy, 0.0, g[0] + c)
-    if kind == CONE:
-        return _cone_interval(g[3], g[4], ox, oy, oz, dx, dy, dz, c)
-    if dz > 0.0:
-        return -INF, (c - oz) / dz
-    if dz < 0.0:
-        return (c - oz) / dz, INF
-    if oz <= c:
-        return -INF, INF
-    return INF, -INF
-
-
-@kernel
-def _domain(kind, g, ox, oy, oz, dx, dy, dz):
-    """Up to two t intervals where the ray is inside the surface's (u, v) domain."""
-    if kind == SPHERE:
-        return -INF, INF, INF, -INF
-    if kind == CYLINDER:
-        a, b = _slab(oz, dz, g[1], g[2])
-        return a, b, INF, -INF
-    if kind == PLANE:
-        a1, b1 = _slab(ox, dx, -0.5 * g[0], 0.5 * g[0])
-        a2, b2 = _slab(oy, dy, -0.5 * g[1], 0.5 * g[1])
-        return max(a1, a2), min(b1, b2), INF, -INF
-    # cone: z_s = cos(a) (rho sin(a) + z cos(a)) in [z_min, z_max]; rho sin a + z cos a
-    # <= k is a solid cone of half angle 90deg - a opening to -z (mirror z).
-    ca, sa = g[3], g[4]
-    o1, o2 = _cone_interval(sa, ca, ox, oy, -oz, dx, dy, -dz, g[2] / ca)
-    i1, i2 = _cone_interval(sa, ca, ox, oy, -oz, dx, dy, -dz, g[1] / ca)
-    if o1 > o2:
-        return INF, -INF, INF, -INF
-    if i1 > i2:
-        return o1, o2, INF, -INF
-    return o1, min(i1, o2), max(i2, o1), o2
-
 
 @kernel
 def _height_argmin(kind, g, ox, oy, oz, dx, dy, dz):
@@ -291,7 +113,7 @@ def _height_argmin(kind, g, ox, oy, oz, dx, dy, dz):
     b = ox * dx + oy * dy
     if kind == CYLINDER:
         return -b / a
-    ca, sa = g[3], g[4]
+    ca, sa = g[4], g[5]
     Aq = a * ca * ca - sa * sa * dz * dz
     if not Aq > 0.0:
         return np.nan
@@ -311,19 +133,19 @@ def _rates(kind, g, x, y, z, dx, dy, dz, nz):
     du = nz / (TWO_PI * rr)          # (p x d)_z is the same at every point of the line
     rho = math.sqrt(rr)
     if kind == CYLINDER:
-        return du, dz / (g[2] - g[1])
+        return du, dz / g[3]
     drho = (x * dx + y * dy) / rho
     if kind == SPHERE:
         return du, (rho * dz - z * drho) / (math.pi * (rr + z * z))
-    ca, sa = g[3], g[4]
-    return du, ca * (sa * drho + ca * dz) / (g[2] - g[1])
+    ca, sa = g[4], g[5]
+    return du, ca * (sa * drho + ca * dz) / g[3]
 
 
 @kernel
 def _level_t(kind, g, ox, oy, oz, dx, dy, dz, c, ta, tb, decreasing):
     """t in [ta, tb] where the monotone ray height equals c: the ray's intersection with
     the offset surface at height c (a new bounding volume of §4)."""
-    t1, t2 = _sublevel(kind, g, ox, oy, oz, dx, dy, dz, c)
+    t1, t2 = geo.sublevel(kind, g, ox, oy, oz, dx, dy, dz, c)
     if t1 > t2:
         # rounding at the very bottom of the ray's height: the level is not reached
         return tb if decreasing else ta
@@ -411,215 +233,129 @@ def _crossing(qa, qb, sense):
 
 
 @kernel
-def _tri_height(a00, a10, a01, a11, m, f, gg):
-    """The paper's reconstruction (midpoint4) at (f, g) in the cell: the texel split by
-    its diagonals into four triangles, each an edge plus the synthesised mid point."""
-    d1 = gg - f
-    d2 = gg + f - 1.0
-    if d1 <= 0.0 and d2 <= 0.0:      # bottom: a00, a10, m
-        return a00 + (a10 - a00) * f + (2.0 * m - a00 - a10) * gg
-    if d1 > 0.0 and d2 > 0.0:        # top: a01, a11, m
-        return a01 + (a11 - a01) * f + (a01 + a11 - 2.0 * m) * (gg - 1.0)
-    if d1 > 0.0:                     # left: a00, a01, m
-        return a00 + (a01 - a00) * gg + (2.0 * m - a00 - a01) * f
-    return a10 + (a11 - a10) * gg + (a10 + a11 - 2.0 * m) * (f - 1.0)   # right
-
-
-@kernel
-def _catmull_rom(p0, p1, p2, p3, t):
-    t2 = t * t
-    t3 = t2 * t
-    return 0.5 * ((-t3 + 2.0 * t2 - t) * p0 + (3.0 * t3 - 5.0 * t2 + 2.0) * p1
-                  + (-3.0 * t3 + 4.0 * t2 + t) * p2 + (t3 - t2) * p3)
-
-
-@kernel
-def _bicubic_row(A, r, j, periodic, f):
-    W = A.shape[1]
-    return _catmull_rom(A[r, _col(j - 1, W, periodic)], A[r, _col(j, W, periodic)],
-                        A[r, _col(j + 1, W, periodic)], A[r, _col(j + 2, W, periodic)], f)
-
-
-@kernel
-def _bicubic_at(A, i, j, periodic, f, gg):
-    """Catmull-Rom patch of cell (i, j) at (f, g) (idm.texture.reconstruction's bicubic)."""
-    H = A.shape[0]
-    return _catmull_rom(_bicubic_row(A, _row(i - 1, H), j, periodic, f),
-                        _bicubic_row(A, _row(i, H), j, periodic, f),
-                        _bicubic_row(A, _row(i + 1, H), j, periodic, f),
-                        _bicubic_row(A, _row(i + 2, H), j, periodic, f), gg)
-
-
-@kernel
-def _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s):
-    """g(s) = h - T on the chord at s (bilinear / bicubic; midpoint4 has its own path)."""
+def _chord_q(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, s):
+    """h - T on the chord at s (T: the scene's reconstruction inside cell (i, j))."""
     f = fa + s * (fb - fa)
     gg = ga + s * (gb - ga)
     h = ha + s * (hb - ha)
-    if interp == BILINEAR:
-        T = ((1.0 - f) * (1.0 - gg) * a00 + f * (1.0 - gg) * a10
-             + (1.0 - f) * gg * a01 + f * gg * a11)
-    else:
-        T = _bicubic_at(A, i, j, periodic, f, gg)
-    return h - T
+    return h - cell_value(A, interp, periodic, i, j, f, gg)[0]
 
 
 @kernel
-def _chord_root_generic(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb,
-                        sense, nsub):
-    """First crossing of h - T on the chord, by sub-interval sign tests and bisection.
+def _bisect_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, lo, hi, qlo):
+    """s of the sign change of h - T on [lo, hi] of the chord (qlo: its value at lo), by
+    bisection to the resolution of s."""
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        qm = _chord_q(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, mid)
+        if qm != 0.0 and (qm > 0.0) == (qlo > 0.0):
+            lo, qlo = mid, qm
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
-    bilinear: g(s) is quadratic, so the chord is split at its vertex and each half is
-    monotone (nsub is ignored); bicubic: ``nsub`` equal sub-intervals (CHOICE).
+
+@kernel
+def _chord_cuts(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, nsub, cuts):
+    """Cuts of the chord s in [0, 1] into parts on which the search treats h - T as
+    linear (midpoint4) or monotone (bilinear, bicubic); returns their count.
+
+    midpoint4: where the chord crosses the cell's diagonals (on each triangle both the
+    surface and the chord are linear, so the root is exact); bilinear: h - T is
+    quadratic in s, cut at its vertex; bicubic: ``nsub`` equal parts (CHOICE).
     """
-    if interp == BILINEAR:
-        df, dg, dh = fb - fa, gb - ga, hb - ha
+    df, dg = fb - fa, gb - ga
+    cuts[0] = 0.0
+    n = 1
+    if interp == MIDPOINT4:
+        k1, c1d = dg - df, ga - fa          # diagonal g = f
+        if k1 != 0.0:
+            s = -c1d / k1
+            if 0.0 < s < 1.0:
+                cuts[n] = s
+                n += 1
+        k2, c2d = dg + df, ga + fa - 1.0    # diagonal g = 1 - f
+        if k2 != 0.0:
+            s = -c2d / k2
+            if 0.0 < s < 1.0:
+                cuts[n] = s
+                n += 1
+        if n == 3 and cuts[1] > cuts[2]:
+            cuts[1], cuts[2] = cuts[2], cuts[1]
+    elif interp == BILINEAR:
+        a00, a10, a01, a11 = corners(A, i, j, periodic)
         c = a00 - a10 - a01 + a11
-        # q(s) = q0 + q1 s + q2 s^2
+        # h - T = q0 + q1 s + q2 s^2 along the chord
         q2 = -c * df * dg
-        q1 = dh - ((a10 - a00) * df + (a01 - a00) * dg + c * (fa * dg + ga * df))
-        cuts = np.empty(3)
-        cuts[0] = 0.0
-        n = 1
+        q1 = (hb - ha) - ((a10 - a00) * df + (a01 - a00) * dg + c * (fa * dg + ga * df))
         if q2 != 0.0:
             sv = -q1 / (2.0 * q2)
             if 0.0 < sv < 1.0:
                 cuts[n] = sv
                 n += 1
-        cuts[n] = 1.0
-        n += 1
     else:
-        cuts = np.empty(nsub + 1)
-        for k in range(nsub + 1):
-            cuts[k] = k / nsub
-        n = nsub + 1
-    s0 = cuts[0]
-    q0 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s0)
-    for k in range(1, n):
-        s1 = cuts[k]
-        q1v = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s1)
-        if _crossing(q0, q1v, sense):
-            lo, hi, qlo = s0, s1, q0
-            for _ in range(60):
-                mid = 0.5 * (lo + hi)
-                if mid <= lo or mid >= hi:
-                    break
-                qm = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, mid)
-                if qm != 0.0 and (qm > 0.0) == (qlo > 0.0):
-                    lo, qlo = mid, qm
-                else:
-                    hi = mid
-            return True, 0.5 * (lo + hi), q1v
-        s0, q0 = s1, q1v
-    return False, 0.0, q0
-
-
-@kernel
-def _cell_solve(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in, q_out):
-    """Returns (found, s, q at the chord's end)."""
-    found, s, q_end = _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in)
-    if found or q_out == 0.0:
-        return found, s, q_end
-    # the segment was also cut at its end: beyond it the ray is on the side q_out of
-    # every height of the rectangle, so a crossing there belongs to this chord's end
-    # ("continuous sheet", §4)
-    H, W = A.shape
-    c0, c1 = _col(j, W, periodic), _col(j + 1, W, periodic)
-    r0, r1 = _row(i, H), _row(i + 1, H)
-    a00, a10, a01, a11 = A[r0, c0], A[r0, c1], A[r1, c0], A[r1, c1]
-    if interp == MIDPOINT4:
-        q1 = hb - _tri_height(a00, a10, a01, a11, 0.25 * (a00 + a10 + a01 + a11), fb, gb)
-    else:
-        q1 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, 1.0)
-    if _crossing(q1, q_out, sense):
-        return True, 1.0, q1
-    return False, 0.0, q1
+        for k in range(1, nsub):
+            cuts[n] = k / nsub
+            n += 1
+    cuts[n] = 1.0
+    return n + 1
 
 
 @kernel
 def _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in):
     """The final step of §4: the projected ray inside one texel, taken as the straight
     chord from (fa, ga, ha) to (fb, gb, hb) in cell coordinates, intersected with the
-    texel's surface.  Returns (found, s) with s in [0, 1] along the chord.
+    texel's surface.  Returns (found, s, q at the chord's end) with s in [0, 1].
 
     midpoint4 (the paper's): the mid point m = mean of the four samples is synthesised;
     along the chord the triangle changes where the chord crosses a diagonal, and on
-    each triangle both the surface and the chord are linear, so the root is exact.
+    each triangle both the surface and the chord are linear, so the root is the
+    paper's linear interpolation.  bilinear and bicubic (CHOICE): the chord is cut
+    into monotone parts (``_chord_cuts``) and the first sign change is bisected.
 
     ``q_in`` is the sign of h - T just before the chord's start as the search knows it
     (the segments already passed, or a bound: +1 above the rectangle's max, -1 below
-    its min; 0 if unknown); ``q_out`` likewise just after its end where the segment was
-    cut there by a bound.  A chord that starts or ends on the surface then still counts
-    as the crossing it is (a ray meeting a flat texture exactly at a bound's height,
-    where rounding alone decides the sign of h - T at the chord's end point).
+    its min; 0 if unknown).  A chord that starts on the surface then still counts as
+    the crossing it is (a ray meeting a flat texture exactly at a bound's height, where
+    rounding alone decides the sign of h - T at the chord's end point).
     """
-    H, W = A.shape
-    c0, c1 = _col(j, W, periodic), _col(j + 1, W, periodic)
-    r0, r1 = _row(i, H), _row(i + 1, H)
-    a00, a10, a01, a11 = A[r0, c0], A[r0, c1], A[r1, c0], A[r1, c1]
     if q_in != 0.0:
-        if interp == MIDPOINT4:
-            T0 = _tri_height(a00, a10, a01, a11, 0.25 * (a00 + a10 + a01 + a11), fa, ga)
-        else:
-            T0 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, 0.0, fb, gb, 0.0, 0.0)
-            T0 = -T0
-        if _crossing(q_in, ha - T0, sense):
-            return True, 0.0, ha - T0
-    if interp != MIDPOINT4:
-        return _chord_root_generic(A, interp, periodic, i, j, a00, a10, a01, a11,
-                                   fa, ga, ha, fb, gb, hb, sense, 16)
-    m = 0.25 * (a00 + a10 + a01 + a11)
-    df, dg, dh = fb - fa, gb - ga, hb - ha
-    cuts = np.empty(4)
-    cuts[0] = 0.0
-    n = 1
-    k1, c1d = dg - df, ga - fa          # diagonal g = f
-    if k1 != 0.0:
-        s = -c1d / k1
-        if 0.0 < s < 1.0:
-            cuts[n] = s
-            n += 1
-    k2, c2d = dg + df, ga + fa - 1.0    # diagonal g = 1 - f
-    if k2 != 0.0:
-        s = -c2d / k2
-        if 0.0 < s < 1.0:
-            cuts[n] = s
-            n += 1
-    cuts[n] = 1.0
-    n += 1
-    if n == 4 and cuts[1] > cuts[2]:
-        cuts[1], cuts[2] = cuts[2], cuts[1]
-    q_end = 0.0
-    for k in range(n - 1):
-        s0, s1 = cuts[k], cuts[k + 1]
-        sm = 0.5 * (s0 + s1)
-        # the triangle holding this part of the chord, evaluated as one plane
-        fm, gm = fa + sm * df, ga + sm * dg
-        d1 = gm - fm
-        d2 = gm + fm - 1.0
-        f0, g0 = fa + s0 * df, ga + s0 * dg
-        f1, g1 = fa + s1 * df, ga + s1 * dg
-        if d1 <= 0.0 and d2 <= 0.0:
-            T0 = a00 + (a10 - a00) * f0 + (2.0 * m - a00 - a10) * g0
-            T1 = a00 + (a10 - a00) * f1 + (2.0 * m - a00 - a10) * g1
-        elif d1 > 0.0 and d2 > 0.0:
-            T0 = a01 + (a11 - a01) * f0 + (a01 + a11 - 2.0 * m) * (g0 - 1.0)
-            T1 = a01 + (a11 - a01) * f1 + (a01 + a11 - 2.0 * m) * (g1 - 1.0)
-        elif d1 > 0.0:
-            T0 = a00 + (a01 - a00) * g0 + (2.0 * m - a00 - a01) * f0
-            T1 = a00 + (a01 - a00) * g1 + (2.0 * m - a00 - a01) * f1
-        else:
-            T0 = a10 + (a11 - a10) * g0 + (a10 + a11 - 2.0 * m) * (f0 - 1.0)
-            T1 = a10 + (a11 - a10) * g1 + (a10 + a11 - 2.0 * m) * (f1 - 1.0)
-        q0 = ha + s0 * dh - T0
-        q1 = ha + s1 * dh - T1
-        q_end = q1
+        q0 = _chord_q(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, 0.0)
+        if _crossing(q_in, q0, sense):
+            return True, 0.0, q0
+    cuts = np.empty(BICUBIC_PARTS + 1)
+    n = _chord_cuts(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, BICUBIC_PARTS, cuts)
+    s0 = cuts[0]
+    q0 = _chord_q(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, s0)
+    for k in range(1, n):
+        s1 = cuts[k]
+        q1 = _chord_q(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, s1)
         if _crossing(q0, q1, sense):
-            # linear on the triangle: the paper's linear interpolation
-            if q0 == q1:
-                return True, s0, q1
-            s = s0 + (s1 - s0) * (q0 / (q0 - q1))
-            return True, min(max(s, s0), s1), q1
+            if interp == MIDPOINT4:
+                # linear on the triangle: the paper's linear interpolation
+                if q0 == q1:
+                    return True, s0, q1
+                s = s0 + (s1 - s0) * (q0 / (q0 - q1))
+                return True, min(max(s, s0), s1), q1
+            return True, _bisect_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, s0, s1, q0), q1
+        s0, q0 = s1, q1
+    return False, 0.0, q0
+
+
+@kernel
+def _cell_solve(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in, q_out):
+    """The chord solve of one texel (``_cell_solve_chord``) where the segment was also
+    cut at its end: ``q_out`` is the sign of h - T just after the chord's end (0 if
+    unknown).  Returns (found, s, q at the chord's end)."""
+    found, s, q_end = _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in)
+    if found or q_out == 0.0:
+        return found, s, q_end
+    # beyond the cut the ray is on the side q_out of every height of the rectangle, so a
+    # crossing there belongs to this chord's end ("continuous sheet", §4)
+    if _crossing(q_end, q_out, sense):
+        return True, 1.0, q_end
     return False, 0.0, q_end
 
 
@@ -643,7 +379,7 @@ def _unwrap(ua, ub, s_dir):
 @kernel
 def _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, t, axis_plane, u_fixed):
     x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
-    u, v, h = _uvh(kind, g, x, y, z)
+    u, v, h = geo.to_uvh(kind, g, x, y, z)
     if axis_plane:
         u = u_fixed
     return u, v, h
@@ -662,7 +398,7 @@ def _box(kind, g, periodic, ox, oy, oz, dx, dy, dz, nz, s_dir, axis_plane, ta, t
         # the segment never holds the pole in its interior (it is split there), so u
         # is that of the segment's middle.
         tm = 0.5 * (ta + tb)
-        u_fix, _, _ = _uvh(kind, g, ox + tm * dx, oy + tm * dy, oz + tm * dz)
+        u_fix, _, _ = geo.to_uvh(kind, g, ox + tm * dx, oy + tm * dy, oz + tm * dz)
     ua, va, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, ta, axis_plane, u_fix)
     ub, vb, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, tb, axis_plane, u_fix)
     if periodic:
@@ -731,7 +467,7 @@ def _v_edge_t(kind, g, ox, oy, oz, dx, dy, dz, ta, tb, ya, y_edge, H):
         mid = 0.5 * (lo + hi)
         if mid <= lo or mid >= hi:
             break
-        _, v, _ = _uvh(kind, g, ox + mid * dx, oy + mid * dy, oz + mid * dz)
+        _, v, _ = geo.to_uvh(kind, g, ox + mid * dx, oy + mid * dy, oz + mid * dz)
         if (v * H - 0.5 < y_edge) == side:
             lo = mid
         else:
@@ -772,7 +508,7 @@ def _bound_height(kind, g, ox, oy, oz, dx, dy, dz, t, o1, o2, i1, i2, t_lo_h, t_
         return t_hi_h
     if t == i1 or t == i2:
         return t_lo_h
-    return _height(kind, g, ox + t * dx, oy + t * dy, oz + t * dz)
+    return geo.height(kind, g, ox + t * dx, oy + t * dy, oz + t * dz)
 
 
 @kernel
@@ -787,10 +523,10 @@ def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
     zero length (a shell of zero thickness: a constant texture).
     """
     flags = 0
-    o1, o2 = _sublevel(kind, g, ox, oy, oz, dx, dy, dz, t_hi_h)    # outer bound (H)
+    o1, o2 = geo.sublevel(kind, g, ox, oy, oz, dx, dy, dz, t_hi_h)    # outer bound (H)
     if not (o1 <= o2):
         return 0, flags
-    i1, i2 = _sublevel(kind, g, ox, oy, oz, dx, dy, dz, t_lo_h)    # inner bound (D)
+    i1, i2 = geo.sublevel(kind, g, ox, oy, oz, dx, dy, dz, t_lo_h)    # inner bound (D)
     sh = np.empty((2, 2))
     ns = 0
     if not (i1 <= i2):
@@ -802,7 +538,7 @@ def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
         sh[0, 0], sh[0, 1] = o1, min(i1, o2)
         sh[1, 0], sh[1, 1] = max(i2, o1), o2
         ns = 2
-    d1a, d1b, d2a, d2b = _domain(kind, g, ox, oy, oz, dx, dy, dz)
+    d1a, d1b, d2a, d2b = geo.domain_intervals(kind, g, ox, oy, oz, dx, dy, dz)
     dom = np.empty((2, 2))
     dom[0, 0], dom[0, 1], dom[1, 0], dom[1, 1] = d1a, d1b, d2a, d2b
     ts = _height_argmin(kind, g, ox, oy, oz, dx, dy, dz)
@@ -829,7 +565,7 @@ def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
             h1 = _bound_height(kind, g, ox, oy, oz, dx, dy, dz, hi, o1, o2, i1, i2, t_lo_h, t_hi_h)
             # §4: split at the closest approach to the inner bound, front half first
             if ts == ts and lo < ts < hi and n + 2 <= MAX_PIECES:
-                hs = _height(kind, g, ox + ts * dx, oy + ts * dy, oz + ts * dz)
+                hs = geo.height(kind, g, ox + ts * dx, oy + ts * dy, oz + ts * dz)
                 out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = lo, ts, 1.0, h0, hs
                 out[n, 5], out[n, 6] = s0, 0.0
                 out[n + 1, 0], out[n + 1, 1], out[n + 1, 2], out[n + 1, 3], out[n + 1, 4] = ts, hi, 2.0, hs, h1
@@ -841,7 +577,7 @@ def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
                 n += 1
     # grazing: the ray's lowest height within a small share of the shell from a bound
     if ts == ts and n > 0:
-        hmin = _height(kind, g, ox + ts * dx, oy + ts * dy, oz + ts * dz)
+        hmin = geo.height(kind, g, ox + ts * dx, oy + ts * dy, oz + ts * dz)
         band = GRAZING_FRACTION * (t_hi_h - t_lo_h)
         if abs(hmin - t_hi_h) <= band or abs(hmin - t_lo_h) <= band:
             flags |= F_GRAZING
@@ -925,7 +661,7 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
                 # marker: the part of a segment cut off at its end (beyond the rectangle's
                 # bounds) has been passed; a sign change there is a crossing at the cut
                 if _crossing(q_front, lo, sense) and t_min < ta < t_max:
-                    u, v, _ = _uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
+                    u, v, _ = geo.to_uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
                     nev = _rec(ev, nev, EV_HIT, 0, ta, ta, u, u, v, v, lo, lo, 0.0, 0.0, 0.0, 1, 0, p)
                     return ta, u, v, flags, steps, nev
                 q_front = lo
@@ -954,7 +690,7 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
             if r_lo > hi or r_hi < lo:
                 q_new = 1.0 if r_lo > hi else -1.0
                 if _crossing(q_front, q_new, sense) and t_min < ta < t_max:
-                    u, v, _ = _uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
+                    u, v, _ = geo.to_uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
                     nev = _rec(ev, nev, EV_HIT, depth, ta, ta, u, u, v, v, lo, hi, ha, hb, 0.0, 2, 0, p)
                     return ta, u, v, flags, steps, nev
                 q_front = q_new
@@ -980,14 +716,14 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
             if na > ta:
                 q_new = 1.0 if dec else -1.0
                 if _crossing(q_front, q_new, sense) and t_min < ta < t_max:
-                    u, v, _ = _uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
+                    u, v, _ = geo.to_uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
                     nev = _rec(ev, nev, EV_HIT, depth, ta, ta, u, u, v, v, lo, hi, ha, hb, 0.0, 3, 0, p)
                     return ta, u, v, flags, steps, nev
                 q_front = q_new
             u_fix = 0.0
             if axis_plane:
                 tmid = 0.5 * (na + nb)
-                u_fix, _, _ = _uvh(kind, g, ox + tmid * dx, oy + tmid * dy, oz + tmid * dz)
+                u_fix, _, _ = geo.to_uvh(kind, g, ox + tmid * dx, oy + tmid * dy, oz + tmid * dz)
             ua, va, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, na, axis_plane, u_fix)
             ub, vb, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, nb, axis_plane, u_fix)
             if periodic:
@@ -1039,9 +775,7 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
                     u = ua + s * (ub - ua)
                     v = va + s * (vb - va)
                     if periodic:
-                        u = u - math.floor(u)
-                        if u >= 1.0:
-                            u = 0.0
+                        u = geo.wrap_u(u)
                     if kind == SPHERE:
                         v = min(max(v, 0.0), 1.0)
                     nev = _rec(ev, nev, EV_HIT, depth, t_hit, t_hit, u, u, v, v, lo, hi, ha, hb,
@@ -1083,7 +817,7 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
                 else:
                     reason = SPLIT_T   # CHOICE: constant height: M half-way in t
             if reason != SPLIT_MIDDLE:
-                hm = _height(kind, g, ox + tm * dx, oy + tm * dy, oz + tm * dz)
+                hm = geo.height(kind, g, ox + tm * dx, oy + tm * dy, oz + tm * dz)
                 # keep the heights monotone along the segment despite rounding
                 hm = min(max(hm, min(ha, hb)), max(ha, hb))
             nev = _rec(ev, nev, EV_SPLIT, depth, na, nb, 0.0, 0.0, 0.0, 0.0, lo, hi, ha, hb, tm,

@@ -84,12 +84,13 @@ import numpy as np
 
 from idm._numba_config import set_threads
 
+from idm.surfaces._kernels import pack_surface
+from idm.texture._kernels import INTERP_CODES
+
 from . import _kernels_paper as K
 
 __all__ = ["EVENT_FIELDS", "EVENT_NAMES", "PaperPrepared", "prepare", "trace", "trace_ray"]
 
-_KIND = {"sphere": K.SPHERE, "cylinder": K.CYLINDER, "cone": K.CONE, "plane": K.PLANE}
-_INTERP = {"bilinear": K.BILINEAR, "midpoint4": K.MIDPOINT4, "bicubic": K.BICUBIC}
 
 EVENT_FIELDS = ("type", "depth", "ta", "tb", "a", "b", "c", "e", "lo", "hi", "ha", "hb",
                 "extra", "code", "count", "piece")
@@ -110,7 +111,7 @@ class PaperPrepared:
     """
 
     kind: int
-    geometry: np.ndarray
+    geometry: np.ndarray          # ``idm.surfaces._kernels.pack_surface``'s vector
     heights: np.ndarray
     cell_lo: np.ndarray
     cell_hi: np.ndarray
@@ -126,36 +127,18 @@ class PaperPrepared:
         return int(self.cell_lo.nbytes + self.cell_hi.nbytes) if self.interp == K.BICUBIC else 0
 
 
-def pack_geometry(surface):
-    """(kind code, parameter vector) of an ``idm.surfaces`` surface."""
-    g = np.zeros(8)
-    name = surface.name
-    if name == "sphere":
-        g[0] = surface.radius
-    elif name == "cylinder":
-        g[:3] = surface.radius, surface.z_min, surface.z_max
-    elif name == "cone":
-        a = surface.alpha
-        g[:6] = a, surface.z_min, surface.z_max, np.cos(a), np.sin(a), np.tan(a)
-    elif name == "plane":
-        g[:2] = surface.size
-    else:
-        raise ValueError(f"surface: expected one of {sorted(_KIND)}, got {name!r}")
-    return _KIND[name], g
-
-
 def prepare(obj, max_nodes=K.DEFAULT_MAX_NODES):
     """Per-object data of the paper's method (idm.search interface)."""
-    kind, g = pack_geometry(obj.surface)
     tex = obj.texture
-    interp = _INTERP[tex.interpolation]
+    t_lo, t_hi = tex.bounds()
+    kind, g = pack_surface(obj.surface, t_lo, t_hi)
+    interp = INTERP_CODES[tex.interpolation]
     heights = np.ascontiguousarray(tex.heights, dtype=np.float64)
     if interp == K.BICUBIC:
         lo, hi = tex.cell_bounds()
         lo, hi = np.ascontiguousarray(lo), np.ascontiguousarray(hi)
     else:
         lo = hi = np.zeros((1, 1))
-    t_lo, t_hi = tex.bounds()
     return PaperPrepared(kind, g, heights, lo, hi, interp, bool(tex.periodic_u),
                          float(t_lo), float(t_hi), int(max_nodes))
 

@@ -36,6 +36,10 @@ Functions (all ``@njit``; scalars in, tuples out):
 ``to_uvh(kind, sp, x, y, z) -> (u, v, h)``
     exactly the formulas of ``Surface.to_uvh`` (same operations, same rounding).
 ``in_domain(kind, u, v)``
+``domain_intervals(kind, sp, o, d) -> (a1, b1, a2, b2)``
+    the ray's t intervals inside the (u, v) domain (the cone's z_min end cuts a hole).
+``wrap_u(a)``
+    a longitude in turns brought to [0, 1) (the contract's u rule).
 ``sublevel(kind, sp, o, d, c) -> (lo, hi)``
     ray vs the offset surface at height ``c``: t interval where ``h <= c``
     (empty: lo > hi; unbounded ends are +-inf).
@@ -136,10 +140,14 @@ def pack_surface(surface, t_min, t_max):
 # --------------------------------------------------------------------------- points
 
 @kernel(inline="always")
-def _wrap_u(a):
-    # the same result as numpy's mod(a, 1.0) followed by the u >= 1 -> 0 rule
-    if a < 0.0:
-        a = a + 1.0
+def wrap_u(a):
+    """a in turns brought to [0, 1): numpy's ``mod(a, 1.0)`` followed by the u >= 1 -> 0 rule.
+
+    For ``atan2 / 2 pi`` (in [-1/2, 1/2]) this is one addition (``a - floor(a)`` is
+    ``a + 1`` there, the same rounding); any other finite value is reduced by floor.
+    """
+    if a < 0.0 or a >= 1.0:
+        a = a - math.floor(a)
     if a >= 1.0:
         a = 0.0
     return a
@@ -151,7 +159,7 @@ def to_uvh(kind, sp, x, y, z):
     if kind == PLANE:
         return x / sp[0] + 0.5, y / sp[1] + 0.5, z
     rho = math.hypot(x, y)
-    u = _wrap_u(math.atan2(y, x) / TWO_PI)
+    u = wrap_u(math.atan2(y, x) / TWO_PI)
     if kind == SPHERE:
         v = math.atan2(z, rho) / math.pi + 0.5
         return u, v, math.hypot(rho, z) - sp[0]
@@ -336,6 +344,22 @@ def _domain_convex(kind, sp, ox, oy, oz, dx, dy, dz):
 
 
 @kernel
+def domain_intervals(kind, sp, ox, oy, oz, dx, dy, dz):
+    """(a1, b1, a2, b2): the at most two t intervals where the ray is inside the surface's
+    (u, v) domain (empty as a > b): the convex part (``_domain_convex``) less, for the
+    cone, the solid cone ``z_s < z_min`` (``z_s`` is convex along a line, so that is one
+    interval, and the rest is at most two)."""
+    o1, o2 = _domain_convex(kind, sp, ox, oy, oz, dx, dy, dz)
+    if kind != CONE or not (o1 <= o2):
+        return o1, o2, INF, -INF
+    ca, sa = sp[4], sp[5]
+    i1, i2 = _cone_sublevel(ca * sa, ca * ca, sp[1], ox, oy, oz, dx, dy, dz)
+    if not (i1 <= i2):
+        return o1, o2, INF, -INF
+    return o1, min(i1, o2), max(i2, o1), o2
+
+
+@kernel
 def _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, lo, hi, pad, c, zs):
     """Shrink a hole {f < c} (f = h, or the cone's z_s when zs) by pad and keep it
     only if f < c at both (finite) ends: f is convex along the line, so it is then
@@ -499,7 +523,7 @@ def point_record(kind, sp, ox, oy, oz, dx, dy, dz, t):
         return x / sp[0] + 0.5, y / sp[1] + 0.5, z, 0.0
     # the operations of to_uvh, with rho computed once
     rho = math.hypot(x, y)
-    u = _wrap_u(math.atan2(y, x) / TWO_PI)
+    u = wrap_u(math.atan2(y, x) / TWO_PI)
     if kind == SPHERE:
         return u, math.atan2(z, rho) / math.pi + 0.5, math.hypot(rho, z) - sp[0], rho
     if kind == CYLINDER:

@@ -66,6 +66,39 @@ def corners(A, i, j, periodic):
     return A[i0, j0], A[i0, j1], A[i1, j0], A[i1, j1]
 
 
+@kernel(inline="always")
+def midpoint4_triangle(f, g):
+    """Which of midpoint4's four triangles (the cell cut by its diagonals) holds (f, g):
+    0 bottom (a00, a10, m), 1 top (a01, a11, m), 2 left (a00, a01, m), 3 right (a10, a11, m)."""
+    d1 = g - f
+    d2 = g + f - 1.0
+    if d1 <= 0 and d2 <= 0:
+        return 0
+    if d1 > 0 and d2 > 0:
+        return 1
+    if d1 > 0:
+        return 2
+    return 3
+
+
+@kernel(inline="always")
+def midpoint4_plane(tri, a00, a10, a01, a11, f, g):
+    """(T, dT/df, dT/dg) at (f, g) of the plane of midpoint4 triangle ``tri`` (an edge of
+    the cell and the synthesised mid point m, the mean of the four samples)."""
+    m = 0.25 * (a00 + a10 + a01 + a11)
+    if tri == 0:
+        cf, cg = a10 - a00, 2 * m - a00 - a10
+        return a00 + cf * f + cg * g, cf, cg
+    if tri == 1:
+        cf, cg = a11 - a01, a01 + a11 - 2 * m
+        return a01 + cf * f + cg * (g - 1), cf, cg
+    if tri == 2:
+        cf, cg = 2 * m - a00 - a01, a01 - a00
+        return a00 + cg * g + cf * f, cf, cg
+    cf, cg = a10 + a11 - 2 * m, a11 - a10
+    return a10 + cg * g + cf * (f - 1), cf, cg
+
+
 @kernel
 def cell_value(A, interp, periodic, i, j, f, g):
     """(T, dT/df, dT/dg) inside cell (i, j) at fractions (f, g)."""
@@ -94,20 +127,7 @@ def cell_value(A, interp, periodic, i, j, f, g):
         df = (1 - g) * (a10 - a00) + g * (a11 - a01)
         dg = (1 - f) * (a01 - a00) + f * (a11 - a10)
         return val, df, dg
-    m = 0.25 * (a00 + a10 + a01 + a11)
-    d1 = g - f
-    d2 = g + f - 1.0
-    if d1 <= 0 and d2 <= 0:
-        cf, cg = a10 - a00, 2 * m - a00 - a10
-        return a00 + cf * f + cg * g, cf, cg
-    if d1 > 0 and d2 > 0:
-        cf, cg = a11 - a01, a01 + a11 - 2 * m
-        return a01 + cf * f + cg * (g - 1), cf, cg
-    if d1 > 0:
-        cf, cg = 2 * m - a00 - a01, a01 - a00
-        return a00 + cg * g + cf * f, cf, cg
-    cf, cg = a10 + a11 - 2 * m, a11 - a10
-    return a10 + cg * g + cf * (f - 1), cf, cg
+    return midpoint4_plane(midpoint4_triangle(f, g), a00, a10, a01, a11, f, g)
 
 
 @kernel
