@@ -56,7 +56,7 @@ _STAMP = "numba-sources.sha256"
 
 def _kernel_sources():
     # the modules that hold kernels (private modules by convention) and the constants they read
-    files = [_PACKAGE / "_numba_config.py", _PACKAGE / "hits.py"]
+    files = [_PACKAGE / "_numba_config.py", _PACKAGE / "hits.py", _PACKAGE / "tolerances.py"]
     files += sorted(f for f in _PACKAGE.rglob("_*.py") if not f.name.startswith("__"))
     return [f for f in dict.fromkeys(files) if f.is_file()]
 

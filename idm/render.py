@@ -35,13 +35,10 @@ from .hits import Frame, Hits
 from .scene import Scene, SceneError, load_scene
 from .search import DEFAULT_METHOD, get_method
 from .surfaces import _kernels as geo
+from .tolerances import GRAZING_COS, TOLERANCE_REL   # grazing hits; default accuracy on t
 from .shading import shade
 
 SHADINGS = ("idm", "bump")
-# Default accuracy on t, relative to the scene's length scale (``Scene.length_scale``).
-TOLERANCE_REL = 1e-9
-# A hit is flagged grazing when the ray meets the surface at |cos| below this.
-GRAZING_COS = 1e-3
 
 
 def default_tolerance(scene):

@@ -43,6 +43,7 @@ from idm._numba_config import kernel, parallel_kernel
 from idm.hits import BUDGET_EXHAUSTED
 
 from idm.surfaces import _kernels as geo
+from idm.tolerances import CLIP_PAD_REL, EPS, T_FLOOR_ULPS
 from idm.texture._kernels import BICUBIC, BILINEAR, col_index, corners, row_index, value
 
 STACK = 256
@@ -412,7 +413,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     tc, ox, oy, oz = geo.recentre(sp, ox0, oy0, oz0, dx, dy, dz)
     dl = math.sqrt(dd)
     ell = sp[geo.SP_SCALE]
-    pad = geo.CLIP_PAD_REL * (ell + math.sqrt(ox * ox + oy * oy + oz * oz)) / dl
+    pad = CLIP_PAD_REL * (ell + math.sqrt(ox * ox + oy * oy + oz * oz)) / dl
     n, flags = geo.shell_intervals(kind, sp, ox, oy, oz, dx, dy, dz, t_lo - tc, t_hi - tc, pad, ivl)
     nev = 0
     for k in range(n):
@@ -422,7 +423,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
         return INF, np.nan, np.nan, flags, 0, 0
     # the tolerance can be no finer than the float spacing of s
     span = max(abs(ivl[0, 0]), abs(ivl[n - 1, 1]))
-    tol = max(tol, 8.0 * geo.EPS * span)
+    tol = max(tol, T_FLOOR_ULPS * EPS * span)
     top = 0
     for k in range(n - 1, -1, -1):
         a, b = ivl[k, 0], ivl[k, 1]

@@ -73,19 +73,15 @@ from idm.hits import (AXIS_PLANE as F_AXIS_PLANE, BUDGET_EXHAUSTED as F_BUDGET, 
                       POLE as F_POLE, SEAM as F_SEAM, SILHOUETTE as F_SILHOUETTE,
                       THROUGH_AXIS as F_THROUGH_AXIS, TURNING_POINT as F_TURNING_POINT)
 from idm.surfaces import _kernels as geo
+from idm.tolerances import AXIS_PLANE_ULPS, CELL_TOL, DEFAULT_MAX_NODES, EPS, MAX_DEPTH
 from idm.surfaces._kernels import CONE, CYLINDER, PLANE, SPHERE
 from idm.texture._kernels import BICUBIC, BILINEAR, MIDPOINT4, cell_value, corners
 from idm.texture._kernels import col_index as _col, row_index as _row   # the contract's wrap/clamp rules
 
 # ----------------------------------------------------------------------------- constants
 
-MAX_DEPTH = 60          # levels of the HM/MD recursion (each halves the height range)
 STACK_SIZE = 2 * MAX_DEPTH + 8   # a level pushes two halves and maybe a sign marker
 MAX_PIECES = 8
-DEFAULT_MAX_NODES = 1 << 13   # step budget: nodes visited per ray
-GRAZING_FRACTION = 1e-3  # ray's lowest height within this share of the shell from a bound
-EPS = 2.220446049250313e-16
-CELL_TOL = 1e-9         # texel units: a point this close to a texel edge is on it
 BICUBIC_PARTS = 16      # bicubic chords are searched for a sign change in this many equal parts
 
 # event rows (trace): see EVENT_FIELDS in idm.search.paper
@@ -98,30 +94,6 @@ INF = np.inf
 
 
 # ----------------------------------------------------------------------------- geometry (§3)
-
-@kernel
-def _height_argmin(kind, g, ox, oy, oz, dx, dy, dz):
-    """t of the ray's lowest height (closest approach to the inner bound), NaN if h is
-    monotone or constant along the ray."""
-    if kind == PLANE:
-        return np.nan
-    if kind == SPHERE:
-        return -(ox * dx + oy * dy + oz * dz) / (dx * dx + dy * dy + dz * dz)
-    a = dx * dx + dy * dy
-    if a == 0.0:
-        return np.nan
-    b = ox * dx + oy * dy
-    if kind == CYLINDER:
-        return -b / a
-    ca, sa = g[4], g[5]
-    Aq = a * ca * ca - sa * sa * dz * dz
-    if not Aq > 0.0:
-        return np.nan
-    ex, ey = ox - (b / a) * dx, oy - (b / a) * dy
-    e = ex * ex + ey * ey
-    s = math.copysign(sa * abs(dz) * math.sqrt(e / (a * Aq)), dz)
-    return -b / a + s
-
 
 @kernel
 def _rates(kind, g, x, y, z, dx, dy, dz, nz):
@@ -541,7 +513,7 @@ def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
     d1a, d1b, d2a, d2b = geo.domain_intervals(kind, g, ox, oy, oz, dx, dy, dz)
     dom = np.empty((2, 2))
     dom[0, 0], dom[0, 1], dom[1, 0], dom[1, 1] = d1a, d1b, d2a, d2b
-    ts = _height_argmin(kind, g, ox, oy, oz, dx, dy, dz)
+    ts = geo.height_argmin(kind, g, ox, oy, oz, dx, dy, dz)
     n = 0
     for a in range(ns):
         for b in range(2):
@@ -575,12 +547,9 @@ def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
                 out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = lo, hi, 0.0, h0, h1
                 out[n, 5], out[n, 6] = s0, s1
                 n += 1
-    # grazing: the ray's lowest height within a small share of the shell from a bound
-    if ts == ts and n > 0:
-        hmin = geo.height(kind, g, ox + ts * dx, oy + ts * dy, oz + ts * dz)
-        band = GRAZING_FRACTION * (t_hi_h - t_lo_h)
-        if abs(hmin - t_hi_h) <= band or abs(hmin - t_lo_h) <= band:
-            flags |= F_GRAZING
+    # grazing: the ray's lowest height near a bound (the one definition, idm.tolerances)
+    if n > 0 and geo.grazes_bound(kind, g, ox, oy, oz, dx, dy, dz):
+        flags |= F_GRAZING
     # sort by t0 (pieces of different shell parts can interleave with domain parts)
     for a in range(1, n):
         k = a
@@ -609,7 +578,7 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
     # taken as "its sign is not determined by the arithmetic" (|n_z| within the rounding
     # error of its two products); otherwise the tangent machinery is well conditioned.
     nz = ox * dy - oy * dx
-    axis_plane = periodic and abs(nz) <= 4.0 * EPS * (abs(ox * dy) + abs(oy * dx))
+    axis_plane = periodic and abs(nz) <= AXIS_PLANE_ULPS * EPS * (abs(ox * dy) + abs(oy * dx))
     s_dir = 0 if axis_plane else (1 if nz > 0.0 else -1)
     if axis_plane and npieces > 0:
         flags |= F_AXIS_PLANE

@@ -20,14 +20,8 @@ from idm._numba_config import set_threads
 
 from idm.surfaces import _kernels as geo
 from idm.texture._kernels import INTERP_CODES
+from idm.tolerances import MAX_STEPS, PAD_T_REL, TOLERANCE_REL   # budget, T-bound pad (derived there)
 
-# Work budget per ray (popped segments + evaluations); exceeding it sets the
-# budget-exhausted flag and reports a miss.
-MAX_STEPS = 200_000
-# Padding of every T bound against the rounding of the bound computations
-# (Bernstein conversions, h from a point), relative to the texture's and the
-# object's magnitude.
-PAD_T_REL = 1e-12
 
 
 @dataclass
@@ -173,7 +167,7 @@ def trace_ray(obj, o_local, d_local, t_min=0.0, t_max=np.inf, sense=0, prepared=
     from ._kernels_minmax import N_EV, trace_one
 
     p = prepared if prepared is not None else prepare(obj)
-    tol = 1e-9 * obj.length_scale() if tolerance is None else float(tolerance)
+    tol = TOLERANCE_REL * obj.length_scale() if tolerance is None else float(tolerance)
     ev = np.zeros((int(max_events), N_EV))
     o = np.ascontiguousarray(o_local, dtype=np.float64).reshape(3)
     d = np.ascontiguousarray(d_local, dtype=np.float64).reshape(3)

@@ -86,6 +86,7 @@ from idm._numba_config import set_threads
 
 from idm.surfaces._kernels import pack_surface
 from idm.texture._kernels import INTERP_CODES
+from idm.tolerances import DEFAULT_MAX_NODES
 
 from . import _kernels_paper as K
 
@@ -119,7 +120,7 @@ class PaperPrepared:
     periodic: bool
     t_lo: float
     t_hi: float
-    max_nodes: int = K.DEFAULT_MAX_NODES
+    max_nodes: int = DEFAULT_MAX_NODES
 
     @property
     def nbytes(self):
@@ -127,7 +128,7 @@ class PaperPrepared:
         return int(self.cell_lo.nbytes + self.cell_hi.nbytes) if self.interp == K.BICUBIC else 0
 
 
-def prepare(obj, max_nodes=K.DEFAULT_MAX_NODES):
+def prepare(obj, max_nodes=DEFAULT_MAX_NODES):
     """Per-object data of the paper's method (idm.search interface)."""
     tex = obj.texture
     t_lo, t_hi = tex.bounds()

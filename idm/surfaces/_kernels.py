@@ -38,6 +38,8 @@ Functions (all ``@njit``; scalars in, tuples out):
 ``in_domain(kind, u, v)``
 ``domain_intervals(kind, sp, o, d) -> (a1, b1, a2, b2)``
     the ray's t intervals inside the (u, v) domain (the cone's z_min end cuts a hole).
+``height_argmin(kind, sp, o, d)``, ``grazes_bound(kind, sp, o, d)``
+    t of the line's lowest height; whether that height grazes a bound of the shell.
 ``wrap_u(a)``
     a longitude in turns brought to [0, 1) (the contract's u rule).
 ``sublevel(kind, sp, o, d, c) -> (lo, hi)``
@@ -73,6 +75,7 @@ import numpy as np
 
 from idm import hits as _hits
 from idm._numba_config import kernel
+from idm.tolerances import AXIS_REL, CLIP_PAD_REL, EPS, GRAZING_BAND, HALF_TURN_MARGIN, POINT_PAD, RATE_PAD_REL
 
 SPHERE, CYLINDER, CONE, PLANE = 0, 1, 2, 3
 SURFACE_CODES = {"sphere": SPHERE, "cylinder": CYLINDER, "cone": CONE, "plane": PLANE}
@@ -80,23 +83,6 @@ SP_SIZE = 16
 SP_SCALE, SP_CENTRE, SP_RADIUS, SP_TMIN, SP_TMAX = 8, 9, 12, 13, 14
 
 TWO_PI = 2.0 * math.pi
-EPS = 2.0 ** -52
-# A ray whose chord through an offset bound is shorter than this (relative to the
-# object's length scale) is "grazing" that bound (flag only).
-GRAZE_REL = 1e-3
-# Relative size (to the local length scale) of the padding of clipped intervals:
-# the shell clip only saves work, so it errs on the generous side.
-CLIP_PAD_REL = 1e-10
-# A line is "in a plane containing the axis" when |(X x d)_z| <= AXIS_REL |X| |d|.
-AXIS_REL = 1e-12
-# A longitude sweep within this many turns of half a turn is taken as a line through
-# the axis: both half-turn arcs are kept (conservative; the end longitudes carry
-# rounding of ~1e-16 turns, so this only costs work for rays that close to the axis).
-HALF_TURN_MARGIN = 1e-6
-# Relative padding of the rate intervals (dh/dt, du/dt, dv/dt) against the rounding of
-# the few dozen operations that form them (~1e-14 relative): conservative, costs nothing.
-RATE_PAD_REL = 1e-12
-
 POLE = _hits.POLE
 EQUATOR = _hits.EQUATOR
 SEAM = _hits.SEAM
@@ -327,6 +313,44 @@ def sublevel(kind, sp, ox, oy, oz, dx, dy, dz, c):
 
 
 @kernel
+def height_argmin(kind, sp, ox, oy, oz, dx, dy, dz):
+    """t of the line's lowest height h (its closest approach to the inner offset
+    surfaces), NaN where h is monotone or constant along the line (plane; a line
+    parallel to the axis of a cylinder or cone; a cone line steeper than its slope)."""
+    if kind == PLANE:
+        return np.nan
+    if kind == SPHERE:
+        return -(ox * dx + oy * dy + oz * dz) / (dx * dx + dy * dy + dz * dz)
+    a = dx * dx + dy * dy
+    if a == 0.0:
+        return np.nan
+    b = ox * dx + oy * dy
+    if kind == CYLINDER:
+        return -b / a
+    ca, sa = sp[4], sp[5]
+    Aq = a * ca * ca - sa * sa * dz * dz
+    if not Aq > 0.0:
+        return np.nan
+    ex, ey = ox - (b / a) * dx, oy - (b / a) * dy
+    e = ex * ex + ey * ey
+    s = math.copysign(sa * abs(dz) * math.sqrt(e / (a * Aq)), dz)
+    return -b / a + s
+
+
+@kernel
+def grazes_bound(kind, sp, ox, oy, oz, dx, dy, dz):
+    """Is the line grazing a bound of the shell: its lowest height within
+    ``GRAZING_BAND`` of the shell's thickness of T_min or T_max (``idm.tolerances``)."""
+    ts = height_argmin(kind, sp, ox, oy, oz, dx, dy, dz)
+    if not (ts == ts):
+        return False
+    t_lo, t_hi = sp[SP_TMIN], sp[SP_TMAX]
+    h = height(kind, sp, ox + ts * dx, oy + ts * dy, oz + ts * dz)
+    band = GRAZING_BAND * (t_hi - t_lo) + POINT_PAD * (sp[SP_SCALE] + max(abs(t_lo), abs(t_hi)))
+    return abs(h - t_hi) <= band or abs(h - t_lo) <= band
+
+
+@kernel
 def _domain_convex(kind, sp, ox, oy, oz, dx, dy, dz):
     """The convex part of the domain constraint along the ray (plane: the box's
     x/y slabs, cylinder: the z slab, cone: z_s <= z_max); sphere: everything."""
@@ -409,14 +433,10 @@ def shell_intervals(kind, sp, ox, oy, oz, dx, dy, dz, t_lo, t_hi, pad, out):
     out : (8, 2) float64 array (rows 4..7 scratch).  Returns (n, flags).
     """
     flags = 0
-    ell = sp[SP_SCALE]
-    dl = math.sqrt(dx * dx + dy * dy + dz * dz)
     t_min_b, t_max_b = sp[SP_TMIN], sp[SP_TMAX]
     o_lo, o_hi = sublevel(kind, sp, ox, oy, oz, dx, dy, dz, t_max_b)
     if not (o_lo <= o_hi):
         return 0, flags
-    if kind != PLANE and (o_hi - o_lo) * dl < GRAZE_REL * ell:
-        flags |= GRAZING
     # inner bound (a hole for the quadrics; for the plane: z >= T_min is a half-line)
     i_lo, i_hi = sublevel(kind, sp, ox, oy, oz, dx, dy, dz, t_min_b)
     if kind == PLANE:
@@ -439,12 +459,12 @@ def shell_intervals(kind, sp, ox, oy, oz, dx, dy, dz, t_lo, t_hi, pad, out):
         return 0, flags
     out[0, 0], out[0, 1] = lo, hi
     n = 1
+    if grazes_bound(kind, sp, ox, oy, oz, dx, dy, dz):
+        flags |= GRAZING
     if kind != PLANE:
         if not (i_lo <= i_hi):
             flags |= SILHOUETTE
         else:
-            if (i_hi - i_lo) * dl < GRAZE_REL * ell:
-                flags |= GRAZING
             a, b = _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, max(i_lo, lo), min(i_hi, hi),
                                   pad, t_min_b, False)
             n = _subtract(n, out, a, b)
@@ -536,16 +556,16 @@ def point_record(kind, sp, ox, oy, oz, dx, dy, dz, t):
 def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b):
     """``segment_extent`` from the ``point_record`` of both ends."""
     if kind == PLANE:
-        e = 4.0 * EPS
+        e = POINT_PAD
         return (min(ha, hb), max(ha, hb), min(ua, ub) - e, abs(ub - ua) + 2 * e,
                 min(va, vb) - e, max(va, vb) + e)
     dl = math.sqrt(dx * dx + dy * dy + dz * dz)
     tmax = max(abs(a), abs(b))
     # rounding of the end positions, for the angle paddings (u: of x and y only)
-    perr = 4.0 * EPS * (math.sqrt(ox * ox + oy * oy + oz * oz) + tmax * dl)
+    perr = POINT_PAD * (math.sqrt(ox * ox + oy * oy + oz * oz) + tmax * dl)
     A2 = dx * dx + dy * dy
     B2 = ox * dx + oy * dy
-    perr_xy = 4.0 * EPS * (math.hypot(ox, oy) + tmax * math.sqrt(A2))
+    perr_xy = POINT_PAD * (math.hypot(ox, oy) + tmax * math.sqrt(A2))
     cz = ox * dy - oy * dx
     ulo, ulen = _arc(ua, ub, cz)
     rmin_end = min(rho_a, rho_b)
@@ -557,7 +577,7 @@ def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rh
         else:
             ulo, ulen = 0.0, 1.0
     elif ulen < 1.0:
-        du = perr_xy / (TWO_PI * rmin_end) + 4.0 * EPS if rmin_end > 0.0 else 1.0
+        du = perr_xy / (TWO_PI * rmin_end) + POINT_PAD if rmin_end > 0.0 else 1.0
         if ulen + 2.0 * du >= 1.0:
             ulo, ulen = 0.0, 1.0
         else:
@@ -589,8 +609,8 @@ def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rh
                 xs, ys, zs = ox + ts * dx, oy + ts * dy, oz + ts * dz
                 vs = math.atan2(zs, math.hypot(xs, ys)) / math.pi + 0.5
                 v_lo, v_hi = min(v_lo, vs), max(v_hi, vs)
-        dv = perr / (math.pi * max(rmin, 1e-300)) + 4.0 * EPS
-        h_err = 4.0 * EPS * (abs(ha) + abs(hb) + 2.0 * R)
+        dv = perr / (math.pi * max(rmin, 1e-300)) + POINT_PAD
+        h_err = POINT_PAD * (abs(ha) + abs(hb) + 2.0 * R)
         return h_lo - h_err, h_hi + h_err, ulo, ulen, v_lo - dv, v_hi + dv
     if kind == CYLINDER:
         R = sp[0]
@@ -600,8 +620,8 @@ def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rh
         else:
             h_lo = min(ha, hb)
         h_hi = max(ha, hb)
-        h_err = 4.0 * EPS * (max(rho_a, rho_b) + R)
-        dv = 4.0 * EPS * (abs(va) + abs(vb) + 1.0)
+        h_err = POINT_PAD * (max(rho_a, rho_b) + R)
+        dv = POINT_PAD * (abs(va) + abs(vb) + 1.0)
         return h_lo - h_err, h_hi + h_err, ulo, ulen, min(va, vb) - dv, max(va, vb) + dv
     # cone: h = ca rho - sa z and v = (ca (sa rho + ca z) - z_min) / L are convex in t
     ca, sa, L = sp[4], sp[5], sp[3]
@@ -610,9 +630,9 @@ def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rh
     h_lo = _convex_min(ha, hb, ca * pa - sa * dz, ca * pb - sa * dz, a, b)
     v_lo = _convex_min(va, vb, ca * (sa * pa + ca * dz) / L, ca * (sa * pb + ca * dz) / L, a, b)
     za, zb = oz + a * dz, oz + b * dz
-    err = 8.0 * EPS * (max(rho_a, rho_b) + abs(za) + abs(zb))
-    return (h_lo - err, max(ha, hb) + err, ulo, ulen, v_lo - err / L - 4.0 * EPS,
-            max(va, vb) + err / L + 4.0 * EPS)
+    err = 2.0 * POINT_PAD * (max(rho_a, rho_b) + abs(za) + abs(zb))
+    return (h_lo - err, max(ha, hb) + err, ulo, ulen, v_lo - err / L - POINT_PAD,
+            max(va, vb) + err / L + POINT_PAD)
 
 
 @kernel
