@@ -607,15 +607,10 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
         E = np.empty((4, 4))
         ev = np.empty((0, N_EV))
         for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            t, u, v, fl, st, _ = _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols,
-                                         pad_T, O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2],
-                                         t_lo[r], t_hi[r], sense[r], tol, max_steps,
-                                         S, ivl, C, Wk, E, ev)
-            out_t[r] = t
-            out_u[r] = u
-            out_v[r] = v
-            out_flags[r] = fl
-            out_steps[r] = st
+            out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
+                kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
+                O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2], t_lo[r], t_hi[r], sense[r], tol,
+                max_steps, S, ivl, C, Wk, E, ev)
 
 
 @kernel

@@ -358,23 +358,30 @@ def _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, t, axis_plane, u_fixed):
 
 
 @kernel
-def _box(kind, g, periodic, ox, oy, oz, dx, dy, dz, nz, s_dir, axis_plane, ta, tb):
-    """(u_lo, u_hi, v_lo, v_hi, flags) of the texture-space box searched for segment [ta, tb].
-
-    u is unwrapped next to the first end point (u_lo may be < 0 or u_hi > 1).
-    """
-    flags = 0
+def _segment_uv(kind, g, periodic, ox, oy, oz, dx, dy, dz, s_dir, axis_plane, ta, tb):
+    """(ua, va, ub, vb): the projections of the segment's end points, u unwrapped next
+    to ua across the seam.  In an axis plane (§4: "a continuous vertical trajectory
+    between two points with the same u") both take the u of the segment's middle: the
+    segment never holds the pole in its interior (it is split there)."""
     u_fix = 0.0
     if axis_plane:
-        # §4: "a continuous vertical trajectory between two points with the same u";
-        # the segment never holds the pole in its interior (it is split there), so u
-        # is that of the segment's middle.
         tm = 0.5 * (ta + tb)
         u_fix, _, _ = geo.to_uvh(kind, g, ox + tm * dx, oy + tm * dy, oz + tm * dz)
     ua, va, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, ta, axis_plane, u_fix)
     ub, vb, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, tb, axis_plane, u_fix)
     if periodic:
         ub = _unwrap(ua, ub, s_dir)
+    return ua, va, ub, vb
+
+
+@kernel
+def _box(kind, g, periodic, ox, oy, oz, dx, dy, dz, nz, s_dir, axis_plane, ta, tb):
+    """(u_lo, u_hi, v_lo, v_hi, flags) of the texture-space box searched for segment [ta, tb].
+
+    u is unwrapped next to the first end point (u_lo may be < 0 or u_hi > 1).
+    """
+    flags = 0
+    ua, va, ub, vb = _segment_uv(kind, g, periodic, ox, oy, oz, dx, dy, dz, s_dir, axis_plane, ta, tb)
     u_lo, u_hi = min(ua, ub), max(ua, ub)
     v_lo, v_hi = min(va, vb), max(va, vb)
     if (kind == SPHERE or kind == CONE) and not axis_plane:
@@ -689,14 +696,7 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
                     nev = _rec(ev, nev, EV_HIT, depth, ta, ta, u, u, v, v, lo, hi, ha, hb, 0.0, 3, 0, p)
                     return ta, u, v, flags, steps, nev
                 q_front = q_new
-            u_fix = 0.0
-            if axis_plane:
-                tmid = 0.5 * (na + nb)
-                u_fix, _, _ = geo.to_uvh(kind, g, ox + tmid * dx, oy + tmid * dy, oz + tmid * dz)
-            ua, va, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, na, axis_plane, u_fix)
-            ub, vb, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, nb, axis_plane, u_fix)
-            if periodic:
-                ub = _unwrap(ua, ub, s_dir)
+            ua, va, ub, vb = _segment_uv(kind, g, periodic, ox, oy, oz, dx, dy, dz, s_dir, axis_plane, na, nb)
             nev = _rec(ev, nev, EV_REFINE, depth, na, nb, ua, ub, va, vb, lo, hi, ha, hb, 0.0, 0, 0, p)
             xa, ya = ua * W - 0.5, va * H - 0.5
             xb, yb = ub * W - 0.5, vb * H - 0.5
@@ -816,14 +816,9 @@ def trace_batch(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, O, D, t_
     n = O.shape[0]
     ev = np.empty((0, N_EV))
     for k in prange(n):
-        t, u, v, fl, st, _ = _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
-                                         O[k, 0], O[k, 1], O[k, 2], D[k, 0], D[k, 1], D[k, 2],
-                                         t_min[k], t_max[k], sense[k], max_nodes, ev)
-        out_t[k] = t
-        out_u[k] = u
-        out_v[k] = v
-        out_flags[k] = fl
-        out_steps[k] = st
+        out_t[k], out_u[k], out_v[k], out_flags[k], out_steps[k], _ = _search_ray(
+            kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, O[k, 0], O[k, 1], O[k, 2],
+            D[k, 0], D[k, 1], D[k, 2], t_min[k], t_max[k], sense[k], max_nodes, ev)
 
 
 @kernel
