@@ -25,21 +25,25 @@ saves work (a clipped interval) errs generously, since its only cost is work.
     the operands' magnitude covers both.  Used by ``segment_extent`` for the end
     points' u, v and h, with ``2 POINT_ULPS`` for the cone, whose v and h combine
     rho and z in one more product and sum.
-``CLIP_PAD_ULPS = 2**19`` (``CLIP_PAD_REL`` = 1.2e-10)
+``CLIP_PAD_REL = 1e-10`` (4.5e5 ulps at ``ell + |o|``)
     The shell intervals' ends (roots of the offset quadrics, in recentred
     coordinates where ``|o| <~ ell``) carry a relative error of a few dozen ulps of
     ``ell + |o|`` in ``t |d|``, more near tangency where the root's condition
     number grows.  The clip only saves work, so it is widened by ~5e5 ulps: far
     below any feature of a texture (texels are > 1e-6 ell), far above the rounding.
-``RATE_PAD_ULPS = 2**13`` (``RATE_PAD_REL`` = 1.8e-12)
+``RATE_PAD_REL = 1e-12`` (4.5e3 ulps)
     The rate intervals (dh/dt, du/dt, dv/dt of a segment) are formed by a few dozen
-    operations from the end points, ~50 ulps relative in the worst case; 8192 ulps
-    is a margin of > 100 that costs nothing (the rates only order the subdivision).
-``PAD_T_ULPS = 2**13`` (``PAD_T_REL`` = 1.8e-12)
+    operations from the end points, ~50 ulps relative in the worst case; 4.5e3 ulps
+    is a margin of ~100 that costs nothing (the rates only order the subdivision).
+``PAD_T_REL = 1e-12`` (4.5e3 ulps)
     Every min-max bound of T is padded by ``PAD_T_REL`` times the magnitude of the
     texture and the object (``minmax.prepare``): the Bernstein conversions of a
     bicubic cell (16 products and sums per coefficient) and the height of a point
-    (``POINT_ULPS``) round by at most ~40 ulps of that magnitude.
+    (``POINT_ULPS``) round by at most ~40 ulps of that magnitude; 4.5e3 ulps.
+
+(The three relative pads keep the decimal values they were measured with: the
+accuracy tables of docs/renderer.md depend on them only through rays that touch the
+texture at rounding level, whose answer the rounding decides.)
 ``T_FLOOR_ULPS = 8``
     minmax's tolerance on t can be no finer than the float spacing of the
     recentred parameter ``s``: 8 ulps of ``max |s|`` over the ray's intervals.
@@ -103,12 +107,9 @@ EPS = 2.0 ** -52
 # rounding pads (see above)
 POINT_ULPS = 4.0
 POINT_PAD = POINT_ULPS * EPS            # exact (a power of two)
-CLIP_PAD_ULPS = 2.0 ** 19
-CLIP_PAD_REL = CLIP_PAD_ULPS * EPS
-RATE_PAD_ULPS = 2.0 ** 13
-RATE_PAD_REL = RATE_PAD_ULPS * EPS
-PAD_T_ULPS = 2.0 ** 13
-PAD_T_REL = PAD_T_ULPS * EPS
+CLIP_PAD_REL = 1e-10                    # ~4.5e5 ulps
+RATE_PAD_REL = 1e-12                    # ~4.5e3 ulps
+PAD_T_REL = 1e-12                       # ~4.5e3 ulps
 T_FLOOR_ULPS = 8.0
 AXIS_PLANE_ULPS = 4.0
 
