@@ -54,6 +54,14 @@ at its frontier (segments are visited in t order and tile the piece), so a cross
 that rounding puts exactly on a segment's end (a flat texture at a bound's height,
 a shell of zero thickness) is found, and found once.
 
+What is not the method's own comes from the shared kernels, so that both methods
+see the same surface and texture to the bit: ``idm.surfaces._kernels`` (``g`` below
+is its ``pack_surface`` vector; ``to_uvh``, ``height``, the offset surfaces
+``sublevel``, ``domain_intervals``, ``height_argmin``, ``grazes_bound``, ``wrap_u``),
+``idm.texture._kernels`` (interpolation codes, the column/row rules, ``cell_value``
+for every reconstruction), the flag bits of ``idm.hits`` and the pads, thresholds
+and budgets of ``idm.tolerances``.
+
 Choices where the paper is ambiguous are marked ``CHOICE:`` in the code; the
 module ``idm.search.paper`` lists them.  Events of one ray's search can be
 recorded into an array (``ev``) for ``idm-harness trace``; the batch driver passes
