@@ -83,7 +83,7 @@ from idm.hits import (AXIS_PLANE as F_AXIS_PLANE, BUDGET_EXHAUSTED as F_BUDGET, 
 from idm.surfaces import _kernels as geo
 from idm.tolerances import AXIS_PLANE_ULPS, CELL_TOL, DEFAULT_MAX_NODES, EPS, MAX_DEPTH
 from idm.surfaces._kernels import CONE, CYLINDER, PLANE, SPHERE
-from idm.texture._kernels import BICUBIC, BILINEAR, MIDPOINT4, cell_value, corners
+from idm.texture._kernels import BICUBIC, BILINEAR, MIDPOINT4, cell_value, corner_value, corners
 from idm.texture._kernels import col_index as _col, row_index as _row   # the contract's wrap/clamp rules
 
 # ----------------------------------------------------------------------------- constants
@@ -213,23 +213,26 @@ def _crossing(qa, qb, sense):
 
 
 @kernel
-def _chord_q(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, s):
-    """h - T on the chord at s (T: the scene's reconstruction inside cell (i, j))."""
+def _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s):
+    """h - T on the chord at s (T: the scene's reconstruction inside cell (i, j), whose
+    four samples are a00 .. a11)."""
     f = fa + s * (fb - fa)
     gg = ga + s * (gb - ga)
     h = ha + s * (hb - ha)
-    return h - cell_value(A, interp, periodic, i, j, f, gg)[0]
+    if interp == BICUBIC:
+        return h - cell_value(A, interp, periodic, i, j, f, gg)[0]
+    return h - corner_value(interp, a00, a10, a01, a11, f, gg)[0]
 
 
 @kernel
-def _bisect_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, lo, hi, qlo):
+def _bisect_chord(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, lo, hi, qlo):
     """s of the sign change of h - T on [lo, hi] of the chord (qlo: its value at lo), by
     bisection to the resolution of s."""
     for _ in range(60):
         mid = 0.5 * (lo + hi)
         if mid <= lo or mid >= hi:
             break
-        qm = _chord_q(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, mid)
+        qm = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, mid)
         if qm != 0.0 and (qm > 0.0) == (qlo > 0.0):
             lo, qlo = mid, qm
         else:
@@ -238,7 +241,7 @@ def _bisect_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, lo, hi, qlo
 
 
 @kernel
-def _chord_cuts(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, nsub, cuts):
+def _chord_cuts(interp, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, nsub, cuts):
     """Cuts of the chord s in [0, 1] into parts on which the search treats h - T as
     linear (midpoint4) or monotone (bilinear, bicubic); returns their count.
 
@@ -265,7 +268,6 @@ def _chord_cuts(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, nsub, cuts):
         if n == 3 and cuts[1] > cuts[2]:
             cuts[1], cuts[2] = cuts[2], cuts[1]
     elif interp == BILINEAR:
-        a00, a10, a01, a11 = corners(A, i, j, periodic)
         c = a00 - a10 - a01 + a11
         # h - T = q0 + q1 s + q2 s^2 along the chord
         q2 = -c * df * dg
@@ -301,17 +303,18 @@ def _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, 
     the crossing it is (a ray meeting a flat texture exactly at a bound's height, where
     rounding alone decides the sign of h - T at the chord's end point).
     """
+    a00, a10, a01, a11 = corners(A, i, j, periodic)
     if q_in != 0.0:
-        q0 = _chord_q(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, 0.0)
+        q0 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, 0.0)
         if _crossing(q_in, q0, sense):
             return True, 0.0, q0
     cuts = np.empty(BICUBIC_PARTS + 1)
-    n = _chord_cuts(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, BICUBIC_PARTS, cuts)
+    n = _chord_cuts(interp, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, BICUBIC_PARTS, cuts)
     s0 = cuts[0]
-    q0 = _chord_q(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, s0)
+    q0 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s0)
     for k in range(1, n):
         s1 = cuts[k]
-        q1 = _chord_q(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, s1)
+        q1 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s1)
         if _crossing(q0, q1, sense):
             if interp == MIDPOINT4:
                 # linear on the triangle: the paper's linear interpolation
@@ -319,7 +322,9 @@ def _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, 
                     return True, s0, q1
                 s = s0 + (s1 - s0) * (q0 / (q0 - q1))
                 return True, min(max(s, s0), s1), q1
-            return True, _bisect_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, s0, s1, q0), q1
+            s = _bisect_chord(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb,
+                              s0, s1, q0)
+            return True, s, q1
         s0, q0 = s1, q1
     return False, 0.0, q0
 

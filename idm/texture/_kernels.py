@@ -99,6 +99,19 @@ def midpoint4_plane(tri, a00, a10, a01, a11, f, g):
     return a10 + cg * g + cf * (f - 1), cf, cg
 
 
+@kernel(inline="always")
+def corner_value(interp, a00, a10, a01, a11, f, g):
+    """(T, dT/df, dT/dg) of bilinear or midpoint4 inside a cell, from its four samples
+    (``corners``): what ``cell_value`` evaluates for those two, for callers that
+    evaluate one cell many times."""
+    if interp == BILINEAR:
+        val = (1 - f) * (1 - g) * a00 + f * (1 - g) * a10 + (1 - f) * g * a01 + f * g * a11
+        df = (1 - g) * (a10 - a00) + g * (a11 - a01)
+        dg = (1 - f) * (a01 - a00) + f * (a11 - a10)
+        return val, df, dg
+    return midpoint4_plane(midpoint4_triangle(f, g), a00, a10, a01, a11, f, g)
+
+
 @kernel
 def cell_value(A, interp, periodic, i, j, f, g):
     """(T, dT/df, dT/dg) inside cell (i, j) at fractions (f, g)."""
@@ -122,12 +135,7 @@ def cell_value(A, interp, periodic, i, j, f, g):
                 vg = vg + dwg[a] * wf[b] * s
         return val, vf, vg
     a00, a10, a01, a11 = corners(A, i, j, periodic)
-    if interp == BILINEAR:
-        val = (1 - f) * (1 - g) * a00 + f * (1 - g) * a10 + (1 - f) * g * a01 + f * g * a11
-        df = (1 - g) * (a10 - a00) + g * (a11 - a01)
-        dg = (1 - f) * (a01 - a00) + f * (a11 - a10)
-        return val, df, dg
-    return midpoint4_plane(midpoint4_triangle(f, g), a00, a10, a01, a11, f, g)
+    return corner_value(interp, a00, a10, a01, a11, f, g)
 
 
 @kernel
