@@ -471,23 +471,14 @@ def _v_edge_t(kind, g, ox, oy, oz, dx, dy, dz, ta, tb, ya, y_edge, H):
 
 @kernel
 def _rec(ev, nev, typ, depth, ta, tb, a, b, c, e, lo, hi, ha, hb, extra, code, count, piece):
+    """Write one event row (fields ``idm.search.paper.EVENT_FIELDS``) if there is room;
+    returns the new event count."""
     if nev < ev.shape[0]:
-        ev[nev, 0] = typ
-        ev[nev, 1] = depth
-        ev[nev, 2] = ta
-        ev[nev, 3] = tb
-        ev[nev, 4] = a
-        ev[nev, 5] = b
-        ev[nev, 6] = c
-        ev[nev, 7] = e
-        ev[nev, 8] = lo
-        ev[nev, 9] = hi
-        ev[nev, 10] = ha
-        ev[nev, 11] = hb
-        ev[nev, 12] = extra
-        ev[nev, 13] = code
-        ev[nev, 14] = count
-        ev[nev, 15] = piece
+        r = ev[nev]
+        r[0], r[1], r[2], r[3] = typ, depth, ta, tb          # what, where
+        r[4], r[5], r[6], r[7] = a, b, c, e                  # box, (u, v) ends or cell
+        r[8], r[9], r[10], r[11] = lo, hi, ha, hb            # bounds, ray heights at the ends
+        r[12], r[13], r[14], r[15] = extra, code, count, piece
     return nev + 1
 
 
