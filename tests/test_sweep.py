@@ -96,10 +96,9 @@ def cluster(tmp_path_factory):
     Module-scoped: the gate test uses it first, the sweep test last (it kills a worker)."""
     sched_file = tmp_path_factory.mktemp("dask") / "scheduler.json"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).parents[1]),
-                                                       os.environ.get("PYTHONPATH", "")]),
-               DASK_DISTRIBUTED__SCHEDULER__LOCKS__LEASE_TIMEOUT="3600s")
+                                                       os.environ.get("PYTHONPATH", "")]))
     procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                               "--port", "0", "--no-dashboard", "--scheduler-file", str(sched_file)],
+                               "--port", "0", "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(sched_file)],
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     try:
         for _ in range(300):
@@ -110,7 +109,7 @@ def cluster(tmp_path_factory):
         for name in ("w1", "w2"):
             procs.append(subprocess.Popen(
                 [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-nanny",
-                 "--host", "127.0.0.1", "--no-dashboard", "--name", name],
+                 "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0", "--name", name],
                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         from distributed import Client
 
@@ -167,13 +166,21 @@ def test_sweep_on_a_real_cluster_equals_a_local_run_and_survives_a_killed_worker
     while not list((tmp_path / "cache").glob("*.json")) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert list((tmp_path / "cache").glob("*.json")), "no point finished"
-    victim = procs[1]
+    # kill the worker that times the points (the one timing slot of this single host)
+    from distributed import Client
+
+    from harness.sweep.run import timing_slots
+
+    with Client(address, timeout="30s") as c:
+        slot = timing_slots(c)[0]
+        pid = c.run(os.getpid, workers=[slot])[slot]
+    victim = next(p for p in procs[1:] if p.pid == pid)
     os.kill(victim.pid, signal.SIGKILL)
     t.join(timeout=300)
     assert not t.is_alive() and "rows" in box, "the sweep did not complete after a worker died"
     assert victim.poll() is not None
     remote, info = box["rows"], box["info"]
-    assert len(remote) == len(points) and info["workers"] == 2
+    assert len(remote) == len(points) and info["workers"] == 2 and all(r is not None for r in remote)
     for a, b in zip(local, remote):
         assert (a["series"], a["value"]) == (b["series"], b["value"])
         for k in DETERMINISTIC:

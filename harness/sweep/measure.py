@@ -11,10 +11,8 @@ step, which is a quarter of the shortest texel.)
 **Time.** ``measure_point`` renders once at 16 x 16 first (numba compilation and
 caches: reported as ``first_call_s``, never mixed into the timing), then ``repeats``
 whole frames, each timed end to end (preparation included: a pyramid, a mesh and its
-BVH); the median is the point's time.  The timed renders hold the cluster-wide lock
-``TIMING_LOCK`` (``distributed.Lock``) when they run on a Dask worker, so no two
-timings of a sweep ever overlap, on one machine or across a cluster; the truth and the
-error evaluation run in parallel with them.  One more render under ``tracemalloc``
+BVH); the median is the point's time (``harness.sweep.run`` keeps at most one timing
+task per machine in flight).  One more render under ``tracemalloc``
 gives the peak of numpy/Python memory; Embree's own memory (not traced) is added from
 the engine's ``embree_bytes``.
 
@@ -27,7 +25,6 @@ pairs that disagree, over pixels both hit).
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import platform
 import statistics
@@ -36,7 +33,6 @@ import tracemalloc
 
 import numpy as np
 
-TIMING_LOCK = "idm-harness-sweep-timing"
 TRUTH_RAYS = 1500
 
 
@@ -97,24 +93,6 @@ def truth(spec, n_rays=TRUTH_RAYS, seed=0):
             "seconds": time.perf_counter() - t0, "rays": int(len(pixels))}
 
 
-@contextlib.contextmanager
-def timing_lock():
-    """The cluster-wide timing lock on a Dask worker; nothing elsewhere (a serial local run)."""
-    try:
-        from distributed import Lock, get_worker
-
-        get_worker()
-    except (ImportError, ValueError):
-        yield
-        return
-    lock = Lock(TIMING_LOCK)
-    lock.acquire()
-    try:
-        yield
-    finally:
-        lock.release()
-
-
 def _pct(x, q):
     return float(np.percentile(x, q)) if len(x) else float("nan")
 
@@ -168,17 +146,16 @@ def measure_point(point, ref):
     render(scene.with_resolution(16, 16))
     first_call = time.perf_counter() - t0
     times, frame = [], None
-    with timing_lock():
-        for _ in range(max(1, int(point["repeats"]))):
-            t0 = time.perf_counter()
-            frame = render(scene)
-            times.append(time.perf_counter() - t0)
-        tracemalloc.start()
-        try:
-            render(scene)
-            peak_traced = tracemalloc.get_traced_memory()[1]
-        finally:
-            tracemalloc.stop()
+    for _ in range(max(1, int(point["repeats"]))):
+        t0 = time.perf_counter()
+        frame = render(scene)
+        times.append(time.perf_counter() - t0)
+    tracemalloc.start()
+    try:
+        render(scene)
+        peak_traced = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
     st = frame.stats
     embree = st.get("embree_bytes") or 0
     structure = int(st.get("structure_bytes", 0) or 0) + int(st.get("bytes", 0) or 0) + int(embree)
@@ -201,4 +178,4 @@ def measure_point(point, ref):
     return out
 
 
-__all__ = ["TIMING_LOCK", "build_scene", "errors", "measure_point", "timing_lock", "truth"]
+__all__ = ["build_scene", "errors", "measure_point", "truth"]

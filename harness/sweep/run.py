@@ -7,11 +7,13 @@ listening on 127.0.0.1 only); ``scheduler=ADDRESS`` sends them to a running clus
 (``dask scheduler`` / ``dask worker ADDRESS`` on other machines: each needs this
 package installed and the scene files at the same paths).
 
-Timing points never disturb each other: their timed renders hold one cluster-wide
-``distributed.Lock`` (``measure.TIMING_LOCK``), so at most one timing runs at any
-moment; the oracle's truth and the error evaluation run in parallel around it.  A
-timed render may hold the GIL for long, so the lock's lease timeout is raised
-(``LEASE_TIMEOUT``; start a separate scheduler with the same setting).
+Timing points never disturb each other: the client keeps at most **one timing task
+per machine** in flight (``timing_slots``: one worker per host), so on one machine the
+points are timed one after the other, and a cluster of M machines times M at once,
+one each.  The oracle's truth tasks (no timing) run on any worker, in parallel with
+them.  A timing task whose worker dies is run again elsewhere (``retries``;
+``allow_other_workers``), and the slots are refreshed from the live workers after
+every point.
 
 Results are cached per point under ``<cache>/sweep/<key>.json``, ``key`` a digest of
 the point, the scene's content hash and the code version (every source file of
@@ -33,9 +35,6 @@ from pathlib import Path
 from .grid import truth_spec
 
 SWEEP_FORMAT = 1
-LEASE_TIMEOUT = "3600s"
-"""Lease timeout of the timing lock on the local cluster's scheduler; a running scheduler
-needs the same setting (``DASK_DISTRIBUTED__SCHEDULER__LOCKS__LEASE_TIMEOUT=3600s``)."""
 
 
 def code_version():
@@ -97,7 +96,6 @@ def _client(scheduler, workers):
     """(Client, LocalCluster or None); an unreachable scheduler is a UsageError (exit 2)."""
     import logging
 
-    import dask
     from distributed import Client, LocalCluster
 
     from ..errors import UsageError
@@ -108,13 +106,18 @@ def _client(scheduler, workers):
         except (OSError, TimeoutError, ValueError) as exc:
             raise UsageError(f"--scheduler: expected a reachable Dask scheduler at {scheduler!r} "
                              f"({type(exc).__name__}: {exc})") from None
-    # a timed render can hold the GIL for long stretches (tessellation, numpy): the lock's lease
-    # must not expire under it (the scheduler's default lease timeout is 30 s)
-    dask.config.set({"distributed.scheduler.locks.lease-timeout": LEASE_TIMEOUT})
     cluster = LocalCluster(n_workers=workers or min(2, os.cpu_count() or 1), threads_per_worker=1,
-                           processes=True, host="127.0.0.1", dashboard_address=None,
+                           processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0",
                            silence_logs=logging.ERROR)
     return Client(cluster), cluster
+
+
+def timing_slots(client):
+    """One live worker per host (the first by address): the workers timing points may use."""
+    hosts = {}
+    for addr, w in sorted(client.scheduler_info().get("workers", {}).items()):
+        hosts.setdefault(w.get("host", addr), addr)
+    return list(hosts.values())
 
 
 def run_points(points, *, scheduler=None, workers=None, cache=None, progress=None, truth_rays=None):
@@ -142,33 +145,46 @@ def run_points(points, *, scheduler=None, workers=None, cache=None, progress=Non
     if progress is not None:
         progress.advance(info["cached"])
     if todo:
-        from distributed import as_completed
+        from distributed import wait
 
         client, cluster = _client(scheduler, workers)
         try:
             info["workers"] = len(client.scheduler_info().get("workers", {}))
             truths = {}
-            futures = {}
             for i in todo:
                 spec = truth_spec(points[i])
                 sk = json.dumps(spec, sort_keys=True)
                 if sk not in truths:
                     truths[sk] = client.submit(truth, spec, truth_rays or TRUTH_RAYS, pure=False, retries=3)
-                fut = client.submit(measure_point, points[i], truths[sk], pure=False, retries=3)
-                futures[fut] = i
+            pending = list(todo)
+            inflight = {}                       # future -> (point index, worker address)
             done, started = 0, time.perf_counter()
-            for fut in as_completed(list(futures)):
-                i = futures[fut]
-                results[i] = fut.result()
-                if cache is not None:
-                    cache.store(keys[i], points[i], results[i])
-                done += 1
-                if progress is not None:
-                    el = time.perf_counter() - started
-                    eta = el / done * (len(todo) - done)
-                    progress.advance()
-                    progress.step(f"{points[i]['series']} {points[i]['value']}: done {done}/{len(todo)} "
-                                  f"computed, ETA {int(eta) // 60}:{int(eta) % 60:02d}")
+            while pending or inflight:
+                busy = {addr for _, addr in inflight.values()}
+                for addr in timing_slots(client):
+                    if not pending:
+                        break
+                    if addr in busy:
+                        continue
+                    i = pending.pop(0)
+                    spec_key = json.dumps(truth_spec(points[i]), sort_keys=True)
+                    fut = client.submit(measure_point, points[i], truths[spec_key], pure=False, retries=3,
+                                        workers=[addr], allow_other_workers=True)
+                    inflight[fut] = (i, addr)
+                    busy.add(addr)
+                finished = wait(list(inflight), return_when="FIRST_COMPLETED").done
+                for fut in finished:
+                    i, _ = inflight.pop(fut)
+                    results[i] = fut.result()
+                    if cache is not None:
+                        cache.store(keys[i], points[i], results[i])
+                    done += 1
+                    if progress is not None:
+                        el = time.perf_counter() - started
+                        eta = el / done * (len(todo) - done)
+                        progress.advance()
+                        progress.step(f"{points[i]['series']} {points[i]['value']}: done {done}/{len(todo)} "
+                                      f"computed, ETA {int(eta) // 60}:{int(eta) % 60:02d}")
         finally:
             client.close()
             if cluster is not None:
