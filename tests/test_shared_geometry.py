@@ -11,27 +11,18 @@ import numpy as np
 import pytest
 
 import idm
+from harness.measure.scenes import SURFACE_PARAMS, noise_scene
 from idm.search import _kernels_paper as kp
 from idm.search import minmax, paper
 from idm.surfaces import _kernels as geo
 
 RNG = np.random.default_rng(8)
 
-SURFACES = {
-    "sphere": {"surface": "sphere", "radius": 1.3},
-    "cylinder": {"surface": "cylinder", "radius": 0.8, "z_min": -1.0, "z_max": 1.7},
-    "cone": {"surface": "cone", "half_angle_deg": 30.0, "z_min": 0.4, "z_max": 1.8},
-    "plane": {"surface": "plane", "size": [2.0, 3.0]},
-}
+SURFACES = tuple(SURFACE_PARAMS)
 
 
 def _object(surface):
-    obj = dict(SURFACES[surface])
-    obj["displacement"] = {"texture": "noise", "params": {"size": [16, 8], "seed": 3},
-                           "scale": 0.2, "interpolation": "bilinear"}
-    scene = idm.load_scene({"camera": {"eye": [0, -4, 1], "look_at": [0, 0, 0], "up": [0, 0, 1],
-                                       "resolution": [4, 4]}, "objects": [obj]})
-    return scene.objects[0]
+    return idm.load_scene(noise_scene(surface)).objects[0]
 
 
 def _points(surface, n=3000):
