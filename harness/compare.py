@@ -45,8 +45,8 @@ class Comparison:
 
     def to_dict(self):
         """JSON-ready: metrics, summaries (with worst pixels) and the flag breakdown."""
-        return {"metrics": _jsonable(self.metrics), "summaries": _jsonable(self.summaries),
-                "by_flag": _jsonable(self.by_flag), "resolution": list(self.resolution)}
+        return {"metrics": jsonable(self.metrics), "summaries": jsonable(self.summaries),
+                "by_flag": jsonable(self.by_flag), "resolution": list(self.resolution)}
 
     def write_images(self, folder, prefix=""):
         """Error maps as float EXR plus PNG heatmaps with a legend; returns the paths written."""
@@ -55,11 +55,13 @@ class Comparison:
         return images.write_comparison_images(self, folder, prefix=prefix)
 
 
-def _jsonable(x):
+def jsonable(x):
+    """``x`` with numpy scalars made Python ones, NaN as None and infinities as "inf"/"-inf"
+    (the one JSON convention of every file the harness writes)."""
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, (np.floating, float)):
         x = float(x)
         if math.isnan(x):

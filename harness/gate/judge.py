@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..compare import jsonable
+
 
 def fmt_number(v):
     """A measured value for a message ("nan" when it could not be computed)."""
@@ -14,15 +16,8 @@ def fmt_number(v):
 
 
 def json_number(v):
-    """A float for JSON: None for NaN, "inf"/"-inf" strings for infinities."""
-    if v is None:
-        return None
-    v = float(v)
-    if math.isnan(v):
-        return None
-    if math.isinf(v):
-        return "inf" if v > 0 else "-inf"
-    return v
+    """A float for JSON (``harness.compare.jsonable``: NaN as None, "inf"/"-inf" strings)."""
+    return None if v is None else jsonable(float(v))
 
 
 @dataclass

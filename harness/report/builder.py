@@ -36,6 +36,7 @@ import numpy as np
 from idm.shading import srgb_preview
 
 from .. import metrics as M
+from ..compare import jsonable
 from ..engines import ROLE_TITLES as ENGINE_TITLES
 from . import images as I
 from .html import esc, fmt, gradient_legend, page, svg_histogram, swatch_legend, table
@@ -102,12 +103,6 @@ def _write_file(path, content):
         shutil.copyfile(content, path)
     else:
         path.write_text(str(content), encoding="utf-8")
-
-
-def _jsonable(x):
-    from ..compare import _jsonable as j
-
-    return j(x)
 
 
 def _pix(src, alt):
@@ -335,7 +330,7 @@ def _scene_json(result):
             "hash": result.scene.content_hash(), "params": result.params, "wall_s": result.wall,
             "cached": result.cached, "idm_vs_reference": result.comparison.to_dict(),
             "bump_vs_reference": result.bump_comparison.to_dict() if result.bump_comparison else None,
-            "stats": {e: _jsonable(_flatten(f.stats)) for e, f in result.frames.items()},
+            "stats": {e: jsonable(_flatten(f.stats)) for e, f in result.frames.items()},
             "checks": [c.to_dict() for c in result.checks]}
 
 

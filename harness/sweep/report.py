@@ -19,6 +19,7 @@ import io
 import json
 import math
 
+from ..compare import jsonable
 from .analysis import exponents, headline, pareto_front
 
 COLUMNS = ("scene", "series", "engine", "knob", "value", "kind", "texture_size", "resolution", "time_s",
@@ -136,16 +137,6 @@ def csv_text(rows):
     return buf.getvalue()
 
 
-def _json_safe(x):
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    return x
-
-
 def build(out, rows, info, command=None):
     """Write the sweep report folder; returns the index path."""
     from ..report import Page, Section, build_report, esc, table
@@ -187,8 +178,8 @@ def build(out, rows, info, command=None):
              ""], body))
         sections.append(Section(f"{scene}", "".join(html), anchor=slug))
     files["points.csv"] = csv_text(rows)
-    files["points.json"] = json.dumps(_json_safe(rows), indent=1, default=str)
-    files["summary.json"] = json.dumps(_json_safe(summary), indent=1, default=str)
+    files["points.json"] = json.dumps(jsonable(rows), indent=1, default=str)
+    files["summary.json"] = json.dumps(jsonable(summary), indent=1, default=str)
     intro = Section("How to read this", (
         "<p>Each point renders a whole frame with one engine at one setting; its time is the median of "
         "repeats, compilation excluded (<i>first call</i>). Errors are measured against the brute-force "
