@@ -13,7 +13,7 @@ import json
 import math
 import time
 
-from ..compare import _jsonable
+from ..compare import jsonable
 from ..report import Page, Section, build_report, esc, fmt, table
 from .claims import CLAIMS
 from .common import PANEL_METRICS, pairing, png
@@ -173,8 +173,8 @@ def build_gallery(out, panels, ctx, command=None):
                       Section("Claims", f"<p>{esc(', '.join(f'{n} {v}' for v, n in verdicts.items()))}. Timings "
                               "are medians measured side by side in one process (the machine may be shared): read "
                               "the ratios.</p>" + claims_table(claims), anchor="claims")]
-    root = {"claims.json": json.dumps(_jsonable({c["key"]: c for c in claims}), indent=1),
-            "figures.json": json.dumps(_jsonable(summary), indent=1)}
+    root = {"claims.json": json.dumps(jsonable({c["key"]: c for c in claims}), indent=1),
+            "figures.json": json.dumps(jsonable(summary), indent=1)}
     index = build_report(out, [], title="idm-harness figures: the paper reproduced", pages=[page],
                          index_sections=index_sections, root_files=root, command=command,
                          meta={"command": "figures"})
