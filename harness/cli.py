@@ -21,7 +21,7 @@ COMMANDS = {
     "bench": "benchmark IDM against the reference mesh and bump mapping (prints figures)",
     "sweep": "speed against error over IDM tolerance and mesh density",
     "stress": "the hard-case suite (poles, axis, seam, grazing, scale extremes)",
-    "figures": "the paper's figures reproduced side by side",
+    "figures": "the paper's figures reproduced side by side, and its claims measured",
     "trace": "every step of the search for one ray",
 }
 

@@ -22,7 +22,8 @@ def add_arguments(parser):
     parser.add_argument("--only", nargs="+", metavar="FIG",
                         help="render only the panels of these figures (e.g. 13, 14a, 1); default all")
     parser.add_argument("--resolution", metavar="WxH",
-                        help="override every figure scene's camera resolution (default the scenes' own, 256x256)")
+                        help="override every figure scene's camera resolution (default each scene's own: 256x256, "
+                             "Figure 13's 512x512)")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
 
 
