@@ -257,7 +257,8 @@ def measure_bending(ctx, result):
     formula_part = nums["blinn_exact_derivatives"]["median_deg"]
     if formula_part > 2 * interp_part:
         verdict = "does not hold"
-        text += (f". Cubic interpolation does remove the interpolation error (median {bl['geometric_median_deg']:.3g}° "
+        text += (f". Cubic interpolation does remove the interpolation error (median "
+                 f"{bl['geometric_median_deg']:.3g}° "
                  f"to {bc['geometric_median_deg']:.3g}°), but the shaded faces bend the same: the bend comes from "
                  "Blinn's formula, not from linear interpolation.")
     elif bc["blinn_median_deg"] < 0.5 * bl["blinn_median_deg"]:
