@@ -43,6 +43,7 @@ import numpy as np
 from idm.surfaces import Sphere
 
 from .grid import object_grid_lines
+from .tolerances import triangle_bounds
 
 VERTEX_CHUNK = 1 << 18
 """Vertices evaluated per batch (bounds the temporaries of the surface evaluation)."""
@@ -71,6 +72,9 @@ class ObjectMesh:
         The grid lines the mesh was built on.
     object_id : int
         Index of the object in ``scene.objects``.
+    bound : (m,) float64
+        Certified two-sided distance of each triangle to the exact displaced surface over
+        its (u, v) patch, world units (``tolerances.triangle_bounds``).
     """
 
     vertices: np.ndarray
@@ -80,6 +84,7 @@ class ObjectMesh:
     u_lines: np.ndarray
     v_lines: np.ndarray
     object_id: int
+    bound: np.ndarray | None = None
 
     @property
     def n_triangles(self):
@@ -88,7 +93,13 @@ class ObjectMesh:
     @property
     def nbytes(self):
         """Bytes of the mesh arrays (vertices, faces, uv, height)."""
-        return self.vertices.nbytes + self.faces.nbytes + self.uv.nbytes + self.height.nbytes
+        extra = self.bound.nbytes if self.bound is not None else 0
+        return self.vertices.nbytes + self.faces.nbytes + self.uv.nbytes + self.height.nbytes + extra
+
+    @property
+    def max_bound(self):
+        """The largest triangle bound (world units), 0.0 for an empty mesh."""
+        return float(np.max(self.bound)) if self.bound is not None and len(self.bound) else 0.0
 
     def to_trimesh(self):
         """The mesh as a ``trimesh.Trimesh`` (no processing: vertices and faces kept as they are)."""
@@ -197,6 +208,7 @@ def build(scene, subdivisions=None, *, dicing_rate=None):
         mesh = tessellate(obj, u_lines, v_lines, object_id=index)
         meshes.append(mesh)
         per_object.append({"name": obj.name, "subdivisions": k, "triangles": mesh.n_triangles,
+                           "max_bound": mesh.max_bound,
                            "vertices": len(mesh.vertices), "bytes": mesh.nbytes,
                            "build_seconds": time.perf_counter() - t0})
     k_all = ks[0] if len(set(ks)) == 1 else None
@@ -205,6 +217,7 @@ def build(scene, subdivisions=None, *, dicing_rate=None):
              "triangles": sum(p["triangles"] for p in per_object),
              "vertices": sum(p["vertices"] for p in per_object),
              "bytes": sum(p["bytes"] for p in per_object),
+             "max_bound": max(p["max_bound"] for p in per_object),
              "build_seconds": time.perf_counter() - start,
              "per_object": per_object, **extra}
     return MeshSet(meshes, k_all, scene.content_hash(), stats)
@@ -245,8 +258,10 @@ def tessellate(obj, u_lines, v_lines, object_id=0):
         raise ValueError(f"tessellate: {len(uv)} vertices do not fit Embree's int32 indices; "
                          f"use fewer subdivisions")
     vertices, height = _evaluate(obj, uv)
-    return ObjectMesh(vertices=vertices, faces=faces.astype(np.int32), uv=uv, height=height,
-                      u_lines=u_lines, v_lines=v_lines, object_id=int(object_id))
+    faces = faces.astype(np.int32)
+    bound = triangle_bounds(obj, uv, faces, vertices)
+    return ObjectMesh(vertices=vertices, faces=faces, uv=uv, height=height,
+                      u_lines=u_lines, v_lines=v_lines, object_id=int(object_id), bound=bound)
 
 
 def _check_lines(obj, u_lines, v_lines):

@@ -157,3 +157,207 @@ def bilinear_triangle_gap(twist, hu, hv):
     """Largest gap ``|twist| hu hv / 4`` between ``T = twist u v`` and its planar triangles on a
     grid cell of sides ``hu x hv`` (in u, v), in units of T."""
     return 0.25 * abs(float(twist)) * float(hu) * float(hv)
+
+
+# --------------------------------------------------------------------------- certified triangle bounds
+#
+# Two-sided distance of a mesh triangle to the exact displaced surface
+# --------------------------------------------------------------------
+# A mesh triangle has vertices ``P(x_i)``, ``x_i = (u_i, v_i)``, exact samples of
+# the displaced surface ``P = S + T N``; its point of barycentrics ``w`` is
+# ``I(w) = sum_i w_i P(x_i)`` and the exact surface point at the same parameters
+# is ``P(x)``, ``x = sum_i w_i x_i``.  Inside one texel cell (no crease inside a
+# triangle: the grid lines hold every crease, ``tessellate``) P is C^2, and
+# Taylor's formula with integral remainder around x gives, per vertex,
+# ``P(x_i) = P(x) + DP(x) (x_i - x) + R_i`` with
+#
+#     |R_i| <= (A du_i^2 + 2 B |du_i dv_i| + C dv_i^2) / 2,
+#
+# ``A, B, C`` bounds of ``|P_uu|, |P_uv|, |P_vv|`` (Euclidean norms) over the
+# triangle.  The linear terms cancel in ``sum_i w_i`` (``sum w_i (x_i - x) = 0``),
+# so ``|I(w) - P(x)| <= sum_i w_i |R_i|``.  ``sum_i w_i du_i^2`` is the variance of
+# the vertices' u under the weights w, at most ``hu^2 / 4`` for vertices spread
+# over ``hu`` in u; likewise ``hv^2 / 4``, and by Cauchy-Schwarz
+# ``sum w_i |du_i dv_i| <= hu hv / 4``.  Hence
+#
+#     |I(w) - P(x)| <= e = (A hu^2 + 2 B hu hv + C hv^2) / 8.
+#
+# Every point of the triangle is within e of the exact surface (of the point at
+# the same parameters) and every exact point of the patch is within e of the
+# triangle: the bound is two-sided.  It holds for any triangle inside one cell:
+# both diagonal splits and the midpoint4 fans.  World units: times the largest
+# |scale| of the object's transform (``M = R diag(s)``), plus the vertices' own
+# float64 rounding (``VERTEX_ROUNDING_ULPS`` of the largest coordinate).
+#
+# Second derivatives of P = S + T N (per surface, phi = 2 pi u):
+#
+#     P_uu = S_uu + T N_uu + T_uu N + 2 T_u N_u
+#     P_uv = S_uv + T N_uv + T_uv N + T_u N_v + T_v N_u
+#     P_vv = S_vv + T N_vv + T_vv N + 2 T_v N_v
+#
+# * sphere (theta = pi (v - 1/2), S = R N): |N_u| = 2 pi cos(theta), |N_v| = pi,
+#   N_uu = -(2 pi)^2 cos(theta) (cos phi, sin phi, 0), |N_uv| = 2 pi^2 |sin theta|,
+#   N_vv = -pi^2 N, so
+#   A <= 4 pi^2 (R + |T|) c + |T_uu| + 4 pi c |T_u|,
+#   B <= 2 pi^2 (R + |T|) s + |T_uv| + pi |T_u| + 2 pi c |T_v|,
+#   C <= pi^2 (R + |T|) + |T_vv| + 2 pi |T_v|,
+#   with c, s the largest |cos theta|, |sin theta| over the triangle's v range.
+# * cylinder (N_v = 0, S_uv = S_vv = 0): A <= 4 pi^2 (R + |T|) + |T_uu| + 4 pi |T_u|,
+#   B <= |T_uv| + 2 pi |T_v|, C <= |T_vv|.
+# * cone (half angle a, S = z (tan a cos phi, tan a sin phi, 1), z = z_min + v L):
+#   |S_uu + T N_uu| = 4 pi^2 |z tan a + T cos a|, |N_u| = 2 pi cos a, |S_uv| = 2 pi L tan a,
+#   N_v = 0, S_vv = 0: A <= 4 pi^2 (z tan a + |T| cos a) + |T_uu| + 4 pi cos a |T_u|,
+#   B <= 2 pi L tan a + |T_uv| + 2 pi cos a |T_v|, C <= |T_vv|, z the largest over the triangle.
+# * plane: A = |T_uu|, B = |T_uv|, C = |T_vv|.
+#
+# Derivative bounds of the reconstruction over one cell (``texture_derivative_bounds``):
+# * bilinear: T_u = W ((1 - g) (a10 - a00) + g (a11 - a01)) is linear in g, so
+#   |T_u| <= W max(|a10 - a00|, |a11 - a01|) (likewise T_v), T_uv = W H (a11 - a10 - a01 + a00),
+#   T_uu = T_vv = 0;
+# * midpoint4: linear on each of the four triangles, |T_u| is the largest of the
+#   four pieces' slopes, all second derivatives 0 inside a piece (a mesh triangle
+#   lies in one piece);
+# * bicubic: the Catmull-Rom patch is a tensor Bezier patch with control net
+#   c_pq (``idm.reconstruction.cell_bounds``); its derivatives are Bezier patches
+#   with control points 3 (c_p,q+1 - c_pq) (T_u / W), 6 (second differences)
+#   and 9 (mixed differences), bounded by their largest magnitude (convex hull).
+
+VERTEX_ROUNDING_ULPS = 8.0
+"""Float64 rounding of a mesh vertex (surface evaluation, transform) in ulps of its coordinates."""
+
+
+def texture_derivative_bounds(texture):
+    """Per-cell bounds of |T|, |T_u|, |T_v|, |T_uu|, |T_uv|, |T_vv| of a HeightTexture.
+
+    Returns
+    -------
+    dict of (H + 1, Wc) float64 arrays, keys ``T, Tu, Tv, Tuu, Tuv, Tvv``, in the cell layout
+    of ``idm.reconstruction.cell_bounds``: row ``r`` is cell ``i = r - 1``; column ``c`` is
+    cell ``j = c`` on a periodic texture (``Wc = W``), ``j = c - 1`` on a clamped one
+    (``Wc = W + 1``).  Derivatives are with respect to u and v (not texel units).
+    """
+    from idm.reconstruction import _padded_cells
+
+    A = texture.heights
+    H, W = A.shape
+    P = _padded_cells(A, texture.periodic_u, 2)          # P[r, c] = A[r - 2, c - 2]
+    lo, hi = texture.cell_bounds()
+    interp = texture.interpolation
+    if interp in ("bilinear", "midpoint4"):
+        c00, c10 = P[1:H + 2, 1:W + 2], P[1:H + 2, 2:W + 3]
+        c01, c11 = P[2:H + 3, 1:W + 2], P[2:H + 3, 2:W + 3]
+        if interp == "bilinear":
+            fu = np.maximum(np.abs(c10 - c00), np.abs(c11 - c01))
+            fv = np.maximum(np.abs(c01 - c00), np.abs(c11 - c10))
+            fuv = np.abs(c11 - c10 - c01 + c00)
+        else:
+            m2 = 0.5 * (c00 + c10 + c01 + c11)
+            fu = np.maximum.reduce([np.abs(c10 - c00), np.abs(c11 - c01),
+                                    np.abs(m2 - c00 - c01), np.abs(c10 + c11 - m2)])
+            fv = np.maximum.reduce([np.abs(c01 - c00), np.abs(c11 - c10),
+                                    np.abs(m2 - c00 - c10), np.abs(c01 + c11 - m2)])
+            fuv = np.zeros_like(fu)
+        fuu = np.zeros_like(fu)
+        fvv = np.zeros_like(fu)
+    else:
+        s = [[P[a:a + H + 1, b:b + W + 1] for b in range(4)] for a in range(4)]
+
+        def bezier(p):
+            return [p[1], p[1] + (p[2] - p[0]) / 6.0, p[2] - (p[3] - p[1]) / 6.0, p[2]]
+
+        rows = [bezier(s[a]) for a in range(4)]                   # along u, per sample row
+        net = [[None] * 4 for _ in range(4)]                      # net[p][q]: p along v, q along u
+        for q in range(4):
+            col = bezier([rows[a][q] for a in range(4)])
+            for p in range(4):
+                net[p][q] = col[p]
+
+        def absmax(items):
+            return np.maximum.reduce([np.abs(x) for x in items])
+
+        fu = 3.0 * absmax([net[p][q + 1] - net[p][q] for p in range(4) for q in range(3)])
+        fv = 3.0 * absmax([net[p + 1][q] - net[p][q] for p in range(3) for q in range(4)])
+        fuu = 6.0 * absmax([net[p][q + 2] - 2 * net[p][q + 1] + net[p][q] for p in range(4) for q in range(2)])
+        fvv = 6.0 * absmax([net[p + 2][q] - 2 * net[p + 1][q] + net[p][q] for p in range(2) for q in range(4)])
+        fuv = 9.0 * absmax([net[p + 1][q + 1] - net[p + 1][q] - net[p][q + 1] + net[p][q]
+                            for p in range(3) for q in range(3)])
+    out = {"Tu": fu * W, "Tv": fv * H, "Tuu": fuu * W * W, "Tuv": fuv * W * H, "Tvv": fvv * H * H}
+    if texture.periodic_u:
+        out = {k: v[:, 1:] for k, v in out.items()}
+    out["T"] = np.maximum(np.abs(lo), np.abs(hi))
+    return {k: np.ascontiguousarray(v) for k, v in out.items()}
+
+
+def cell_index(texture, u, v):
+    """(row, column) of the cell tables of ``texture_derivative_bounds`` holding (u, v)."""
+    H, W = texture.shape
+    i = np.clip(np.floor(np.asarray(v) * H - 0.5), -1, H - 1).astype(np.int64)
+    j = np.floor(np.asarray(u) * W - 0.5).astype(np.int64)
+    j = np.mod(j, W) if texture.periodic_u else np.clip(j, -1, W - 1) + 1
+    return i + 1, j
+
+
+def patch_second_derivative_bounds(surface, tb, v0, v1):
+    """(A, B, C): bounds of |P_uu|, |P_uv|, |P_vv| over patches spanning v0..v1 (local units).
+
+    ``tb`` holds the texture bounds of each patch's cell (``texture_derivative_bounds``
+    rows picked per patch); the formulas are derived above.
+    """
+    from idm.surfaces import Cone, Cylinder, Plane, Sphere
+
+    T, Tu, Tv, Tuu, Tuv, Tvv = (tb[k] for k in ("T", "Tu", "Tv", "Tuu", "Tuv", "Tvv"))
+    pi2 = np.pi * np.pi
+    if isinstance(surface, Sphere):
+        th0, th1 = np.pi * (v0 - 0.5), np.pi * (v1 - 0.5)
+        c = np.where((th0 <= 0) & (th1 >= 0), 1.0, np.maximum(np.cos(th0), np.cos(th1)))
+        s = np.maximum(np.abs(np.sin(th0)), np.abs(np.sin(th1)))
+        r = surface.radius + T
+        A = 4 * pi2 * r * c + Tuu + 4 * np.pi * c * Tu
+        B = 2 * pi2 * r * s + Tuv + np.pi * Tu + 2 * np.pi * c * Tv
+        C = pi2 * r + Tvv + 2 * np.pi * Tv
+    elif isinstance(surface, Cylinder):
+        A = 4 * pi2 * (surface.radius + T) + Tuu + 4 * np.pi * Tu
+        B = Tuv + 2 * np.pi * Tv
+        C = Tvv
+    elif isinstance(surface, Cone):
+        ca, ta = np.cos(surface.alpha), np.tan(surface.alpha)
+        z = surface.z_min + np.maximum(v0, v1) * surface.length
+        A = 4 * pi2 * (z * ta + T * ca) + Tuu + 4 * np.pi * ca * Tu
+        B = 2 * np.pi * surface.length * ta + Tuv + 2 * np.pi * ca * Tv
+        C = Tvv
+    elif isinstance(surface, Plane):
+        A, B, C = Tuu, Tuv, Tvv
+    else:  # pragma: no cover - the four surfaces of the contract
+        raise ValueError(f"surface: no bound for {type(surface).__name__}")
+    return A, B, C
+
+
+def triangle_bounds(obj, uv, faces, vertices, tables=None):
+    """Certified two-sided distance (world units) of each mesh triangle to the exact surface.
+
+    Parameters
+    ----------
+    obj : idm.SceneObject
+    uv : (n, 2) float64 vertex parameters (unwrapped at the seam)
+    faces : (m, 3) int vertex indices, every triangle inside one texel cell
+    vertices : (n, 3) float64 world positions (for the rounding term)
+    tables : optional ``texture_derivative_bounds(obj.texture)`` (computed if None)
+
+    Returns
+    -------
+    (m,) float64
+        ``e = (A hu^2 + 2 B hu hv + C hv^2) / 8`` times the transform's largest scale, plus
+        the vertices' rounding (see the derivation above).
+    """
+    tables = texture_derivative_bounds(obj.texture) if tables is None else tables
+    fu, fv = uv[faces, 0], uv[faces, 1]                            # (m, 3)
+    u0, u1 = fu.min(axis=1), fu.max(axis=1)
+    v0, v1 = fv.min(axis=1), fv.max(axis=1)
+    row, col = cell_index(obj.texture, 0.5 * (u0 + u1), 0.5 * (v0 + v1))
+    tb = {k: t[row, col] for k, t in tables.items()}
+    A, B, C = patch_second_derivative_bounds(obj.surface, tb, v0, v1)
+    hu, hv = u1 - u0, v1 - v0
+    e = (A * hu * hu + 2 * B * hu * hv + C * hv * hv) / 8.0
+    scale = float(np.max(np.abs(obj.transform.scale)))
+    rounding = VERTEX_ROUNDING_ULPS * np.spacing(float(np.max(np.abs(vertices)))) if len(vertices) else 0.0
+    return e * scale + rounding
