@@ -45,6 +45,11 @@ class Hits:
     shading_normal : (N, 3) Blinn shading normal (world)
     uv : (N, 2) surface parameters; height : (N,) T at the hit
     flags : (N,) uint32 special cases met; steps : (N,) work counter
+    bound : (N,) float64, world units: a proven bound on the distance along the ray between
+        the reported hit and the exact first hit (0 for a proven miss, inf where no proof was
+        found); NaN for engines that do not certify their hits
+    uncertain : (N,) bool, True where a certifying engine could not prove its result
+        (grazing rays, silhouettes, thin features); always False for the others
     """
 
     hit: np.ndarray
@@ -57,6 +62,15 @@ class Hits:
     object_id: np.ndarray
     flags: np.ndarray
     steps: np.ndarray
+    bound: np.ndarray = None
+    uncertain: np.ndarray = None
+
+    def __post_init__(self):
+        n = len(self.hit)
+        if self.bound is None:
+            self.bound = np.full(n, np.nan)
+        if self.uncertain is None:
+            self.uncertain = np.zeros(n, bool)
 
     @classmethod
     def empty(cls, n):
@@ -91,7 +105,9 @@ class Frame:
     """Per-pixel results, shaped (H, W, ...); ``shadow`` is (H, W, n_lights) bool
     (True = the light is blocked), ``image`` (H, W, 3) linear RGB, ``stats`` a
     dict of timings (seconds per phase), rays cast, peak memory and, for the
-    mesh, triangles and bytes."""
+    mesh, triangles and bytes.  ``bound`` (H, W) float64 and ``uncertain`` (H, W)
+    bool are the per-pixel fields of ``Hits`` (NaN / False for engines that do
+    not certify their hits)."""
 
     hit: np.ndarray
     t: np.ndarray
@@ -106,6 +122,14 @@ class Frame:
     shadow: np.ndarray
     image: np.ndarray
     stats: dict = field(default_factory=dict)
+    bound: np.ndarray = None
+    uncertain: np.ndarray = None
+
+    def __post_init__(self):
+        if self.bound is None:
+            self.bound = np.full(self.hit.shape, np.nan)
+        if self.uncertain is None:
+            self.uncertain = np.zeros(self.hit.shape, bool)
 
     @classmethod
     def from_hits(cls, hits, resolution, shadow, image, stats=None):

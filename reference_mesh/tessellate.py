@@ -132,6 +132,7 @@ class MeshSet:
     scene_hash: str
     stats: dict = field(default_factory=dict)
     _tracer: object = field(default=None, repr=False, compare=False)
+    _fields: object = field(default=None, repr=False, compare=False)
 
     @property
     def n_triangles(self):

@@ -78,7 +78,8 @@ def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None):
     return mesh, time.perf_counter() - start
 
 
-def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
+def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=None, dicing_rate=None,
+              *, refine=False):
     """First hit of each ray with the reference mesh of the scene.
 
     Parameters
@@ -96,33 +97,73 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
     dicing_rate : float, optional
         Instead of ``subdivisions``: mesh density as the largest projected edge in pixels
         (see ``reference_mesh.dicing``).
+    refine : bool
+        Refine every hit on the exact displaced surface and certify it
+        (``reference_mesh.refine``): t, position, uv, height and both normals then come
+        from the exact surface, ``bound`` is proven and ``uncertain`` marks the rays where
+        no proof was found (those keep the facet hit).  Off: facet hits, ``bound`` NaN.
 
     Returns
     -------
     idm.Hits
-        ``flags`` 0 and ``steps`` 1 for every ray.
+        ``flags`` 0 for every ray; ``steps`` 1 plus the refinement's evaluations.
     """
     origins, directions = check_rays(origins, directions)
     mesh, _ = mesh_for(scene, subdivisions, mesh, dicing_rate)
-    return _trace(scene, mesh, origins, directions, threads)
+    return _trace(scene, mesh, origins, directions, threads, refine=refine)
 
 
-def _trace(scene, mesh, origins, directions, threads):
+def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None):
+    """Hits of the rays on the mesh; ``refine`` as for ``intersect``.  ``facets``, a dict, gets
+    the facet hit points and normals (``position``, ``normal``) before any refinement."""
     tracer = mesh.tracer()
     geom_id, prim_id, bu, bv = tracer.intersect(origins, directions, threads)
     n = len(origins)
     hits = Hits.empty(n)
     hits.steps[:] = 1
+    reach = np.full(n, np.nan)
     for g, obj_mesh in enumerate(mesh.objects):
         sel = np.flatnonzero(geom_id == g)
         if sel.size:
             _fill_object(scene.objects[obj_mesh.object_id], obj_mesh, hits, sel, prim_id[sel],
-                         bu[sel], bv[sel], origins[sel], directions[sel])
+                         bu[sel], bv[sel], origins[sel], directions[sel], reach)
+    if facets is not None:
+        facets["position"], facets["normal"] = hits.position.copy(), hits.normal.copy()
+    if refine:
+        _refine(scene, mesh, hits, origins, directions, reach)
     return hits
 
 
-def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions):
-    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object."""
+def _refine(scene, mesh, hits, origins, directions, reach):
+    """Replace the facet hits by certified exact ones where the proof succeeds (``refine``)."""
+    from idm.shading import fill_attributes
+
+    from .refine import refine, scene_fields
+
+    if mesh._fields is None:
+        mesh._fields = scene_fields(scene)
+    proven, t, bound, steps = refine(scene, mesh._fields, origins, directions, hits.object_id,
+                                     hits.t, reach)
+    hits.steps += steps
+    hits.bound[:] = bound
+    hits.uncertain[:] = ~proven
+    rows = np.flatnonzero(proven & hits.hit)
+    if rows.size == 0:
+        return
+    hits.t[rows] = t[rows]
+    hits.position[rows] = origins[rows] + t[rows, None] * directions[rows]
+    uv = np.full((len(hits), 2), np.nan)
+    for k, obj in enumerate(scene.objects):
+        sel = rows[hits.object_id[rows] == k]
+        if sel.size:
+            u, v, _ = obj.surface.to_uvh(obj.transform.to_local(hits.position[sel]))
+            uv[sel] = np.stack([u, v], axis=1)
+    fill_attributes(scene, hits, hits.object_id, uv, rows=rows)
+
+
+def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None):
+    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object;
+    ``reach[rows]`` gets how far beyond the hit the ray leaves the triangle's bound slab."""
     tri = obj_mesh.faces[prim]                               # (m, 3)
     p0, p1, p2 = (obj_mesh.vertices[tri[:, c]] for c in range(3))
     w = barycentrics(p0, p1, p2, origins, directions, bu, bv)
@@ -150,6 +191,10 @@ def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions):
     hits.uv[rows] = uv
     hits.height[rows] = height
     hits.object_id[rows] = obj_mesh.object_id
+    if reach is not None and obj_mesh.bound is not None:
+        cos = np.abs(np.sum(facet * directions, axis=1))
+        with np.errstate(divide="ignore"):
+            reach[rows] = np.where(ok, obj_mesh.bound[prim] / cos, np.inf)
 
 
 def barycentrics(p0, p1, p2, origins, directions, bu, bv):
@@ -227,7 +272,7 @@ def shadow_rays(light, points, normals, offset):
     return origins, directions, tfar
 
 
-def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
+def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, *, refine=False):
     """Render the scene's camera view from its reference mesh.
 
     Parameters
@@ -238,6 +283,10 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
     dicing_rate : float, optional
         Instead of ``subdivisions``: mesh density as the largest projected edge in pixels
         (see ``reference_mesh.dicing``; one k per object).
+    refine : bool
+        As for ``intersect``: certified hits on the exact surface, per-pixel ``bound`` and
+        ``uncertain``.  Shadow rays start from the facet hit (off the facet by the float32
+        bound), so shadows stay those of the mesh.
 
     Returns
     -------
@@ -261,7 +310,8 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
 
     t0 = time.perf_counter()
     origins, directions = scene.camera.rays()
-    hits = _trace(scene, mesh, origins, directions, threads)
+    facets = {}
+    hits = _trace(scene, mesh, origins, directions, threads, refine=refine, facets=facets)
     timings["trace"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -269,7 +319,7 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
     rows = np.flatnonzero(hits.hit)
     n_shadow = 0
     for k, light in enumerate(scene.lights):
-        o, d, tfar = shadow_rays(light, hits.position[rows], hits.normal[rows], tracer.offset)
+        o, d, tfar = shadow_rays(light, facets["position"][rows], facets["normal"][rows], tracer.offset)
         live = tfar > 0
         shadow[rows[live], k] = tracer.occluded(o[live], d[live], tfar[live], threads)
         n_shadow += int(np.count_nonzero(live))
@@ -298,6 +348,9 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
         "embree_bytes": tracer.embree_bytes,
         "build_seconds": mesh.stats.get("build_seconds", 0.0) + tracer.build_seconds,
         "shadow_offset": tracer.offset,
+        "refine": bool(refine),
+        "max_triangle_bound": mesh.stats.get("max_bound"),
+        "uncertain_pixels": int(np.count_nonzero(hits.uncertain)),
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
     }
     if tracemalloc.is_tracing():

@@ -1,0 +1,428 @@
+"""Exact hits on the displaced surface, certified: the refinement step of the reference mesh.
+
+The mesh says which sheet of which object a ray meets first (up to the
+triangle's certified bound, ``tolerances.triangle_bounds``); this module finds
+the ray's first root of the exact height function of that object,
+
+    g(t) = h(X(t)) - T(u(X(t)), v(X(t))),     X(t) = o + t d (object frame),
+
+through the surface's inverse map (``Surface.to_uvh``) and the texture's
+reconstruction (``HeightTexture.evaluate``) only, never idm's search, and proves
+the result.
+
+The proof
+---------
+*Lipschitz bound.*  On all four surfaces the gradients of h, u and v are
+mutually orthogonal (sphere: radial, azimuthal, polar; cylinder and cone:
+radial-normal, azimuthal, along the generator; plane: the axes), ``|grad h| = 1``,
+``|grad u| = 1 / (2 pi rho)`` (rho the distance to the axis; ``1 / s_x`` on the
+plane) and ``|grad v|`` is ``1 / (pi r)`` (sphere, r the distance to the centre),
+``1 / L`` (cylinder), ``cos a / L`` (cone), ``1 / s_y`` (plane).  Hence
+
+    |g'(t)| <= |d| sqrt(1 + (max|T_u| |grad u|)^2 + (max|T_v| |grad v|)^2) = Lip
+
+over any stretch of the ray where those maxima hold.  Over the stretch
+``[t, t + span]`` the ray moves at most ``|d| span`` (local units), so rho and r
+drop by at most that much (the span is capped at half of rho, so ``|grad u|``
+stays finite), and u, v move by at most ``|grad u| |d| span`` and
+``|grad v| |d| span``: ``max|T_u|`` and ``max|T_v|`` are taken over the texel
+cells within that many cells of the current one (per-cell bounds of
+``tolerances.texture_derivative_bounds``, dilated by powers of two, in
+``_DerivativeTables``).  T is continuous across creases and across the seam,
+so one Lipschitz constant holds across them.
+
+*March.*  If ``|g(t)| > eps_g`` (eps_g bounds the float64 error of evaluating g,
+below), g has no root in ``[t, t + (|g(t)| - eps_g) / Lip]``: the march steps by
+that much (never beyond ``span``) and so proves, step by step, that g has no
+root between the start of the object's bounding ball and the current point
+``t_a``.  Outside the surface's (u, v) domain (beyond a cylinder's or cone's
+open end, off a plane's edges) the step may also be the distance to the domain
+(``|grad v|`` is constant there, so the slab distance is exact).
+
+*Bracket.*  The mesh hit at ``t_m`` on a triangle with bound ``e`` and facet
+normal ``n`` puts the exact surface within ``e`` of the triangle; the ray
+leaves the triangle's e-slab at ``t_m + e / |n . d|``.  That point (doubled
+twice if needed) is tested: if g has there the sign opposite to the march's
+start, a root lies between ``t_a`` and it (g is continuous), and no root lies
+before ``t_a``: the first root is in ``[t_a, t_b]``.  Illinois (regula falsi)
+steps shrink ``t_b`` while the march raises ``t_a``, until
+``t_b - t_a <= gap``; the hit is reported at the regula-falsi root and its
+bound is ``t_b - t_a`` (a world distance: directions are unit), which also
+bounds the hit point's distance along the ray.
+
+*Other objects, misses.*  For every other object whose ball the ray enters
+before ``t_b``, and for every ray the mesh misses, the march must cross the
+whole stretch without meeting a root.
+
+Where any part fails (no sign change at the bracket end, a march that stalls
+because the ray passes within ``eps_g`` of the surface or runs out of its
+``MAX_STEPS`` steps: grazing rays, silhouettes, spike tips the mesh cut off,
+rays near the axis), the pixel is *uncertain*: its hit stays as the mesh gave it
+(facet hit, facet normal) and its bound is inf.
+
+Rounding: eps_g
+---------------
+X = o + t d is rounded to ``eps |X|`` per coordinate; ``to_uvh`` adds a few
+ulps of |X| to h (hypot, a difference) and to u, v a few ulps, which move T by
+``|T_u| du + |T_v| dv``; the reconstruction adds a few ulps of max|T|.  With
+``G_ROUNDING_ULPS = 16`` ulps of ``(|o| + |t| |d| + scale) Lip / |d| + max|T|`` all of
+that is covered with a margin of ~2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from idm.surfaces import Cone, Cylinder, Plane, Sphere
+
+from .tolerances import cell_index, texture_derivative_bounds
+
+MAX_STEPS = 400
+"""Steps of the march per (ray, object) before a ray is declared uncertain."""
+
+GAP_RELATIVE = 1e-11
+"""The refinement stops when ``t_b - t_a`` is below this fraction of the scene's length scale."""
+
+G_ROUNDING_ULPS = 16.0
+"""Float64 error budget of one evaluation of g, in ulps (see the module docstring)."""
+
+SPAN_AXIS_FRACTION = 0.5
+"""Largest march span as a fraction of the distance to the axis (keeps |grad u| finite)."""
+
+BRACKET_FLOOR_ULPS = 256.0
+"""Least distance (ulps of the ray's length plus the object's scale) from the mesh hit to the
+bracket end: the mesh hit's t is rounded too."""
+
+EPS = float(np.finfo(np.float64).eps)
+
+
+class _DerivativeTables:
+    """max|T_u|, max|T_v| over the cells within radius r of a cell, for r = 0, 1, 2, 4, ... and all."""
+
+    def __init__(self, texture):
+        tables = texture_derivative_bounds(texture)
+        self.texture = texture
+        self.t_abs = float(np.max(tables["T"]))
+        H, W = texture.shape
+        self.radii = [0]
+        levels = [np.stack([tables["Tu"], tables["Tv"]])]
+        while self.radii[-1] < max(H, W):
+            r = self.radii[-1]
+            s = max(r, 1)
+            levels.append(self._dilate(levels[-1], s))
+            self.radii.append(r + s)
+        self.radii = np.asarray(self.radii, np.int64)
+        glob = levels[0].reshape(2, -1).max(axis=1)
+        levels.append(np.broadcast_to(glob[:, None, None], levels[0].shape).copy())
+        self.levels = np.stack(levels)               # (n_levels + 1, 2, rows, cols)
+
+    def _dilate(self, D, s):
+        rows, cols = D.shape[1:]
+        up = np.clip(np.arange(rows) + s, 0, rows - 1)
+        dn = np.clip(np.arange(rows) - s, 0, rows - 1)
+        D = np.maximum.reduce([D, D[:, up], D[:, dn]])
+        if self.texture.periodic_u:
+            right, left = np.mod(np.arange(cols) + s, cols), np.mod(np.arange(cols) - s, cols)
+        else:
+            right = np.clip(np.arange(cols) + s, 0, cols - 1)
+            left = np.clip(np.arange(cols) - s, 0, cols - 1)
+        return np.maximum.reduce([D, D[:, :, right], D[:, :, left]])
+
+    def lookup(self, u, v, du, dv):
+        """(max|T_u|, max|T_v|) over the cells reachable from (u, v) moving by at most du, dv."""
+        H, W = self.texture.shape
+        need = np.maximum(np.ceil(du * W), np.ceil(dv * H))
+        need = np.where(np.isfinite(need), need, np.inf)
+        level = np.searchsorted(self.radii, need)           # len(radii): the global maximum
+        row, col = cell_index(self.texture, u, v)
+        out = self.levels[level, :, row, col]               # (n, 2)
+        return out[:, 0], out[:, 1]
+
+
+class ObjectField:
+    """The exact height function g of one scene object, and what the march needs about it."""
+
+    def __init__(self, obj, scale):
+        self.obj = obj
+        self.surface = obj.surface
+        self.tables = _DerivativeTables(obj.texture)
+        self.centre, self.radius = obj.surface.bounding_ball(*obj.height_bounds)
+        self.length_scale = float(obj.surface.length_scale())
+        self.scale = float(scale)
+        s = self.surface
+        if isinstance(s, Plane):
+            self.grad_u, self.grad_v = 1.0 / s.size[0], 1.0 / s.size[1]
+        elif isinstance(s, Cylinder):
+            self.grad_v = 1.0 / s.length
+        elif isinstance(s, Cone):
+            self.grad_v = np.cos(s.alpha) / s.length
+
+    def ball_interval(self, o, d):
+        """t interval of each (local) ray inside the object's bounding ball (empty: lo > hi)."""
+        oc = o - self.centre
+        a = np.sum(d * d, axis=1)
+        b = np.sum(oc * d, axis=1)
+        c = np.sum(oc * oc, axis=1) - self.radius * self.radius
+        disc = b * b - a * c
+        ok = disc >= 0
+        sq = np.sqrt(np.where(ok, disc, 0.0))
+        lo = np.where(ok, (-b - sq) / a, np.inf)
+        hi = np.where(ok, (-b + sq) / a, -np.inf)
+        # widen by the rounding of the quadratic (a few ulps of the ball's size)
+        pad = 8 * EPS * (np.sqrt(np.sum(oc * oc, axis=1)) + self.radius) / np.sqrt(a)
+        return lo - pad, hi + pad
+
+    def segment_in_domain(self, o, d, t0, t1):
+        """Whether o + t d stays in the (u, v) domain for t in [t0, t1] (u, v move by at most
+        their gradient bound times the length; on the sphere every point is in it)."""
+        if isinstance(self.surface, Sphere):
+            return np.ones(len(o), bool)
+        half = 0.5 * np.linalg.norm(d, axis=1) * np.abs(t1 - t0)
+        _, v0, _ = self.surface.to_uvh(o + t0[:, None] * d)
+        _, v1, _ = self.surface.to_uvh(o + t1[:, None] * d)
+        margin = self.grad_v * half
+        ok = (np.minimum(v0, v1) - margin >= 0) & (np.maximum(v0, v1) + margin <= 1)
+        if isinstance(self.surface, Plane):
+            u0, _, _ = self.surface.to_uvh(o + t0[:, None] * d)
+            u1, _, _ = self.surface.to_uvh(o + t1[:, None] * d)
+            ok &= (np.minimum(u0, u1) - self.grad_u * half >= 0) & (np.maximum(u0, u1) + self.grad_u * half <= 1)
+        return ok
+
+    def g(self, o, d, t):
+        """g and whether the point is in the surface's (u, v) domain, at o + t d (local)."""
+        X = o + t[:, None] * d
+        u, v, h = self.surface.to_uvh(X)
+        return h - self.obj.texture(u, v), self.surface.in_domain(u, v)
+
+    def step_terms(self, o, d, dlen, t, span):
+        """At o + t d: g, eps_g, the Lipschitz constant over [t, t + span'], span' (the span
+        capped near the axis) and the t distance to the (u, v) domain (0 inside)."""
+        X = o + t[:, None] * d
+        s = self.surface
+        u, v, h = s.to_uvh(X)
+        g = h - self.obj.texture(u, v)
+        if isinstance(s, Plane):
+            span_eff = span
+            gu, gv = self.grad_u, self.grad_v
+            du = np.maximum(0.0, np.maximum(-u, u - 1.0)) * s.size[0]
+            dv = np.maximum(0.0, np.maximum(-v, v - 1.0)) * s.size[1]
+            dom = np.maximum(du, dv) / dlen
+        else:
+            rho = np.hypot(X[:, 0], X[:, 1])
+            span_eff = np.minimum(span, SPAN_AXIS_FRACTION * rho / dlen)
+            move = dlen * span_eff
+            with np.errstate(divide="ignore"):
+                gu = 1.0 / (2 * np.pi * (rho - move))
+                if isinstance(s, Sphere):
+                    gv = 1.0 / (np.pi * (np.linalg.norm(X, axis=1) - move))
+                    dom = np.zeros_like(g)
+                else:
+                    gv = self.grad_v
+                    dom = np.maximum(0.0, np.maximum(-v, v - 1.0)) / gv / dlen
+        move = dlen * span_eff
+        tu, tv = self.tables.lookup(u, v, gu * move, gv * move)
+        lip_rel = np.sqrt(1.0 + (tu * gu) ** 2 + (tv * gv) ** 2)
+        size = np.linalg.norm(o, axis=1) + np.abs(t) * dlen + self.length_scale
+        eps_g = G_ROUNDING_ULPS * EPS * (size * lip_rel + self.tables.t_abs)
+        return g, eps_g, dlen * lip_rel, span_eff, dom
+
+
+def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS):
+    """Certified march (and, with a bracket end ``b``, root refinement) of g on [lo, hi].
+
+    Parameters
+    ----------
+    field : ObjectField
+    o, d : (n, 3) local rays (d not normalised: t keeps its world meaning)
+    lo, hi : (n,) the stretch to prove root-free (with a bracket: up to the root)
+    b, gb : (n,) optional bracket ends (``b <= hi``, in the domain, ``|g(b)| > eps_g``) and g
+        there; rows with NaN ``b`` have none
+    gap : a bracketed row stops when ``b - t_a <= gap``
+
+    Returns
+    -------
+    status : (n,) int8
+        1: proven (no surface root on [lo, hi]; with a bracket: the first root on [lo, hi]
+        lies in [t_a, t_b]); 0: no proof (the march stalled or ran out of steps, or the
+        bracket's sign change could not be confirmed).
+    t_a, t_b, root : (n,) float64
+        Certified lower end, bracket end (NaN without one) and the regula-falsi root.
+    steps : (n,) int64
+    """
+    n = len(o)
+    dlen = np.linalg.norm(d, axis=1)
+    ta = lo.astype(np.float64).copy()
+    tb = np.full(n, np.nan) if b is None else np.asarray(b, np.float64).copy()
+    fb = np.full(n, np.nan) if gb is None else np.asarray(gb, np.float64).copy()
+    bracket = np.isfinite(tb)
+    status = np.zeros(n, np.int8)
+    steps = np.zeros(n, np.int64)
+    span = np.maximum(np.where(bracket, tb, hi) - lo, 0.0)
+    a, fa = ta.copy(), np.full(n, np.nan)       # Illinois' far-from-b end (not certified)
+    side = np.zeros(n, np.int8)                 # last Illinois update: +1 b side, -1 a side
+    trial = np.full(n, np.nan)
+    unsure = np.zeros(n, np.int64)             # trials that landed within eps_g of zero
+    p_t, p_g = np.full(n, np.nan), np.full(n, np.nan)   # last march point with a reliable sign
+    stop = np.where(bracket, tb, hi)
+    status[stop < lo] = 1                       # an empty stretch: nothing to prove
+    active = np.flatnonzero(lo <= stop)
+    while active.size:
+        idx = active
+        g, eps_g, lip, span_eff, dom = field.step_terms(o[idx], d[idx], dlen[idx], ta[idx], span[idx])
+        reliable = np.abs(g) > eps_g
+        p_t[idx[reliable]], p_g[idx[reliable]] = ta[idx[reliable]], g[reliable]
+        fresh = ~np.isfinite(fa[idx])
+        fa[idx[fresh]] = g[fresh]
+        # Illinois on [a, b]: the trial proposed last round, evaluated now
+        br = bracket[idx] & np.isfinite(trial[idx])
+        if np.any(br):
+            j = idx[br]
+            gm, _ = field.g(o[j], d[j], trial[j])
+            sure = np.abs(gm) > eps_g[br]
+            inside = sure & (np.sign(gm) == np.sign(fb[j]))
+            outside = sure & ~inside
+            on_b, on_a = j[inside], j[outside]
+            fa[on_b[side[on_b] == 1]] *= 0.5
+            tb[on_b], fb[on_b], side[on_b] = trial[on_b], gm[inside], 1
+            fb[on_a[side[on_a] == -1]] *= 0.5
+            a[on_a], fa[on_a], side[on_a] = trial[on_a], gm[outside], -1
+            unsure[j[~sure]] += 1
+        steps[idx] += 1
+        # the certified step
+        ahead = ta[idx] >= a[idx]
+        a[idx[ahead]], fa[idx[ahead]] = ta[idx[ahead]], g[ahead]
+        reach = np.maximum(np.abs(g) - eps_g, 0.0) / lip
+        step = np.maximum(np.minimum(reach, span_eff), dom)
+        span[idx] = np.where(reach >= span_eff, 2.0 * span_eff, 2.0 * reach)
+        t_new = ta[idx] + step
+        ta[idx] = np.where(bracket[idx], np.minimum(t_new, tb[idx]), t_new)
+        stalled = step <= 4 * EPS * np.abs(ta[idx])
+        done_free = ~bracket[idx] & (ta[idx] >= hi[idx])
+        done_root = bracket[idx] & (tb[idx] - ta[idx] <= gap)
+        status[idx[done_free]] = 1
+        # a stalled bracketed row goes on shrinking t_b until its trials land on rounding noise
+        stuck = stalled & (~bracket[idx] | (unsure[idx] >= 3))
+        out = done_free | done_root | stuck | (steps[idx] >= max_steps)
+        keep = idx[~out & bracket[idx]]
+        if keep.size:
+            aa, bb, f1, f2 = np.maximum(a[keep], ta[keep]), tb[keep], fa[keep], fb[keep]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                m = bb - f2 * (bb - aa) / (f2 - f1)
+            bad = ~np.isfinite(m) | (m <= aa) | (m >= bb)
+            m = np.where(bad, 0.5 * (aa + bb), m)
+            # after a trial on rounding noise, try just above it (a sure inside sign there
+            # closes the bracket to within the gap)
+            noisy = unsure[keep] > 0
+            last = trial[keep]
+            m = np.where(noisy & np.isfinite(last), np.minimum(last + 0.5 * gap * unsure[keep], 0.5 * (last + bb)), m)
+            trial[keep] = m
+        active = idx[~out]
+    # bracketed rows: a root on [p, t_b] (sign change, [p, t_b] inside the domain) and none on
+    # [lo, t_a) with p <= t_a put the first root in [t_a, t_b]
+    rows = np.flatnonzero(bracket & np.isfinite(p_t))
+    if rows.size:
+        ok = (np.sign(p_g[rows]) != np.sign(fb[rows])) & field.segment_in_domain(
+            o[rows], d[rows], p_t[rows], tb[rows])
+        status[rows[ok]] = 1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        est = tb - fb * (tb - a) / (fb - fa)
+    est = np.where(np.isfinite(est), est, tb)
+    root = np.where(bracket, np.clip(est, ta, tb), np.nan)
+    return status, ta, tb, root, steps
+
+
+def scene_fields(scene):
+    """One ObjectField per scene object (the derivative tables are built here, once)."""
+    scale = scene.length_scale()
+    return [ObjectField(obj, scale) for obj in scene.objects]
+
+
+def _bracket_end(field, o, d, lo, t_mesh, reach, hi):
+    """First of ``t_mesh + reach * (1, 2, 4)`` (capped at ``hi``) where g is in the domain,
+    reliably non-zero and of the sign opposite to g at ``lo``; NaN where none is."""
+    dlen = np.linalg.norm(d, axis=1)
+    g0, eps0, _, _, _ = field.step_terms(o, d, dlen, lo, np.zeros(len(o)))
+    b = np.full(len(o), np.nan)
+    gb = np.full(len(o), np.nan)
+    todo = np.abs(g0) > eps0
+    # the mesh's own t carries float64 rounding: never look closer than a few hundred ulps
+    reach = np.maximum(reach, BRACKET_FLOOR_ULPS * EPS * (np.abs(t_mesh) * dlen + field.length_scale))
+    for factor in (1.0, 2.0, 4.0):
+        if not np.any(todo):
+            break
+        j = np.flatnonzero(todo)
+        t = np.minimum(t_mesh[j] + factor * reach[j], hi[j])
+        g, eps_g, _, _, _ = field.step_terms(o[j], d[j], dlen[j], t, np.zeros(len(j)))
+        _, inside = field.g(o[j], d[j], t)
+        good = inside & (np.abs(g) > eps_g) & (np.sign(g) != np.sign(g0[j]))
+        b[j[good]], gb[j[good]] = t[good], g[good]
+        todo[j[good]] = False
+    return b, gb
+
+
+def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
+    """Certified first hits on the exact displaced surfaces, from the mesh's hits.
+
+    Parameters
+    ----------
+    scene : idm.Scene
+    fields : list of ObjectField (``scene_fields(scene)``)
+    origins, directions : (n, 3) float64 world rays, unit directions
+    object_id : (n,) int, the object the mesh hit (-1 for a mesh miss)
+    t_mesh : (n,) float64, the mesh hit's t (ignored on misses)
+    reach : (n,) float64, how far past ``t_mesh`` the ray leaves the hit triangle's
+        bound slab (``bound / |n . d|``)
+
+    Returns
+    -------
+    proven : (n,) bool
+        Hits: the first root of the hit object's g lies in [t_a, t_b] and no other object has
+        a root before t_b; misses: no object has a root along the ray.
+    t : (n,) float64, the refined t (the mesh's where not proven; inf on misses)
+    bound : (n,) float64, t_b - t_a on proven hits, 0 on proven misses, inf elsewhere
+    steps : (n,) int64, evaluations of the march
+    """
+    n = len(origins)
+    gap = GAP_RELATIVE * scene.length_scale()
+    proven = np.ones(n, bool)
+    t_out = np.where(object_id >= 0, t_mesh, np.inf)
+    bound = np.where(object_id >= 0, np.inf, 0.0)
+    steps = np.zeros(n, np.int64)
+    t_b_all = np.full(n, np.inf)
+    local = []
+    for obj, field in zip(scene.objects, fields):
+        o = obj.transform.to_local(origins)
+        d = obj.transform.vector_to_local(directions)
+        lo, hi = field.ball_interval(o, d)
+        local.append((o, d, np.maximum(lo, 0.0), hi))
+    # the hit object: bracket and refine
+    for k, field in enumerate(fields):
+        rows = np.flatnonzero(object_id == k)
+        if rows.size == 0:
+            continue
+        o, d, lo, hi = (x[rows] for x in local[k])
+        b, gb = _bracket_end(field, o, d, lo, t_mesh[rows], reach[rows], hi)
+        ok = np.isfinite(b)
+        proven[rows[~ok]] = False
+        r = rows[ok]
+        if r.size == 0:
+            continue
+        status, ta, tb, root, st = march(field, o[ok], d[ok], lo[ok], hi[ok], b[ok], gb[ok], gap)
+        steps[r] += st
+        good = status == 1
+        proven[r[~good]] = False
+        t_out[r[good]] = root[good]
+        bound[r[good]] = tb[good] - ta[good]
+        t_b_all[r[good]] = tb[good]
+    # every other object (and every object on a miss): no root before t_b
+    for k, field in enumerate(fields):
+        o, d, lo, hi = local[k]
+        end = np.minimum(hi, t_b_all)
+        rows = np.flatnonzero(proven & (object_id != k) & (lo <= end))
+        if rows.size == 0:
+            continue
+        status, _, _, _, st = march(field, o[rows], d[rows], lo[rows], end[rows])
+        steps[rows] += st
+        proven[rows[status != 1]] = False
+    bound[~proven] = np.inf
+    return proven, t_out, bound, steps
