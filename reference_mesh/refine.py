@@ -37,7 +37,9 @@ that much (never beyond ``span``) and so proves, step by step, that g has no
 root between the start of the object's bounding ball and the current point
 ``t_a``.  Outside the surface's (u, v) domain (beyond a cylinder's or cone's
 open end, off a plane's edges) the step may also be the distance to the domain
-(``|grad v|`` is constant there, so the slab distance is exact).
+(``|grad v|`` is constant there, so the slab distance is exact), and outside
+the shell ``T_min <= h <= T_max`` it may be the distance to the shell
+(``|grad h| = 1``).
 
 *Bracket.*  The mesh hit at ``t_m`` on a triangle with bound ``e`` and facet
 normal ``n`` puts the exact surface within ``e`` of the triangle; the ray
@@ -115,6 +117,25 @@ class _DerivativeTables:
         glob = levels[0].reshape(2, -1).max(axis=1)
         levels.append(np.broadcast_to(glob[:, None, None], levels[0].shape).copy())
         self.levels = np.stack(levels)               # (n_levels + 1, 2, rows, cols)
+        self.second = np.stack([tables["Tuu"], tables["Tuv"], tables["Tvv"]])
+
+    def local(self, u, v, du, dv, Tu, Tv):
+        """Tighter (max|T_u|, max|T_v|) from the values at (u, v) where the reachable box
+        ``[u +- du] x [v +- dv]`` stays inside one smooth piece of the reconstruction (one
+        cell; for midpoint4 one of its four triangles): the value there plus the piece's
+        second-derivative bounds times the reach (first-order Taylor bound).  inf elsewhere."""
+        H, W = self.texture.shape
+        x, y = u * W - 0.5, v * H - 0.5
+        f, g = x - np.floor(x), y - np.floor(y)
+        df, dg = du * W, dv * H
+        inside = (f - df >= 0) & (f + df < 1) & (g - dg >= 0) & (g + dg < 1)
+        if self.texture.interpolation == "midpoint4":
+            inside &= (np.abs(g - f) > df + dg) & (np.abs(g + f - 1) > df + dg)
+        row, col = cell_index(self.texture, u, v)
+        tuu, tuv, tvv = self.second[:, row, col]
+        tu = np.abs(Tu) + tuu * du + tuv * dv
+        tv = np.abs(Tv) + tuv * du + tvv * dv
+        return np.where(inside, tu, np.inf), np.where(inside, tv, np.inf)
 
     def _dilate(self, D, s):
         rows, cols = D.shape[1:]
@@ -148,6 +169,7 @@ class ObjectField:
         self.tables = _DerivativeTables(obj.texture)
         self.centre, self.radius = obj.surface.bounding_ball(*obj.height_bounds)
         self.length_scale = float(obj.surface.length_scale())
+        self.t_min, self.t_max = (float(x) for x in obj.height_bounds)
         self.scale = float(scale)
         s = self.surface
         if isinstance(s, Plane):
@@ -200,7 +222,8 @@ class ObjectField:
         X = o + t[:, None] * d
         s = self.surface
         u, v, h = s.to_uvh(X)
-        g = h - self.obj.texture(u, v)
+        T, T_u, T_v = self.obj.texture.evaluate(u, v)
+        g = h - T
         if isinstance(s, Plane):
             span_eff = span
             gu, gv = self.grad_u, self.grad_v
@@ -221,9 +244,14 @@ class ObjectField:
                     dom = np.maximum(0.0, np.maximum(-v, v - 1.0)) / gv / dlen
         move = dlen * span_eff
         tu, tv = self.tables.lookup(u, v, gu * move, gv * move)
+        lu, lv = self.tables.local(u, v, gu * move, gv * move, T_u, T_v)
+        tu, tv = np.minimum(tu, lu), np.minimum(tv, lv)
         lip_rel = np.sqrt(1.0 + (tu * gu) ** 2 + (tv * gv) ** 2)
         size = np.linalg.norm(o, axis=1) + np.abs(t) * dlen + self.length_scale
         eps_g = G_ROUNDING_ULPS * EPS * (size * lip_rel + self.tables.t_abs)
+        # outside the shell T_min <= h <= T_max there is no root, and |grad h| = 1
+        shell = np.maximum(h - self.t_max, self.t_min - h) - G_ROUNDING_ULPS * EPS * size
+        dom = np.maximum(dom, shell / dlen)
         return g, eps_g, dlen * lip_rel, span_eff, dom
 
 
