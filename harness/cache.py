@@ -29,7 +29,7 @@ import numpy as np
 
 from idm.hits import Frame
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 _MODEL_FILES = ("hits.py", "scene.py", "surfaces.py", "textures.py", "reconstruction.py", "shading.py")
 
 

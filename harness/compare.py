@@ -102,12 +102,17 @@ def compare(test, ref, scene=None, worst=10):
     pixel_angle = M.pixel_angle(scene) if scene is not None else None
 
     th, rh = np.asarray(test.hit, bool), np.asarray(ref.hit, bool)
+    # pixels where the reference could not prove its own result are judged nowhere
+    unsure = np.asarray(getattr(ref, "uncertain", None) if getattr(ref, "uncertain", None) is not None
+                        else np.zeros((H, W), bool), bool)
+    bound = np.asarray(getattr(ref, "bound", None) if getattr(ref, "bound", None) is not None
+                       else np.full((H, W), np.nan), np.float64)
     union = th | rh
-    both = th & rh
+    both = th & rh & ~unsure
     same_obj = both & (test.object_id == ref.object_id)
 
     # ---- coverage
-    cov = th ^ rh
+    cov = (th ^ rh) & ~unsure
     sil = M.silhouette_mask(ref, pixel_angle)       # judged against the truth: a hole in test is no silhouette
     n_union = int(union.sum())
     n_cov = int(cov.sum())
@@ -120,6 +125,9 @@ def compare(test, ref, scene=None, worst=10):
         "coverage_mismatch_near_silhouette": int(near.sum()) / n_cov if n_cov else 0.0,
         "coverage_mismatch_interior": int((cov & ~sil).sum()) / n_union if n_union else 0.0,
         "object_mismatch": int((both & ~same_obj).sum()) / int(both.sum()) if both.any() else 0.0,
+        "reference_uncertain_pixels": float(unsure.sum()),
+        "reference_uncertain": int((unsure & union).sum()) / n_union if n_union else 0.0,
+        "reference_certified": float(bool(np.any(np.isfinite(bound[rh & ~unsure])))),
     }
 
     finite = (np.isfinite(test.t) & np.isfinite(test.height)
@@ -151,6 +159,23 @@ def compare(test, ref, scene=None, worst=10):
             maps["position_error_texels"] = put(both, dp / texel)
     else:
         maps["position_error_texels"] = nanmap.copy()
+    # ---- against the reference's own proven error (NaN bound: not certified, counted as 0)
+    b = bound[both]
+    b0 = np.where(np.isfinite(b), b, 0.0)
+    maps["position_error_attributable"] = put(both, np.maximum(0.0, dp - b0))
+    if scene is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            maps["position_error_attributable_texels"] = put(both, np.maximum(0.0, dp - b0) / texel)
+    else:
+        maps["position_error_attributable_texels"] = nanmap.copy()
+    maps["reference_bound"] = put(rh & ~unsure & np.isfinite(bound), bound[rh & ~unsure & np.isfinite(bound)])
+    certified = bool(np.any(np.isfinite(b)))
+    for name, unit in M.ATTRIBUTABLE.items():
+        vals = maps[name][both]
+        limit = b if unit == "world" else (b / texel if scene is not None else np.full(b.shape, np.nan))
+        ok = np.isfinite(vals) & np.isfinite(limit)
+        metrics[f"{name}_attributable_share"] = (float(np.count_nonzero(vals[ok] > limit[ok]) / ok.sum())
+                                                 if certified and ok.any() else math.nan)
 
     # ---- shadows, over (pixel, light) pairs hit in both
     ts, rs = np.asarray(test.shadow, bool), np.asarray(ref.shadow, bool)
@@ -181,6 +206,7 @@ def compare(test, ref, scene=None, worst=10):
             metrics[f"{name}_{stat}"] = s[stat]
 
     masks = {"coverage_mismatch": cov, "near_silhouette": sil, "shadow_mismatch": shadow_mm,
+             "reference_uncertain": unsure,
              "near_shadow_boundary": boundary, "both_hit": both, "union_hit": union,
              "test_hit": th, "ref_hit": rh}
     return Comparison(metrics=metrics, maps=maps, masks=masks, summaries=summaries,

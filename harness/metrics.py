@@ -54,7 +54,18 @@ METRICS = {
     "uv_error_texels": ("uv error", "texels", "wrap-aware (u, v) difference in texels (same object only)"),
     "height_error": ("height error", "world", "|T_test - T_ref| (object units)"),
     "image_error": ("image error", "sRGB", "max |difference| over RGB of the sRGB values, all pixels"),
+    "position_error_attributable": ("attributable position error", "world",
+                                    "max(0, |P_test - P_ref| - reference bound): the part of the position "
+                                    "error the reference's own proven error cannot explain"),
+    "position_error_attributable_texels": ("attributable position error (texels)", "texels",
+                                           "attributable position error / world length of one texel"),
+    "reference_bound": ("reference bound", "world",
+                        "the reference's proven bound on its own hit error (certified pixels it hit)"),
 }
+
+# Metrics whose difference can be set against the reference's per-pixel bound: name -> how the
+# bound (world length along the ray) converts to the metric's unit ("world" or "texels").
+ATTRIBUTABLE = {"position_error": "world", "position_error_texels": "texels", "depth_error": "world"}
 
 # Scalar metrics (not per-pixel summaries): name -> (label, unit, description).
 SCALARS = {
@@ -76,6 +87,13 @@ SCALARS = {
                      "pixels the test frame hit whose t, position, normals, uv or height are not finite"),
     "image_psnr": ("image PSNR", "dB", "peak signal-to-noise ratio of the sRGB images (higher is better)"),
     "image_ssim": ("image SSIM", "", "structural similarity of the sRGB images (higher is better)"),
+    "reference_uncertain_pixels": ("reference uncertain", "pixels",
+                                   "pixels where the reference could not prove its hit or miss "
+                                   "(excluded from every other metric)"),
+    "reference_uncertain": ("reference uncertain", "fraction",
+                            "uncertain reference pixels / pixels hit by either"),
+    "reference_certified": ("reference certified", "bool",
+                            "1 when the reference frame carries proven per-pixel bounds, 0 when not"),
     "hit_pixels_test": ("pixels hit (test)", "pixels", ""),
     "hit_pixels_ref": ("pixels hit (reference)", "pixels", ""),
     "both_hit_pixels": ("pixels hit in both", "pixels", ""),
@@ -88,6 +106,10 @@ def metric_info(name):
     """(label, unit, description) for a metric name, summary names included (``m_p99``)."""
     if name in SCALARS:
         return SCALARS[name]
+    if name.endswith("_attributable_share") and name[:-len("_attributable_share")] in ATTRIBUTABLE:
+        label = METRICS[name[:-len("_attributable_share")]][0]
+        return (f"{label}: share above the reference bound", "fraction",
+                "pixels where the difference exceeds the reference's proven bound / pixels compared")
     base, _, stat = name.rpartition("_")
     if base in METRICS and stat in STATS + ("count",):
         label, unit, desc = METRICS[base]
@@ -100,6 +122,7 @@ def all_metric_names():
     names = set(SCALARS)
     for m in METRICS:
         names.update(f"{m}_{s}" for s in STATS + ("count",))
+    names.update(f"{m}_attributable_share" for m in ATTRIBUTABLE)
     return names
 
 

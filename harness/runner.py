@@ -54,14 +54,14 @@ def check_method(method):
                                 f"(registered: {', '.join(have) or 'none'})")
 
 
-def _reference_render(scene, subdivisions=None, dicing_rate=None):
+def _reference_render(scene, subdivisions=None, dicing_rate=None, refine=True):
     try:
         import reference_mesh
 
         render = reference_mesh.render
     except (ImportError, AttributeError) as exc:
         raise EngineUnavailable(f"reference_mesh.render is not available ({exc})") from None
-    kw = {}
+    kw = {"refine": refine}
     if subdivisions is not None:
         kw["subdivisions"] = subdivisions
     if dicing_rate is not None:
@@ -118,8 +118,14 @@ class SceneResult:
         return [c for c in self.checks if not c.ok]
 
 
-def reference_params(subdivisions=None, dicing_rate=None):
-    return {k: v for k, v in (("subdivisions", subdivisions), ("dicing_rate", dicing_rate)) if v is not None}
+def reference_params(subdivisions=None, dicing_rate=None, refine=True):
+    """The reference's options as passed to its engine (and keyed in the cache).  Hits are
+    refined on the exact surface and certified by default; ``refine=False`` (facet hits)
+    is passed on only when asked for, so engines without the option still work."""
+    out = {k: v for k, v in (("subdivisions", subdivisions), ("dicing_rate", dicing_rate)) if v is not None}
+    if not refine:
+        out["refine"] = False
+    return out
 
 
 def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivisions=None, dicing_rate=None,

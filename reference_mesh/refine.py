@@ -85,6 +85,11 @@ MAX_STEPS = 400
 GAP_RELATIVE = 1e-11
 """The refinement stops when ``t_b - t_a`` is below this fraction of the scene's length scale."""
 
+USEFUL_BOUND_RELATIVE = 1e-8
+"""A proven hit whose bound is looser than this fraction of the scene's length scale (the
+reference's accuracy target) counts as uncertain: its root estimate may be on another sheet
+inside the bracket (a march that ran out of steps on a steep spike)."""
+
 G_ROUNDING_ULPS = 16.0
 """Float64 error budget of one evaluation of g, in ulps (see the module docstring)."""
 
@@ -404,8 +409,9 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
     Returns
     -------
     proven : (n,) bool
-        Hits: the first root of the hit object's g lies in [t_a, t_b] and no other object has
-        a root before t_b; misses: no object has a root along the ray.
+        Hits: the first root of the hit object's g lies in [t_a, t_b], no other object has
+        a root before t_b, and ``t_b - t_a <= USEFUL_BOUND_RELATIVE`` x scene size; misses:
+        no object has a root along the ray.
     t : (n,) float64, the refined t (the mesh's where not proven; inf on misses)
     bound : (n,) float64, t_b - t_a on proven hits, 0 on proven misses, inf elsewhere
     steps : (n,) int64, evaluations of the march
@@ -452,5 +458,6 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
         status, _, _, _, st = march(field, o[rows], d[rows], lo[rows], end[rows])
         steps[rows] += st
         proven[rows[status != 1]] = False
+    proven &= bound <= USEFUL_BOUND_RELATIVE * scene.length_scale()
     bound[~proven] = np.inf
     return proven, t_out, bound, steps

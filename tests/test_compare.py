@@ -45,7 +45,9 @@ def test_compare_identical_frames_have_zero_error():
     m = c.metrics
     assert m["coverage_mismatch"] == 0 and m["shadow_mismatch"] == 0 and m["object_mismatch"] == 0
     for name in M.METRICS:
-        if name != "blinn_vs_geometric_deg":             # Blinn vs facet normal is not zero by design
+        if name == "reference_bound":                    # a facet reference certifies nothing: NaN
+            assert math.isnan(m[f"{name}_max"]) and m["reference_certified"] == 0
+        elif name != "blinn_vs_geometric_deg":           # Blinn vs facet normal is not zero by design
             assert m[f"{name}_max"] == 0, name
     assert m["image_psnr"] == math.inf
     assert m["image_ssim"] == pytest.approx(1.0)
