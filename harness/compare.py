@@ -180,20 +180,27 @@ def compare(test, ref, scene=None, worst=10):
     # ---- shadows, over (pixel, light) pairs hit in both
     ts, rs = np.asarray(test.shadow, bool), np.asarray(ref.shadow, bool)
     n_lights = ts.shape[-1]
-    shadow_mm = (ts ^ rs) & both[..., None]
+    sh_unsure = getattr(ref, "shadow_uncertain", None)
+    sh_unsure = np.zeros(rs.shape, bool) if sh_unsure is None else np.asarray(sh_unsure, bool)
+    shadow_mm = (ts ^ rs) & both[..., None] & ~sh_unsure
     boundary = M.shadow_boundary_mask(ref)
-    n_pairs = int(both.sum()) * n_lights
+    n_pairs = int((both[..., None] & ~sh_unsure).sum())
     n_sh = int(shadow_mm.sum())
     metrics.update({
         "shadow_mismatch": n_sh / n_pairs if n_pairs else 0.0,
         "shadow_mismatch_pixels": float(n_sh),
         "shadow_mismatch_near_boundary": int((shadow_mm & boundary).sum()) / n_sh if n_sh else 0.0,
         "shadow_mismatch_interior": int((shadow_mm & ~boundary).sum()) / n_pairs if n_pairs else 0.0,
+        "reference_uncertain_shadows": float((sh_unsure & both[..., None]).sum()),
     })
 
     # ---- image
+    # pixels whose reference hit or shadow is unproven are left out: there the reference's
+    # colour is the facet's, which the reference itself does not vouch for
     t_img, r_img = M.srgb_float(test.image), M.srgb_float(ref.image)
-    maps["image_error"] = np.max(np.abs(t_img - r_img), axis=-1)
+    judged = ~(unsure | sh_unsure.any(axis=-1))
+    r_img = np.where(judged[..., None], r_img, t_img)
+    maps["image_error"] = np.where(judged, np.max(np.abs(t_img - r_img), axis=-1), np.nan)
     metrics["image_psnr"], metrics["image_ssim"] = M.image_scores(t_img, r_img)
 
     maps = {name: maps[name] for name in M.METRICS}       # display order
@@ -206,7 +213,7 @@ def compare(test, ref, scene=None, worst=10):
             metrics[f"{name}_{stat}"] = s[stat]
 
     masks = {"coverage_mismatch": cov, "near_silhouette": sil, "shadow_mismatch": shadow_mm,
-             "reference_uncertain": unsure,
+             "reference_uncertain": unsure, "reference_uncertain_shadow": sh_unsure,
              "near_shadow_boundary": boundary, "both_hit": both, "union_hit": union,
              "test_hit": th, "ref_hit": rh}
     return Comparison(metrics=metrics, maps=maps, masks=masks, summaries=summaries,

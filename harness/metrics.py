@@ -92,6 +92,9 @@ SCALARS = {
                                    "(excluded from every other metric)"),
     "reference_uncertain": ("reference uncertain", "fraction",
                             "uncertain reference pixels / pixels hit by either"),
+    "reference_uncertain_shadows": ("reference shadows uncertain", "pairs",
+                                    "(pixel, light) pairs hit in both whose reference shadow state is not "
+                                    "proven (excluded from the shadow metrics)"),
     "reference_certified": ("reference certified", "bool",
                             "1 when the reference frame carries proven per-pixel bounds, 0 when not"),
     "hit_pixels_test": ("pixels hit (test)", "pixels", ""),

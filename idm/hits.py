@@ -124,12 +124,15 @@ class Frame:
     stats: dict = field(default_factory=dict)
     bound: np.ndarray = None
     uncertain: np.ndarray = None
+    shadow_uncertain: np.ndarray = None
 
     def __post_init__(self):
         if self.bound is None:
             self.bound = np.full(self.hit.shape, np.nan)
         if self.uncertain is None:
             self.uncertain = np.zeros(self.hit.shape, bool)
+        if self.shadow_uncertain is None:
+            self.shadow_uncertain = np.zeros(self.shadow.shape, bool)
 
     @classmethod
     def from_hits(cls, hits, resolution, shadow, image, stats=None):

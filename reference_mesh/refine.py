@@ -200,19 +200,24 @@ class ObjectField:
         return lo - pad, hi + pad
 
     def segment_in_domain(self, o, d, t0, t1):
-        """Whether o + t d stays in the (u, v) domain for t in [t0, t1] (u, v move by at most
-        their gradient bound times the length; on the sphere every point is in it)."""
+        """Whether o + t d stays in the (u, v) domain for t in [t0, t1].
+
+        Sphere: always.  Cylinder (v affine in z) and plane (u, v affine in x, y): both ends
+        in the domain.  Cone: ``v = (cos a (rho sin a + z cos a) - z_min) / L`` is convex along a
+        line (rho is), so its largest value is at an end, and it is at least its z part
+        ``(cos^2 a z - z_min) / L``, which is affine: that at both ends must be >= 0."""
         if isinstance(self.surface, Sphere):
             return np.ones(len(o), bool)
-        half = 0.5 * np.linalg.norm(d, axis=1) * np.abs(t1 - t0)
-        _, v0, _ = self.surface.to_uvh(o + t0[:, None] * d)
-        _, v1, _ = self.surface.to_uvh(o + t1[:, None] * d)
-        margin = self.grad_v * half
-        ok = (np.minimum(v0, v1) - margin >= 0) & (np.maximum(v0, v1) + margin <= 1)
+        x0, x1 = o + t0[:, None] * d, o + t1[:, None] * d
+        u0, v0, _ = self.surface.to_uvh(x0)
+        u1, v1, _ = self.surface.to_uvh(x1)
+        ok = (np.maximum(v0, v1) <= 1.0) & (np.minimum(v0, v1) >= 0.0)
         if isinstance(self.surface, Plane):
-            u0, _, _ = self.surface.to_uvh(o + t0[:, None] * d)
-            u1, _, _ = self.surface.to_uvh(o + t1[:, None] * d)
-            ok &= (np.minimum(u0, u1) - self.grad_u * half >= 0) & (np.maximum(u0, u1) + self.grad_u * half <= 1)
+            ok &= (np.minimum(u0, u1) >= 0.0) & (np.maximum(u0, u1) <= 1.0)
+        elif isinstance(self.surface, Cone):
+            c2 = np.cos(self.surface.alpha) ** 2
+            low = (c2 * np.minimum(x0[:, 2], x1[:, 2]) - self.surface.z_min) / self.surface.length
+            ok &= low >= 0.0
         return ok
 
     def g(self, o, d, t):
@@ -370,17 +375,31 @@ def scene_fields(scene):
     return [ObjectField(obj, scale) for obj in scene.objects]
 
 
+BRACKET_STEPS = (1.0 / 16, 0.25, 1.0, 2.0, 4.0)
+"""Where the bracket end is looked for, in units of the triangle's slab reach past the mesh
+hit: close first (a thin spike the ray leaves again within the slab), then beyond it."""
+
+
 def _bracket_end(field, o, d, lo, t_mesh, reach, hi):
-    """First of ``t_mesh + reach * (1, 2, 4)`` (capped at ``hi``) where g is in the domain,
-    reliably non-zero and of the sign opposite to g at ``lo``; NaN where none is."""
+    """The first of ``t_mesh + reach * BRACKET_STEPS`` (capped at ``hi``) where g is in the
+    domain, reliably non-zero and of the sign opposite to g before the slab (at
+    ``max(lo, t_mesh - reach)``, or at ``lo`` where that sign is not reliable); NaN where none is.
+
+    Any such point serves: ``march`` proves its own sign change from the last reliable point
+    of its march, so this choice only has to be likely, not proven."""
     dlen = np.linalg.norm(d, axis=1)
-    g0, eps0, _, _, _ = field.step_terms(o, d, dlen, lo, np.zeros(len(o)))
-    b = np.full(len(o), np.nan)
-    gb = np.full(len(o), np.nan)
-    todo = np.abs(g0) > eps0
     # the mesh's own t carries float64 rounding: never look closer than a few hundred ulps
     reach = np.maximum(reach, BRACKET_FLOOR_ULPS * EPS * (np.abs(t_mesh) * dlen + field.length_scale))
-    for factor in (1.0, 2.0, 4.0):
+    before = np.maximum(lo, t_mesh - np.where(np.isfinite(reach), reach, 0.0))
+    g0, eps0, _, _, _ = field.step_terms(o, d, dlen, before, np.zeros(len(o)))
+    _, in0 = field.g(o, d, before)
+    gl, epsl, _, _, _ = field.step_terms(o, d, dlen, lo, np.zeros(len(o)))
+    use_lo = ~((np.abs(g0) > eps0) & in0)
+    g0 = np.where(use_lo, gl, g0)
+    b = np.full(len(o), np.nan)
+    gb = np.full(len(o), np.nan)
+    todo = np.abs(g0) > np.where(use_lo, epsl, eps0)
+    for factor in BRACKET_STEPS:
         if not np.any(todo):
             break
         j = np.flatnonzero(todo)
@@ -461,3 +480,72 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
     proven &= bound <= USEFUL_BOUND_RELATIVE * scene.length_scale()
     bound[~proven] = np.inf
     return proven, t_out, bound, steps
+
+
+SHADOW_START_RELATIVE = 1e-9
+"""Shadow segments are proven from this fraction of the scene's length scale off the hit
+point (the segment is open at the hit; the march needs a reliable sign of g to start)."""
+
+
+def shadow_proofs(scene, fields, origins, directions, tfar, hint_object, hint_t, hint_reach,
+                  next_hint=None, retries=2):
+    """Proven shadow states of segments ``origins + t directions``, ``t`` in (start, tfar).
+
+    Parameters
+    ----------
+    origins, directions : (n, 3) world, unit directions (origins on the exact surface)
+    tfar : (n,) end of each segment (inf for a directional light)
+    hint_object, hint_t, hint_reach : (n,) the mesh's first hit along the segment (object -1
+        where the mesh is free), its t and the reach of its triangle's bound slab
+    next_hint : optional callable ``(rows, t_from) -> (object, t, reach)``, the mesh's first hit
+        beyond ``t_from`` on rays ``rows``: asked (``retries`` times) where the hint gave no
+        sign change (a mesh triangle next to the start point, above the exact surface)
+
+    Returns
+    -------
+    proven, blocked : (n,) bool
+        blocked: some object's g changes sign inside the segment (a bracketed root, proven
+        by ``march``); free: every object's march crosses the whole segment root-free.
+    """
+    n = len(origins)
+    start = np.full(n, SHADOW_START_RELATIVE * scene.length_scale())
+    proven = np.zeros(n, bool)
+    blocked = np.zeros(n, bool)
+    local = []
+    for obj, field in zip(scene.objects, fields):
+        o = obj.transform.to_local(origins)
+        d = obj.transform.vector_to_local(directions)
+        lo, hi = field.ball_interval(o, d)
+        local.append((o, d, np.maximum(lo, start), np.minimum(hi, tfar)))
+    # blocked, as the mesh says: a sign change of the blocker's g inside the segment (the march
+    # with an infinite gap only checks it: existence is enough)
+    hint_object, hint_t, hint_reach = hint_object.copy(), hint_t.copy(), hint_reach.copy()
+    for attempt in range(retries + 1):
+        for k, field in enumerate(fields):
+            rows = np.flatnonzero(~proven & (hint_object == k) & (hint_t < tfar))
+            if rows.size == 0:
+                continue
+            o, d, lo, hi = (x[rows] for x in local[k])
+            b, gb = _bracket_end(field, o, d, lo, hint_t[rows], hint_reach[rows], hi)
+            ok = np.isfinite(b) & (lo <= b)
+            r = rows[ok]
+            if r.size:
+                status, *_ = march(field, o[ok], d[ok], lo[ok], hi[ok], b[ok], gb[ok], np.inf)
+                proven[r[status == 1]] = True
+                blocked[r[status == 1]] = True
+        again = np.flatnonzero(~proven & (hint_object >= 0) & (hint_t < tfar))
+        if next_hint is None or attempt == retries or again.size == 0:
+            break
+        beyond = hint_t[again] + np.where(np.isfinite(hint_reach[again]), hint_reach[again], 0.0)
+        hint_object[again], hint_t[again], hint_reach[again] = next_hint(again, beyond)
+    # free: no object has a root on the segment
+    free = ~proven
+    for k, field in enumerate(fields):
+        o, d, lo, hi = local[k]
+        rows = np.flatnonzero(free & (lo <= hi))
+        if rows.size == 0:
+            continue
+        status, *_ = march(field, o[rows], d[rows], lo[rows], hi[rows])
+        free[rows[status != 1]] = False
+    proven |= free
+    return proven, blocked

@@ -161,6 +161,54 @@ def _refine(scene, mesh, hits, origins, directions, reach):
     fill_attributes(scene, hits, hits.object_id, uv, rows=rows)
 
 
+def _certify_shadows(scene, mesh, hits, shadow, unsure, k, light, threads):
+    """Shadow states toward light ``k`` from the certified exact hit points, proven by
+    ``refine.shadow_proofs`` (the mesh's first hit along each segment is the hint); where no
+    proof is found the facet's shadow stays and ``unsure[:, k]`` is set (uncertain primary
+    hits are unsure too).  Returns the number of rays cast."""
+    from .refine import shadow_proofs
+
+    unsure[hits.hit & hits.uncertain, k] = True
+    rows = np.flatnonzero(hits.hit & ~hits.uncertain)
+    if rows.size == 0:
+        return 0
+    points = hits.position[rows]
+    d, dist = light.towards(points)
+    tfar = dist if light.kind == "point" else np.full(len(rows), np.inf)
+
+    def hint(sub, t_from):
+        """The mesh's first hit on rays ``sub`` beyond ``t_from``: object, t, bound-slab reach."""
+        o = points[sub] + t_from[:, None] * d[sub]
+        geom_id, prim_id, bu, bv = mesh.tracer().intersect(o, d[sub], threads)
+        obj = np.full(len(sub), -1, np.int64)
+        t = np.full(len(sub), np.inf)
+        reach = np.full(len(sub), np.inf)
+        for g, obj_mesh in enumerate(mesh.objects):
+            sel = np.flatnonzero(geom_id == g)
+            if sel.size == 0:
+                continue
+            tri = obj_mesh.faces[prim_id[sel]]
+            p0, p1, p2 = (obj_mesh.vertices[tri[:, c]] for c in range(3))
+            w = barycentrics(p0, p1, p2, o[sel], d[sub][sel], bu[sel], bv[sel])
+            position = w[:, :1] * p0 + w[:, 1:2] * p1 + w[:, 2:] * p2
+            facet = np.cross(p1 - p0, p2 - p0)
+            length = np.linalg.norm(facet, axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cos = np.abs(np.sum(facet * d[sub][sel], axis=1)) / length
+                reach[sel] = np.where(length > 0, obj_mesh.bound[prim_id[sel]] / cos, np.inf)
+            obj[sel] = obj_mesh.object_id
+            t[sel] = t_from[sel] + np.sum((position - o[sel]) * d[sub][sel], axis=1)
+        return obj, t, reach
+
+    everything = np.arange(len(rows))
+    hint_obj, hint_t, hint_reach = hint(everything, np.zeros(len(rows)))
+    proven, blocked = shadow_proofs(scene, mesh._fields, points, d, tfar, hint_obj, hint_t, hint_reach,
+                                    next_hint=hint)
+    shadow[rows[proven], k] = blocked[proven]
+    unsure[rows[~proven], k] = True
+    return int(rows.size)
+
+
 def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None):
     """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object;
     ``reach[rows]`` gets how far beyond the hit the ray leaves the triangle's bound slab."""
@@ -316,6 +364,7 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, 
 
     t0 = time.perf_counter()
     shadow = np.zeros((len(hits), len(scene.lights)), bool)
+    shadow_unsure = np.zeros_like(shadow)
     rows = np.flatnonzero(hits.hit)
     n_shadow = 0
     for k, light in enumerate(scene.lights):
@@ -323,6 +372,8 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, 
         live = tfar > 0
         shadow[rows[live], k] = tracer.occluded(o[live], d[live], tfar[live], threads)
         n_shadow += int(np.count_nonzero(live))
+        if refine:
+            n_shadow += _certify_shadows(scene, mesh, hits, shadow, shadow_unsure, k, light, threads)
     timings["shadow"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -355,4 +406,9 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, 
     }
     if tracemalloc.is_tracing():
         stats["peak_traced_bytes"] = tracemalloc.get_traced_memory()[1]
-    return Frame.from_hits(hits, scene.camera.resolution, shadow, image, stats)
+    frame = Frame.from_hits(hits, scene.camera.resolution, shadow, image, stats)
+    if refine:
+        frame.shadow_uncertain = shadow_unsure.reshape(frame.shadow.shape)
+        stats["uncertain_shadows"] = int(np.count_nonzero(shadow_unsure))
+        frame.stats["uncertain_shadows"] = stats["uncertain_shadows"]
+    return frame
