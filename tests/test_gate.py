@@ -134,6 +134,33 @@ def test_gate_passes_the_honest_build_and_catches_a_perturbed_frame(tmp_path, en
 
 
 @pytest.mark.skipif(not have_idm_render(), reason="idm.render is not available yet")
+def test_ci_gate_catches_idm_heights_off_by_1e7_of_the_scene(tmp_path, capsys, monkeypatch):
+    """Against the certified reference the shipped CI thresholds pass the real IDM and catch
+    an IDM whose every hit is off the surface by 1e-7 of the scene size (a height error the
+    facet reference, off by ~1e-3, could not see)."""
+    only = [a for label in ("cone-midpoint4", "plane-shadows") for a in ("--only", label)]
+    rc, out = run_gate(tmp_path, CI_SUITE, *only)
+    printed = capsys.readouterr().out
+    assert rc == 0, printed
+    summary = json.loads((out / "summary.json").read_text())
+    for s in summary["scenes"].values():
+        assert s["metrics"]["reference_certified"] == 1
+
+    honest_idm = runner.ENGINES["idm"]
+
+    def off_by_1e7(scene, **kw):
+        return perturb(honest_idm(scene, **kw), position=1e-7 * scene.length_scale())
+
+    monkeypatch.setitem(runner.ENGINES, "idm", off_by_1e7)
+    rc, out = run_gate(tmp_path, CI_SUITE, *only)
+    printed = capsys.readouterr().out
+    assert rc == 1, printed
+    lines = [ln for ln in printed.splitlines() if ln.startswith("BREACH")]
+    assert {ln.split()[1] for ln in lines if "position_error_attributable_texels_p99" in ln} == {
+        "cone-midpoint4", "plane-shadows"}, printed
+
+
+@pytest.mark.skipif(not have_idm_render(), reason="idm.render is not available yet")
 def test_gate_catches_idm_with_a_loosened_tolerance(tmp_path, capsys):
     """The shipped CI thresholds pass the honest build on two of the CI scenes and
     fail when IDM's tolerance is loosened to a sizeable fraction of a texel."""
