@@ -1,4 +1,4 @@
-"""Ground-truth hits and frames from the reference mesh (DESIGN §4, §8).
+"""Ground-truth hits and frames from the reference mesh (``docs/design.md``, Engines and methods; ``docs/reference-mesh.md``).
 
 ``intersect`` casts rays at the mesh with Embree and rebuilds every hit in
 float64: the hit point from the triangle's float64 vertices and barycentrics
@@ -13,14 +13,14 @@ float32 bound of ``tolerances``) and shading (``idm.shading.shade``).
 
 from __future__ import annotations
 
-import resource
 import time
-import tracemalloc
 
 import numpy as np
 
-from idm.hits import Frame, Hits
-from idm.shading import shade, surface_attributes
+from idm.engine import Engine, Occlusion, register_engine
+from idm.engine import render as render_engine
+from idm.hits import Hits
+from idm.shading import surface_attributes
 
 from .embree import resolve_threads
 from .tessellate import MeshSet, build, check_subdivisions
@@ -161,54 +161,6 @@ def _refine(scene, mesh, hits, origins, directions, reach):
     fill_attributes(scene, hits, hits.object_id, uv, rows=rows)
 
 
-def _certify_shadows(scene, mesh, hits, shadow, unsure, k, light, threads):
-    """Shadow states toward light ``k`` from the certified exact hit points, proven by
-    ``refine.shadow_proofs`` (the mesh's first hit along each segment is the hint); where no
-    proof is found the facet's shadow stays and ``unsure[:, k]`` is set (uncertain primary
-    hits are unsure too).  Returns the number of rays cast."""
-    from .refine import shadow_proofs
-
-    unsure[hits.hit & hits.uncertain, k] = True
-    rows = np.flatnonzero(hits.hit & ~hits.uncertain)
-    if rows.size == 0:
-        return 0
-    points = hits.position[rows]
-    d, dist = light.towards(points)
-    tfar = dist if light.kind == "point" else np.full(len(rows), np.inf)
-
-    def hint(sub, t_from):
-        """The mesh's first hit on rays ``sub`` beyond ``t_from``: object, t, bound-slab reach."""
-        o = points[sub] + t_from[:, None] * d[sub]
-        geom_id, prim_id, bu, bv = mesh.tracer().intersect(o, d[sub], threads)
-        obj = np.full(len(sub), -1, np.int64)
-        t = np.full(len(sub), np.inf)
-        reach = np.full(len(sub), np.inf)
-        for g, obj_mesh in enumerate(mesh.objects):
-            sel = np.flatnonzero(geom_id == g)
-            if sel.size == 0:
-                continue
-            tri = obj_mesh.faces[prim_id[sel]]
-            p0, p1, p2 = (obj_mesh.vertices[tri[:, c]] for c in range(3))
-            w = barycentrics(p0, p1, p2, o[sel], d[sub][sel], bu[sel], bv[sel])
-            position = w[:, :1] * p0 + w[:, 1:2] * p1 + w[:, 2:] * p2
-            facet = np.cross(p1 - p0, p2 - p0)
-            length = np.linalg.norm(facet, axis=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                cos = np.abs(np.sum(facet * d[sub][sel], axis=1)) / length
-                reach[sel] = np.where(length > 0, obj_mesh.bound[prim_id[sel]] / cos, np.inf)
-            obj[sel] = obj_mesh.object_id
-            t[sel] = t_from[sel] + np.sum((position - o[sel]) * d[sub][sel], axis=1)
-        return obj, t, reach
-
-    everything = np.arange(len(rows))
-    hint_obj, hint_t, hint_reach = hint(everything, np.zeros(len(rows)))
-    proven, blocked = shadow_proofs(scene, mesh._fields, points, d, tfar, hint_obj, hint_t, hint_reach,
-                                    next_hint=hint)
-    shadow[rows[proven], k] = blocked[proven]
-    unsure[rows[~proven], k] = True
-    return int(rows.size)
-
-
 def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None):
     """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object;
     ``reach[rows]`` gets how far beyond the hit the ray leaves the triangle's bound slab."""
@@ -243,6 +195,54 @@ def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, r
         cos = np.abs(np.sum(facet * directions, axis=1))
         with np.errstate(divide="ignore"):
             reach[rows] = np.where(ok, obj_mesh.bound[prim] / cos, np.inf)
+
+
+def _certify_shadows(scene, mesh, hits, blocked, unsure, light, threads):
+    """Shadow states toward light ``k`` from the certified exact hit points, proven by
+    ``refine.shadow_proofs`` (the mesh's first hit along each segment is the hint); where no
+    proof is found the facet's shadow stays in ``blocked`` and ``unsure`` is set (uncertain
+    primary hits are unsure too).  ``hits`` are hit rows.  Returns the number of rays cast."""
+    from .refine import shadow_proofs
+
+    unsure[hits.uncertain] = True
+    rows = np.flatnonzero(hits.hit & ~hits.uncertain)
+    if rows.size == 0:
+        return 0
+    points = hits.position[rows]
+    d, dist = light.towards(points)
+    tfar = dist if light.kind == "point" else np.full(len(rows), np.inf)
+
+    def hint(sub, t_from):
+        """The mesh's first hit on rays ``sub`` beyond ``t_from``: object, t, bound-slab reach."""
+        o = points[sub] + t_from[:, None] * d[sub]
+        geom_id, prim_id, bu, bv = mesh.tracer().intersect(o, d[sub], threads)
+        obj = np.full(len(sub), -1, np.int64)
+        t = np.full(len(sub), np.inf)
+        reach = np.full(len(sub), np.inf)
+        for g, obj_mesh in enumerate(mesh.objects):
+            sel = np.flatnonzero(geom_id == g)
+            if sel.size == 0:
+                continue
+            tri = obj_mesh.faces[prim_id[sel]]
+            p0, p1, p2 = (obj_mesh.vertices[tri[:, c]] for c in range(3))
+            w = barycentrics(p0, p1, p2, o[sel], d[sub][sel], bu[sel], bv[sel])
+            position = w[:, :1] * p0 + w[:, 1:2] * p1 + w[:, 2:] * p2
+            facet = np.cross(p1 - p0, p2 - p0)
+            length = np.linalg.norm(facet, axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cos = np.abs(np.sum(facet * d[sub][sel], axis=1)) / length
+                reach[sel] = np.where(length > 0, obj_mesh.bound[prim_id[sel]] / cos, np.inf)
+            obj[sel] = obj_mesh.object_id
+            t[sel] = t_from[sel] + np.sum((position - o[sel]) * d[sub][sel], axis=1)
+        return obj, t, reach
+
+    everything = np.arange(len(rows))
+    hint_obj, hint_t, hint_reach = hint(everything, np.zeros(len(rows)))
+    proven, proof_blocked = shadow_proofs(scene, mesh._fields, points, d, tfar, hint_obj, hint_t, hint_reach,
+                                    next_hint=hint)
+    blocked[rows[proven]] = proof_blocked[proven]
+    unsure[rows[~proven]] = True
+    return int(rows.size)
 
 
 def barycentrics(p0, p1, p2, origins, directions, bu, bv):
@@ -320,6 +320,73 @@ def shadow_rays(light, points, normals, offset):
     return origins, directions, tfar
 
 
+@register_engine
+class MeshEngine(Engine):
+    """The reference mesh as an engine (``idm.engine``): tessellation and BVH are its
+    preparation, Embree plus the float64 rebuild its first hits, Embree's occlusion
+    query from an origin moved off the facet by the derived float32 offset of
+    ``tolerances`` its shadow test."""
+
+    name = "reference_mesh"
+    role = "reference"
+    label = "reference_mesh"
+
+    def __init__(self, scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, refine=False):
+        super().__init__(scene)
+        self.threads = resolve_threads(threads)
+        self.refine = bool(refine)
+        self._last = None                  # (hit mask, facet positions, facet normals) of the last first_hits
+        self.mesh, tessellate_s = mesh_for(scene, subdivisions, mesh, dicing_rate)
+        bvh_cached = self.mesh.has_tracer
+        self.tracer = self.mesh.tracer()
+        self.prepare_timings = {"tessellate": tessellate_s,
+                                "bvh_build": 0.0 if bvh_cached else self.tracer.build_seconds}
+
+    def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
+        if np.any(np.asarray(t_min) != 0.0) or np.any(np.isfinite(np.asarray(t_max))):
+            raise ValueError("t_min, t_max: the reference mesh traces whole rays (0, inf) only")
+        facets = {}
+        hits = _trace(self.scene, self.mesh, origins, directions, self.threads, refine=self.refine,
+                      facets=facets)
+        self._last = (hits.hit.copy(), facets["position"], facets["normal"])
+        return hits
+
+    def occluded(self, hits, light):
+        """Embree's occlusion query from the facet point (the driver passes the rows of the last
+        ``first_hits`` that hit); with ``refine``, shadows are then proven from the exact hit
+        points (``_certify_shadows``) and ``Occlusion.uncertain`` marks those that are not."""
+        position, normal = hits.position, hits.normal
+        if self._last is not None and int(np.count_nonzero(self._last[0])) == len(hits):
+            rows = np.flatnonzero(self._last[0])
+            position, normal = self._last[1][rows], self._last[2][rows]
+        blocked = np.zeros(len(hits), bool)
+        o, d, tfar = shadow_rays(light, position, normal, self.tracer.offset)
+        live = tfar > 0
+        blocked[live] = self.tracer.occluded(o[live], d[live], tfar[live], self.threads)
+        n = int(np.count_nonzero(live))
+        if not self.refine:
+            return Occlusion(blocked, n, n)
+        unsure = np.zeros(len(hits), bool)
+        n += _certify_shadows(self.scene, self.mesh, hits, blocked, unsure, light, self.threads)
+        return Occlusion(blocked, n, n, uncertain=unsure)
+
+    def stats(self):
+        mesh, tracer = self.mesh, self.tracer
+        return {
+            "subdivisions": mesh.subdivisions,
+            "subdivisions_per_object": mesh.stats.get("subdivisions_per_object"),
+            "dicing_rate": mesh.stats.get("dicing_rate"),
+            "threads": self.threads,
+            "triangles": mesh.n_triangles,
+            "bytes": mesh.nbytes,
+            "embree_bytes": tracer.embree_bytes,
+            "build_seconds": mesh.stats.get("build_seconds", 0.0) + tracer.build_seconds,
+            "shadow_offset": tracer.offset,
+            "refine": self.refine,
+            "max_triangle_bound": mesh.stats.get("max_bound"),
+        }
+
+
 def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, *, refine=False):
     """Render the scene's camera view from its reference mesh.
 
@@ -332,83 +399,20 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, 
         Instead of ``subdivisions``: mesh density as the largest projected edge in pixels
         (see ``reference_mesh.dicing``; one k per object).
     refine : bool
-        As for ``intersect``: certified hits on the exact surface, per-pixel ``bound`` and
-        ``uncertain``.  Shadow rays start from the facet hit (off the facet by the float32
-        bound), so shadows stay those of the mesh.
+        As for ``intersect``: certified hits on the exact surface with per-pixel ``bound`` and
+        ``uncertain``; shadows proven from the exact points (``shadow_uncertain`` marks those
+        that are not, which keep the facet's Embree answer).
 
     Returns
     -------
     idm.Frame
-        ``stats``: ``engine``, ``subdivisions``, ``threads``, ``timings`` (seconds per phase:
-        ``tessellate``, ``bvh_build``, ``trace``, ``shadow``, ``shade``, ``total``),
-        ``rays_cast`` (primary + shadow), ``primary_rays``, ``shadow_rays``, ``rays_per_s``
-        (rays cast over trace + shadow time), ``triangles``, ``bytes`` (mesh arrays),
-        ``embree_bytes`` (resident memory Embree's build added), ``build_seconds``
-        (tessellation + BVH), ``shadow_offset``, ``peak_rss_bytes`` (the process's
-        high-water mark, Embree's memory included) and, when tracemalloc is tracing,
-        ``peak_traced_bytes``.
+        ``stats``: the driver's (``idm.engine.render_frame``; ``timings`` has the phases
+        ``tessellate``, ``bvh_build``, ``trace`` (Embree and the float64 rebuild),
+        ``shadow``, ``shade``, ``total``) plus ``engine`` ("reference_mesh"),
+        ``subdivisions``, ``subdivisions_per_object``, ``dicing_rate``, ``threads``,
+        ``triangles``, ``bytes`` (mesh arrays), ``embree_bytes`` (resident memory
+        Embree's build added), ``build_seconds`` (tessellation + BVH) and
+        ``shadow_offset``, ``refine``, ``max_triangle_bound``.
     """
-    threads = resolve_threads(threads)
-    start = time.perf_counter()
-    timings = {}
-    mesh, timings["tessellate"] = mesh_for(scene, subdivisions, mesh, dicing_rate)
-    bvh_cached = mesh.has_tracer
-    tracer = mesh.tracer()
-    timings["bvh_build"] = 0.0 if bvh_cached else tracer.build_seconds
-
-    t0 = time.perf_counter()
-    origins, directions = scene.camera.rays()
-    facets = {}
-    hits = _trace(scene, mesh, origins, directions, threads, refine=refine, facets=facets)
-    timings["trace"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    shadow = np.zeros((len(hits), len(scene.lights)), bool)
-    shadow_unsure = np.zeros_like(shadow)
-    rows = np.flatnonzero(hits.hit)
-    n_shadow = 0
-    for k, light in enumerate(scene.lights):
-        o, d, tfar = shadow_rays(light, facets["position"][rows], facets["normal"][rows], tracer.offset)
-        live = tfar > 0
-        shadow[rows[live], k] = tracer.occluded(o[live], d[live], tfar[live], threads)
-        n_shadow += int(np.count_nonzero(live))
-        if refine:
-            n_shadow += _certify_shadows(scene, mesh, hits, shadow, shadow_unsure, k, light, threads)
-    timings["shadow"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    image = shade(scene, hits, directions, shadow)
-    timings["shade"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - start
-
-    rays = len(hits) + n_shadow
-    trace_time = timings["trace"] + timings["shadow"]
-    stats = {
-        "engine": "reference_mesh",
-        "subdivisions": mesh.subdivisions,
-        "subdivisions_per_object": mesh.stats.get("subdivisions_per_object"),
-        "dicing_rate": mesh.stats.get("dicing_rate"),
-        "threads": threads,
-        "timings": timings,
-        "rays_cast": rays,
-        "primary_rays": len(hits),
-        "shadow_rays": n_shadow,
-        "rays_per_s": rays / trace_time if trace_time > 0 else float("inf"),
-        "triangles": mesh.n_triangles,
-        "bytes": mesh.nbytes,
-        "embree_bytes": tracer.embree_bytes,
-        "build_seconds": mesh.stats.get("build_seconds", 0.0) + tracer.build_seconds,
-        "shadow_offset": tracer.offset,
-        "refine": bool(refine),
-        "max_triangle_bound": mesh.stats.get("max_bound"),
-        "uncertain_pixels": int(np.count_nonzero(hits.uncertain)),
-        "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-    }
-    if tracemalloc.is_tracing():
-        stats["peak_traced_bytes"] = tracemalloc.get_traced_memory()[1]
-    frame = Frame.from_hits(hits, scene.camera.resolution, shadow, image, stats)
-    if refine:
-        frame.shadow_uncertain = shadow_unsure.reshape(frame.shadow.shape)
-        stats["uncertain_shadows"] = int(np.count_nonzero(shadow_unsure))
-        frame.stats["uncertain_shadows"] = stats["uncertain_shadows"]
-    return frame
+    return render_engine("reference_mesh", scene, subdivisions=subdivisions, mesh=mesh, threads=threads,
+                         dicing_rate=dicing_rate, refine=refine)
