@@ -253,8 +253,10 @@ class ObjectField:
                     gv = self.grad_v
                     dom = np.maximum(0.0, np.maximum(-v, v - 1.0)) / gv / dlen
         move = dlen * span_eff
-        tu, tv = self.tables.lookup(u, v, gu * move, gv * move)
-        lu, lv = self.tables.local(u, v, gu * move, gv * move, T_u, T_v)
+        with np.errstate(invalid="ignore"):        # inf * 0 on the axis: NaN reach, global bounds
+            du, dv = gu * move, gv * move
+        tu, tv = self.tables.lookup(u, v, du, dv)
+        lu, lv = self.tables.local(u, v, du, dv, T_u, T_v)
         tu, tv = np.minimum(tu, lu), np.minimum(tv, lv)
         lip_rel = np.sqrt(1.0 + (tu * gu) ** 2 + (tv * gv) ** 2)
         size = np.linalg.norm(o, axis=1) + np.abs(t) * dlen + self.length_scale

@@ -1,0 +1,126 @@
+"""Accuracy of the certified reference against the brute-force oracle.
+
+``python -m harness.measure.reference_accuracy [--rays N] [--hard N] [--k K] [--seed S]``
+prints, per surface x reconstruction and ray set (random rays on a plain and on
+a rotated, translated, non-uniformly scaled copy; the hard rays of
+``harness.measure.scenes.hard_rays``), for ``reference_mesh.intersect(...,
+refine=True)``:
+
+* the share of rays it proves (hit or miss) and of those it flags uncertain;
+* p99 and max of |dt| / scale against the oracle over proven rays both hit;
+* **defects**: proven rays whose |dt| exceeds their own reported bound, or whose
+  hit/miss differs from the oracle's.  Every candidate is first re-traced by the
+  oracle at 1/16 of its step (it cannot see crossing pairs closer than its step,
+  nor crossings within a step of a domain edge), and a proven hit the oracle
+  still misses is checked by the sign of g at t -+ 1e-8 scale (in the domain):
+  a sign change counts as ``oracle-missed``, not as a defect.
+
+The oracle shares no code with the reference beyond the scene model, surfaces
+and reconstruction.  Not a test: the numbers go to docs/reference-mesh.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from .scenes import SURFACE_PARAMS, hard_rays, noise_scene, random_rays
+
+
+def measure(scene, o, d, k=2, step=None, refine=16):
+    """Certified reference vs the oracle on rays (o, d): a dict of counts and statistics."""
+    import reference_mesh
+    from harness import brute_force
+
+    scale = scene.length_scale()
+    h = reference_mesh.intersect(scene, o, d, subdivisions=k, refine=True)
+    ref = brute_force.intersect(scene, o, d, step=step)
+    proven = ~h.uncertain
+    with np.errstate(invalid="ignore"):
+        dt = np.abs(h.t - ref.t)
+    suspect = np.flatnonzero(proven & ((h.hit != ref.hit) | (h.hit & ref.hit & ~(dt <= h.bound))))
+    if suspect.size:
+        base = brute_force.default_step(scene) if step is None else step
+        ref.assign(suspect, brute_force.intersect(scene, o[suspect], d[suspect], step=base / refine))
+        with np.errstate(invalid="ignore"):
+            dt = np.abs(h.t - ref.t)
+    both = proven & h.hit & ref.hit
+    over = both & ~(dt <= h.bound)
+    coverage = proven & (h.hit != ref.hit)
+    # a proven hit the finer oracle still misses: adjudicated by the sign of g across the hit
+    # (the oracle cannot see a crossing within a step of a domain edge)
+    oracle_missed = 0
+    for i in np.flatnonzero(coverage & h.hit):
+        obj = scene.objects[int(h.object_id[i])]
+        x = obj.transform.to_local(o[i] + (h.t[i] + np.array([-1.0, 1.0])[:, None] * 1e-8 * scale) * d[i])
+        u, v, hh = obj.surface.to_uvh(x)
+        g = hh - obj.texture(u, v)
+        if np.all(obj.surface.in_domain(u, v)) and g[0] * g[1] < 0:
+            coverage[i] = False
+            oracle_missed += 1
+    rel = dt[both] / scale
+    return {"n": len(o), "proven": int(proven.sum()), "uncertain": int((~proven).sum()),
+            "both": int(both.sum()), "p99": float(np.percentile(rel, 99)) if rel.size else 0.0,
+            "max": float(rel.max()) if rel.size else 0.0,
+            "bound_p99": float(np.percentile(h.bound[both] / scale, 99)) if both.any() else 0.0,
+            "over_bound": int(over.sum()), "coverage_defects": int(coverage.sum()),
+            "rechecked": int(suspect.size), "oracle_missed": oracle_missed}
+
+
+def run(n_random=1000, n_hard=40, k=2, seed=0, surfaces=None, interps=None, out=sys.stdout):
+    import idm
+    from harness import brute_force
+
+    surfaces = surfaces or list(SURFACE_PARAMS)
+    interps = interps or ["bilinear", "midpoint4", "bicubic"]
+    print(f"certified reference (k={k}) vs harness.brute_force: {n_random} random rays per case (half on a "
+          f"transformed copy), {n_hard} hard rays per kind (oracle at 1/4 step); candidates re-traced by the "
+          f"oracle at 1/16 step; dt relative to the scene size", file=out)
+    header = (f"{'surface':8s} {'interp':9s} {'rays':6s} {'n':>6s} {'proven':>7s} {'p99 dt':>9s} {'max dt':>9s} "
+              f"{'bound p99':>9s} {'over-bound':>10s} {'hit/miss':>8s} {'oracle-missed':>13s} {'s':>5s}")
+    print(header, file=out)
+    print("-" * len(header), file=out)
+    rows = []
+    for surface in surfaces:
+        for interp in interps:
+            rng = np.random.default_rng(seed)
+            sc = idm.load_scene(noise_scene(surface, interp, seed=seed + 1))
+            sc_t = idm.load_scene(noise_scene(surface, interp, seed=seed + 1, transformed=True))
+            t0 = time.perf_counter()
+            o1, d1 = random_rays(sc, n_random // 2, rng)
+            o2, d2 = random_rays(sc_t, n_random - n_random // 2, rng)
+            a, b = measure(sc, o1, d1, k), measure(sc_t, o2, d2, k)
+            rand = {key: a[key] + b[key] for key in ("n", "proven", "uncertain", "both", "over_bound",
+                                                     "coverage_defects", "rechecked", "oracle_missed")}
+            rand.update({key: max(a[key], b[key]) for key in ("p99", "max", "bound_p99")})
+            t_rand = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            hard = hard_rays(sc, n_hard, rng)
+            oh = np.vstack([v[0] for v in hard.values()])
+            dh = np.vstack([v[1] for v in hard.values()])
+            hd = measure(sc, oh, dh, k, step=brute_force.default_step(sc) / 4)
+            t_hard = time.perf_counter() - t0
+            for label, m, secs in (("random", rand, t_rand), ("hard", hd, t_hard)):
+                rows.append({"surface": surface, "interp": interp, "rays": label, **m})
+                print(f"{surface:8s} {interp:9s} {label:6s} {m['n']:6d} {m['proven'] / m['n']:7.4f} "
+                      f"{m['p99']:9.1e} {m['max']:9.1e} {m['bound_p99']:9.1e} {m['over_bound']:10d} "
+                      f"{m['coverage_defects']:8d} {m['oracle_missed']:13d} {secs:5.1f}", file=out, flush=True)
+    return rows
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--rays", type=int, default=1000, help="random rays per case")
+    p.add_argument("--hard", type=int, default=40, help="hard rays per kind")
+    p.add_argument("--k", type=int, default=2, help="mesh subdivisions")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    run(args.rays, args.hard, args.k, args.seed)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
