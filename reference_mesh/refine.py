@@ -96,6 +96,9 @@ G_ROUNDING_ULPS = 16.0
 SPAN_AXIS_FRACTION = 0.5
 """Largest march span as a fraction of the distance to the axis (keeps |grad u| finite)."""
 
+BALL_MARGIN = 2.0 ** -20
+"""Relative widening of each object's bounding ball, where marches start (it may touch the surface)."""
+
 BRACKET_FLOOR_ULPS = 256.0
 """Least distance (ulps of the ray's length plus the object's scale) from the mesh hit to the
 bracket end: the mesh hit's t is rounded too."""
@@ -172,7 +175,10 @@ class ObjectField:
         self.obj = obj
         self.surface = obj.surface
         self.tables = _DerivativeTables(obj.texture)
-        self.centre, self.radius = obj.surface.bounding_ball(*obj.height_bounds)
+        self.centre, radius = obj.surface.bounding_ball(*obj.height_bounds)
+        # the ball may touch the surface (a sphere of constant height): widen it, so a march
+        # never starts on a root
+        self.radius = radius * (1.0 + BALL_MARGIN)
         self.length_scale = float(obj.surface.length_scale())
         self.t_min, self.t_max = (float(x) for x in obj.height_bounds)
         self.scale = float(scale)

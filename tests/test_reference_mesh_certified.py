@@ -1,0 +1,166 @@
+"""The certified reference: triangle bounds, exact refinement with proven bounds, proven shadows.
+
+Independent truths: the exact surface P(u, v) sampled densely (triangle bounds),
+closed forms (a constant-height sphere), and the brute-force oracle
+(``harness.brute_force``), which shares only the scene model, surfaces and
+reconstruction with the reference.  Bounds are derived in
+``reference_mesh.tolerances`` and ``reference_mesh.refine``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import idm
+import reference_mesh
+from harness import brute_force
+from harness.measure.scenes import interior_rays, noise_scene, random_rays
+from reference_mesh import tolerances
+
+SURFACES = ("sphere", "cylinder", "cone", "plane")
+INTERPOLATIONS = ("bilinear", "midpoint4", "bicubic")
+
+
+def small_scene(surface, interpolation, transformed=False, **kw):
+    return idm.load_scene(noise_scene(surface, interpolation, size=[12, 6], transformed=transformed, **kw))
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+def test_triangle_bounds_hold_on_densely_sampled_exact_surfaces_and_are_tight(surface, interpolation):
+    scene = small_scene(surface, interpolation, transformed=True)
+    obj = scene.objects[0]
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for k in (1, 2):
+        mesh = reference_mesh.build(scene, k).objects[0]
+        w = rng.dirichlet([1.0, 1.0, 1.0], size=(len(mesh.faces), 12))            # (m, 12, 3)
+        uv = np.einsum("mkc,mcd->mkd", w, mesh.uv[mesh.faces])
+        flat = np.einsum("mkc,mcd->mkd", w, mesh.vertices[mesh.faces])
+        u, v = uv[..., 0].ravel(), uv[..., 1].ravel()
+        if obj.surface.periodic_u:
+            u = np.mod(u, 1.0)
+        exact = obj.transform.to_world(obj.surface.displaced(u, v, obj.texture(u, v))).reshape(flat.shape)
+        dist = np.linalg.norm(exact - flat, axis=-1).max(axis=1)
+        assert np.all(dist <= mesh.bound), f"k={k}: a triangle is farther from the surface than its bound"
+        worst = max(worst, float(np.max(dist / mesh.bound)))
+    if surface == "plane" and interpolation == "midpoint4":
+        # piecewise planar: the mesh is the surface, the bound is rounding only
+        assert mesh.max_bound < 1e-13 * scene.length_scale()
+    else:
+        assert worst > 0.4, f"bound loose by more than 2.5x everywhere (best ratio {worst:.2f})"
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+def test_refined_hits_agree_with_the_oracle_within_their_own_bounds(surface, interpolation):
+    scene = small_scene(surface, interpolation, transformed=True)
+    rng = np.random.default_rng(3)
+    o, d = random_rays(scene, 300, rng)
+    hits = reference_mesh.intersect(scene, o, d, subdivisions=1, refine=True)
+    step = brute_force.default_step(scene) / 4
+    oracle = brute_force.intersect(scene, o, d, step=step)
+    proven = ~hits.uncertain
+    assert proven.mean() > 0.9
+    # the oracle cannot see a crossing within one step of a domain edge: where the two disagree
+    # it traces again at a far finer step, and that answer is the truth
+    with np.errstate(invalid="ignore"):
+        off = hits.hit & oracle.hit & ~(np.abs(hits.t - oracle.t) <= hits.bound)
+        suspect = np.flatnonzero(proven & ((hits.hit != oracle.hit) | off))
+    assert suspect.size <= 0.02 * len(o)
+    if suspect.size:
+        oracle.assign(suspect, brute_force.intersect(scene, o[suspect], d[suspect], step=step / 256))
+    assert np.all(hits.bound[proven] >= 0) and np.all(np.isinf(hits.bound[~proven]))
+    both = proven & hits.hit & oracle.hit
+    assert np.array_equal(hits.hit[proven], oracle.hit[proven])
+    dt = np.abs(hits.t[both] - oracle.t[both])
+    assert np.all(dt <= hits.bound[both]), "a proven hit is farther from the truth than its bound"
+    assert np.percentile(dt, 99) <= 1e-8 * scene.length_scale()
+    assert np.all(hits.bound[proven & ~hits.hit] == 0.0)
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+def test_refined_hits_lie_on_the_exact_surface_with_its_normal(surface):
+    scene = small_scene(surface, "bicubic")
+    obj = scene.objects[0]
+    o, d = interior_rays(surface, 200, seed=5)
+    facet = reference_mesh.intersect(scene, o, d, subdivisions=1)
+    hits = reference_mesh.intersect(scene, o, d, subdivisions=1, refine=True)
+    ok = hits.hit & ~hits.uncertain
+    assert ok.mean() > 0.95
+    x = obj.transform.to_local(hits.position[ok])
+    u, v, h = obj.surface.to_uvh(x)
+    T, T_u, T_v = obj.texture.evaluate(u, v)
+    assert np.max(np.abs(h - T)) < 1e-10 * scene.length_scale()
+    np.testing.assert_allclose(hits.uv[ok], np.stack([u, v], axis=1), atol=1e-12)
+    n = obj.transform.normal_to_world(obj.surface.geometric_normal(u, v, T, T_u, T_v))
+    assert np.max(np.linalg.norm(hits.normal[ok] - n, axis=1)) < 1e-12
+    # the facet normal of the same mesh is visibly off: refinement is what made these exact
+    assert np.max(np.linalg.norm(facet.normal[ok] - n, axis=1)) > 1e-3
+    assert np.all(np.isnan(facet.bound)) and not facet.uncertain.any()
+
+
+def test_constant_sphere_closed_form_and_tangent_rays_flagged():
+    # T = c on a sphere of radius R is the sphere of radius R + c: closed-form hits; rays at
+    # distance R + c -+ delta from the centre hit / miss; exact tangents cannot be proven
+    R, c = 1.0, 0.25
+    scene = idm.load_scene({"camera": {"eye": [0, -4, 0], "look_at": [0, 0, 0], "up": [0, 0, 1]},
+                            "objects": [{"surface": "sphere", "radius": R,
+                                         "displacement": {"texture": "constant",
+                                                          "params": {"size": [16, 8], "value": c}}}]})
+    r = R + c
+    rng = np.random.default_rng(1)
+    n = 400
+    p = rng.uniform(-0.95, 0.95, n) * r                       # impact parameter
+    az = rng.uniform(0, 2 * np.pi, n)
+    side = np.stack([np.cos(az), np.zeros(n), np.sin(az)], axis=1)
+    o = p[:, None] * side + np.array([0.0, -5.0, 0.0])
+    d = np.tile([0.0, 1.0, 0.0], (n, 1))
+    hits = reference_mesh.intersect(scene, o, d, subdivisions=1, refine=True)
+    t_exact = 5.0 - np.sqrt(r * r - p * p)
+    assert hits.hit.all() and not hits.uncertain.any()
+    assert np.all(np.abs(hits.t - t_exact) <= hits.bound + 4e-16 * 5)
+    assert np.max(np.abs(hits.t - t_exact)) < 1e-12
+    # exactly tangent: no proof either way
+    tangent = reference_mesh.intersect(scene, np.array([[r, -5.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]),
+                                       subdivisions=1, refine=True)
+    assert tangent.uncertain[0] and np.isinf(tangent.bound[0])
+    # clearly outside: a proven miss
+    miss = reference_mesh.intersect(scene, np.array([[r + 1e-3, -5.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]),
+                                    subdivisions=1, refine=True)
+    assert not miss.hit[0] and not miss.uncertain[0] and miss.bound[0] == 0.0
+
+
+def test_proven_shadows_agree_with_oracle_shadow_rays():
+    from harness_support import tiny_scene
+
+    scene = tiny_scene("plane", camera={"resolution": [24, 24]})
+    frame = reference_mesh.render(scene, subdivisions=1, refine=True)
+    assert frame.stats["refine"] is True
+    light = scene.lights[0]
+    rows = np.flatnonzero(frame.hit.ravel() & ~frame.uncertain.ravel())
+    points = frame.position.reshape(-1, 3)[rows]
+    l_dir, dist = light.towards(points)
+    proven = ~frame.shadow_uncertain.reshape(-1, 1)[rows, 0]
+    assert proven.mean() > 0.9
+    start = 1e-6 * scene.length_scale()
+    oracle = brute_force.intersect(scene, points, l_dir, t_min=start, t_max=dist,
+                                   step=brute_force.default_step(scene) / 4)
+    blocked = frame.shadow.reshape(-1, 1)[rows, 0]
+    assert blocked[proven].any() and (~blocked[proven]).any()
+    assert np.array_equal(blocked[proven], oracle.hit[proven])
+
+
+def test_frames_carry_bound_and_uncertainty_through_the_cache(tmp_path):
+    from harness.cache import FrameCache
+    from harness_support import tiny_scene
+
+    scene = tiny_scene("sphere", camera={"resolution": [12, 12]})
+    frame = reference_mesh.render(scene, subdivisions=1, refine=True)
+    cache = FrameCache(tmp_path)
+    assert cache.store("k", frame)
+    back = cache.load("k")
+    for name in ("bound", "uncertain", "shadow_uncertain"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(frame, name))
+    assert np.all(np.isfinite(back.bound[back.hit & ~back.uncertain]))
