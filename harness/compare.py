@@ -27,7 +27,14 @@ from idm.hits import FLAG_NAMES
 
 from . import metrics as M
 
-__all__ = ["Comparison", "compare"]
+__all__ = ["Comparison", "compare", "reference_limits"]
+
+UNCERTAIN_WARN = 0.02
+"""Share of the union of hit pixels the reference may leave unproven before the report warns."""
+
+BOUND_WARN_RELATIVE = 1e-9
+"""A reference bound (p99) above this fraction of the scene size that also exceeds IDM's
+difference (p99) limits what the comparison can see: the report warns."""
 
 
 @dataclass
@@ -218,6 +225,30 @@ def compare(test, ref, scene=None, worst=10):
              "test_hit": th, "ref_hit": rh}
     return Comparison(metrics=metrics, maps=maps, masks=masks, summaries=summaries,
                       by_flag=_by_flag(test, maps, cov, shadow_mm), resolution=(W, H))
+
+
+def reference_limits(metrics, scene_size=None):
+    """Why the reference limits a comparison, as short sentences (empty: it does not).
+
+    * it certifies nothing (a facet reference: no per-pixel bound);
+    * it leaves more than ``UNCERTAIN_WARN`` of the hit pixels unproven;
+    * its bound (p99) is larger than IDM's difference (p99) and than
+      ``BOUND_WARN_RELATIVE`` of the scene size: IDM's errors hide inside it.
+    """
+    out = []
+    if not metrics.get("reference_certified", 0):
+        out.append("the reference certifies nothing (facet hits, no per-pixel bound)")
+        return out
+    unc = metrics.get("reference_uncertain", 0.0)
+    if unc > UNCERTAIN_WARN:
+        out.append(f"the reference could not prove {100 * unc:.1f} % of the pixels (grazing rays, "
+                   f"silhouettes, thin features): they are left out")
+    bound, diff = metrics.get("reference_bound_p99", math.nan), metrics.get("position_error_p99", math.nan)
+    if (scene_size and math.isfinite(bound) and math.isfinite(diff) and bound > diff
+            and bound > BOUND_WARN_RELATIVE * scene_size):
+        out.append(f"the reference's bound (p99 {bound:.2g}) exceeds IDM's difference (p99 {diff:.2g}): "
+                   f"IDM's error there is below what this reference can resolve")
+    return out
 
 
 def _by_flag(test, maps, cov, shadow_mm):

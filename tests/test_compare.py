@@ -15,8 +15,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import harness
+import reference_mesh
 from harness import metrics as M
 from harness.compare import compare
+from harness_support import tiny_scene
 from harness.synthetic import perturb
 
 from harness_support import tiny_scene
@@ -221,3 +223,27 @@ def test_compare_counts_hits_with_non_finite_values():
     c = compare(g, f, scene)
     assert c.metrics["invalid_hits"] == 2
     assert compare(f, f, scene).metrics["invalid_hits"] == 0
+
+
+def test_compare_attributes_only_differences_beyond_the_reference_bound():
+    from harness.compare import reference_limits
+    from harness.synthetic import perturb
+
+    scene = tiny_scene("sphere", camera={"resolution": [20, 20]})
+    ref = reference_mesh.render(scene, subdivisions=1, refine=True)
+    judged = ref.hit & ~ref.uncertain
+    b = float(np.max(ref.bound[judged]))
+    small = compare(perturb(ref, position=0.5 * float(np.min(ref.bound[judged]))), ref, scene).metrics
+    large = compare(perturb(ref, position=10 * b), ref, scene).metrics
+    assert small["position_error_attributable_share"] == 0.0 and small["position_error_attributable_max"] == 0.0
+    assert large["position_error_attributable_share"] == 1.0
+    assert large["position_error_attributable_max"] == pytest.approx(10 * b, rel=1e-3)
+    assert large["reference_certified"] == 1 and large["reference_bound_max"] == pytest.approx(b)
+    # unproven reference pixels are judged nowhere
+    assert large["position_error_count"] == judged.sum()
+    assert large["reference_uncertain_pixels"] == ref.uncertain.sum()
+    # a facet reference certifies nothing, and the report says so
+    facet = reference_mesh.render(scene, subdivisions=1)
+    m = compare(ref, facet, scene).metrics
+    assert m["reference_certified"] == 0 and math.isnan(m["position_error_attributable_share"])
+    assert reference_limits(m, scene.length_scale()) and not reference_limits(large, scene.length_scale())

@@ -36,6 +36,7 @@ import numpy as np
 from idm.shading import srgb_preview
 
 from .. import metrics as M
+from ..compare import reference_limits
 from ..engines import ROLE_TITLES as ENGINE_TITLES
 from . import images as I
 from .html import esc, fmt, gradient_legend, page, svg_histogram, swatch_legend, table
@@ -128,6 +129,52 @@ def _px_link(x, y, text=None):
 
 # --------------------------------------------------------------------------- scene page
 
+def reference_fix_command(result):
+    """The command that makes the reference judge this scene better (a denser bracketing mesh)."""
+    from idm.scene import builtin_scenes
+
+    k = result.params.get("subdivisions") or 2
+    scene = result.scene
+    name = scene.name if scene.name in builtin_scenes() else scene.source
+    W, H = scene.camera.resolution
+    return f"idm-harness run {name} --resolution {W}x{H} --subdivisions {2 * int(k)}"
+
+
+def _reference_section(result, folder, slug):
+    """The reference's own error on this page: its bound map, the pixels and shadows it could not
+    prove, the share of pixels whose difference exceeds its bound, and a warning when it limits
+    the comparison (with the command to fix it)."""
+    cmp = result.comparison
+    ref = result.frames["reference"]
+    m = cmp.metrics
+    unsure = np.asarray(ref.uncertain, bool)
+    sh_unsure = np.asarray(ref.shadow_uncertain, bool).any(axis=-1)
+    rgb = (0.35 * srgb_preview(ref.image)).astype(np.uint8)
+    rgb[sh_unsure & ~unsure] = I.UNCERTAIN_COLOURS["shadow unproven"]
+    rgb[unsure] = I.UNCERTAIN_COLOURS["hit unproven"]
+    I.write_png(folder / "reference_uncertain.png", rgb)
+    counts = {"hit unproven": int(unsure.sum()), "shadow unproven": int((sh_unsure & ~unsure).sum())}
+    cap = ("<b>pixels the reference could not prove</b> (left out of every metric; their shadows, of the "
+           "shadow and image metrics)" + swatch_legend(I.UNCERTAIN_COLOURS, counts))
+    rows = [[M.metric_info(f"{name}_attributable_share")[0], m.get(f"{name}_attributable_share", float("nan"))]
+            for name in M.ATTRIBUTABLE]
+    rows += [["reference bound p99 (world)", m.get("reference_bound_p99")],
+             ["reference bound max (world)", m.get("reference_bound_max")],
+             ["pixels unproven", m.get("reference_uncertain_pixels")],
+             ["shadows unproven (pixel, light)", m.get("reference_uncertain_shadows")]]
+    html = ['<h2 id="reference-error">The reference\'s own error</h2>']
+    limits = reference_limits(m, result.scene.length_scale())
+    if limits:
+        html.append('<div class="warn"><b>The reference limits this comparison:</b> ' + esc("; ".join(limits))
+                    + f'. To fix: <code>{esc(reference_fix_command(result))}</code></div>')
+    html.append('<p class="muted">The reference refines every mesh hit on the exact surface and proves a bound '
+                'on its own error per pixel (docs/reference-mesh.md); a difference larger than that bound is '
+                'IDM\'s (attributable error).</p>')
+    html.append('<div class="figs">' + _figure(f"{slug}/reference_uncertain.png", "unproven reference pixels", cap)
+                + f"<div>{table(['', 'value'], rows)}</div></div>")
+    return "".join(html)
+
+
 def scene_page(result, root, nav, annotated=True):
     """Write the images of one scene under ``root/<slug>/`` and return the page's HTML.
 
@@ -206,6 +253,7 @@ def scene_page(result, root, nav, annotated=True):
                             gradient_legend(hm, "bump image error")))
     main.append('<h2 id="differences">Differences: IDM against the reference</h2>'
                 '<div class="figs">' + "".join(figs) + "</div>")
+    main.append(_reference_section(result, folder, slug))
 
     # ---- coverage and shadows
     m = cmp.masks
@@ -376,6 +424,13 @@ def index_page(results, title, nav, pages=(), sections=(), gate=None, command=No
     heads = ["", "scene", "surfaces", "reconstruction", "method", "pixels"] + \
             [M.metric_info(m)[0] for m in INDEX_METRICS] + ["IDM s", "reference s", "gate"]
     body.append('<h2 id="scenes">Scenes</h2>' + table(heads, rows, raw_cols=(0, 1, len(heads) - 1)))
+    limited = [(r, reference_limits(r.comparison.metrics, r.scene.length_scale())) for r in results]
+    limited = [(r, why) for r, why in limited if why]
+    if limited:
+        items = "".join(f'<li><a href="{esc(r.slug)}.html">{esc(r.label)}</a>: {esc("; ".join(why))}. To fix: '
+                        f'<code>{esc(reference_fix_command(r))}</code></li>' for r, why in limited)
+        body.append(f'<div class="warn" id="reference-limits"><b>The reference limits {len(limited)} '
+                    f'comparison{"s" * (len(limited) != 1)}</b><ul>{items}</ul></div>')
     if gate and gate["breaches"]:
         rows = [[c.scene, c.metric, c.value, f"{'≥' if c.direction == 'min' else '≤'} {fmt(c.threshold)}", c.note]
                 for c in gate["breaches"]]

@@ -190,6 +190,10 @@ def write_legend_png(path, hm, title=""):
 
 # --------------------------------------------------------------------------- categorical maps
 
+UNCERTAIN_COLOURS = {"hit unproven": (230, 60, 60), "shadow unproven": (250, 170, 40)}
+"""Colours of the reference's unproven pixels over its dimmed image."""
+
+
 def coverage_image(test_hit, ref_hit):
     """(H, W, 3) uint8: both / test only / reference only / neither."""
     out = np.zeros(test_hit.shape + (3,), np.uint8)

@@ -159,6 +159,13 @@
     });
     per("flags", function (e) { return esc(flagNames(get(e + ".flags", i))); });
     per("steps", function (e) { return num(get(e + ".steps", i)); });
+    per("proven bound", function (e) {
+      var b = get(e + ".bound", i), u = get(e + ".uncertain", i);
+      if (u === undefined) return "—";
+      if (u & 1) return "<b class=bad>unproven hit</b>";
+      var s = Number.isNaN(b) ? "not certified" : num(b, 3);
+      return (u & 2) ? s + " (<b class=bad>shadow unproven</b>)" : s;
+    });
     per("colour (sRGB)", function (e) {
       var c = get(e + ".rgb", i);
       if (!c) return "—";

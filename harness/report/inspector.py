@@ -63,6 +63,12 @@ def _engine_arrays(frame, n_lights):
         "steps": (_steps(frame.steps), 1),
         "shadow": (bits.astype(sdt), 1),
         "rgb": (srgb_preview(frame.image).reshape(n, 3), 3),
+        # the engine's proven bound on its own hit (NaN: not certified) and what it could not prove:
+        # bit 0 the hit, bit 1 a shadow
+        "bound": (np.asarray(frame.bound, np.float64).ravel().astype(np.float32), 1),
+        "uncertain": ((np.asarray(frame.uncertain, bool).ravel().astype(np.uint8)
+                       | (np.asarray(frame.shadow_uncertain, bool).reshape(n, -1).any(axis=1).astype(np.uint8)
+                          << 1)), 1),
     }
 
 
