@@ -18,7 +18,6 @@ import harness
 import reference_mesh
 from harness import metrics as M
 from harness.compare import compare
-from harness_support import tiny_scene
 from harness.synthetic import perturb
 
 from harness_support import tiny_scene
