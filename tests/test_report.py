@@ -192,3 +192,35 @@ def test_report_with_only_extra_pages(tmp_path):
     out = tmp_path / "rep"
     build_report(out, [], title="stress", pages=[Page("hard", "Hard cases", [Section("a", "<p>x</p>")])])
     assert "Hard cases" in (out / "index.html").read_text() and (out / "hard.html").is_file()
+
+
+def test_report_shows_the_reference_error_and_a_3d_view(report):
+    import pyvista as pv
+
+    out, results = report
+    for r in results:
+        html = (out / f"{r.slug}.html").read_text()
+        assert 'id="reference-error"' in html and "reference_uncertain.png" in html
+        poly = pv.read(str(out / r.slug / "view3d" / "reference.vtp"))
+        assert {"attributable_error_texels", "reference_bound", "object_id"} <= set(poly.point_data.keys())
+        assert "triangle_bound" in poly.cell_data.keys()
+        bound = np.asarray(poly.point_data["reference_bound"])
+        assert np.isfinite(bound).any() and np.nanmax(bound) <= np.nanmax(r.frames["reference"].bound[
+            r.frames["reference"].hit & ~r.frames["reference"].uncertain])
+        for png in ("view_error.png", "view_bound.png"):
+            assert (out / r.slug / "view3d" / png).stat().st_size > 1000
+
+
+def test_index_warns_when_the_reference_limits_a_comparison(tmp_path):
+    import reference_mesh
+    from harness import runner
+    from harness.report import build_report
+    from harness_support import tiny_scene
+
+    scene = tiny_scene("sphere", camera={"resolution": [16, 16]})
+    facet = lambda s, **kw: reference_mesh.render(s, subdivisions=1)      # noqa: E731 - a facet reference
+    res = runner.run_scene(scene, bump=False, engines={"reference": facet})
+    index = build_report(tmp_path / "rep", [res])
+    text = index.read_text()
+    assert 'id="reference-limits"' in text and "certifies nothing" in text
+    assert "idm-harness run" in text and "--subdivisions" in text

@@ -170,8 +170,17 @@ def _reference_section(result, folder, slug):
     html.append('<p class="muted">The reference refines every mesh hit on the exact surface and proves a bound '
                 'on its own error per pixel (docs/reference-mesh.md); a difference larger than that bound is '
                 'IDM\'s (attributable error).</p>')
-    html.append('<div class="figs">' + _figure(f"{slug}/reference_uncertain.png", "unproven reference pixels", cap)
-                + f"<div>{table(['', 'value'], rows)}</div></div>")
+    figs = [_figure(f"{slug}/reference_uncertain.png", "unproven reference pixels", cap)]
+    from .view3d import write_view
+
+    write_view(result, folder / "view3d")
+    vtp = _links([("reference.vtp (ParaView)", f"{slug}/view3d/reference.vtp")])
+    figs.append(_figure(f"{slug}/view3d/view_error.png", "3D view: attributable error",
+                        "<b>3D: the reference mesh coloured by IDM's attributable error</b> (texels, log scale; "
+                        "grey: no pixel)" + vtp))
+    figs.append(_figure(f"{slug}/view3d/view_bound.png", "3D view: reference bound",
+                        "<b>3D: coloured by the reference's proven bound</b> (world units, log scale)" + vtp))
+    html.append('<div class="figs">' + "".join(figs) + f"<div>{table(['', 'value'], rows)}</div></div>")
     return "".join(html)
 
 
