@@ -171,8 +171,8 @@ def check_subdivisions(subdivisions):
     return int(subdivisions)
 
 
-def build(scene, subdivisions=None, *, dicing_rate=None):
-    """Tessellate every object of a scene on a uniform grid.
+def build(scene, subdivisions=None, *, dicing_rate=None, tolerance=None):
+    """Tessellate every object of a scene: uniform, by screen-space rate, or to a tolerance.
 
     Parameters
     ----------
@@ -183,6 +183,11 @@ def build(scene, subdivisions=None, *, dicing_rate=None):
         Instead of ``subdivisions``: the largest projected edge length in pixels; each
         object gets the smallest k that meets it where the camera sees it
         (``dicing.subdivisions_for_rate``).
+    tolerance : float, optional
+        Instead of both: the largest certified triangle bound (world units) wanted where a
+        camera or shadow ray can meet the surface; each patch is diced until its bound is below
+        it, patches no such ray can meet stay at the coarsest level, and neighbouring levels are
+        stitched crack-free (``reference_mesh.adaptive``).
 
     Returns
     -------
@@ -193,6 +198,10 @@ def build(scene, subdivisions=None, *, dicing_rate=None):
     from .dicing import subdivisions_for_rate
 
     extra = {}
+    if tolerance is not None:
+        if subdivisions is not None or dicing_rate is not None:
+            raise ValueError("tolerance: expected it instead of subdivisions and dicing_rate, got both")
+        return _build_to_tolerance(scene, tolerance)
     if dicing_rate is not None:
         if subdivisions is not None:
             raise ValueError("subdivisions and dicing_rate: expected one of them, got both")
@@ -222,6 +231,25 @@ def build(scene, subdivisions=None, *, dicing_rate=None):
              "build_seconds": time.perf_counter() - start,
              "per_object": per_object, **extra}
     return MeshSet(meshes, k_all, scene.content_hash(), stats)
+
+
+def _build_to_tolerance(scene, tolerance):
+    from .adaptive import build_objects
+
+    start = time.perf_counter()
+    meshes, per_object = [], []
+    for obj, (mesh, info) in zip(scene.objects, build_objects(scene, tolerance)):
+        meshes.append(mesh)
+        per_object.append({"name": obj.name, "subdivisions": None, "triangles": mesh.n_triangles,
+                           "max_bound": mesh.max_bound, "vertices": len(mesh.vertices), "bytes": mesh.nbytes,
+                           **info})
+    stats = {"subdivisions": None, "subdivisions_per_object": [None] * len(meshes), "tolerance": float(tolerance),
+             "triangles": sum(p["triangles"] for p in per_object),
+             "vertices": sum(p["vertices"] for p in per_object),
+             "bytes": sum(p["bytes"] for p in per_object),
+             "max_bound": max(p["max_bound"] for p in per_object),
+             "build_seconds": time.perf_counter() - start, "per_object": per_object}
+    return MeshSet(meshes, None, scene.content_hash(), stats)
 
 
 def tessellate(obj, u_lines, v_lines, object_id=0):

@@ -51,7 +51,7 @@ def check_rays(origins, directions):
     return np.ascontiguousarray(o), np.ascontiguousarray(d / length[:, None])
 
 
-def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None):
+def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None, tolerance=None):
     """The MeshSet to trace: ``mesh`` if given (checked against the scene), else a new one at k
     (or at the per-object k that ``dicing_rate`` pixels asks for).
 
@@ -71,7 +71,9 @@ def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None):
             raise ValueError("mesh: it was built for another scene (content hash differs)")
         return mesh, 0.0
     start = time.perf_counter()
-    if dicing_rate is not None:
+    if tolerance is not None:
+        mesh = build(scene, subdivisions, dicing_rate=dicing_rate, tolerance=tolerance)
+    elif dicing_rate is not None:
         mesh = build(scene, subdivisions, dicing_rate=dicing_rate)
     else:
         mesh = build(scene, DEFAULT_SUBDIVISIONS if subdivisions is None else subdivisions)
@@ -79,7 +81,7 @@ def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None):
 
 
 def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=None, dicing_rate=None,
-              *, refine=False):
+              *, refine=False, tolerance=None):
     """First hit of each ray with the reference mesh of the scene.
 
     Parameters
@@ -97,6 +99,9 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
     dicing_rate : float, optional
         Instead of ``subdivisions``: mesh density as the largest projected edge in pixels
         (see ``reference_mesh.dicing``).
+    tolerance : float, optional
+        Instead of ``subdivisions``: dice each patch until its certified bound is below this
+        (world units) where rays can meet it (``reference_mesh.adaptive``).
     refine : bool
         Refine every hit on the exact displaced surface and certify it
         (``reference_mesh.refine``): t, position, uv, height and both normals then come
@@ -109,7 +114,7 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
         ``flags`` 0 for every ray; ``steps`` 1 plus the refinement's evaluations.
     """
     origins, directions = check_rays(origins, directions)
-    mesh, _ = mesh_for(scene, subdivisions, mesh, dicing_rate)
+    mesh, _ = mesh_for(scene, subdivisions, mesh, dicing_rate, tolerance)
     return _trace(scene, mesh, origins, directions, threads, refine=refine)
 
 
@@ -331,12 +336,13 @@ class MeshEngine(Engine):
     role = "reference"
     label = "reference_mesh"
 
-    def __init__(self, scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, refine=False):
+    def __init__(self, scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, refine=False,
+                 tolerance=None):
         super().__init__(scene)
         self.threads = resolve_threads(threads)
         self.refine = bool(refine)
         self._last = None                  # (hit mask, facet positions, facet normals) of the last first_hits
-        self.mesh, tessellate_s = mesh_for(scene, subdivisions, mesh, dicing_rate)
+        self.mesh, tessellate_s = mesh_for(scene, subdivisions, mesh, dicing_rate, tolerance)
         bvh_cached = self.mesh.has_tracer
         self.tracer = self.mesh.tracer()
         self.prepare_timings = {"tessellate": tessellate_s,
@@ -383,11 +389,12 @@ class MeshEngine(Engine):
             "build_seconds": mesh.stats.get("build_seconds", 0.0) + tracer.build_seconds,
             "shadow_offset": tracer.offset,
             "refine": self.refine,
+            "mesh_tolerance": mesh.stats.get("tolerance"),
             "max_triangle_bound": mesh.stats.get("max_bound"),
         }
 
 
-def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, *, refine=False):
+def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, *, refine=False, tolerance=None):
     """Render the scene's camera view from its reference mesh.
 
     Parameters
@@ -398,6 +405,8 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, 
     dicing_rate : float, optional
         Instead of ``subdivisions``: mesh density as the largest projected edge in pixels
         (see ``reference_mesh.dicing``; one k per object).
+    tolerance : float, optional
+        As for ``intersect``: dicing to a certified triangle bound where rays can meet the surface.
     refine : bool
         As for ``intersect``: certified hits on the exact surface with per-pixel ``bound`` and
         ``uncertain``; shadows proven from the exact points (``shadow_uncertain`` marks those
@@ -415,4 +424,4 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, 
         ``shadow_offset``, ``refine``, ``max_triangle_bound``.
     """
     return render_engine("reference_mesh", scene, subdivisions=subdivisions, mesh=mesh, threads=threads,
-                         dicing_rate=dicing_rate, refine=refine)
+                         dicing_rate=dicing_rate, refine=refine, tolerance=tolerance)
