@@ -107,7 +107,10 @@ def build_polydata(result):
 
 def _render(poly, field, title, camera, path):
     import pyvista as pv
+    from vtkmodules.vtkCommonCore import vtkLogger
 
+    # VTK tries an X display first and logs its failure before rendering off-screen: quiet
+    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
     pv.OFF_SCREEN = True
     values = np.asarray(poly.point_data[field], np.float64)
     positive = values[np.isfinite(values) & (values > 0)]
