@@ -210,20 +210,19 @@ class ObjectField:
 
         Sphere: always.  Cylinder (v affine in z) and plane (u, v affine in x, y): both ends
         in the domain.  Cone: ``v = (cos a (rho sin a + z cos a) - z_min) / L`` is convex along a
-        line (rho is), so its largest value is at an end, and it is at least its z part
-        ``(cos^2 a z - z_min) / L``, which is affine: that at both ends must be >= 0."""
+        line (rho is), so its largest value is at an end; its smallest is at least the smaller
+        end value minus ``|grad v| |d| (t1 - t0) / 2`` (v is Lipschitz with ``|grad v| |d|``)."""
         if isinstance(self.surface, Sphere):
             return np.ones(len(o), bool)
         x0, x1 = o + t0[:, None] * d, o + t1[:, None] * d
         u0, v0, _ = self.surface.to_uvh(x0)
         u1, v1, _ = self.surface.to_uvh(x1)
-        ok = (np.maximum(v0, v1) <= 1.0) & (np.minimum(v0, v1) >= 0.0)
+        low = np.minimum(v0, v1)
+        if isinstance(self.surface, Cone):
+            low = low - 0.5 * self.grad_v * np.linalg.norm(d, axis=1) * np.abs(t1 - t0)
+        ok = (np.maximum(v0, v1) <= 1.0) & (low >= 0.0)
         if isinstance(self.surface, Plane):
             ok &= (np.minimum(u0, u1) >= 0.0) & (np.maximum(u0, u1) <= 1.0)
-        elif isinstance(self.surface, Cone):
-            c2 = np.cos(self.surface.alpha) ** 2
-            low = (c2 * np.minimum(x0[:, 2], x1[:, 2]) - self.surface.z_min) / self.surface.length
-            ok &= low >= 0.0
         return ok
 
     def g(self, o, d, t):
