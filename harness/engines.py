@@ -35,10 +35,11 @@ def _render_idm(scene, method=DEFAULT_METHOD, tolerance=None):
     return render(method, scene, tolerance=tolerance)
 
 
-def _render_reference(scene, subdivisions=None, dicing_rate=None, refine=True):
+def _render_reference(scene, subdivisions=None, dicing_rate=None, refine=True, tolerance=None):
     """The reference as the harness uses it: hits refined on the exact surface and certified
     (per-pixel ``bound``/``uncertain``, proven shadows) unless ``refine=False``."""
-    return render(REFERENCE, scene, subdivisions=subdivisions, dicing_rate=dicing_rate, refine=refine)
+    return render(REFERENCE, scene, subdivisions=subdivisions, dicing_rate=dicing_rate, refine=refine,
+                  tolerance=tolerance)
 
 
 def _render_bump(scene):

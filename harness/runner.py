@@ -52,18 +52,19 @@ class SceneResult:
         return [c for c in self.checks if not c.ok]
 
 
-def reference_params(subdivisions=None, dicing_rate=None, refine=True):
+def reference_params(subdivisions=None, dicing_rate=None, refine=True, tolerance=None):
     """The reference's options as passed to its renderer (and keyed in the cache).  Hits are
     refined on the exact surface and certified by default; ``refine=False`` (facet hits) is
     passed on only when asked for, so renderers without the option still work."""
-    out = {k: v for k, v in (("subdivisions", subdivisions), ("dicing_rate", dicing_rate)) if v is not None}
+    out = {k: v for k, v in (("subdivisions", subdivisions), ("dicing_rate", dicing_rate),
+                             ("tolerance", tolerance)) if v is not None}
     if not refine:
         out["refine"] = False
     return out
 
 
 def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdivisions=None, dicing_rate=None,
-              bump=True, cache=None, progress=None, engines=None):
+              bump=True, cache=None, progress=None, engines=None, mesh_tolerance=None, refine=True):
     """Render ``scene`` with IDM, the reference and (``bump``) bump mapping; compare.
 
     Parameters
@@ -71,14 +72,15 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
     scene : idm.Scene
     label : the page's name (default the scene's name)
     method, tolerance : passed to idm.render
-    subdivisions, dicing_rate : passed to reference_mesh.render
+    subdivisions, dicing_rate, mesh_tolerance : passed to reference_mesh.render (``tolerance``)
+    refine : the reference's certified refinement (default on)
     cache : harness.cache.FrameCache for reference frames, or None
     progress : harness.progress.Progress, or None
     engines : mapping overriding ``harness.engines.RENDERERS`` entries (tests)
     """
     eng = dict(RENDERERS, **(engines or {}))
     label = label or scene.name
-    ref_params = reference_params(subdivisions, dicing_rate)
+    ref_params = reference_params(subdivisions, dicing_rate, refine, mesh_tolerance)
     frames, wall, cached = {}, {}, {}
 
     def step(text):
@@ -117,7 +119,8 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
     step("comparing")
     cmp = compare(frames["idm"], frames["reference"], scene)
     bcmp = compare(frames["bump"], frames["reference"], scene) if bump else None
-    params = {"method": method, "tolerance": tolerance, **ref_params,
+    params = {"method": method, "tolerance": tolerance,
+              **{("mesh_tolerance" if k == "tolerance" else k): v for k, v in ref_params.items()},
               "resolution": list(scene.camera.resolution),
               "interpolation": sorted({o.texture.interpolation for o in scene.objects}),
               "surfaces": [o.surface.name for o in scene.objects]}

@@ -28,6 +28,12 @@ def add_arguments(parser):
                         help="reference mesh grid steps per texel (default: reference_mesh's own)")
     parser.add_argument("--dicing-rate", type=float, default=None, metavar="PX",
                         help="reference mesh dicing rate in pixels (instead of --subdivisions)")
+    parser.add_argument("--mesh-tolerance", type=float, default=None, metavar="EPS",
+                        help="reference mesh diced until every triangle rays can meet is within EPS world "
+                             "units of the exact surface (instead of --subdivisions / --dicing-rate)")
+    parser.add_argument("--facet-reference", action="store_true",
+                        help="judge against the reference's facet hits (no exact refinement, no per-pixel "
+                             "bound; faster, and its own error is unknown)")
     parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution, e.g. 128x128")
     parser.add_argument("--interpolation", choices=INTERPOLATIONS,
                         help="override every object's reconstruction")
@@ -78,6 +84,10 @@ def main(args):
         raise UsageError("--subdivisions and --dicing-rate: expected at most one of them")
     if args.dicing_rate is not None and not args.dicing_rate > 0:
         raise UsageError(f"--dicing-rate: expected a positive number, got {args.dicing_rate}")
+    if args.mesh_tolerance is not None and (args.subdivisions is not None or args.dicing_rate is not None):
+        raise UsageError("--mesh-tolerance: expected it instead of --subdivisions and --dicing-rate, got both")
+    if args.mesh_tolerance is not None and not args.mesh_tolerance > 0:
+        raise UsageError(f"--mesh-tolerance: expected a positive number, got {args.mesh_tolerance}")
     if args.tolerance is not None and not args.tolerance > 0:
         raise UsageError(f"--tolerance: expected a positive number, got {args.tolerance}")
     res = parse_resolution(args.resolution) if args.resolution else None
@@ -95,6 +105,7 @@ def main(args):
         for scene in scenes:
             results.append(run_scene(scene, method=args.method, tolerance=args.tolerance,
                                      subdivisions=args.subdivisions, dicing_rate=args.dicing_rate,
+                                     mesh_tolerance=args.mesh_tolerance, refine=not args.facet_reference,
                                      bump=not args.no_bump, cache=cache, progress=progress))
             progress.advance()
         command = command_line("run", names)

@@ -215,7 +215,7 @@ def scene_page(result, root, nav, annotated=True):
     kv = [("resolution", f"{W} × {H}"), ("surfaces", ", ".join(p.get("surfaces", []))),
           ("reconstruction", ", ".join(p.get("interpolation", []))),
           ("IDM method", p.get("method")), ("IDM tolerance", "default" if p.get("tolerance") is None else p["tolerance"]),
-          ("reference", ", ".join(f"{k} = {v}" for k, v in p.items() if k in ("subdivisions", "dicing_rate")) or "default"),
+          ("reference", ", ".join(f"{k} = {v}" for k, v in p.items() if k in ("subdivisions", "dicing_rate", "mesh_tolerance", "refine")) or "default"),
           ("reference frame", "from the cache" if result.cached.get("reference") else "rendered now"),
           ("lights", len(scene.lights)), ("scene hash", scene.content_hash())]
     body.append('<table class="kv">' + "".join(f"<tr><td>{esc(k)}</td><td>{esc(v)}</td></tr>" for k, v in kv)
