@@ -35,12 +35,9 @@ from .hits import Hits
 from .scene import Scene, SceneError, load_scene
 from .search import DEFAULT_METHOD, METHODS, get_method
 from .surfaces import _kernels as geo
+from .tolerances import GRAZING_COS, TOLERANCE_REL   # grazing hits; default accuracy on t
 
 SHADINGS = ("idm", "bump")
-# Default accuracy on t, relative to the scene's length scale (``Scene.length_scale``).
-TOLERANCE_REL = 1e-9
-# A hit is flagged grazing when the ray meets the surface at |cos| below this.
-GRAZING_COS = 1e-3
 
 
 def default_tolerance(scene):
