@@ -43,24 +43,27 @@ the shell ``T_min <= h <= T_max`` it may be the distance to the shell
 
 *Bracket.*  The mesh hit at ``t_m`` on a triangle with bound ``e`` and facet
 normal ``n`` puts the exact surface within ``e`` of the triangle; the ray
-leaves the triangle's e-slab at ``t_m + e / |n . d|``.  That point (doubled
-twice if needed) is tested: if g has there the sign opposite to the march's
-start, a root lies between ``t_a`` and it (g is continuous), and no root lies
-before ``t_a``: the first root is in ``[t_a, t_b]``.  Illinois (regula falsi)
-steps shrink ``t_b`` while the march raises ``t_a``, until
-``t_b - t_a <= gap``; the hit is reported at the regula-falsi root and its
-bound is ``t_b - t_a`` (a world distance: directions are unit), which also
-bounds the hit point's distance along the ray.
+leaves the triangle's e-slab at ``t_m + e / |n . d|``.  Points at
+``BRACKET_STEPS`` times that reach past ``t_m`` are tried for the sign opposite
+to g before the slab.  If g there has the sign opposite to g at the last
+march point where its sign was reliable, and the segment between them stays in
+the (u, v) domain (``ObjectField.segment_in_domain``), a root lies between them
+(g is continuous), and none lies before ``t_a``: the first root is in
+``[t_a, t_b]``.  Illinois (regula falsi) steps shrink ``t_b`` while the march
+raises ``t_a``, until ``t_b - t_a <= gap``; the hit is reported at the
+regula-falsi root and its bound is ``t_b - t_a`` (a world distance:
+directions are unit), which also bounds the hit point's distance along the ray.
 
 *Other objects, misses.*  For every other object whose ball the ray enters
 before ``t_b``, and for every ray the mesh misses, the march must cross the
 whole stretch without meeting a root.
 
-Where any part fails (no sign change at the bracket end, a march that stalls
+Where any part fails (no sign change at any bracket end, a march that stalls
 because the ray passes within ``eps_g`` of the surface or runs out of its
 ``MAX_STEPS`` steps: grazing rays, silhouettes, spike tips the mesh cut off,
-rays near the axis), the pixel is *uncertain*: its hit stays as the mesh gave it
-(facet hit, facet normal) and its bound is inf.
+rays near the axis; or a proven bound looser than ``USEFUL_BOUND_RELATIVE``),
+the pixel is *uncertain*: its hit stays as the mesh gave it (facet hit, facet
+normal) and its bound is inf.  Shadows: ``shadow_proofs``.
 
 Rounding: eps_g
 ---------------
