@@ -1,9 +1,12 @@
 """Every error bound and offset of the reference mesh, derived once (``docs/reference-mesh.md``).
 
-Two kinds of numbers live here: the float32 offset that shadow rays need
-because Embree works in float32, and the chord (tessellation) error bounds of
-the mesh against the surface it samples, which the tests assert and the
-benchmark reports against.
+Three kinds of numbers live here: the float32 offset that shadow rays need
+because Embree works in float32, the chord (tessellation) error bounds of
+the mesh against the surface it samples in closed form (sagittas, the bilinear
+gap), which the tests assert and the benchmark reports against, and the
+certified two-sided bound of every triangle the dicer emits
+(``triangle_bounds``, derived below), which the refinement and the dicing to a
+tolerance rely on.
 
 float32 at the scene's scale
 ----------------------------
