@@ -37,6 +37,21 @@ def test_run_several_scenes_with_overrides(tmp_path, capsys):
         assert s["params"]["subdivisions"] == 2 and s["bump_vs_reference"] is None
 
 
+def test_run_judges_against_a_tolerance_mesh_or_the_bare_facets(tmp_path, capsys):
+    out = tmp_path / "tol"
+    assert main(["run", "plane-noise", "--resolution", "16x16", "--out", str(out), "-q", "--no-annotated",
+                 "--no-bump", "--mesh-tolerance", "2e-3"]) == 0
+    s = json.loads((out / "summary.json").read_text())["scenes"]["plane-noise"]
+    assert s["params"]["mesh_tolerance"] == 2e-3 and s["params"]["tolerance"] is None
+    assert s["idm_vs_reference"]["metrics"]["reference_certified"] == 1
+    facet = tmp_path / "facet"
+    assert main(["run", "plane-noise", "--resolution", "16x16", "--out", str(facet), "-q", "--no-annotated",
+                 "--no-bump", "--facet-reference"]) == 0
+    s = json.loads((facet / "summary.json").read_text())["scenes"]["plane-noise"]
+    assert s["params"]["refine"] is False and s["idm_vs_reference"]["metrics"]["reference_certified"] == 0
+    assert "certifies nothing" in (facet / "index.html").read_text()
+
+
 def test_run_replaces_its_own_report(tmp_path):
     out = tmp_path / "rep"
     args = ["run", "fig6-spikes", "--resolution", "16x16", "--out", str(out), "-q", "--no-annotated", "--no-bump"]

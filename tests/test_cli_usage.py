@@ -12,6 +12,8 @@ import pytest
     ["trace", "default", "--pixel", "5"],
     ["stress", "--bogus"],
     ["gate", "ci", "--no-such-flag"],
+    ["run", "default", "--mesh-tolerance", "-1"],
+    ["run", "default", "--mesh-tolerance", "1e-3", "--subdivisions", "2"],
 ])
 def test_cli_usage_error_is_one_line(argv):
     p = subprocess.run([sys.executable, "-m", "harness.cli", *argv], capture_output=True, text=True, timeout=120)
