@@ -313,3 +313,23 @@ def test_reference_version_digests_every_model_file_it_names():
     root = Path(idm.__file__).parent
     missing = [f for f in cache._MODEL_FILES if not (root / f).is_file()]
     assert not missing
+
+
+def test_suite_keys_choose_the_reference_mesh_tolerance_and_refinement(tmp_path, capsys):
+    suite = tmp_path / "ref.toml"
+    suite.write_text('name = "ref"\n[defaults]\nresolution = [16, 16]\nmesh_tolerance = 2e-3\n'
+                     '[thresholds]\nreference_certified = { min = 1 }\n'
+                     '[[scenes]]\nscene = "plane-noise"\n'
+                     '[[scenes]]\nscene = "cone-noise"\nrefine = false\n'
+                     '[scenes.thresholds]\nreference_certified = { max = 0 }\n')
+    loaded = load_suite(str(suite))
+    assert [(s.mesh_tolerance, s.refine) for s in loaded.scenes] == [(2e-3, True), (2e-3, False)]
+    rc, out = run_gate(tmp_path, suite, "--no-cache")
+    assert rc == 0, capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenes"]["plane-noise"]["params"]["mesh_tolerance"] == 2e-3
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[scenes]]\nscene = "default"\nrefine = "yes"\n')
+    with pytest.raises((UsageError, ValueError)) as err:
+        load_suite(str(bad))
+    assert "scenes[0].refine" in str(err.value)

@@ -63,7 +63,8 @@ def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, to
 
     t0 = time.perf_counter()
     options = [dict(method=method or s.method, tolerance=tolerance if tolerance is not None else s.tolerance,
-                    subdivisions=s.subdivisions, dicing_rate=s.dicing_rate, bump=s.bump) for s in suite.scenes]
+                    subdivisions=s.subdivisions, dicing_rate=s.dicing_rate, mesh_tolerance=s.mesh_tolerance,
+                    refine=s.refine, bump=s.bump) for s in suite.scenes]
     if scheduler:
         results = _run_on_cluster(suite, options, cache, scheduler, progress)
     else:

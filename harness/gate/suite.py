@@ -10,6 +10,8 @@ default ``ci``)::
     resolution = [64, 64]
     method = "minmax"          # IDM method: one of idm.search.METHODS
     subdivisions = 4           # reference mesh grid steps per texel
+    # mesh_tolerance = 1e-3    # or: reference mesh diced to this certified bound (world units)
+    # refine = false           # judge against the mesh's facet hits (default: certified, refined)
     bump = false               # also render the bump-mapping baseline
 
     [thresholds]               # for every scene; a scene's own [scenes.thresholds] add/override
@@ -46,7 +48,7 @@ from ..metrics import HIGHER_IS_BETTER, all_metric_names
 
 _SUITE_KEYS = {"name", "description", "defaults", "thresholds", "scenes"}
 _SCENE_KEYS = {"scene", "label", "resolution", "method", "tolerance", "subdivisions", "dicing_rate",
-               "interpolation", "overrides", "bump", "thresholds"}
+               "mesh_tolerance", "refine", "interpolation", "overrides", "bump", "thresholds"}
 _DEFAULT_KEYS = _SCENE_KEYS - {"scene", "label", "thresholds"}
 
 
@@ -66,6 +68,8 @@ class SuiteScene:
     tolerance: float | None = None
     subdivisions: int | None = None
     dicing_rate: float | None = None
+    mesh_tolerance: float | None = None
+    refine: bool = True
     bump: bool = False
     thresholds: dict = field(default_factory=dict)   # metric -> Threshold
 
@@ -118,7 +122,7 @@ def _scene_options(rd, d, key, base):
         out["resolution"] = rd.resolution(d["resolution"], f"{key}.resolution")
     if "method" in d:
         out["method"] = rd.string(d, "method", f"{key}.method", choices=tuple(METHODS))
-    for k in ("tolerance", "dicing_rate"):
+    for k in ("tolerance", "dicing_rate", "mesh_tolerance"):
         if k in d:
             out[k] = rd.number(d, k, f"{key}.{k}", lo=0.0, lo_open=True)
     if "subdivisions" in d:
@@ -127,6 +131,8 @@ def _scene_options(rd, d, key, base):
         out["interpolation"] = rd.string(d, "interpolation", f"{key}.interpolation", choices=INTERPOLATIONS)
     if "bump" in d:
         out["bump"] = rd.boolean(d, "bump", f"{key}.bump")
+    if "refine" in d:
+        out["refine"] = rd.boolean(d, "refine", f"{key}.refine")
     if "overrides" in d:
         out["overrides"] = rd.table(d["overrides"], f"{key}.overrides", None)
     return out
@@ -189,7 +195,8 @@ def load_suite(text):
             thr[metric] = _threshold(rd, f"{key}.thresholds.{metric}", metric, value)
         scenes.append(SuiteScene(label=label, scene=scene, method=opts.get("method", DEFAULT_METHOD),
                                  tolerance=opts.get("tolerance"), subdivisions=opts.get("subdivisions"),
-                                 dicing_rate=opts.get("dicing_rate"), bump=opts.get("bump", False),
+                                 dicing_rate=opts.get("dicing_rate"), mesh_tolerance=opts.get("mesh_tolerance"),
+                                 refine=opts.get("refine", True), bump=opts.get("bump", False),
                                  thresholds=thr))
     return Suite(name=name, description=desc, source=str(path), scenes=scenes)
 
