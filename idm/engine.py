@@ -71,6 +71,7 @@ class Occlusion:
     blocked: np.ndarray      # (m,) bool: the segment toward the light is blocked
     rays: int                # shadow rays actually cast (an engine may skip empty segments)
     steps: int = 0           # the engine's work counter, summed over the rays
+    uncertain: np.ndarray = None   # (m,) bool from a certifying engine: blocked not proven
 
 
 class Engine:
@@ -140,6 +141,7 @@ def render_frame(engine, start=None):
 
     t0 = time.perf_counter()
     shadow = np.zeros((n, len(scene.lights)), bool)
+    shadow_uncertain = np.zeros_like(shadow)
     rows = np.flatnonzero(hits.hit)
     shadow_rays = shadow_steps = 0
     if rows.size:
@@ -147,6 +149,8 @@ def render_frame(engine, start=None):
         for k, light in enumerate(scene.lights):
             occ = engine.occluded(sub, light)
             shadow[rows, k] = occ.blocked
+            if occ.uncertain is not None:
+                shadow_uncertain[rows, k] = occ.uncertain
             shadow_rays += int(occ.rays)
             shadow_steps += int(occ.steps)
     timings["shadow"] = time.perf_counter() - t0
@@ -173,7 +177,13 @@ def render_frame(engine, start=None):
     stats["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     if tracemalloc.is_tracing():
         stats["peak_traced_bytes"] = tracemalloc.get_traced_memory()[1]
-    return Frame.from_hits(hits, scene.camera.resolution, shadow, image, stats)
+    if np.any(shadow_uncertain):
+        stats["uncertain_shadows"] = int(np.count_nonzero(shadow_uncertain))
+    if np.any(hits.uncertain):
+        stats["uncertain_pixels"] = int(np.count_nonzero(hits.uncertain))
+    frame = Frame.from_hits(hits, scene.camera.resolution, shadow, image, stats)
+    frame.shadow_uncertain = shadow_uncertain.reshape(frame.shadow.shape)
+    return frame
 
 
 def render(name, scene, **options):

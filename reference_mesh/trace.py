@@ -51,7 +51,7 @@ def check_rays(origins, directions):
     return np.ascontiguousarray(o), np.ascontiguousarray(d / length[:, None])
 
 
-def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None):
+def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None, tolerance=None):
     """The MeshSet to trace: ``mesh`` if given (checked against the scene), else a new one at k
     (or at the per-object k that ``dicing_rate`` pixels asks for).
 
@@ -71,14 +71,17 @@ def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None):
             raise ValueError("mesh: it was built for another scene (content hash differs)")
         return mesh, 0.0
     start = time.perf_counter()
-    if dicing_rate is not None:
+    if tolerance is not None:
+        mesh = build(scene, subdivisions, dicing_rate=dicing_rate, tolerance=tolerance)
+    elif dicing_rate is not None:
         mesh = build(scene, subdivisions, dicing_rate=dicing_rate)
     else:
         mesh = build(scene, DEFAULT_SUBDIVISIONS if subdivisions is None else subdivisions)
     return mesh, time.perf_counter() - start
 
 
-def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
+def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=None, dicing_rate=None,
+              *, refine=False, tolerance=None):
     """First hit of each ray with the reference mesh of the scene.
 
     Parameters
@@ -96,33 +99,76 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
     dicing_rate : float, optional
         Instead of ``subdivisions``: mesh density as the largest projected edge in pixels
         (see ``reference_mesh.dicing``).
+    tolerance : float, optional
+        Instead of ``subdivisions``: dice each patch until its certified bound is below this
+        (world units) where rays can meet it (``reference_mesh.adaptive``).
+    refine : bool
+        Refine every hit on the exact displaced surface and certify it
+        (``reference_mesh.refine``): t, position, uv, height and both normals then come
+        from the exact surface, ``bound`` is proven and ``uncertain`` marks the rays where
+        no proof was found (those keep the facet hit).  Off: facet hits, ``bound`` NaN.
 
     Returns
     -------
     idm.Hits
-        ``flags`` 0 and ``steps`` 1 for every ray.
+        ``flags`` 0 for every ray; ``steps`` 1 plus the refinement's evaluations.
     """
     origins, directions = check_rays(origins, directions)
-    mesh, _ = mesh_for(scene, subdivisions, mesh, dicing_rate)
-    return _trace(scene, mesh, origins, directions, threads)
+    mesh, _ = mesh_for(scene, subdivisions, mesh, dicing_rate, tolerance)
+    return _trace(scene, mesh, origins, directions, threads, refine=refine)
 
 
-def _trace(scene, mesh, origins, directions, threads):
+def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None):
+    """Hits of the rays on the mesh; ``refine`` as for ``intersect``.  ``facets``, a dict, gets
+    the facet hit points and normals (``position``, ``normal``) before any refinement."""
     tracer = mesh.tracer()
     geom_id, prim_id, bu, bv = tracer.intersect(origins, directions, threads)
     n = len(origins)
     hits = Hits.empty(n)
     hits.steps[:] = 1
+    reach = np.full(n, np.nan)
     for g, obj_mesh in enumerate(mesh.objects):
         sel = np.flatnonzero(geom_id == g)
         if sel.size:
             _fill_object(scene.objects[obj_mesh.object_id], obj_mesh, hits, sel, prim_id[sel],
-                         bu[sel], bv[sel], origins[sel], directions[sel])
+                         bu[sel], bv[sel], origins[sel], directions[sel], reach)
+    if facets is not None:
+        facets["position"], facets["normal"] = hits.position.copy(), hits.normal.copy()
+    if refine:
+        _refine(scene, mesh, hits, origins, directions, reach)
     return hits
 
 
-def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions):
-    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object."""
+def _refine(scene, mesh, hits, origins, directions, reach):
+    """Replace the facet hits by certified exact ones where the proof succeeds (``refine``)."""
+    from idm.shading import fill_attributes
+
+    from .refine import refine, scene_fields
+
+    if mesh._fields is None:
+        mesh._fields = scene_fields(scene)
+    proven, t, bound, steps = refine(scene, mesh._fields, origins, directions, hits.object_id,
+                                     hits.t, reach)
+    hits.steps += steps
+    hits.bound[:] = bound
+    hits.uncertain[:] = ~proven
+    rows = np.flatnonzero(proven & hits.hit)
+    if rows.size == 0:
+        return
+    hits.t[rows] = t[rows]
+    hits.position[rows] = origins[rows] + t[rows, None] * directions[rows]
+    uv = np.full((len(hits), 2), np.nan)
+    for k, obj in enumerate(scene.objects):
+        sel = rows[hits.object_id[rows] == k]
+        if sel.size:
+            u, v, _ = obj.surface.to_uvh(obj.transform.to_local(hits.position[sel]))
+            uv[sel] = np.stack([u, v], axis=1)
+    fill_attributes(scene, hits, hits.object_id, uv, rows=rows)
+
+
+def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None):
+    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object;
+    ``reach[rows]`` gets how far beyond the hit the ray leaves the triangle's bound slab."""
     tri = obj_mesh.faces[prim]                               # (m, 3)
     p0, p1, p2 = (obj_mesh.vertices[tri[:, c]] for c in range(3))
     w = barycentrics(p0, p1, p2, origins, directions, bu, bv)
@@ -150,6 +196,58 @@ def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions):
     hits.uv[rows] = uv
     hits.height[rows] = height
     hits.object_id[rows] = obj_mesh.object_id
+    if reach is not None and obj_mesh.bound is not None:
+        cos = np.abs(np.sum(facet * directions, axis=1))
+        with np.errstate(divide="ignore"):
+            reach[rows] = np.where(ok, obj_mesh.bound[prim] / cos, np.inf)
+
+
+def _certify_shadows(scene, mesh, hits, blocked, unsure, light, threads):
+    """Shadow states toward light ``k`` from the certified exact hit points, proven by
+    ``refine.shadow_proofs`` (the mesh's first hit along each segment is the hint); where no
+    proof is found the facet's shadow stays in ``blocked`` and ``unsure`` is set (uncertain
+    primary hits are unsure too).  ``hits`` are hit rows.  Returns the number of rays cast."""
+    from .refine import shadow_proofs
+
+    unsure[hits.uncertain] = True
+    rows = np.flatnonzero(hits.hit & ~hits.uncertain)
+    if rows.size == 0:
+        return 0
+    points = hits.position[rows]
+    d, dist = light.towards(points)
+    tfar = dist if light.kind == "point" else np.full(len(rows), np.inf)
+
+    def hint(sub, t_from):
+        """The mesh's first hit on rays ``sub`` beyond ``t_from``: object, t, bound-slab reach."""
+        o = points[sub] + t_from[:, None] * d[sub]
+        geom_id, prim_id, bu, bv = mesh.tracer().intersect(o, d[sub], threads)
+        obj = np.full(len(sub), -1, np.int64)
+        t = np.full(len(sub), np.inf)
+        reach = np.full(len(sub), np.inf)
+        for g, obj_mesh in enumerate(mesh.objects):
+            sel = np.flatnonzero(geom_id == g)
+            if sel.size == 0:
+                continue
+            tri = obj_mesh.faces[prim_id[sel]]
+            p0, p1, p2 = (obj_mesh.vertices[tri[:, c]] for c in range(3))
+            w = barycentrics(p0, p1, p2, o[sel], d[sub][sel], bu[sel], bv[sel])
+            position = w[:, :1] * p0 + w[:, 1:2] * p1 + w[:, 2:] * p2
+            facet = np.cross(p1 - p0, p2 - p0)
+            length = np.linalg.norm(facet, axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cos = np.abs(np.sum(facet * d[sub][sel], axis=1)) / length
+                reach[sel] = np.where(length > 0, obj_mesh.bound[prim_id[sel]] / cos, np.inf)
+            obj[sel] = obj_mesh.object_id
+            t[sel] = t_from[sel] + np.sum((position - o[sel]) * d[sub][sel], axis=1)
+        return obj, t, reach
+
+    everything = np.arange(len(rows))
+    hint_obj, hint_t, hint_reach = hint(everything, np.zeros(len(rows)))
+    proven, proof_blocked = shadow_proofs(scene, mesh._fields, points, d, tfar, hint_obj, hint_t, hint_reach,
+                                    next_hint=hint)
+    blocked[rows[proven]] = proof_blocked[proven]
+    unsure[rows[~proven]] = True
+    return int(rows.size)
 
 
 def barycentrics(p0, p1, p2, origins, directions, bu, bv):
@@ -238,10 +336,13 @@ class MeshEngine(Engine):
     role = "reference"
     label = "reference_mesh"
 
-    def __init__(self, scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
+    def __init__(self, scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, refine=False,
+                 tolerance=None):
         super().__init__(scene)
         self.threads = resolve_threads(threads)
-        self.mesh, tessellate_s = mesh_for(scene, subdivisions, mesh, dicing_rate)
+        self.refine = bool(refine)
+        self._last = None                  # (hit mask, facet positions, facet normals) of the last first_hits
+        self.mesh, tessellate_s = mesh_for(scene, subdivisions, mesh, dicing_rate, tolerance)
         bvh_cached = self.mesh.has_tracer
         self.tracer = self.mesh.tracer()
         self.prepare_timings = {"tessellate": tessellate_s,
@@ -250,15 +351,30 @@ class MeshEngine(Engine):
     def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
         if np.any(np.asarray(t_min) != 0.0) or np.any(np.isfinite(np.asarray(t_max))):
             raise ValueError("t_min, t_max: the reference mesh traces whole rays (0, inf) only")
-        return _trace(self.scene, self.mesh, origins, directions, self.threads)
+        facets = {}
+        hits = _trace(self.scene, self.mesh, origins, directions, self.threads, refine=self.refine,
+                      facets=facets)
+        self._last = (hits.hit.copy(), facets["position"], facets["normal"])
+        return hits
 
     def occluded(self, hits, light):
+        """Embree's occlusion query from the facet point (the driver passes the rows of the last
+        ``first_hits`` that hit); with ``refine``, shadows are then proven from the exact hit
+        points (``_certify_shadows``) and ``Occlusion.uncertain`` marks those that are not."""
+        position, normal = hits.position, hits.normal
+        if self._last is not None and int(np.count_nonzero(self._last[0])) == len(hits):
+            rows = np.flatnonzero(self._last[0])
+            position, normal = self._last[1][rows], self._last[2][rows]
         blocked = np.zeros(len(hits), bool)
-        o, d, tfar = shadow_rays(light, hits.position, hits.normal, self.tracer.offset)
+        o, d, tfar = shadow_rays(light, position, normal, self.tracer.offset)
         live = tfar > 0
         blocked[live] = self.tracer.occluded(o[live], d[live], tfar[live], self.threads)
         n = int(np.count_nonzero(live))
-        return Occlusion(blocked, n, n)
+        if not self.refine:
+            return Occlusion(blocked, n, n)
+        unsure = np.zeros(len(hits), bool)
+        n += _certify_shadows(self.scene, self.mesh, hits, blocked, unsure, light, self.threads)
+        return Occlusion(blocked, n, n, uncertain=unsure)
 
     def stats(self):
         mesh, tracer = self.mesh, self.tracer
@@ -272,10 +388,13 @@ class MeshEngine(Engine):
             "embree_bytes": tracer.embree_bytes,
             "build_seconds": mesh.stats.get("build_seconds", 0.0) + tracer.build_seconds,
             "shadow_offset": tracer.offset,
+            "refine": self.refine,
+            "mesh_tolerance": mesh.stats.get("tolerance"),
+            "max_triangle_bound": mesh.stats.get("max_bound"),
         }
 
 
-def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
+def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, *, refine=False, tolerance=None):
     """Render the scene's camera view from its reference mesh.
 
     Parameters
@@ -286,6 +405,12 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
     dicing_rate : float, optional
         Instead of ``subdivisions``: mesh density as the largest projected edge in pixels
         (see ``reference_mesh.dicing``; one k per object).
+    tolerance : float, optional
+        As for ``intersect``: dicing to a certified triangle bound where rays can meet the surface.
+    refine : bool
+        As for ``intersect``: certified hits on the exact surface with per-pixel ``bound`` and
+        ``uncertain``; shadows proven from the exact points (``shadow_uncertain`` marks those
+        that are not, which keep the facet's Embree answer).
 
     Returns
     -------
@@ -296,7 +421,7 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None):
         ``subdivisions``, ``subdivisions_per_object``, ``dicing_rate``, ``threads``,
         ``triangles``, ``bytes`` (mesh arrays), ``embree_bytes`` (resident memory
         Embree's build added), ``build_seconds`` (tessellation + BVH) and
-        ``shadow_offset``.
+        ``shadow_offset``, ``refine``, ``max_triangle_bound``.
     """
     return render_engine("reference_mesh", scene, subdivisions=subdivisions, mesh=mesh, threads=threads,
-                         dicing_rate=dicing_rate)
+                         dicing_rate=dicing_rate, refine=refine, tolerance=tolerance)
