@@ -11,8 +11,11 @@ from idm.shading import srgb_preview
 
 # Metrics of IDM (and bump mapping) against the reference shown in every panel, in order.
 PANEL_METRICS = (
-    "coverage_mismatch", "coverage_mismatch_interior", "position_error_texels_p99", "normal_angle_deg_p99",
+    "coverage_mismatch", "coverage_mismatch_interior", "position_error_texels_p99",
+    "position_error_attributable_texels_p99", "position_error_texels_attributable_share", "normal_angle_deg_p99",
     "shading_normal_angle_deg_p99", "shadow_mismatch", "image_error_p99", "image_psnr", "image_ssim",
+    # the reference's own error: its proven per-pixel bound and the pixels it could not prove
+    "reference_bound_p99", "reference_bound_max", "reference_uncertain", "reference_certified",
 )
 
 
@@ -103,7 +106,7 @@ class Context:
         scene = self.scene(name, interpolation)
         ref = self.frame(name, "reference_mesh", interpolation)
         test = self.frame(name, engine, interpolation)
-        row = {"label": label, "scene": name, "engine": engine, "interpolation": interpolation,
+        row = {"label": label, "scene": name, "scene_obj": scene, "engine": engine, "interpolation": interpolation,
                "comparison": compare(test, ref, scene), "reference": ref,
                "wall": {engine: self.wall[(name, engine, interpolation)],
                         "reference_mesh": self.wall[(name, "reference_mesh", interpolation)]}}

@@ -59,15 +59,27 @@ def _metric_table(rows):
 
 
 def _reference_note(rows):
-    parts = []
+    """The reference's size and times, and why it limits a comparison (``reference_limits``), if it does."""
+    from ..compare import reference_limits
+
+    parts, warn = [], []
     for r in rows:
         st = r["reference"].stats
+        m = r["comparison"].metrics
         parts.append(f"{esc(r['scene'])}: {fmt(st.get('triangles'))} triangles, subdivisions "
                      f"{esc(st.get('subdivisions'))}, rendered in {fmt(r['wall']['reference_mesh'])} s; IDM "
-                     f"{fmt(r['wall'][r['engine']])} s")
-    return ('<p class="muted">Reference: the displaced surface tessellated and ray-cast with Embree '
-            '(<code>reference_mesh</code>; its chord-error bounds are derived in docs/reference-mesh.md). '
+                     f"{fmt(r['wall'][r['engine']])} s; proven bound p99 {fmt(m.get('reference_bound_p99'))}, max "
+                     f"{fmt(m.get('reference_bound_max'))} (world units)")
+        why = reference_limits(m, r["scene_obj"].length_scale())
+        if why:
+            warn.append(f"<li>{esc(r['label'])}: {esc('; '.join(why))}</li>")
+    html = ('<p class="muted">Reference: the displaced surface tessellated, ray-cast with Embree and refined '
+            'to a proven per-pixel bound on its own hit error (<code>reference_mesh</code>, '
+            'docs/reference-mesh.md); pixels it cannot prove are left out of every metric. '
             + "; ".join(parts) + ".</p>")
+    if warn:
+        html += f'<div class="warn"><b>The reference limits this comparison</b><ul>{"".join(warn)}</ul></div>'
+    return html
 
 
 def _panel_section(panel, result, claims):
