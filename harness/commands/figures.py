@@ -15,6 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import UsageError
+from ..figures.common import DEFAULT_RESOLUTION
 
 
 def add_arguments(parser):
@@ -22,8 +23,8 @@ def add_arguments(parser):
     parser.add_argument("--only", nargs="+", metavar="FIG",
                         help="render only the panels of these figures (e.g. 13, 14a, 1); default all")
     parser.add_argument("--resolution", metavar="WxH",
-                        help="override every figure scene's camera resolution (default each scene's own: 256x256, "
-                             "Figure 13's 512x512)")
+                        help=f"camera resolution of every figure scene (default {DEFAULT_RESOLUTION[0]}x"
+                             f"{DEFAULT_RESOLUTION[1]})")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
 
 
@@ -38,7 +39,7 @@ def main(args):
         panels = select(args.only)
     except ValueError as exc:
         raise UsageError(f"--only: {exc}") from None
-    res = parse_resolution(args.resolution) if args.resolution else None
+    res = parse_resolution(args.resolution) if args.resolution else DEFAULT_RESOLUTION
     out = Path(args.out) if args.out else Path("reports") / "figures"
     check_output_folder(out)
     progress = Progress(total=len(panels), enabled=False if args.quiet else None)

@@ -44,7 +44,7 @@ class Claim:
 
 
 def _res(ctx, default):
-    """The claim's camera resolution: ``default``, or the gallery's override where smaller."""
+    """The claim's camera resolution: ``default``, or the gallery's resolution where smaller."""
     if ctx.resolution is None:
         return default
     return (min(default[0], ctx.resolution[0]), min(default[1], ctx.resolution[1]))

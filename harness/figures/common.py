@@ -9,6 +9,10 @@ import numpy as np
 
 from idm.shading import srgb_preview
 
+# Camera resolution of every figure scene unless ``--resolution`` says otherwise: enough for the
+# paper's points to show, and the whole gallery stays within minutes on two cores.
+DEFAULT_RESOLUTION = (256, 256)
+
 # Metrics of IDM (and bump mapping) against the reference shown in every panel, in order.
 PANEL_METRICS = (
     "coverage_mismatch", "coverage_mismatch_interior", "position_error_texels_p99",
@@ -57,11 +61,11 @@ class Panel:
 class Context:
     """Scenes and frames shared by the panels and the claims of one gallery run.
 
-    resolution : (W, H) overriding every figure scene's camera, or None
+    resolution : (W, H) of every figure scene's camera (None: each scene's own)
     progress : harness.progress.Progress or None
     """
 
-    def __init__(self, resolution=None, progress=None):
+    def __init__(self, resolution=DEFAULT_RESOLUTION, progress=None):
         self.resolution = resolution
         self.progress = progress
         self._scenes = {}
@@ -86,15 +90,27 @@ class Context:
         return self._scenes[key]
 
     def frame(self, name, engine, interpolation=None):
-        """The frame of engine ``engine`` (a registry name) on scene ``name``, rendered once."""
-        from ..engines import render
+        """The frame of engine ``engine`` (a registry name) on scene ``name``, rendered once.
+
+        The reference mesh, the IDM methods and bump mapping are rendered through their roles'
+        renderers (``harness.engines.RENDERERS``) as ``run`` renders them: the reference refined
+        and certified (per-pixel proven bound), IDM at its default tolerance."""
+        from ..engines import BASELINE, REFERENCE, RENDERERS, method_names, render
 
         key = (name, engine, interpolation)
         if key not in self._frames:
             self.step(f"{name}: rendering {engine}" + (f" ({interpolation})" if interpolation else ""))
             scene = self.scene(name, interpolation)
             t0 = time.perf_counter()
-            self._frames[key] = render(engine, scene)
+            if engine == REFERENCE:
+                frame = RENDERERS["reference"](scene)
+            elif engine == BASELINE:
+                frame = RENDERERS["bump"](scene)
+            elif engine in method_names():
+                frame = RENDERERS["idm"](scene, method=engine)
+            else:
+                frame = render(engine, scene)
+            self._frames[key] = frame
             self.wall[key] = time.perf_counter() - t0
         return self._frames[key]
 
