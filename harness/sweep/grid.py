@@ -17,8 +17,9 @@ key)::
 
 * ``knob`` points (time against error, the Pareto chart): IDM ``minmax`` over its
   tolerance from 1e-3 to 1e-12 of the scene size, the ``paper`` method, the reference
-  mesh *raw* (its facets, no refinement) over uniform ``subdivisions`` k and over
-  ``dicing_rate`` in pixels, and bump mapping (whose geometric error is the
+  mesh *raw* (its facets, no refinement) over uniform ``subdivisions`` k, over
+  ``dicing_rate`` in pixels and over the certified dicing ``tolerance`` (relative to the
+  scene size), and bump mapping (whose geometric error is the
   displacement itself);
 * ``texture`` points: minmax, paper and the mesh at k = 1 with the same height function
   resampled from 64^2 up (time per ray and memory against texture size);
@@ -30,14 +31,17 @@ from __future__ import annotations
 TOLERANCES = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12)
 SUBDIVISIONS = (1, 2, 4)
 DICING_RATES = (4.0, 2.0, 1.0)
+MESH_TOLERANCES = (1e-3, 3e-4, 1e-4)        # certified dicing tolerance, relative to the scene size
 TEXTURE_SIZES = (64, 128, 256, 512, 1024, 2048, 4096)
 MESH_TEXTURE_SIZES = (64, 128, 256, 512, 1024, 2048)     # k = 1 at 4096^2 on a sphere: 33 M triangles
 IMAGE_SIZES = (128, 256, 512, 1024)
 
 QUICK = {"tolerances": (1e-3, 1e-6, 1e-9, 1e-12), "subdivisions": (1, 2), "dicing_rates": (2.0,),
+         "mesh_tolerances": (1e-3,),
          "texture_sizes": (64, 256, 1024), "mesh_texture_sizes": (64, 256, 1024), "image_sizes": (128, 256),
          "resolution": 256, "repeats": 2}
 FULL = {"tolerances": TOLERANCES, "subdivisions": SUBDIVISIONS, "dicing_rates": DICING_RATES,
+        "mesh_tolerances": MESH_TOLERANCES,
         "texture_sizes": TEXTURE_SIZES, "mesh_texture_sizes": MESH_TEXTURE_SIZES, "image_sizes": IMAGE_SIZES,
         "resolution": 512, "repeats": 3}
 
@@ -67,6 +71,9 @@ def grid(scene, quick=False, length_scale=1.0, repeats=None):
     for px in g["dicing_rates"]:
         pts.append(_point(scene, "mesh dicing rate", "reference_mesh", {"dicing_rate": px}, "dicing_rate", px,
                           "knob", res, rep))
+    for eps in g["mesh_tolerances"]:
+        pts.append(_point(scene, "mesh tolerance", "reference_mesh", {"tolerance": eps * length_scale},
+                          "mesh_tolerance", eps, "knob", res, rep))
     pts.append(_point(scene, "bump", "bump", {}, "method", "bump", "knob", res, rep))
     for n in g["texture_sizes"]:
         pts.append(_point(scene, "minmax texture", "minmax", {}, "texture_size", n, "texture", res, rep, n))

@@ -145,7 +145,7 @@ def run_points(points, *, scheduler=None, workers=None, cache=None, progress=Non
     if progress is not None:
         progress.advance(info["cached"])
     if todo:
-        from distributed import wait
+        from distributed import as_completed
 
         client, cluster = _client(scheduler, workers)
         try:
@@ -159,11 +159,13 @@ def run_points(points, *, scheduler=None, workers=None, cache=None, progress=Non
             pending = list(todo)
             inflight = {}                       # future -> (point index, worker address)
             done, started = 0, time.perf_counter()
-            while pending or inflight:
+            stream = as_completed()
+
+            def fill_slots():
                 busy = {addr for _, addr in inflight.values()}
                 for addr in timing_slots(client):
                     if not pending:
-                        break
+                        return
                     if addr in busy:
                         continue
                     i = pending.pop(0)
@@ -172,19 +174,22 @@ def run_points(points, *, scheduler=None, workers=None, cache=None, progress=Non
                                         workers=[addr], allow_other_workers=True)
                     inflight[fut] = (i, addr)
                     busy.add(addr)
-                finished = wait(list(inflight), return_when="FIRST_COMPLETED").done
-                for fut in finished:
-                    i, _ = inflight.pop(fut)
-                    results[i] = fut.result()
-                    if cache is not None:
-                        cache.store(keys[i], points[i], results[i])
-                    done += 1
-                    if progress is not None:
-                        el = time.perf_counter() - started
-                        eta = el / done * (len(todo) - done)
-                        progress.advance()
-                        progress.step(f"{points[i]['series']} {points[i]['value']}: done {done}/{len(todo)} "
-                                      f"computed, ETA {int(eta) // 60}:{int(eta) % 60:02d}")
+                    stream.add(fut)
+
+            fill_slots()
+            for fut in stream:
+                i, _ = inflight.pop(fut)
+                results[i] = fut.result()
+                if cache is not None:
+                    cache.store(keys[i], points[i], results[i])
+                done += 1
+                if progress is not None:
+                    el = time.perf_counter() - started
+                    eta = el / done * (len(todo) - done)
+                    progress.advance()
+                    progress.step(f"{points[i]['series']} {points[i]['value']}: done {done}/{len(todo)} "
+                                  f"computed, ETA {int(eta) // 60}:{int(eta) % 60:02d}")
+                fill_slots()
         finally:
             client.close()
             if cluster is not None:
