@@ -57,8 +57,6 @@ def build_parser():
     return parser
 
 
-
-
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -76,4 +74,8 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python -m harness.cli``: run the imported module's main, so that the commands'
+    # ``from harness.cli import UsageError`` is the class caught above (not __main__'s copy)
+    from harness.cli import main as _main
+
+    sys.exit(_main())

@@ -16,8 +16,15 @@ loaded); "traced" is the peak of an additional run under tracemalloc (numpy
 and Python allocations only, not Embree's).  For IDM, "structure" is the
 min-max pyramid's bytes (the method's extra memory beyond the texture).
 
-Not a test: the figures depend on the machine and its load; targets are
-printed next to the ratios for reference.
+Targets: the ratios in ``TARGETS`` are the project's performance goals on this
+scene (IDM faster than the reference mesh, a bounded cost over bump mapping, a
+bounded pyramid).  Each is printed as met or NOT met, and **the exit status is 1
+when a target is NOT met** (0 when every target printed is met; ratios without a
+target are informational).  The figures depend on the machine and its load: read
+a NOT met on a busy machine with that in mind, and rerun.  Exit 2 on bad input.
+
+Before anything runs, ``bench`` prints its plan (engines, repeats, threads) and,
+unless ``--quiet``, one line per finished repeat of each engine.
 """
 
 from __future__ import annotations
@@ -36,18 +43,22 @@ TARGETS = {"mesh_k1_over_idm": (">=", 1.0), "mesh_k4_over_idm": (">=", 5.0), "id
 
 
 def add_arguments(parser):
+    from idm.search import DEFAULT_METHOD, METHODS
+
     parser.add_argument("scene", nargs="?", default="fig13-cube",
                         help="scene file or built-in name (default: fig13-cube)")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats per engine (median reported)")
-    parser.add_argument("--k", type=int, action="append", dest="ks",
+    parser.add_argument("--k", type=int, action="append", dest="ks", metavar="K",
                         help="reference mesh subdivisions (repeatable; default: 1 and 4)")
-    parser.add_argument("--method", default="minmax", help="IDM method (default: minmax)")
-    parser.add_argument("--threads", type=int, default=None, help="threads for every engine (default: all cores)")
-    parser.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"),
-                        help="override the camera resolution")
+    parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
+                        help=f"IDM method (default: {DEFAULT_METHOD})")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="threads for every engine (default: all cores; more than the cores are clamped)")
+    parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution, e.g. 128x128")
     parser.add_argument("--engines", default="idm,bump,mesh",
                         help="comma-separated subset of idm,bump,mesh (default: all)")
     parser.add_argument("--json", help="also write the figures as JSON to this path")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no per-repeat progress lines")
     parser.add_argument("--worker", help=argparse_suppress())
 
 
@@ -55,6 +66,25 @@ def argparse_suppress():
     import argparse
 
     return argparse.SUPPRESS
+
+
+def available_threads():
+    """The most threads an engine can use here: the CPU cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def judge_targets(ratios, targets=None):
+    """[(name, value, op, bound, met)] for every ratio that has a target."""
+    targets = TARGETS if targets is None else targets
+    out = []
+    for name, val in ratios.items():
+        if name in targets:
+            op, bound = targets[name]
+            out.append((name, val, op, bound, val >= bound if op == ">=" else val <= bound))
+    return out
 
 
 # --------------------------------------------------------------------------- worker
@@ -66,9 +96,11 @@ def _rss():
 def _load(args):
     import idm
 
+    from .run import parse_resolution
+
     scene = idm.load_scene(args.scene)
     if args.resolution:
-        scene = scene.with_resolution(*args.resolution)
+        scene = scene.with_resolution(*parse_resolution(args.resolution))
     return scene
 
 
@@ -105,15 +137,18 @@ def _worker(args):
         reference_mesh.render(tiny, subdivisions=1, threads=args.threads)
     else:
         render(small)
+    print("PROGRESS warm-up done (imports, kernels, start-up)", flush=True)
     base = _rss()
     totals, phases, stats = [], [], None
-    for _ in range(max(1, args.repeats)):
+    n = max(1, args.repeats)
+    for i in range(n):
         t0 = time.perf_counter()
         fr = render(scene)
         totals.append(time.perf_counter() - t0)
         stats = fr.stats
         phases.append(dict(stats.get("timings", {})))
         del fr
+        print(f"PROGRESS repeat {i + 1}/{n}: {totals[-1]:.2f} s", flush=True)
     peak = _rss()
     tracemalloc.start()
     fr = render(scene)
@@ -132,18 +167,35 @@ def _worker(args):
 
 # --------------------------------------------------------------------------- driver
 
-def _run_worker(engine, args):
+class WorkerFailed(RuntimeError):
+    """A bench worker process ended without its figures."""
+
+
+def _run_worker(engine, args, quiet=False):
     cmd = [sys.executable, "-m", "harness.commands.bench", args.scene, "--worker", engine,
            "--repeats", str(args.repeats), "--method", args.method]
     if args.threads:
         cmd += ["--threads", str(args.threads)]
     if args.resolution:
-        cmd += ["--resolution", *map(str, args.resolution)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
-    for line in proc.stdout.splitlines():
-        if line.startswith("BENCH "):
-            return json.loads(line[6:])
-    raise RuntimeError(f"bench worker {engine} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
+        cmd += ["--resolution", args.resolution]
+    t0 = time.perf_counter()
+    result = None
+    other = []                          # the worker's other output (stderr too): the last line explains a failure
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                          env=dict(os.environ)) as proc:
+        for line in proc.stdout:
+            if line.startswith("BENCH "):
+                result = json.loads(line[6:])
+            elif line.startswith("PROGRESS "):
+                if not quiet:
+                    print(f"  {engine:8s} {line[9:].strip()}  ({time.perf_counter() - t0:.0f} s so far)",
+                          flush=True)
+            elif line.strip():
+                other = (other + [line.strip()])[-20:]
+    if result is None:
+        raise WorkerFailed(f"bench worker {engine} failed (exit {proc.returncode}): "
+                           f"{other[-1] if other else 'no output'}")
+    return result
 
 
 def _mb(x):
@@ -155,29 +207,50 @@ def main(args):
         return _worker(args)
     from harness.cli import UsageError
 
-    import idm
+    from .run import parse_resolution
 
-    try:
-        scene = _load(args)
-    except idm.SceneError:
-        raise
+    if args.resolution:
+        parse_resolution(args.resolution)                  # UsageError -> exit 2
     if args.repeats < 1:
-        raise UsageError("--repeats: expected a positive integer")
+        raise UsageError(f"--repeats: expected a positive integer, got {args.repeats}")
     ks = args.ks or [1, 4]
+    for k in ks:
+        if k < 1:
+            raise UsageError(f"--k: expected a positive integer (reference mesh subdivisions), got {k}")
+    if args.threads is not None and args.threads < 1:
+        raise UsageError(f"--threads: expected a positive integer, got {args.threads}")
     wanted = [e.strip() for e in args.engines.split(",") if e.strip()]
+    if not wanted:
+        raise UsageError("--engines: expected a subset of idm,bump,mesh, got nothing")
     for e in wanted:
         if e not in ("idm", "bump", "mesh"):
             raise UsageError(f"--engines: expected a subset of idm,bump,mesh, got {e!r}")
+    scene = _load(args)                                    # SceneError -> exit 2
+    cores = available_threads()
+    asked = args.threads
+    if asked is not None and asked > cores:
+        args.threads = cores
+    threads_text = (f"{args.threads or cores}" + (f" (asked for {asked}, clamped to the {cores} cores)"
+                                                  if asked is not None and asked > cores else
+                                                  "" if asked is not None else " (all cores)"))
     engines = [e for e in ("idm", "bump") if e in wanted] + ([f"mesh-k{k}" for k in ks] if "mesh" in wanted else [])
     W, H = scene.camera.resolution
     tex = sum(o.texture.nbytes for o in scene.objects)
     shapes = ", ".join(f"{o.texture.shape[1]}x{o.texture.shape[0]}" for o in scene.objects)
     print(f"idm-harness bench: scene {scene.name} ({W}x{H}, {len(scene.objects)} object(s), texture {shapes}, "
-          f"{len(scene.lights)} light(s)); median of {args.repeats} repeat(s); cpu cores: {os.cpu_count()}")
+          f"{len(scene.lights)} light(s)); median of {args.repeats} repeat(s); threads {threads_text}")
+    what = {"idm": f"IDM ({args.method})", "bump": "bump mapping"}
+    plan = ", ".join(what[e] if e in what else f"reference mesh k = {e.split('-k')[1]}" for e in engines)
+    print(f"plan: {plan}; each in its own process: a warm-up at 16x16, {args.repeats} timed render(s) and one "
+          f"traced render (the reference mesh at large k is the slowest: its mesh grows as k^2)", flush=True)
     results = {}
     for e in engines:
         t0 = time.perf_counter()
-        results[e] = r = _run_worker(e, args)
+        try:
+            results[e] = r = _run_worker(e, args, quiet=args.quiet)
+        except WorkerFailed as exc:
+            print(f"idm-harness bench: error: {exc}", file=sys.stderr)
+            return 1
         print(f"  ran {e:8s} in {time.perf_counter() - t0:6.1f} s (threads {r.get('threads')})", flush=True)
     print()
     hdr = (f"{'engine':9s} {'median s':>9s} {'min s':>7s} {'rays':>9s} {'rays/s':>10s} {'extra RSS MB':>12s} "
@@ -218,25 +291,37 @@ def main(args):
             ratios["idm_structure_over_texture"] = r["structure_bytes"] / tex
         ratios["idm_extra_rss_over_texture"] = (r["peak_rss"] - r["baseline_rss"]) / tex
     print("ratios (medians):")
+    judged = {name: (op, bound, met) for name, _, op, bound, met in judge_targets(ratios)}
     for name, val in ratios.items():
-        tgt = TARGETS.get(name)
         mark = ""
-        if tgt:
-            ok = val >= tgt[1] if tgt[0] == ">=" else val <= tgt[1]
-            mark = f"   target {tgt[0]} {tgt[1]:g}: {'met' if ok else 'NOT met'}"
+        if name in judged:
+            op, bound, met = judged[name]
+            mark = f"   target {op} {bound:g}: {'met' if met else 'NOT met'}"
+        else:
+            mark = "   (informational, no target)"
         print(f"  {name:30s} {val:8.2f}{mark}")
     if "idm_extra_rss_over_texture" in ratios:
         print("  (extra RSS includes the Frame's per-pixel arrays; structure is the method's own data)")
+    missed = [name for name, (_, _, met) in judged.items() if not met]
+    if judged:
+        print(f"targets: {len(judged) - len(missed)} of {len(judged)} met"
+              + (f"; NOT met: {', '.join(missed)} (exit status 1)" if missed else ""))
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"scene": scene.name, "resolution": [W, H], "results": results, "ratios": ratios},
+            json.dump({"scene": scene.name, "resolution": [W, H], "threads": args.threads or cores,
+                       "threads_asked": asked, "results": results, "ratios": ratios,
+                       "targets": {n: {"op": op, "bound": b, "met": m} for n, (op, b, m) in judged.items()}},
                       fh, indent=1, default=float)
-    return 0
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":
     import argparse
 
-    p = argparse.ArgumentParser(prog="idm-harness bench")
-    add_arguments(p)
-    sys.exit(main(p.parse_args()))
+    from harness.cli import main as cli_main
+
+    if "--worker" in sys.argv:
+        p = argparse.ArgumentParser(prog="idm-harness bench")
+        add_arguments(p)
+        sys.exit(main(p.parse_args()))
+    sys.exit(cli_main(["bench", *sys.argv[1:]]))

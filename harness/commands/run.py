@@ -47,7 +47,7 @@ def parse_resolution(text):
         if w < 1 or h < 1:
             raise ValueError
     except ValueError:
-        raise UsageError(f"--resolution: expected WIDTHxHEIGHT with positive integers, got {text!r}") from None
+        raise UsageError(f"--resolution: expected WIDTHxHEIGHT with positive integers (e.g. 128x128), got {text!r}") from None
     return w, h
 
 
