@@ -170,6 +170,7 @@ def compare(test, ref, scene=None, worst=10):
     t_img, r_img = M.srgb_float(test.image), M.srgb_float(ref.image)
     maps["image_error"] = np.max(np.abs(t_img - r_img), axis=-1)
     metrics["image_psnr"], metrics["image_ssim"] = M.image_scores(t_img, r_img)
+    maps["image_flip"] = M.flip_map(t_img, r_img)
 
     maps = {name: maps[name] for name in M.METRICS}       # display order
     summaries = {}

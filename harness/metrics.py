@@ -26,6 +26,12 @@ Choices, stated once:
   there can be large while the position error is tiny: read them together.
 * **Image** PSNR and SSIM compare the sRGB-encoded values in [0, 1] (what the
   PNG previews show), so errors in dark regions count as a viewer sees them.
+* **ꟻLIP** (Andersson et al., "FLIP: A Difference Evaluator for Alternating
+  Images", HPG 2020; the ``flip-evaluator`` package) is the renderer engineers'
+  perceptual difference: LDR-ꟻLIP of the same sRGB images, per pixel in [0, 1],
+  at the package's default viewing condition (``FLIP_PPD`` = 67 pixels per degree:
+  a 4K screen 0.7 m wide, seen from 0.7 m).  ``image_flip_mean`` is the
+  number the ꟻLIP paper reports; its map is ``image_flip``.
 """
 
 from __future__ import annotations
@@ -54,6 +60,8 @@ METRICS = {
     "uv_error_texels": ("uv error", "texels", "wrap-aware (u, v) difference in texels (same object only)"),
     "height_error": ("height error", "world", "|T_test - T_ref| (object units)"),
     "image_error": ("image error", "sRGB", "max |difference| over RGB of the sRGB values, all pixels"),
+    "image_flip": ("ꟻLIP error", "FLIP", "LDR-ꟻLIP perceptual difference of the sRGB images, 0 (none) to 1, "
+                   "at 67 pixels per degree, all pixels"),
 }
 
 # Scalar metrics (not per-pixel summaries): name -> (label, unit, description).
@@ -93,6 +101,13 @@ def metric_info(name):
         label, unit, desc = METRICS[base]
         return f"{label} {stat}", ("pixels" if stat == "count" else unit), desc
     return name, "", ""
+
+
+def with_unit(label, unit):
+    """``"label (unit)"``, without repeating a unit the label already names."""
+    if not unit or f"({unit})" in label or label.endswith(f" {unit}"):
+        return label
+    return f"{label} ({unit})"
 
 
 def all_metric_names():
@@ -265,6 +280,20 @@ def image_scores(test_srgb, ref_srgb):
         return psnr, math.nan
     ssim = float(structural_similarity(ref_srgb, test_srgb, data_range=1.0, channel_axis=2, win_size=win))
     return psnr, ssim
+
+
+FLIP_PPD = 67.0
+
+
+def flip_map(test_srgb, ref_srgb, ppd=FLIP_PPD):
+    """(H, W) float64 LDR-ꟻLIP error of two (H, W, 3) sRGB images in [0, 1] (see module doc)."""
+    import flip_evaluator
+
+    ref = np.ascontiguousarray(np.clip(ref_srgb, 0.0, 1.0), dtype=np.float32)
+    test = np.ascontiguousarray(np.clip(test_srgb, 0.0, 1.0), dtype=np.float32)
+    err, _, _ = flip_evaluator.evaluate(ref, test, "LDR", inputsRGB=True, applyMagma=False,
+                                        computeMeanError=False, parameters={"ppd": float(ppd)})
+    return np.asarray(err, dtype=np.float64).reshape(ref.shape[:2])
 
 
 def srgb_float(image):

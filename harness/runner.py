@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 from .cli import UsageError
 from .compare import compare
+from .memory import measure
 
 
 class EngineUnavailable(UsageError):
@@ -106,6 +107,7 @@ class SceneResult:
     comparison: object                # IDM vs reference
     bump_comparison: object = None    # bump mapping vs reference
     cached: dict = field(default_factory=dict)
+    memory: dict = field(default_factory=dict)         # engine -> harness.memory.measure figures
     checks: list = field(default_factory=list)          # gate checks (harness.commands.gate.Check)
     extra_sections: list = field(default_factory=list)  # harness.report.Section, appended to the page
 
@@ -141,7 +143,7 @@ def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivision
         check_method(method)
     label = label or scene.name
     ref_params = reference_params(subdivisions, dicing_rate)
-    frames, wall, cached = {}, {}, {}
+    frames, wall, cached, memory = {}, {}, {}, {}
 
     def step(text):
         if progress is not None:
@@ -163,7 +165,7 @@ def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivision
     if "reference" not in frames:
         step("rendering the reference mesh")
         t0 = time.perf_counter()
-        frames["reference"] = eng["reference"](scene, **ref_params)
+        frames["reference"], memory["reference"] = measure(lambda: eng["reference"](scene, **ref_params))
         wall["reference"] = time.perf_counter() - t0
         cached["reference"] = False
         if key is not None:
@@ -171,20 +173,25 @@ def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivision
 
     step(f"rendering IDM ({method})")
     t0 = time.perf_counter()
-    frames["idm"] = eng["idm"](scene, method=method, tolerance=tolerance)
+    frames["idm"], memory["idm"] = measure(lambda: eng["idm"](scene, method=method, tolerance=tolerance))
     wall["idm"] = time.perf_counter() - t0
     if bump:
         step("rendering bump mapping")
         t0 = time.perf_counter()
-        frames["bump"] = eng["bump"](scene)
+        frames["bump"], memory["bump"] = measure(lambda: eng["bump"](scene))
         wall["bump"] = time.perf_counter() - t0
 
     step("comparing")
     cmp = compare(frames["idm"], frames["reference"], scene)
     bcmp = compare(frames["bump"], frames["reference"], scene) if bump else None
+    idm_stats = getattr(frames["idm"], "stats", None) or {}
+    ref_stats = getattr(frames["reference"], "stats", None) or {}
     params = {"method": method, "tolerance": tolerance, **ref_params,
+              # the values the engines used (the defaults filled in): what the report shows
+              "tolerance_used": idm_stats.get("tolerance"),
+              "subdivisions_used": ref_stats.get("subdivisions_per_object", ref_stats.get("subdivisions")),
               "resolution": list(scene.camera.resolution),
               "interpolation": sorted({o.texture.interpolation for o in scene.objects}),
               "surfaces": [o.surface.name for o in scene.objects]}
     return SceneResult(label=label, scene=scene, params=params, frames=frames, wall=wall,
-                       comparison=cmp, bump_comparison=bcmp, cached=cached)
+                       comparison=cmp, bump_comparison=bcmp, cached=cached, memory=memory)

@@ -139,6 +139,12 @@ class SceneObject:
     albedo: np.ndarray
     name: str = ""
 
+    def __repr__(self):
+        p = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in self.surface.params().items())
+        return (f"SceneObject({self.name!r}, {self.surface.name}({p}), translate={self.transform.translate.tolist()}, "
+                f"rotate_deg={self.transform.rotate_deg.tolist()}, scale={self.transform.scale.tolist()}, "
+                f"texture={self.texture!r})")
+
     @property
     def height_bounds(self):
         """(T_min, T_max) valid for the reconstruction (the paper's inner/outer bounds)."""
@@ -163,6 +169,12 @@ class Scene:
     background: np.ndarray
     source: str = "<dict>"
     raw: dict = field(default_factory=dict, repr=False)
+
+    def __repr__(self):
+        W, H = self.camera.resolution
+        objs = ", ".join(repr(o) for o in self.objects)
+        return (f"Scene({self.name!r}, source={self.source!r}, camera {W}x{H} fov_y {self.camera.fov_y_deg:g} deg, "
+                f"{len(self.lights)} light(s), objects=[{objs}])")
 
     def length_scale(self):
         """The scene's scale: the largest object extent (world units), for tolerances."""

@@ -190,6 +190,13 @@ class HeightTexture:
             raise TextureError("texture: heights must be finite (found NaN or inf)")
         self.heights = np.ascontiguousarray(self.scale * self.samples + self.offset)
 
+    def __repr__(self):
+        H, W = self.shape
+        lo, hi = float(self.heights.min()), float(self.heights.max())
+        return (f"HeightTexture({self.source!r}, {W}x{H} samples, heights [{lo:.6g}, {hi:.6g}], "
+                f"scale={self.scale:g}, offset={self.offset:g}, interpolation={self.interpolation!r}, "
+                f"periodic_u={self.periodic_u})")
+
     @property
     def shape(self):
         """(H, W): rows (v) by columns (u)."""

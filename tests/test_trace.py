@@ -11,7 +11,7 @@ from harness.cli import main
 
 def test_trace_pixel_prints_every_step_and_writes_the_picture(tmp_path, capsys):
     out = tmp_path / "tr"
-    assert main(["trace", "fig6-spikes", "--pixel", "128", "100", "--out", str(out)]) == 0
+    assert main(["trace", "fig6-spikes", "--pixel", "128", "100", "--method", "paper", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     for word in ("piece", "refine", "texel", "HIT", "decision"):
         assert word in text

@@ -17,11 +17,15 @@ from ..cli import UsageError
 
 
 def add_arguments(parser):
+    from idm.search import DEFAULT_METHOD, METHODS
+
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
                         help="scene files or built-in scene names (default: the built-in 'default')")
     parser.add_argument("--out", metavar="DIR", help="report folder (default reports/<scene>/)")
-    parser.add_argument("--method", default="minmax", choices=("minmax", "paper"), help="IDM method")
-    parser.add_argument("--tolerance", type=float, default=None, help="IDM tolerance (default: idm's own)")
+    parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
+                        help=f"IDM method (default {DEFAULT_METHOD})")
+    parser.add_argument("--tolerance", type=float, default=None,
+                        help="IDM tolerance on t, world units (default: 1e-9 x the scene's size)")
     parser.add_argument("--subdivisions", "-k", type=int, default=None, metavar="K",
                         help="reference mesh grid steps per texel (default: reference_mesh's own)")
     parser.add_argument("--dicing-rate", type=float, default=None, metavar="PX",

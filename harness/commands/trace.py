@@ -11,7 +11,10 @@ renderer's own search): the shell pieces, every segment popped from the stack
 with its height interval, the cells its (u, v) extent covers and their T bounds,
 the decision (discarded, split, root solve) and the root.
 
-Output: the steps as a table on stdout (``--json``: the same as JSON), and in the
+``--method`` defaults to ``idm.search.DEFAULT_METHOD`` (minmax), the method ``run``
+and ``gate`` render with, so tracing a pixel seen in a report reproduces its hit.
+
+Output: the steps as a table on stdout (``-q``: the result line only) (``--json``: the same as JSON), and in the
 ``--out`` folder (default ``reports/trace/<scene>-<ray>-<method>/``) ``trace.json``
 and one ``trace-object<K>.png`` per object the ray reaches.  Nothing is written
 outside that folder.
@@ -31,14 +34,17 @@ from ..cli import UsageError
 
 
 def add_arguments(parser):
+    from idm.search import DEFAULT_METHOD, METHODS
+
     parser.add_argument("scene", metavar="SCENE", help="a scene file or a built-in scene name")
     g = parser.add_mutually_exclusive_group(required=True)
     g.add_argument("--pixel", nargs=2, type=int, metavar=("X", "Y"),
                    help="the camera ray through pixel (X from the left, Y from the top)")
     g.add_argument("--ray", nargs=6, type=float, metavar=("OX", "OY", "OZ", "DX", "DY", "DZ"),
                    help="a world ray: origin and direction (normalised here)")
-    parser.add_argument("--method", default="paper", choices=("paper", "minmax"),
-                        help="search method to trace (default paper)")
+    parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
+                        help=f"search method to trace (default {DEFAULT_METHOD}, as for run and gate, so a "
+                             f"pixel of a report traces to the same hit)")
     parser.add_argument("--object", type=int, default=None, metavar="K",
                         help="trace only object K (default: every object whose shell the ray reaches)")
     parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution (for --pixel)")
@@ -49,6 +55,8 @@ def add_arguments(parser):
     parser.add_argument("--no-picture", action="store_true", help="skip the trajectory pictures")
     parser.add_argument("--max-events", type=int, default=20000, metavar="N",
                         help="record at most N events per object (default 20000)")
+    parser.add_argument("--quiet", "-q", action="store_true",
+                        help="print only the result and the output folder, not every step")
 
 
 # --------------------------------------------------------------------------- the trace
@@ -61,7 +69,7 @@ def _ray_from_args(scene, args):
             raise UsageError(f"--pixel: expected 0 <= X < {W} and 0 <= Y < {H} (the camera's resolution), "
                              f"got {x} {y}")
         d = scene.camera.pixel_directions(np.array([float(x)]), np.array([float(y)]))[0]
-        return scene.camera.eye.copy(), d, f"px{x}-{y}"
+        return scene.camera.eye.copy(), d, f"px{x}-{y}", f"pixel ({x}, {y})"
     vals = np.asarray(args.ray, dtype=np.float64)
     if not np.all(np.isfinite(vals)):
         raise UsageError("--ray: expected six finite numbers")
@@ -69,7 +77,7 @@ def _ray_from_args(scene, args):
     nd = float(np.linalg.norm(d))
     if not nd > 0:
         raise UsageError("--ray: expected a non-zero direction")
-    return o, d / nd, "ray"
+    return o, d / nd, "ray", "world ray"
 
 
 def _pieces(obj, o, d):
@@ -323,7 +331,7 @@ def main(args):
     scene = idm.load_scene(args.scene, overrides=over or None)
     if args.max_events < 1:
         raise UsageError(f"--max-events: expected a positive integer, got {args.max_events}")
-    o, d, ray_name = _ray_from_args(scene, args)
+    o, d, ray_name, ray_text = _ray_from_args(scene, args)
     if args.object is not None and not 0 <= args.object < len(scene.objects):
         raise UsageError(f"--object: expected 0 .. {len(scene.objects) - 1}, got {args.object}")
     out = Path(args.out) if args.out else Path("reports") / "trace" / slugify(f"{scene.name}-{ray_name}-{args.method}")
@@ -347,17 +355,17 @@ def main(args):
         (tmp / "trace.json").write_text(json.dumps(doc, indent=1, default=float), encoding="utf-8")
         if not args.no_picture:
             for entry, (k, ol, dl) in zip(entries, locals_):
-                title = (f"{scene.name}  ray {ray_name}  method {args.method}  object {k}: "
+                title = (f"{scene.name}  {ray_text}  method {args.method}  object {k}: "
                          + (f"hit t = {entry['t']:.9g}" if math.isfinite(entry['t']) else "miss"))
                 draw(entry, scene.objects[k], ol, dl, tmp / f"trace-object{k}.png", title)
     if args.json:
         print(json.dumps(doc, indent=1, default=float))
     else:
-        print(f"{scene.name}: ray {ray_name} origin {np.round(o, 9).tolist()} direction {np.round(d, 9).tolist()}")
+        print(f"{scene.name}: {ray_text}: origin {np.round(o, 9).tolist()}, direction {np.round(d, 9).tolist()}")
         print(f"method {args.method}: " + (f"hit t = {result['t']:.12g} on object {result['object']} at (u, v) = "
                                           f"({result['uv'][0]:.6f}, {result['uv'][1]:.6f})" if result["hit"]
                                           else "miss") + f", flags {result['flags'] or '-'}")
-        for entry in entries:
+        for entry in ([] if args.quiet else entries):
             print(_fmt_events(entry, flag_names))
         print(f"trace: {out}")
     return 0

@@ -99,10 +99,67 @@ KEY_METRICS = (
     "position_error_max", "position_error_texels_p99", "position_error_texels_max", "depth_error_p99",
     "normal_angle_deg_median", "normal_angle_deg_p99", "shading_normal_angle_deg_p99",
     "blinn_vs_geometric_deg_p99", "uv_error_texels_p99", "height_error_p99", "image_error_p99",
-    "image_psnr", "image_ssim",
+    "image_psnr", "image_ssim", "image_flip_mean",
 )
 INDEX_METRICS = ("coverage_mismatch", "coverage_mismatch_interior", "position_error_texels_p99",
-                 "normal_angle_deg_p99", "shadow_mismatch", "image_psnr", "image_ssim")
+                 "normal_angle_deg_p99", "shadow_mismatch", "image_psnr", "image_ssim", "image_flip_mean")
+
+
+# Stats keys of the engines' Frames: readable labels and units for the timings table.
+_STAT_LABELS = {"steps_mean": "steps_mean (mean steps per primary ray, misses included)",
+                "shadow_steps_mean": "shadow_steps_mean (mean steps per shadow ray)",
+                "structure_bytes": "structure_bytes (the method's own data: the min-max pyramid)",
+                "bytes": "bytes (mesh arrays)", "embree_bytes": "embree_bytes (Embree's BVH and buffers)"}
+_STAT_UNITS = {"tolerance": "world", "shadow_offset": "world", "rays_per_s": "rays/s", "rays_cast": "rays",
+               "primary_rays": "rays", "shadow_rays": "rays", "triangles": "triangles", "steps_mean": "steps",
+               "shadow_steps_mean": "steps", "threads": "threads", "build_seconds": "s",
+               "subdivisions": "steps per texel", "dicing_rate": "px"}
+
+
+def _tolerance_text(result):
+    """The IDM tolerance the render used, and where it came from."""
+    p = result.params
+    used = p.get("tolerance_used")
+    if used is None:
+        return "—" if p.get("tolerance") is None else f"{fmt(p['tolerance'])} world units (given)"
+    if p.get("tolerance") is not None:
+        return f"{fmt(used)} world units (given)"
+    try:
+        from idm.render import TOLERANCE_REL
+
+        rel = f"{TOLERANCE_REL:g} × scene size {fmt(result.scene.length_scale())}"
+    except ImportError:
+        rel = "the renderer's own"
+    return f"{fmt(used)} world units (default: {rel})"
+
+
+def _reference_text(result):
+    """The reference mesh density the render used, and where it came from."""
+    p = result.params
+    if p.get("dicing_rate") is not None:
+        ks = p.get("subdivisions_used")
+        per = f", k per object {', '.join(str(k) for k in ks)}" if isinstance(ks, list) else ""
+        return f"dicing rate {fmt(p['dicing_rate'])} px (given){per}"
+    ks = p.get("subdivisions_used")
+    if isinstance(ks, list) and len(set(ks)) == 1:
+        ks = ks[0]
+    k_text = ", ".join(str(k) for k in ks) if isinstance(ks, list) else ks
+    if k_text is None:
+        k_text = p.get("subdivisions", "—")
+    src = "given" if p.get("subdivisions") is not None else "default"
+    return f"k = {k_text} grid steps per texel ({src})"
+
+
+def _index_head(name):
+    label, unit, _ = M.metric_info(name)
+    return M.with_unit(label, "%" if unit == "fraction" else unit)
+
+
+def _index_value(name, value):
+    """Fractions of pixels as percentages (as the CLI prints them)."""
+    if value is not None and M.metric_info(name)[1] == "fraction":
+        return 100.0 * float(value)
+    return value
 
 
 def _flatten(d, prefix=""):
@@ -180,8 +237,8 @@ def scene_page(result, root, nav, annotated=True):
     p = result.params
     kv = [("resolution", f"{W} × {H}"), ("surfaces", ", ".join(p.get("surfaces", []))),
           ("reconstruction", ", ".join(p.get("interpolation", []))),
-          ("IDM method", p.get("method")), ("IDM tolerance", "default" if p.get("tolerance") is None else p["tolerance"]),
-          ("reference", ", ".join(f"{k} = {v}" for k, v in p.items() if k in ("subdivisions", "dicing_rate")) or "default"),
+          ("IDM method", p.get("method")), ("IDM tolerance", _tolerance_text(result)),
+          ("reference", _reference_text(result)),
           ("reference frame", "from the cache" if result.cached.get("reference") else "rendered now"),
           ("lights", len(scene.lights)), ("scene hash", scene.content_hash())]
     body.append('<table class="kv">' + "".join(f"<tr><td>{esc(k)}</td><td>{esc(v)}</td></tr>" for k, v in kv)
@@ -223,9 +280,12 @@ def scene_page(result, root, nav, annotated=True):
         I.write_png(maps_dir / "bump_image_error.png", hm.rgb)
         I.write_exr(maps_dir / "bump_image_error.exr", bcmp.maps["image_error"])
         figs.append(_figure(f"{slug}/maps/bump_image_error.png", "bump image error",
-                            "<b>bump mapping: image error</b> against the reference (what IDM is for)"
+                            "<b>bump mapping: image error</b> against the reference (what IDM is for): "
+                            "max |difference| over RGB of the sRGB values, in sRGB units (0 to 1). "
+                            f"p99 {fmt(np.nanpercentile(bcmp.maps['image_error'], 99))}, "
+                            f"max {fmt(np.nanmax(bcmp.maps['image_error']))} sRGB"
                             + _links([("EXR", f"{slug}/maps/bump_image_error.exr")]),
-                            gradient_legend(hm, "bump image error")))
+                            gradient_legend(hm, "bump image error (sRGB)")))
     main.append('<h2 id="differences">Differences: IDM against the reference</h2>'
                 '<div class="figs">' + "".join(figs) + "</div>")
 
@@ -274,13 +334,15 @@ def scene_page(result, root, nav, annotated=True):
     for name in KEY_METRICS + tuple(k for k in thresholds if k not in KEY_METRICS):
         label, unit, desc = M.metric_info(name)
         c = thresholds.get(name)
-        thr = f"{'≥' if c.direction == 'min' else '≤'} {fmt(c.threshold)}" if c else ""
+        pct = 100.0 if unit == "fraction" else 1.0          # fractions of pixels shown as % (as the CLI prints)
+        thr = f"{'≥' if c.direction == 'min' else '≤'} {fmt(pct * c.threshold)}" if c else ""
         status = ("" if c is None else '<span class="ok">ok</span>' if c.ok else '<b class="bad">BREACH</b>')
-        rows.append([f'<span title="{esc(desc)}">{esc(label)}</span> <code>{esc(name)}</code>', unit,
-                     cmp.metrics.get(name, float("nan")),
-                     bcmp.metrics.get(name, float("nan")) if bcmp is not None else float("nan"), thr, status])
-    key_table = table(["metric", "unit", "IDM vs reference", "bump vs reference", "threshold", "gate"],
-                      rows, raw_cols=(0, 5))
+        row = [f'<span title="{esc(desc)}">{esc(label)}</span> <code>{esc(name)}</code>',
+               "%" if unit == "fraction" else unit, pct * cmp.metrics.get(name, float("nan")),
+               pct * bcmp.metrics.get(name, float("nan")) if bcmp is not None else float("nan")]
+        rows.append(row + ([thr, status] if checks else []))
+    key_table = table(["metric", "unit", "IDM vs reference", "bump vs reference"]
+                      + (["threshold", "gate"] if checks else []), rows, raw_cols=(0, 5))
     srows = []
     for name, s in cmp.summaries.items():
         label, unit, _ = M.METRICS[name]
@@ -290,7 +352,8 @@ def scene_page(result, root, nav, annotated=True):
                       srows, raw_cols=(8,))
     main.append(f'<h2 id="metrics">Metrics</h2>{key_table}<h3>Per-pixel error summaries (IDM vs reference)</h3>'
                 f'{sum_table}<p class="muted">Definitions: see <code>harness/metrics.py</code>. Over pixels hit in '
-                f'both unless stated; texel units use the reference hit point.</p>')
+                f'both unless stated; texel units use the reference hit point; fractions of pixels are shown '
+                f'as % (<code>metrics.json</code> and suite thresholds hold them as fractions).</p>')
 
     # ---- worst pixels
     blocks = []
@@ -298,7 +361,7 @@ def scene_page(result, root, nav, annotated=True):
         s = cmp.summaries[name]
         label, unit, _ = M.METRICS[name]
         items = "".join(f"<tr><td>{_px_link(x, y)}</td><td class=num>{fmt(v)}</td></tr>" for x, y, v in s["worst"])
-        blocks.append(f"<div><h3>{esc(label)} ({esc(unit)})</h3><table><tr><th>pixel</th><th>value</th></tr>"
+        blocks.append(f"<div><h3>{esc(M.with_unit(label, unit))}</h3><table><tr><th>pixel</th><th>value</th></tr>"
                       f"{items}</table></div>")
     main.append('<h2 id="worst">Worst pixels</h2><p class="muted">Click a pixel to pin it in the inspector.</p>'
                 '<div class="figs">' + "".join(blocks) + "</div>")
@@ -319,12 +382,24 @@ def scene_page(result, root, nav, annotated=True):
         rows = [["wall time (measured by the harness)", result.wall.get(e), "s"]]
         if e == "reference":
             rows.append(["from cache", "yes" if result.cached.get("reference") else "no", ""])
+        mem = result.memory.get(e) or {}
+        if mem.get("peak_rss_bytes") is not None:
+            rows.append(["memory added by this engine (peak RSS during its render − RSS before)",
+                         mem["extra_rss_bytes"], "bytes"])
+            rows.append(["peak RSS of the process during this engine's render", mem["peak_rss_bytes"], "bytes"])
+        else:
+            rows.append(["memory of this engine", "not measured" + (" (frame from the cache)" if
+                                                                     result.cached.get(e) else ""), ""])
         for k, v in st.items():
-            unit = "s" if k.startswith(("timings.", "time")) else "bytes" if "bytes" in k else ""
+            if k == "peak_rss_bytes":
+                continue        # the process's high-water mark so far, not this engine's: shown above
+            unit = _STAT_UNITS.get(k) or ("s" if k.startswith(("timings.", "time")) else
+                                          "bytes" if "bytes" in k else "")
             val = v if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) else str(v)
-            rows.append([k, val, unit])
-        if np.any(f.hit):
-            rows.append(["steps per hit pixel (mean)", float(np.mean(f.steps[f.hit])), ""])
+            rows.append([_STAT_LABELS.get(k, k), val, unit])
+        if np.any(f.hit) and e != "bump":
+            rows.append(["steps per hit pixel (mean over the pixels hit; steps_mean is over every primary "
+                         "ray, misses included, which cost few steps)", float(np.mean(f.steps[f.hit])), "steps"])
         blocks.append(f"<div><h3>{esc(ENGINE_TITLES.get(e, e))}</h3>{table(['', 'value', 'unit'], rows)}</div>")
     main.append('<h2 id="timings">Timings and mesh size</h2><div class="figs">' + "".join(blocks) + "</div>")
 
@@ -385,22 +460,26 @@ def index_page(results, title, nav, pages=(), sections=(), gate=None, command=No
     body.append('<table class="kv">' + "".join(f"<tr><td>{esc(k)}</td><td>{esc(v)}</td></tr>" for k, v in info)
                 + "</table>")
     rows = []
+    with_gate = bool(gate) or any(r.checks for r in results)
     for r in results:
         thumb = f'<img class="thumb" src="{esc(r.slug)}/idm.png" alt="{esc(r.label)}">'
         link = f'<a href="{esc(r.slug)}.html">{esc(r.label)}</a>'
-        status = ""
-        if r.checks:
-            status = (f'<b class="bad">{len(r.breaches)} breach{"es" * (len(r.breaches) != 1)}</b>' if r.breaches
-                      else '<span class="ok">pass</span>')
-        rows.append([thumb, link, ", ".join(r.params.get("surfaces", [])), ", ".join(r.params.get("interpolation", [])),
-                     r.params.get("method"), f"{r.scene.camera.resolution[0]}×{r.scene.camera.resolution[1]}"]
-                    + [r.comparison.metrics.get(m) for m in INDEX_METRICS]
-                    + [r.wall.get("idm"),
-                       f"{fmt(r.wall.get('reference'))} (cache)" if r.cached.get("reference") else r.wall.get("reference"),
-                       status])
+        row = [thumb, link, ", ".join(r.params.get("surfaces", [])), ", ".join(r.params.get("interpolation", [])),
+               r.params.get("method"), f"{r.scene.camera.resolution[0]}×{r.scene.camera.resolution[1]}"]
+        row += [_index_value(m, r.comparison.metrics.get(m)) for m in INDEX_METRICS]
+        row += [r.wall.get("idm"),
+                f"{fmt(r.wall.get('reference'))} (cache)" if r.cached.get("reference") else r.wall.get("reference")]
+        if with_gate:
+            row.append(f'<span class="verdict fail">{len(r.breaches)} breach{"es" * (len(r.breaches) != 1)}</span>'
+                       if r.breaches else '<span class="verdict pass">pass</span>' if r.checks else "—")
+        rows.append(row)
     heads = ["", "scene", "surfaces", "reconstruction", "method", "pixels"] + \
-            [M.metric_info(m)[0] for m in INDEX_METRICS] + ["IDM s", "reference s", "gate"]
-    body.append('<h2 id="scenes">Scenes</h2>' + table(heads, rows, raw_cols=(0, 1, len(heads) - 1)))
+            [_index_head(m) for m in INDEX_METRICS] + ["IDM (s)", "reference (s)"] + (["gate"] if with_gate else [])
+    body.append('<h2 id="scenes">Scenes</h2>' + table(heads, rows, raw_cols=(0, 1, len(heads) - 1) if with_gate
+                                                      else (0, 1)))
+    if not with_gate:
+        body.append('<p class="muted">No thresholds were judged (<code>idm-harness run</code>); '
+                    '<code>idm-harness gate</code> adds a verdict per scene.</p>')
     if gate and gate["breaches"]:
         rows = [[c.scene, c.metric, c.value, f"{'≥' if c.direction == 'min' else '≤'} {fmt(c.threshold)}", c.note]
                 for c in gate["breaches"]]

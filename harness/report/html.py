@@ -68,7 +68,9 @@ def svg_histogram(values, label="", unit="", bins=40, width=360, height=150, mar
     """
     v = np.asarray(values, dtype=np.float64).ravel()
     v = v[np.isfinite(v)]
-    title = f"{esc(label)}" + (f" ({esc(unit)})" if unit else "")
+    from ..metrics import with_unit
+
+    title = esc(with_unit(label, unit))
     if v.size == 0:
         return f'<div class="hist empty">{title}: no pixels</div>'
     pos = v[v > 0]
@@ -108,15 +110,25 @@ def svg_histogram(values, label="", unit="", bins=40, width=360, height=150, mar
                  f'{"log scale" if log_x else "linear"}{", " + esc(unit) if unit else ""}</text>')
     parts.append(f'<text x="2" y="{pad_t + 8}" class="tk">{counts.max()}</text>'
                  f'<text x="2" y="{pad_t + ph}" class="tk">1</text>')
-    for name, mv in (markers or {}).items():
+    placed = []                     # (x of the label's left end, right end, row): labels never overlap
+    for name, mv in sorted((markers or {}).items(), key=lambda kv: (kv[1] is None or not np.isfinite(kv[1]),
+                                                                     kv[1] if kv[1] is not None else 0.0)):
         if mv is None or not np.isfinite(mv) or (log_x and mv <= 0):
             continue
         xv = math.log10(mv) if log_x else mv
         if not lo <= xv <= hi:
             continue
         px = pad_l + pw * (xv - lo) / (hi - lo)
+        text_w = 6.0 * len(name) + 4                      # 10 px font: about 6 px a character
+        right = px + 2 + text_w <= width                  # label right of the line, else left of it
+        x0, x1 = (px + 2, px + 2 + text_w) if right else (px - 2 - text_w, px - 2)
+        row = 0
+        while any(r == row and x0 < b and a < x1 for a, b, r in placed):
+            row += 1
+        placed.append((x0, x1, row))
         parts.append(f'<line x1="{px:.1f}" y1="{pad_t}" x2="{px:.1f}" y2="{pad_t + ph}" class="mk"/>'
-                     f'<text x="{px + 2:.1f}" y="{pad_t + 9}" class="mkt">{esc(name)}</text>')
+                     f'<text x="{px + 2 if right else px - 2:.1f}" y="{pad_t + 9 + 11 * row}" '
+                     f'text-anchor="{"start" if right else "end"}" class="mkt">{esc(name)}</text>')
     parts.append("</svg>")
     return "".join(parts)
 

@@ -173,7 +173,7 @@
       errs.push(row(mp.label, [num(v, 5) + (Number.isNaN(v) ? "" : " " + esc(mp.unit))]));
     });
     if (data["bump_err.image_error"]) {
-      errs.push(row("bump image error", [num(get("bump_err.image_error", i), 5)]));
+      errs.push(row("bump image error", [num(get("bump_err.image_error", i), 5) + " sRGB"]));
     }
     html += "<h4>IDM vs reference</h4><table class=\"ins err\">" + errs.join("") + "</table>";
     bodyEl.innerHTML = html;

@@ -12,7 +12,7 @@ Sizes, to keep a 512x512 report reasonable (about 8 MB of base64 for the
 fig13-cube scene): per engine t, height, uv (float32), normals (float16), flags
 and steps (uint16 unless a value needs uint32), object id (int8), shadow bits
 (uint8 up to 8 lights) and the sRGB colour (uint8); for bump mapping only t,
-object id, shading normal, shadows and colour (its geometry is the undisplaced
+object id, shading normal, (u, v) (where it looked the texture up), shadows and colour (its geometry is the undisplaced
 surface); the error maps as float32, angles and image errors as float16.  The hit position is not stored: the inspector rebuilds it as
 eye + t·d from the camera in the manifest (the position error map holds the
 exact |ΔP|).
@@ -36,8 +36,8 @@ def _shuffle(a):
     return b.reshape(-1, size).T.tobytes() if size > 1 else b.tobytes()
 
 
-BUMP_FIELDS = ("t", "object_id", "shading_normal", "shadow", "rgb")     # the rest is the base surface's
-HALF_MAPS = ("normal_angle_deg", "shading_normal_angle_deg", "blinn_vs_geometric_deg", "image_error")
+BUMP_FIELDS = ("t", "object_id", "shading_normal", "uv", "shadow", "rgb")   # the rest is the base surface's
+HALF_MAPS = ("normal_angle_deg", "shading_normal_angle_deg", "blinn_vs_geometric_deg", "image_error", "image_flip")
 
 
 def _engine_arrays(frame, n_lights):
