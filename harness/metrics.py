@@ -60,7 +60,7 @@ METRICS = {
     "uv_error_texels": ("uv error", "texels", "wrap-aware (u, v) difference in texels (same object only)"),
     "height_error": ("height error", "world", "|T_test - T_ref| (object units)"),
     "image_error": ("image error", "sRGB", "max |difference| over RGB of the sRGB values, all pixels"),
-    "image_flip": ("ꟻLIP error", "FLIP", "LDR-ꟻLIP perceptual difference of the sRGB images, 0 (none) to 1, "
+    "image_flip": ("ꟻLIP error", "", "LDR-ꟻLIP perceptual difference of the sRGB images, 0 (none) to 1, "
                    "at 67 pixels per degree, all pixels"),
 }
 

@@ -115,6 +115,6 @@ def main(args):
               f"({m['coverage_mismatch_interior']:.4%} away from silhouettes), "
               f"position error p99 {m['position_error_texels_p99']:.3g} texels, "
               f"normal p99 {m['normal_angle_deg_p99']:.3g} deg, shadow mismatch {m['shadow_mismatch']:.4%}, "
-              f"PSNR {m['image_psnr']:.2f} dB, SSIM {m['image_ssim']:.4f}")
+              f"PSNR {m['image_psnr']:.2f} dB, SSIM {m['image_ssim']:.4f}, ꟻLIP mean {m['image_flip_mean']:.4f}")
     print(f"report: {index}")
     return 0

@@ -272,7 +272,7 @@ def scene_page(result, root, nav, annotated=True):
             I.write_legend_png(maps_dir / f"{name}.legend.png", hm, title=f"{result.label}: {label}")
             links.append(("PNG with colour bar", f"{slug}/maps/{name}.legend.png"))
         s = cmp.summaries[name]
-        cap = (f"<b>{esc(label)}</b> — {esc(desc)}. p99 {fmt(s['p99'])}, max {fmt(s['max'])} {esc(unit)}"
+        cap = (f"<b>{esc(label)}</b> — {esc(desc)}. mean {fmt(s['mean'])}, p99 {fmt(s['p99'])}, max {fmt(s['max'])} {esc(unit)}"
                + _links(links))
         figs.append(_figure(f"{slug}/maps/{name}.png", label, cap, gradient_legend(hm, label)))
     if bcmp is not None:
@@ -322,8 +322,9 @@ def scene_page(result, root, nav, annotated=True):
     rows = [[r["flag"], r["pixels"], r["coverage_mismatch"], r["shadow_mismatch"],
              r["position_error_texels_mean"], r["position_error_texels_max"], r["normal_angle_deg_mean"],
              r["normal_angle_deg_max"], r["image_error_mean"]] for r in cmp.by_flag]
-    ftable = table(["flag", "pixels", "coverage mismatch", "shadow mismatch", "pos. err. texels mean",
-                    "pos. err. texels max", "normal ° mean", "normal ° max", "image err. mean"], rows)
+    ftable = table(["flag", "pixels", "coverage mismatch (pixels)", "shadow mismatch (pixels)",
+                    "position error mean (texels)", "position error max (texels)", "normal angle mean (deg)",
+                    "normal angle max (deg)", "image error mean (sRGB)"], rows)
     main.append('<h2 id="flags">Special cases</h2><div class="figs">'
                 + _figure(f"{slug}/flags.png", "special-case flags", flag_cap)
                 + f'<div><h3>Errors by flag</h3>{ftable}</div></div>')
