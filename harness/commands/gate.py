@@ -471,14 +471,23 @@ def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, to
                                         [[a, b, c, d, "—" if e is None else e, "—" if f is None else f]
                                          for a, b, c, d, e, f in rows])))
     gate = {"suite": suite.name, "breaches": [] if calibrate else breaches, "n_checks": n_checks,
-            "wall": f"{wall:.1f} s"}
+            "wall": f"scenes rendered and compared in {duration(wall)}"}
     index = build_report(out, results, title=f"idm-harness gate: {suite.name}", index_sections=sections,
                          root_files=files, gate=gate, command=command, progress=progress, annotated=annotated,
                          meta={"suite": suite.name})
     return results, breaches, wall, index
 
 
+def duration(seconds):
+    """``12.3 s`` under a minute, ``4 min 05 s`` above."""
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    m, s = divmod(int(round(seconds)), 60)
+    return f"{m} min {s:02d} s"
+
+
 def main(args):
+    started = time.perf_counter()
     from ..cache import FrameCache
     from ..progress import Progress
     from ..report import check_output_folder
@@ -511,7 +520,8 @@ def main(args):
             command=command_line("gate", [args.suite]))
     n_checks = sum(len(r.checks) for r in results)
     if args.calibrate:
-        print(f"gate {suite.name}: calibration ({len(results)} scenes, {wall:.1f} s, margin {args.margin:g}x)")
+        print(f"gate {suite.name}: calibration ({len(results)} scenes, {duration(time.perf_counter() - started)}, "
+              f"margin {args.margin:g}x)")
         for label, m, direction, value, current, proposed in calibration_rows(results, suite.scenes, args.margin):
             print(f"  {label:26s} {m:30s} {direction} measured {_num(value):>11s}  suggested "
                   f"{_num(proposed):>11s}  current {'-' if current is None else _num(current)}")
@@ -521,7 +531,8 @@ def main(args):
         print(c.line())
     verdict = "FAIL" if breaches else "pass"
     print(f"gate {suite.name}: {verdict}, {len(breaches)} breach{'es' * (len(breaches) != 1)} in {n_checks} "
-          f"checks over {len(results)} scenes ({wall:.1f} s; reference cache {cache.hits} hits, "
+          f"checks over {len(results)} scenes ({duration(time.perf_counter() - started)} in all, of which "
+          f"{duration(wall)} rendering and comparing; reference cache {cache.hits} hits, "
           f"{cache.misses} misses{'' if cache.enabled else ', off'})")
     print(f"report: {index}")
     return 1 if breaches else 0

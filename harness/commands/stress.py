@@ -67,23 +67,35 @@ def _stress_page(results, methods, totals_, policy):
     from .. import stress as S
     from ..report import Page, Section, esc, table
 
-    heads = ["case", "rays", "oracle hits"]
-    for m in methods:
-        heads += [f"{m}: finite", "repeat", "miss", "false", "early/late", "approx", "oracle missed",
-                  "max |dt| (texels)", "ms", "steps"]
-    rows = []
+    from ..report import fmt
+
+    cols = ["finite", "repeat", "miss", "false", "early / late", "approx", "oracle missed",
+            "max |dt| (texels)", "time (ms)", "steps (mean)"]
+    n_cols = 3 + len(cols) * len(methods)
+    # two header rows: the method over its columns; each case's description on a full-width row
+    # under its figures, so the table fits a 1440 px window and the descriptions stay readable
+    head = ('<thead><tr><th rowspan="2">case</th><th rowspan="2">rays</th><th rowspan="2">oracle hits</th>'
+            + "".join(f'<th colspan="{len(cols)}" class="grp">{esc(m)}</th>' for m in methods) + "</tr><tr>"
+            + "".join(f"<th>{esc(c)}</th>" for _ in methods for c in cols) + "</tr></thead>")
+    body = []
     for r in results:
-        row = [f"<b>{esc(r.case.name)}</b><br><small>{esc(r.case.description)}</small>", r.case.n, r.oracle_hits]
+        cells = [f"<td><b>{esc(r.case.name)}</b></td>", f'<td class="num">{fmt(r.case.n)}</td>',
+                 f'<td class="num">{fmt(r.oracle_hits)}</td>']
         for m in methods:
             x = r.methods[m]
             c = x.counts
-            bad = lambda v: f'<b class="bad">{v}</b>' if v else "0"     # noqa: E731
-            row += ["ok" if x.finite else '<b class="bad">NO</b>', "ok" if x.repeat else '<b class="bad">NO</b>',
-                    bad(c["miss"]), bad(c["false"]), bad(c["early"] + c["late"]), bad(c["approx"]),
-                    c["oracle_missed"], x.dt_max_texels, round(1000 * x.seconds, 1), round(x.steps_mean, 1)]
-        rows.append(row)
-    raw = {0} | {3 + 10 * k + j for k in range(len(methods)) for j in range(6)}
-    html = table(heads, rows, raw_cols=raw)
+
+            def bad(v):
+                return f'<td class="num"><b class="bad">{fmt(v)}</b></td>' if v else '<td class="num">0</td>'
+
+            ok = lambda flag: "<td>ok</td>" if flag else '<td><b class="bad">NO</b></td>'     # noqa: E731
+            cells += [ok(x.finite), ok(x.repeat), bad(c["miss"]), bad(c["false"]), bad(c["early"] + c["late"]),
+                      bad(c["approx"])]
+            cells += [f'<td class="num">{fmt(v)}</td>' for v in (c["oracle_missed"], x.dt_max_texels,
+                                                                  round(1000 * x.seconds, 1), round(x.steps_mean, 1))]
+        body.append('<tr class="case">' + "".join(cells) + "</tr>")
+        body.append(f'<tr class="desc"><td colspan="{n_cols}">{esc(r.case.description)}</td></tr>')
+    html = f'<table class="stress">{head}<tbody>{"".join(body)}</tbody></table>'
     tot = "".join(f"<li><b>{esc(m)}</b>: {t['rays']} rays, {t['failures']} failing checks/rays, "
                   f"{t['seconds']:.3f} s</li>" for m, t in totals_.items())
     sections = [Section("Policy", f"<p>{esc(policy)}</p><ul>{tot}</ul>"),
