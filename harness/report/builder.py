@@ -434,7 +434,8 @@ def scene_page(result, root, nav, annotated=True):
 def _scene_json(result):
     return {"label": result.label, "scene": result.scene.name, "source": result.scene.source,
             "hash": result.scene.content_hash(), "params": result.params, "wall_s": result.wall,
-            "cached": result.cached, "idm_vs_reference": result.comparison.to_dict(),
+            "cached": result.cached, "memory": result.memory,
+            "idm_vs_reference": result.comparison.to_dict(),
             "bump_vs_reference": result.bump_comparison.to_dict() if result.bump_comparison else None,
             "stats": {e: _jsonable(_flatten(f.stats)) for e, f in result.frames.items()},
             "checks": [c.to_dict() for c in result.checks]}

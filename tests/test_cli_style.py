@@ -1,0 +1,146 @@
+"""One CLI style: bad input is one line and exit 2 on every command (bench included), ``-q``
+and ``--resolution WxH`` mean the same everywhere, ``trace`` defaults to the method ``run``
+renders with, ``bench`` reports the threads it used and exits 1 on a target it did not meet."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import idm
+from harness.cli import build_parser, main
+from harness.commands import bench
+from idm.search import DEFAULT_METHOD, METHODS
+
+
+def _subcommands():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    return sub.choices
+
+
+def test_every_command_takes_quiet():
+    for name, p in _subcommands().items():
+        opts = {s for a in p._actions for s in a.option_strings}
+        assert {"-q", "--quiet"} <= opts, f"{name} has no -q/--quiet"
+
+
+def test_resolution_is_one_WxH_operand_everywhere():
+    seen = 0
+    for name, p in _subcommands().items():
+        for a in p._actions:
+            if "--resolution" in a.option_strings:
+                seen += 1
+                assert a.nargs is None and a.metavar == "WxH", f"{name} --resolution"
+    assert seen >= 4                    # run, bench, trace, stress
+
+
+def test_every_method_option_offers_the_registered_methods_with_the_same_default():
+    for name, p in _subcommands().items():
+        for a in p._actions:
+            if "--method" in a.option_strings and name != "gate":        # gate: the suite's own, if any
+                assert tuple(a.choices) == tuple(METHODS), name
+                assert a.default == DEFAULT_METHOD, name
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["bench", "--k", "0", "--repeats", "1", "--resolution", "8x8", "--engines", "mesh"], "--k: expected a positive"),
+    (["bench", "--resolution", "8", "8"], "--resolution: expected WIDTHxHEIGHT"),
+    (["bench", "--repeats", "0"], "--repeats: expected a positive integer"),
+    (["bench", "--threads", "0"], "--threads: expected a positive integer"),
+    (["bench", "--engines", "gpu"], "--engines: expected a subset"),
+    (["bench", "no-such-scene"], "no-such-scene: file: expected"),
+    (["run", "default", "--resolution", "8"], "--resolution: expected WIDTHxHEIGHT"),
+])
+def test_bad_input_is_one_line_and_exit_2(argv, needle, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in captured.err
+    assert captured.out == "" and list(tmp_path.iterdir()) == []         # refused before any work
+
+
+def test_python_dash_m_entry_point_catches_the_commands_usage_errors(tmp_path):
+    """``python -m harness.cli`` runs the module as __main__: the commands' UsageError must still be caught."""
+    for argv in (["bench", "--k", "0"], ["run", "default", "--subdivisions", "0"]):
+        p = subprocess.run([sys.executable, "-m", "harness.cli", *argv], cwd=tmp_path, capture_output=True,
+                           text=True, timeout=120)
+        assert p.returncode == 2, p.stderr
+        assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_judge_targets_on_both_sides_of_each_bound():
+    targets = {"a": (">=", 1.0), "b": ("<=", 4.0)}
+    got = {n: met for n, _, _, _, met in bench.judge_targets({"a": 1.0, "b": 4.5, "c": 9.0}, targets)}
+    assert got == {"a": True, "b": False}                # c has no target: informational
+    got = {n: met for n, _, _, _, met in bench.judge_targets({"a": 0.99, "b": 4.0}, targets)}
+    assert got == {"a": False, "b": True}
+
+
+def test_bench_clamps_threads_shows_its_plan_and_exits_1_on_a_missed_target(tmp_path, capsys, monkeypatch):
+    # the pyramid-over-texture ratio does not depend on timing: a bound below it is certainly missed
+    monkeypatch.setitem(bench.TARGETS, "idm_structure_over_texture", ("<=", 0.5))
+    out = tmp_path / "bench.json"
+    rc = main(["bench", "fig6-spikes", "--engines", "idm", "--resolution", "8x8", "--repeats", "2",
+               "--threads", "99", "--json", str(out)])
+    text = capsys.readouterr().out
+    cores = bench.available_threads()
+    assert f"threads {cores} (asked for 99, clamped to the {cores} cores)" in text
+    assert text.index("plan: IDM (minmax)") < text.index("ran idm")          # the plan comes first
+    assert "repeat 1/2" in text and "repeat 2/2" in text                     # progress
+    assert "idm_structure_over_texture" in text and "NOT met" in text
+    assert rc == 1
+    doc = json.loads(out.read_text())
+    assert doc["threads"] == cores and doc["threads_asked"] == 99
+    assert doc["results"]["idm"]["threads"] == cores
+    assert doc["targets"]["idm_structure_over_texture"]["met"] is False
+
+
+def test_bench_quiet_prints_no_progress_lines(tmp_path, capsys):
+    rc = main(["bench", "fig6-spikes", "--engines", "bump", "--resolution", "8x8", "--repeats", "2", "-q"])
+    text = capsys.readouterr().out
+    assert rc == 0 and "ran bump" in text and "repeat 1/2" not in text
+
+
+def test_trace_defaults_to_the_method_run_renders_with(tmp_path, capsys):
+    """A pixel seen in a report (run: minmax) traces to the very same hit without --method."""
+    scene = idm.load_scene("fig6-spikes").with_resolution(32, 32)
+    frame = idm.render(scene)                                 # what `run` shows in the report
+    x, y = 16, 14
+    assert frame.hit[y, x]
+    assert main(["trace", "fig6-spikes", "--resolution", "32x32", "--pixel", str(x), str(y), "--no-picture",
+                 "--out", str(tmp_path / "t"), "-q"]) == 0
+    text = capsys.readouterr().out
+    doc = json.loads((tmp_path / "t" / "trace.json").read_text())
+    assert doc["method"] == DEFAULT_METHOD
+    assert doc["result"]["t"] == float(frame.t[y, x])
+    assert f"pixel ({x}, {y}): origin" in text
+    assert "decision" not in text                             # -q: the result, not the step table
+
+
+def test_trace_world_ray_wording(tmp_path, capsys):
+    assert main(["trace", "fig6-spikes", "--ray", "0", "0", "4", "0", "0", "-1", "--no-picture", "-q",
+                 "--out", str(tmp_path / "t")]) == 0
+    text = capsys.readouterr().out
+    assert "world ray: origin [0.0, 0.0, 4.0], direction [0.0, 0.0, -1.0]" in text and "ray ray" not in text
+
+
+def test_gate_duration_format():
+    from harness.commands.gate import duration
+
+    assert duration(1.84) == "1.8 s" and duration(18.4) == "18.4 s" and duration(125.2) == "2 min 05 s"
+
+
+def test_scene_repr_summarises_instead_of_dumping_arrays():
+    scene = idm.load_scene("fig13-cube")                      # an 800x400 texture
+    text = repr(scene)
+    assert len(text) < 800 and "array(" not in text and "\n" not in text
+    assert "800x400 samples" in text and "sphere(radius=1)" in text
+    obj = scene.objects[0]
+    assert repr(obj).startswith("SceneObject('sphere-0'") and len(repr(obj.texture)) < 200
+    assert str(scene) == text
+    h = obj.texture.heights
+    assert f"[{float(np.min(h)):.6g}, {float(np.max(h)):.6g}]" in repr(obj.texture)
