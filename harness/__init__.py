@@ -1,6 +1,6 @@
 """harness: comparison, metrics, reports, gates, sweeps, figures and the ``idm-harness`` CLI.
 
-``harness.compare(test, ref, scene=None)`` is the comparison of DESIGN §4; the
+``harness.compare(test, ref, scene=None)`` is the frame comparison (README.md, "Python API"); the
 implementation lives in ``harness/compare.py`` (import its other names with
 ``from harness.compare import Comparison``).
 """

@@ -1,4 +1,4 @@
-"""``idm-harness``: the command line (DESIGN §5).
+"""``idm-harness``: the command line (commands: README.md; exit codes: `docs/design.md`, "Exit codes").
 
 Each subcommand lives in ``harness/commands/<name>.py`` and defines
 ``add_arguments(parser)`` and ``main(args) -> int``.  Exit codes: 0 ok, 1 a gate
@@ -47,7 +47,12 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser():
-    parser = _Parser(prog="idm-harness", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="idm-harness",
+                     description="idm-harness: render inverse displacement mapping, the reference mesh and bump "
+                                 "mapping, compare them, gate and stress them.",
+                     epilog="Exit codes: 0 ok, 1 a gate or check failed, 2 bad input (one line on stderr). "
+                            "Scene files: docs/scenes.md; contracts (surfaces, Hits/Frame fields, flags): "
+                            "docs/design.md; commands: README.md.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules = _available()
     for name, (module, help_text) in modules.items():

@@ -1,4 +1,4 @@
-"""``harness.compare(test, ref)``: pixel-by-pixel comparison of two Frames (DESIGN §4, §6).
+"""``harness.compare(test, ref)``: pixel-by-pixel comparison of two Frames (metric names: ``harness/metrics.py``).
 
 The result, a ``Comparison``, holds
 

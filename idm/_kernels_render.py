@@ -63,7 +63,7 @@ def base_hits(kind, sp, O, D, t_lo, t_hi, sense, out_t, out_u, out_v):
 
 @kernel(inline="always")
 def _frame(kind, sp, u, v):
-    """N, S_u, S_v, N_u, N_v at (u, v) (DESIGN §2), as 15 scalars."""
+    """N, S_u, S_v, N_u, N_v at (u, v) (`docs/design.md`, "Surfaces"), as 15 scalars."""
     phi = geo.TWO_PI * u
     cp, sn = math.cos(phi), math.sin(phi)
     if kind == geo.SPHERE:

@@ -1,7 +1,7 @@
 """The result types every engine returns: ``Hits`` (per ray) and ``Frame`` (per pixel).
 
 idm (both methods), the reference mesh and the brute-force oracle all fill the
-same fields, so tests and the harness can loop over engines (DESIGN §4).
+same fields, so tests and the harness can loop over engines (`docs/design.md`, "Hits and Frame fields").
 """
 
 from __future__ import annotations

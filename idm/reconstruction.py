@@ -1,4 +1,4 @@
-"""Height reconstruction from texture samples (DESIGN §2, contract).
+"""Height reconstruction from texture samples (`docs/design.md`, "Reconstructions" and "(u, v) and texel centres").
 
 A height texture is an array ``A[i, j]`` of ``H`` rows by ``W`` columns; column
 ``j`` is centred at ``u_j = (j + 1/2) / W``, row ``i`` at ``v_i = (i + 1/2) / H``.

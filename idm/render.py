@@ -1,4 +1,4 @@
-"""Public rendering API: ``idm.intersect`` and ``idm.render`` (DESIGN §2, §4).
+"""Public rendering API: ``idm.intersect`` and ``idm.render`` (`docs/design.md`, "Surfaces" and "Hits and Frame fields").
 
 ``intersect(scene, origins, directions)`` casts world rays against the displaced
 surfaces of every object with a texture-space search method (``idm.search``;
@@ -195,7 +195,7 @@ def _make_hits(scene, origins, directions, t, obj_id, uv, flags, steps, threads=
 
 def intersect(scene, origins, directions, t_min=0.0, t_max=None, method=DEFAULT_METHOD,
               tolerance=None, threads=None):
-    """First hit of each world ray with the displaced surfaces (DESIGN §4).
+    """First hit of each world ray with the displaced surfaces (`docs/design.md`, "Hits and Frame fields").
 
     Parameters
     ----------
@@ -261,7 +261,7 @@ def _bump_first_hits(scene, origins, directions, t_lo, t_hi, threads, own_object
 # --------------------------------------------------------------------------- render
 
 def render(scene, shading="idm", method=DEFAULT_METHOD, tolerance=None, threads=None):
-    """Render the scene's camera view (DESIGN §2, §4).
+    """Render the scene's camera view (`docs/design.md`, "Surfaces" and "Hits and Frame fields").
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Scene model and TOML loader (DESIGN §3, contract).
+"""Scene model and TOML loader (every key, default and unit: ``docs/scenes.md``).
 
 ``load_scene(path | dict | builtin-name)`` returns a validated ``Scene``.  Every
 problem is a ``SceneError`` (a ``ValueError``) whose message names the file, the

@@ -1,4 +1,4 @@
-"""Surface attributes at a hit and the shading model (DESIGN §2), shared by every engine.
+"""Surface attributes at a hit and the shading model (`docs/design.md`, "Surfaces"), shared by every engine.
 
 ``surface_attributes`` turns (object, u, v) into the contract's normals and
 height in world space; ``shade`` applies

@@ -1,4 +1,4 @@
-"""The four base quadrics of the surface contract (DESIGN §2).
+"""The four base quadrics of the surface contract (`docs/design.md`, "Surfaces").
 
 Everything is in the object's local frame, z the axis; ``u, v`` in [0, 1],
 phi = 2 pi u.  Each surface gives the base point S, unit normal N and their

@@ -1,6 +1,6 @@
-"""reference_mesh: the ground truth, a dense displaced triangle mesh ray-cast with Embree (DESIGN §8).
+"""reference_mesh: the ground truth, a dense displaced triangle mesh ray-cast with Embree (``docs/reference-mesh.md``).
 
-Public API (DESIGN §4)::
+Public API (`docs/design.md`, "Hits and Frame fields")::
 
     mesh  = reference_mesh.build(scene, subdivisions=k)        # MeshSet: per-object float64 meshes
     hits  = reference_mesh.intersect(scene, origins, directions, subdivisions=k, mesh=None)

@@ -1,4 +1,4 @@
-"""Mesh density from a dicing rate in pixels (DESIGN §8).
+"""Mesh density from a dicing rate in pixels (``docs/reference-mesh.md``).
 
 ``dicing_rate = r`` asks that no mesh edge seen by the camera project to more
 than ``r`` pixels (Cycles and RenderMan default to 1 px micropolygons).  Here the

@@ -1,6 +1,6 @@
 """Grid lines of the reference mesh in (u, v): where the tessellation puts its vertices.
 
-The reconstruction's creases (DESIGN §2) are the lines through the sample
+The reconstruction's creases (`docs/design.md`, "(u, v) and texel centres") are the lines through the sample
 centres, ``u_j = (j + 1/2) / W`` and ``v_i = (i + 1/2) / H``, i.e. the integer
 lines of the texel coordinates ``x = u W - 1/2``, ``y = v H - 1/2``; for
 ``midpoint4`` also the cell diagonals ``x - y`` and ``x + y`` integer.  The

@@ -1,4 +1,4 @@
-"""Dense displaced triangle meshes of the scene's objects (DESIGN §8).
+"""Dense displaced triangle meshes of the scene's objects (``docs/reference-mesh.md``).
 
 ``tessellate(obj, u_lines, v_lines)`` turns one object and a tensor grid of
 (u, v) lines into a mesh whose vertices are the exact displaced points

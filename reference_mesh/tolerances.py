@@ -1,4 +1,4 @@
-"""Every error bound and offset of the reference mesh, derived once (DESIGN §8).
+"""Every error bound and offset of the reference mesh, derived once (``docs/reference-mesh.md``).
 
 Two kinds of numbers live here: the float32 offset that shadow rays need
 because Embree works in float32, and the chord (tessellation) error bounds of
@@ -36,7 +36,7 @@ feature the mesh resolves.  The offset is along the facet normal rather than
 along the light direction because an offset ``delta`` along ``l`` puts the
 origin only ``delta |n . l|`` off the plane, which vanishes at grazing light.
 A point light's segment is shortened by the same offset at the light's end
-(the segment is open at both ends, DESIGN §2).
+(the segment is open at both ends, `docs/design.md`, "Surfaces").
 
 Chord error of the mesh
 -----------------------

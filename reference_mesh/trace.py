@@ -1,4 +1,4 @@
-"""Ground-truth hits and frames from the reference mesh (DESIGN §4, §8).
+"""Ground-truth hits and frames from the reference mesh (`docs/design.md`, "Hits and Frame fields"; ``docs/reference-mesh.md``).
 
 ``intersect`` casts rays at the mesh with Embree and rebuilds every hit in
 float64: the hit point from the triangle's float64 vertices and barycentrics

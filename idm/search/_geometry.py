@@ -2,7 +2,7 @@
 
 Everything is in the object's local frame (z the axis).  A ray is
 ``X(t) = o + t d`` with ``d`` *not* normalised (t keeps its world meaning).  The
-height coordinate ``h`` of a point is the one of ``Surface.to_uvh`` (DESIGN §2):
+height coordinate ``h`` of a point is the one of ``Surface.to_uvh`` (`docs/design.md`, "Surfaces"):
 
 * sphere   h = |X| - R
 * cylinder h = rho - R                       (rho = hypot(x, y))

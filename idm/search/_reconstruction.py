@@ -1,4 +1,4 @@
-"""numba versions of ``idm.reconstruction`` (DESIGN §2), shared read-only by every method.
+"""numba versions of ``idm.reconstruction`` (`docs/design.md`, "Reconstructions"), shared read-only by every method.
 
 ``reconstruct(A, interp, periodic, u, v) -> (T, dT/du, dT/dv)`` evaluates the same
 formulas, in the same order of operations, as ``idm.reconstruction.reconstruct``

@@ -1,6 +1,6 @@
 """The ``minmax`` method: robust inverse displacement mapping by min-max subdivision.
 
-"Beyond the paper" (DESIGN §7): per object, a min-max pyramid over the texture's
+"Beyond the paper" (``docs/renderer.md``): per object, a min-max pyramid over the texture's
 cells (built on ``idm.reconstruction.cell_bounds``, so valid for every
 reconstruction, bicubic overshoot included); per ray, front-to-back subdivision
 of the ray's t interval inside the shell with an explicit stack, exact

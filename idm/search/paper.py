@@ -1,5 +1,5 @@
 """``method="paper"``: Patterson, Hoggar & Logie's inverse displacement mapping (1991),
-implemented as the paper describes it (DESIGN §7), for sphere, cylinder, cone and plane.
+implemented as the paper describes it (``docs/paper-method.md``), for sphere, cylinder, cone and plane.
 
 The method interface is that of ``idm.search`` (``prepare``, ``trace``); the kernels
 are in ``idm.search._kernels_paper``, whose docstring walks through the algorithm
