@@ -162,7 +162,7 @@ def _fmt_events(entry, flag_names):
     lines = [f"object {entry['object']} ({entry['surface']} '{entry['name']}'): "
              + (f"hit t = {entry['t']:.12g}, (u, v) = ({entry['u']:.6f}, {entry['v']:.6f})"
                 if math.isfinite(entry["t"]) else "miss")
-             + f", flags {flag_names(entry['flags']) or '-'}, steps {entry['steps']}"]
+             + f", flags {', '.join(flag_names(entry['flags'])) or '-'}, steps {entry['steps']}"]
     if entry["note"]:
         lines.append("  " + entry["note"])
     if not entry["pieces"]:
@@ -364,7 +364,7 @@ def main(args):
         print(f"{scene.name}: {ray_text}: origin {np.round(o, 9).tolist()}, direction {np.round(d, 9).tolist()}")
         print(f"method {args.method}: " + (f"hit t = {result['t']:.12g} on object {result['object']} at (u, v) = "
                                           f"({result['uv'][0]:.6f}, {result['uv'][1]:.6f})" if result["hit"]
-                                          else "miss") + f", flags {result['flags'] or '-'}")
+                                          else "miss") + f", flags {', '.join(result['flags']) or '-'}")
         for entry in ([] if args.quiet else entries):
             print(_fmt_events(entry, flag_names))
         print(f"trace: {out}")
