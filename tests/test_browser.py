@@ -96,6 +96,10 @@ def test_browser_scene_page_loads_and_inspector_shows_pixel_values(browser, repo
         assert float(rows["t"][col]) == pytest.approx(r.frames[e].t[y, x], rel=1e-6), text
         u, v = (float(q) for q in rows["u, v"][col].split(","))
         assert (u, v) == pytest.approx(tuple(r.frames[e].uv[y, x]), abs=1e-6), text
+    if "bump" in r.frames and r.frames["bump"].hit[y, x]:          # bump mapping's (u, v) too, not "—"
+        u, v = (float(q) for q in rows["u, v"][2].split(","))
+        assert (u, v) == pytest.approx(tuple(r.frames["bump"].uv[y, x]), abs=1e-6), text
+        assert "sRGB" in rows["bump image error"][0], text
     assert "position error" in text and "flags" in text and "IDM vs reference" in text
     # clicking pins the pixel: moving away does not change it
     page.mouse.click(box["x"] + (x + 0.5) * box["width"] / W, box["y"] + (y + 0.5) * box["height"] / H)
@@ -110,4 +114,21 @@ def test_browser_scene_page_loads_and_inspector_shows_pixel_values(browser, repo
     assert not log["console"], log["console"]
     assert not log["failed"], log["failed"]
     assert all(u.startswith("file://") for u in log["requests"])
+    page.close()
+
+
+def test_browser_stress_page_fits_a_1440_px_window(browser, tmp_path):
+    """The per-case table (both methods) fits the width; each case's description has a full-width row."""
+    from harness.cli import main
+
+    out = tmp_path / "stress"
+    assert main(["stress", "--fast", "--case", "sphere-equator-tangent", "--case", "sphere-inside-shell",
+                 "--out", str(out), "-q"]) in (0, 1)
+    page = browser.new_page(viewport={"width": 1440, "height": 900})
+    page.goto((out / "stress.html").resolve().as_uri())
+    page.wait_for_load_state("load")
+    assert page.evaluate("document.documentElement.scrollWidth") <= 1440
+    widths = page.evaluate("Array.from(document.querySelectorAll('table.stress tr.desc td'))"
+                           ".map(td => td.getBoundingClientRect().width)")
+    assert len(widths) == 2 and min(widths) > 1000                   # readable, not squeezed into a column
     page.close()
