@@ -1,4 +1,4 @@
-"""Per-pixel error measures and their summaries (the names used everywhere: report, suites, JSON), used by ``harness.compare``.
+"""Per-pixel error measures and their summaries, used by ``harness.compare``.
 
 Everything here works on whole (H, W) maps with NumPy; nothing renders.  The
 names in ``METRICS`` are the names used everywhere (comparison, report, suites,

@@ -1,6 +1,7 @@
 """idm: inverse displacement mapping for displacement-mapped quadrics, and the shared scene model.
 
-Public API (`docs/design.md`, "Hits and Frame fields"; scenes: ``docs/scenes.md``): ``load_scene``, ``intersect``, ``render``; the types
+Public API (`docs/design.md`, "Hits and Frame fields"; scenes: ``docs/scenes.md``):
+``load_scene``, ``intersect``, ``render``; the types
 ``Scene``, ``Hits``, ``Frame``; ``SceneError`` for every bad input.
 """
 

@@ -1,4 +1,6 @@
-"""Public rendering API: ``idm.intersect`` and ``idm.render`` (`docs/design.md`, "Surfaces" and "Hits and Frame fields").
+"""Public rendering API: ``idm.intersect`` and ``idm.render``.
+
+Contracts: `docs/design.md`, "Surfaces" and "Hits and Frame fields".
 
 ``intersect(scene, origins, directions)`` casts world rays against the displaced
 surfaces of every object with a texture-space search method (``idm.search``;

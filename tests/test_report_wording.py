@@ -99,7 +99,8 @@ def test_flip_mean_and_map_next_to_psnr_and_ssim(report):
     doc = json.loads((out / r.slug / "metrics.json").read_text())
     assert doc["idm_vs_reference"]["metrics"]["image_flip_mean"] == pytest.approx(m["image_flip_mean"])
     html = (out / f"{r.slug}.html").read_text()
-    assert "<code>image_flip_mean</code>" in html and html.index("image_ssim</code>") < html.index("image_flip_mean</code>")
+    assert "<code>image_flip_mean</code>" in html
+    assert html.index("image_ssim</code>") < html.index("image_flip_mean</code>")      # next to PSNR, SSIM
 
 
 def test_flip_is_zero_for_identical_images_and_grows_with_the_difference():

@@ -46,7 +46,7 @@ def add_arguments(parser):
     from idm.search import DEFAULT_METHOD, METHODS
 
     parser.add_argument("scene", nargs="?", default="fig13-cube",
-                        help="scene file or built-in name (default: fig13-cube)")
+                        help="scene file (format: docs/scenes.md) or built-in name (default: fig13-cube)")
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats per engine (median reported)")
     parser.add_argument("--k", type=int, action="append", dest="ks", metavar="K",
                         help="reference mesh subdivisions (repeatable; default: 1 and 4)")
@@ -270,7 +270,8 @@ def main(args):
         extra = []
         if r.get("structure_bytes"):
             extra.append(f"structure {r['structure_bytes'] / 2**20:.2f} MB "
-                         f"({r['structure_bytes'] / r['texture_bytes']:.2f}x the texture's {r['texture_bytes'] / 2**20:.2f} MB)")
+                         f"({r['structure_bytes'] / r['texture_bytes']:.2f}x the texture's "
+                         f"{r['texture_bytes'] / 2**20:.2f} MB)")
         if r.get("steps_mean"):
             extra.append(f"mean steps/primary ray {r['steps_mean']:.1f}")
         if r.get("triangles"):

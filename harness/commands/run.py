@@ -20,7 +20,8 @@ def add_arguments(parser):
     from idm.search import DEFAULT_METHOD, METHODS
 
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
-                        help="scene files or built-in scene names (default: the built-in 'default')")
+                        help="scene files (format: docs/scenes.md) or built-in scene names "
+                             "(default: the built-in 'default')")
     parser.add_argument("--out", metavar="DIR", help="report folder (default reports/<scene>/)")
     parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
                         help=f"IDM method (default {DEFAULT_METHOD})")
@@ -51,7 +52,8 @@ def parse_resolution(text):
         if w < 1 or h < 1:
             raise ValueError
     except ValueError:
-        raise UsageError(f"--resolution: expected WIDTHxHEIGHT with positive integers (e.g. 128x128), got {text!r}") from None
+        raise UsageError(f"--resolution: expected WIDTHxHEIGHT with positive integers (e.g. 128x128), "
+                         f"got {text!r}") from None
     return w, h
 
 

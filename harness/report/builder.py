@@ -272,7 +272,8 @@ def scene_page(result, root, nav, annotated=True):
             I.write_legend_png(maps_dir / f"{name}.legend.png", hm, title=f"{result.label}: {label}")
             links.append(("PNG with colour bar", f"{slug}/maps/{name}.legend.png"))
         s = cmp.summaries[name]
-        cap = (f"<b>{esc(label)}</b> — {esc(desc)}. mean {fmt(s['mean'])}, p99 {fmt(s['p99'])}, max {fmt(s['max'])} {esc(unit)}"
+        cap = (f"<b>{esc(label)}</b> — {esc(desc)}. mean {fmt(s['mean'])}, p99 {fmt(s['p99'])}, "
+               f"max {fmt(s['max'])} {esc(unit)}"
                + _links(links))
         figs.append(_figure(f"{slug}/maps/{name}.png", label, cap, gradient_legend(hm, label)))
     if bcmp is not None:
