@@ -1,4 +1,4 @@
-"""``harness.compare(test, ref)``: pixel-by-pixel comparison of two Frames (metric names: ``harness/metrics.py``).
+"""``harness.compare(test, ref)``: pixel-by-pixel comparison of two Frames (``docs/design.md``, Metrics).
 
 The result, a ``Comparison``, holds
 

@@ -1,6 +1,6 @@
 """reference_mesh: the ground truth, a dense displaced triangle mesh ray-cast with Embree (``docs/reference-mesh.md``).
 
-Public API (`docs/design.md`, "Hits and Frame fields")::
+Public API (``docs/design.md``, Python API)::
 
     mesh  = reference_mesh.build(scene, subdivisions=k)        # MeshSet: per-object float64 meshes
     hits  = reference_mesh.intersect(scene, origins, directions, subdivisions=k, mesh=None)
@@ -9,8 +9,8 @@ Public API (`docs/design.md`, "Hits and Frame fields")::
 Where things live: ``grid`` chooses the (u, v) grid lines, ``tessellate`` builds
 the meshes on them, ``embree`` ray-casts them in float32, ``trace`` rebuilds
 hits in float64 and renders, ``tolerances`` holds every error bound and offset
-with its derivation, ``bench`` prints the measurements
-(``python -m reference_mesh.bench``).  Nothing here uses idm's intersection
+with its derivation (its measurements: ``python -m harness.measure.mesh_bench``).
+Nothing here uses idm's intersection
 code; only its scene model, surfaces, reconstruction and shading.
 """
 

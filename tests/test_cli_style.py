@@ -129,7 +129,7 @@ def test_trace_world_ray_wording(tmp_path, capsys):
 
 
 def test_gate_duration_format():
-    from harness.commands.gate import duration
+    from harness.gate import duration
 
     assert duration(1.84) == "1.8 s" and duration(18.4) == "18.4 s" and duration(125.2) == "2 min 05 s"
 

@@ -60,7 +60,7 @@ def test_index_has_units_percentages_and_no_gate_column_after_run(report):
 
 
 def test_index_colours_the_gate_verdict(tmp_path):
-    from harness.commands.gate import Check
+    from harness.gate import Check
     from harness.report import build_report
 
     _, results = session_report()

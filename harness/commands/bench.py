@@ -205,7 +205,7 @@ def _mb(x):
 def main(args):
     if args.worker:
         return _worker(args)
-    from harness.cli import UsageError
+    from harness.errors import UsageError
 
     from .run import parse_resolution
 

@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from idm.reconstruction import INTERPOLATIONS
+from idm.search import DEFAULT_METHOD, METHODS
+from idm.texture.reconstruction import INTERPOLATIONS
 
-from ..cli import UsageError
+from ..errors import UsageError
 
 
 def add_arguments(parser):
@@ -323,7 +324,7 @@ def main(args):
 
     from ..report import check_output_folder
     from ..report.outdir import report_folder
-    from ..runner import slugify
+    from ..report.outdir import slugify
     from .run import parse_resolution, scene_overrides
 
     res = parse_resolution(args.resolution) if args.resolution else None
