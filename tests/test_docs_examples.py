@@ -11,8 +11,8 @@ import pytest
 
 import idm
 from idm import scene as S
-from idm.reconstruction import INTERPOLATIONS
-from idm.textures import GENERATORS
+from idm.texture.reconstruction import INTERPOLATIONS
+from idm.texture.textures import GENERATORS
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -36,7 +36,7 @@ def test_the_docs_hold_the_examples_they_promise():
 def test_every_toml_example_loads(path, i, text, tmp_path):
     data = tomllib.loads(text)
     if "scenes" in data:                                  # a gate suite
-        from harness.commands.gate import load_suite
+        from harness.gate import load_suite
 
         suite = tmp_path / "suite.toml"
         suite.write_text(text, encoding="utf-8")

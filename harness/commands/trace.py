@@ -35,9 +35,8 @@ from ..errors import UsageError
 
 
 def add_arguments(parser):
-    from idm.search import DEFAULT_METHOD, METHODS
-
-    parser.add_argument("scene", metavar="SCENE", help="a scene file (format: docs/scenes.md) or a built-in scene name")
+    parser.add_argument("scene", metavar="SCENE",
+                        help="a scene file (format: docs/scenes.md) or a built-in scene name")
     g = parser.add_mutually_exclusive_group(required=True)
     g.add_argument("--pixel", nargs=2, type=int, metavar=("X", "Y"),
                    help="the camera ray through pixel (X from the left, Y from the top)")
