@@ -37,7 +37,7 @@ def _available():
     return found
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineErrors(argparse.ArgumentParser):
     """argparse with usage errors as one line on stderr (exit 2), not a usage dump."""
 
     def error(self, message):
@@ -45,7 +45,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser():
-    parser = _Parser(prog="idm-harness",
+    parser = OneLineErrors(prog="idm-harness",
                      description="idm-harness: render inverse displacement mapping, the reference mesh and bump "
                                  "mapping, compare them, gate and stress them.",
                      epilog="Exit codes: 0 ok, 1 a gate or check failed, 2 bad input (one line on stderr). "

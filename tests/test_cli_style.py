@@ -72,6 +72,17 @@ def test_python_dash_m_entry_point_catches_the_commands_usage_errors(tmp_path):
         assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("argv", [
+    ["harness.measure.accuracy", "--method", "nope"],
+    ["harness.measure.accuracy", "--rays", "0"],
+    ["harness.measure.mesh_bench", "--bogus"],
+])
+def test_measurement_entry_points_reject_bad_input_in_one_line(argv):
+    p = subprocess.run([sys.executable, "-m", *argv], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and p.stderr.startswith(f"python -m {argv[0]}: error:")
+
+
 def test_judge_targets_on_both_sides_of_each_bound():
     targets = {"a": (">=", 1.0), "b": ("<=", 4.0)}
     got = {n: met for n, _, _, _, met in bench.judge_targets({"a": 1.0, "b": 4.5, "c": 9.0}, targets)}

@@ -261,15 +261,42 @@ def mesh_convergence(ks=(1, 2, 4, 8), n=2000, seed=0, interps=("bilinear", "bicu
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--method", default="minmax")
-    ap.add_argument("--rays", type=int, default=4000)
-    ap.add_argument("--hard", type=int, default=300)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--surface", action="append")
-    ap.add_argument("--interp", action="append")
-    ap.add_argument("--explain", type=int, default=3)
-    ap.add_argument("--smooth", type=int, default=1, help="box-filter passes of the noise (0: raw noise)")
+    from idm.search import DEFAULT_METHOD, METHODS
+    from idm.texture.reconstruction import INTERPOLATIONS
+
+    def positive(text):
+        try:
+            n = int(text)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+        return n
+
+    def count(text):
+        try:
+            n = int(text)
+        except ValueError:
+            n = -1
+        if n < 0:
+            raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+        return n
+
+    from harness.cli import OneLineErrors
+
+    ap = OneLineErrors(prog="python -m harness.measure.accuracy", description=__doc__.splitlines()[0])
+    ap.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
+                    help=f"the search method to measure (default {DEFAULT_METHOD})")
+    ap.add_argument("--rays", type=positive, default=4000,
+                    help="random rays per surface x reconstruction (default 4000)")
+    ap.add_argument("--hard", type=count, default=300, help="hard rays per kind (default 300)")
+    ap.add_argument("--seed", type=count, default=0, help="random seed (default 0)")
+    ap.add_argument("--surface", action="append", choices=tuple(SURFACE_PARAMS),
+                    help="only this surface (repeatable; default all)")
+    ap.add_argument("--interp", action="append", choices=INTERPOLATIONS,
+                    help="only this reconstruction (repeatable; default all)")
+    ap.add_argument("--explain", type=count, default=3, help="disagreements explained per case (default 3)")
+    ap.add_argument("--smooth", type=count, default=1, help="box-filter passes of the noise (0: raw noise)")
     ap.add_argument("--mesh", action="store_true", help="print the reference-mesh convergence table instead")
     a = ap.parse_args(argv)
     if a.mesh:

@@ -105,7 +105,9 @@ def _best_seconds(fn, repeats=3):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from harness.cli import OneLineErrors
+
+    parser = OneLineErrors(prog="python -m harness.measure.mesh_bench", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer rays and smaller meshes")
     args = parser.parse_args(argv)
     if args.quick:
