@@ -13,6 +13,7 @@ CALIBRATION_METRICS = (
     "coverage_mismatch", "coverage_mismatch_interior", "shadow_mismatch", "shadow_mismatch_interior",
     "position_error_texels_p99", "normal_angle_deg_median", "normal_angle_deg_p99",
     "shading_normal_angle_deg_p99", "uv_error_texels_p99", "image_psnr", "image_ssim",
+    "image_flip_mean",
 )
 # Smallest proposed bound for a fraction of pixels: one to a few pixels of a 64x64 scene.
 FRACTION_FLOOR = {"coverage_mismatch": 0.002, "shadow_mismatch": 0.002,
