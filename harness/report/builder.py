@@ -364,7 +364,8 @@ def scene_page(result, root, nav, annotated=True):
             rows.append(["from cache", "yes" if result.cached.get("reference") else "no", ""])
         mem = result.memory.get(e) or {}
         if mem.get("peak_rss_bytes") is not None:
-            rows.append(["memory added by this engine (peak RSS during its render − RSS before)",
+            rows.append(["memory added by this engine (peak RSS during its render − RSS before; the first "
+                         "render in a process also loads its numba kernels)",
                          mem["extra_rss_bytes"], "bytes"])
             rows.append(["peak RSS of the process during this engine's render", mem["peak_rss_bytes"], "bytes"])
         else:
