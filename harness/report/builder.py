@@ -261,8 +261,8 @@ def scene_page(result, root, nav, annotated=True):
         figs.append(_figure(f"{slug}/maps/bump_image_error.png", "bump image error",
                             "<b>bump mapping: image error</b> against the reference (what IDM is for): "
                             "max |difference| over RGB of the sRGB values, in sRGB units (0 to 1). "
-                            f"p99 {fmt(np.nanpercentile(bcmp.maps['image_error'], 99))}, "
-                            f"max {fmt(np.nanmax(bcmp.maps['image_error']))} sRGB"
+                            f"p99 {fmt(bcmp.summaries['image_error']['p99'])}, "
+                            f"max {fmt(bcmp.summaries['image_error']['max'])} sRGB"
                             + _links([("EXR", f"{slug}/maps/bump_image_error.exr")]),
                             gradient_legend(hm, "bump image error (sRGB)")))
     main.append('<h2 id="differences">Differences: IDM against the reference</h2>'
