@@ -42,6 +42,7 @@ import numpy as np
 
 from idm import hits as H
 from idm.search import DEFAULT_METHOD, METHODS
+from idm.tolerances import GRAZING_BAND   # the methods' definition of grazing a bound
 
 from .brute_force import ball_interval
 
@@ -66,7 +67,6 @@ CASES = (
 GEOMETRIC_BITS = (H.THROUGH_AXIS | H.TURNING_POINT | H.EQUATOR | H.AXIS_PLANE | H.SILHOUETTE | H.SEAM
                   | H.POLE | H.GRAZING | H.INSIDE_SHELL | H.OPEN_END)
 AXIS_PLANE_ANGLE = 1e-9
-GRAZING_BAND = 1e-3
 GRAZING_COS = 0.02
 
 

@@ -43,6 +43,7 @@ from idm._numba_config import kernel, parallel_kernel
 from idm.hits import BUDGET_EXHAUSTED
 
 from idm.surfaces import _kernels as geo
+from idm.tolerances import CLIP_PAD_REL, EPS, T_FLOOR_ULPS
 from idm.texture._kernels import BICUBIC, BILINEAR, col_index, corners, row_index, value
 
 STACK = 256
@@ -412,7 +413,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     tc, ox, oy, oz = geo.recentre(sp, ox0, oy0, oz0, dx, dy, dz)
     dl = math.sqrt(dd)
     ell = sp[geo.SP_SCALE]
-    pad = geo.CLIP_PAD_REL * (ell + math.sqrt(ox * ox + oy * oy + oz * oz)) / dl
+    pad = CLIP_PAD_REL * (ell + math.sqrt(ox * ox + oy * oy + oz * oz)) / dl
     n, flags = geo.shell_intervals(kind, sp, ox, oy, oz, dx, dy, dz, t_lo - tc, t_hi - tc, pad, ivl)
     nev = 0
     for k in range(n):
@@ -422,7 +423,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
         return INF, np.nan, np.nan, flags, 0, 0
     # the tolerance can be no finer than the float spacing of s
     span = max(abs(ivl[0, 0]), abs(ivl[n - 1, 1]))
-    tol = max(tol, 8.0 * geo.EPS * span)
+    tol = max(tol, T_FLOOR_ULPS * EPS * span)
     top = 0
     for k in range(n - 1, -1, -1):
         a, b = ivl[k, 0], ivl[k, 1]
@@ -606,15 +607,10 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
         E = np.empty((4, 4))
         ev = np.empty((0, N_EV))
         for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            t, u, v, fl, st, _ = _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols,
-                                         pad_T, O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2],
-                                         t_lo[r], t_hi[r], sense[r], tol, max_steps,
-                                         S, ivl, C, Wk, E, ev)
-            out_t[r] = t
-            out_u[r] = u
-            out_v[r] = v
-            out_flags[r] = fl
-            out_steps[r] = st
+            out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
+                kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
+                O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2], t_lo[r], t_hi[r], sense[r], tol,
+                max_steps, S, ivl, C, Wk, E, ev)
 
 
 @kernel
