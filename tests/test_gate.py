@@ -128,6 +128,32 @@ def test_gate_passes_the_honest_build_and_catches_a_perturbed_frame(tmp_path, ca
     assert "BREACH" in (out / "index.html").read_text() or "breach" in (out / "index.html").read_text()
 
 
+def test_ci_gate_catches_idm_heights_off_by_1e7_of_the_scene(tmp_path, capsys, monkeypatch):
+    """Against the certified reference the shipped CI thresholds pass the real IDM and catch
+    an IDM whose every hit is off the surface by 1e-7 of the scene size (a height error the
+    facet reference, off by ~1e-3, could not see)."""
+    only = [a for label in ("cone-midpoint4", "plane-shadows") for a in ("--only", label)]
+    rc, out = run_gate(tmp_path, CI_SUITE, *only)
+    printed = capsys.readouterr().out
+    assert rc == 0, printed
+    summary = json.loads((out / "summary.json").read_text())
+    for s in summary["scenes"].values():
+        assert s["metrics"]["reference_certified"] == 1
+
+    honest_idm = harness_engines.RENDERERS["idm"]
+
+    def off_by_1e7(scene, **kw):
+        return perturb(honest_idm(scene, **kw), position=1e-7 * scene.length_scale())
+
+    monkeypatch.setitem(harness_engines.RENDERERS, "idm", off_by_1e7)
+    rc, out = run_gate(tmp_path, CI_SUITE, *only)
+    printed = capsys.readouterr().out
+    assert rc == 1, printed
+    lines = [ln for ln in printed.splitlines() if ln.startswith("BREACH")]
+    assert {ln.split()[1] for ln in lines if "position_error_attributable_texels_p99" in ln} == {
+        "cone-midpoint4", "plane-shadows"}, printed
+
+
 def test_gate_catches_idm_with_a_loosened_tolerance(tmp_path, capsys):
     """The shipped CI thresholds pass the honest build on two of the CI scenes and
     fail when IDM's tolerance is loosened to a sizeable fraction of a texel."""
@@ -287,3 +313,23 @@ def test_reference_version_digests_every_model_file_it_names():
     root = Path(idm.__file__).parent
     missing = [f for f in cache._MODEL_FILES if not (root / f).is_file()]
     assert not missing
+
+
+def test_suite_keys_choose_the_reference_mesh_tolerance_and_refinement(tmp_path, capsys):
+    suite = tmp_path / "ref.toml"
+    suite.write_text('name = "ref"\n[defaults]\nresolution = [16, 16]\nmesh_tolerance = 2e-3\n'
+                     '[thresholds]\nreference_certified = { min = 1 }\n'
+                     '[[scenes]]\nscene = "plane-noise"\n'
+                     '[[scenes]]\nscene = "cone-noise"\nrefine = false\n'
+                     '[scenes.thresholds]\nreference_certified = { max = 0 }\n')
+    loaded = load_suite(str(suite))
+    assert [(s.mesh_tolerance, s.refine) for s in loaded.scenes] == [(2e-3, True), (2e-3, False)]
+    rc, out = run_gate(tmp_path, suite, "--no-cache")
+    assert rc == 0, capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenes"]["plane-noise"]["params"]["mesh_tolerance"] == 2e-3
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[scenes]]\nscene = "default"\nrefine = "yes"\n')
+    with pytest.raises((UsageError, ValueError)) as err:
+        load_suite(str(bad))
+    assert "scenes[0].refine" in str(err.value)
