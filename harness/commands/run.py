@@ -18,12 +18,16 @@ from ..errors import UsageError
 
 
 def add_arguments(parser):
+    from idm.search import DEFAULT_METHOD, METHODS
+
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
-                        help="scene files or built-in scene names (default: the built-in 'default')")
+                        help="scene files (format: docs/scenes.md) or built-in scene names "
+                             "(default: the built-in 'default')")
     parser.add_argument("--out", metavar="DIR", help="report folder (default reports/<scene>/)")
     parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
                         help=f"IDM method (default {DEFAULT_METHOD})")
-    parser.add_argument("--tolerance", type=float, default=None, help="IDM tolerance (default: idm's own)")
+    parser.add_argument("--tolerance", type=float, default=None,
+                        help="IDM tolerance on t, world units (default: 1e-9 x the scene's size)")
     parser.add_argument("--subdivisions", "-k", type=int, default=None, metavar="K",
                         help="reference mesh grid steps per texel (default: reference_mesh's own)")
     parser.add_argument("--dicing-rate", type=float, default=None, metavar="PX",
@@ -55,7 +59,8 @@ def parse_resolution(text):
         if w < 1 or h < 1:
             raise ValueError
     except ValueError:
-        raise UsageError(f"--resolution: expected WIDTHxHEIGHT with positive integers, got {text!r}") from None
+        raise UsageError(f"--resolution: expected WIDTHxHEIGHT with positive integers (e.g. 128x128), "
+                         f"got {text!r}") from None
     return w, h
 
 
@@ -122,6 +127,6 @@ def main(args):
               f"({m['coverage_mismatch_interior']:.4%} away from silhouettes), "
               f"position error p99 {m['position_error_texels_p99']:.3g} texels, "
               f"normal p99 {m['normal_angle_deg_p99']:.3g} deg, shadow mismatch {m['shadow_mismatch']:.4%}, "
-              f"PSNR {m['image_psnr']:.2f} dB, SSIM {m['image_ssim']:.4f}")
+              f"PSNR {m['image_psnr']:.2f} dB, SSIM {m['image_ssim']:.4f}, ꟻLIP mean {m['image_flip_mean']:.4f}")
     print(f"report: {index}")
     return 0
