@@ -28,6 +28,9 @@ from idm.hits import Hits
 from idm.shading import fill_attributes
 
 BISECTION_STEPS = 64   # halvings of dt: 2**-64 * dt is below float64 resolution for any t
+MAX_MARCH_STEPS = 1 << 22
+"""Most marching steps along one ray; a longer march (a shell far larger than its texels, e.g.
+heights 1e37 on a unit sphere) is refused with a ValueError instead of running for days."""
 
 
 def default_step(scene, oversample=4.0):
@@ -81,6 +84,10 @@ def _march(obj, o, d, t_lo, t_hi, dt, block=64):
     active = np.flatnonzero(t_lo < t_hi)
     if active.size == 0:
         return t_hit, evals
+    longest = float(np.max(t_hi[active] - t_lo[active]))
+    if not longest / dt <= MAX_MARCH_STEPS:
+        raise ValueError(f"brute_force: a ray's march through the shell would take {longest / dt:.3g} steps of "
+                         f"{dt:.3g} (at most {MAX_MARCH_STEPS}); pass a larger step")
     t_start = t_lo.copy()
     f_prev = np.full(n, np.nan)
     f_prev[active] = _f(obj, o[active], d[active], t_lo[active, None])[:, 0]

@@ -106,6 +106,7 @@ class SceneResult:
     comparison: object                # IDM vs reference
     bump_comparison: object = None    # bump mapping vs reference
     cached: dict = field(default_factory=dict)
+    reference_error: str = ""         # the reference frame failed its oracle check (check_reference)
     checks: list = field(default_factory=list)          # gate checks (harness.commands.gate.Check)
     extra_sections: list = field(default_factory=list)  # harness.report.Section, appended to the page
 
@@ -116,6 +117,47 @@ class SceneResult:
     @property
     def breaches(self):
         return [c for c in self.checks if not c.ok]
+
+
+REFERENCE_SAMPLE = 16
+"""The oracle check of a reference frame casts rays through a REFERENCE_SAMPLE^2 grid of pixels."""
+
+
+def check_reference(scene, frame, sample=REFERENCE_SAMPLE):
+    """'' if the reference frame is plausible, else a one-line reason (the report shows it as an
+    error of the reference, not of IDM).
+
+    The brute-force oracle (``harness.brute_force``, no code shared with either engine) traces
+    the rays through a stratified ``sample`` x ``sample`` grid of pixels.  The frame fails when it
+    has no hit at all where the oracle hits one of those rays, or when it misses more than half of
+    the (at least 8) sampled rays the oracle hits: silhouettes explain a few pixels, never half.
+    A scene the oracle cannot march (``ValueError``: a shell far larger than its texels) is not
+    judged.
+    """
+    import numpy as np
+
+    from . import brute_force
+
+    W, H = scene.camera.resolution
+    xs = np.unique(((np.arange(sample) + 0.5) * W / sample).astype(np.int64))
+    ys = np.unique(((np.arange(sample) + 0.5) * H / sample).astype(np.int64))
+    x, y = (a.ravel() for a in np.meshgrid(xs, ys))
+    d = scene.camera.pixel_directions(x, y)
+    o = np.broadcast_to(scene.camera.eye, d.shape)
+    try:
+        oracle = brute_force.intersect(scene, o, d).hit
+    except ValueError:
+        return ""
+    ref = np.asarray(frame.hit)[y, x]
+    n_oracle = int(oracle.sum())
+    missed = int((oracle & ~ref).sum())
+    if n_oracle and not np.any(frame.hit):
+        return (f"the reference frame has no hits, but the brute-force oracle hits {n_oracle} of {len(x)} "
+                f"sampled pixels: the reference failed (IDM is not compared against it)")
+    if n_oracle >= 8 and missed > n_oracle / 2:
+        return (f"the reference misses {missed} of the {n_oracle} sampled pixels the brute-force oracle "
+                f"hits: the reference failed (its coverage is not a measure of IDM)")
+    return ""
 
 
 def reference_params(subdivisions=None, dicing_rate=None):
@@ -179,6 +221,9 @@ def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivision
         frames["bump"] = eng["bump"](scene)
         wall["bump"] = time.perf_counter() - t0
 
+    step("checking the reference against the oracle")
+    reference_error = "" if "reference" in (engines or {}) else check_reference(scene, frames["reference"])
+
     step("comparing")
     cmp = compare(frames["idm"], frames["reference"], scene)
     bcmp = compare(frames["bump"], frames["reference"], scene) if bump else None
@@ -187,4 +232,4 @@ def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivision
               "interpolation": sorted({o.texture.interpolation for o in scene.objects}),
               "surfaces": [o.surface.name for o in scene.objects]}
     return SceneResult(label=label, scene=scene, params=params, frames=frames, wall=wall,
-                       comparison=cmp, bump_comparison=bcmp, cached=cached)
+                       comparison=cmp, bump_comparison=bcmp, cached=cached, reference_error=reference_error)

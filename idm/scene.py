@@ -27,7 +27,29 @@ class SceneError(ValueError):
     """Invalid scene input: message is '<file>: <key>: <expectation>'."""
 
 
+LENGTH_RANGE = (1e-100, 1e100)
+"""World lengths every engine handles (object sizes, how far anything lies from the origin).
+The engines square lengths (quadric discriminants, |d|^2, ball tests) and Embree works on a
+copy scaled to ~1; squares of 1e-100 .. 1e100 stay inside float64's normal range (2.2e-308 ..
+1.8e308) with a margin of 1e100 for the products that follow.  Measured: at 1e-200 IDM and the
+oracle find no hits; at 1e308 metrics turn NaN.  Scenes outside are refused."""
+
+PIXEL_ANGLE_ULPS = 1024
+"""Least angle between neighbouring camera rays, in float64 ulps of the unit forward vector:
+below it the pixels' directions round to the same few values (a fov of 1e-300 gives one ray)."""
+
+
 # --------------------------------------------------------------------------- types
+
+def unit_vector(v):
+    """v / |v| without overflow or underflow at any scale (|v| of 1e-200 or 1e300 squares out of
+    float64): scaled by its largest component first.  A zero vector gives NaN."""
+    v = np.asarray(v, dtype=np.float64)
+    m = np.max(np.abs(v), axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = v / m
+        return w / np.linalg.norm(w, axis=-1, keepdims=True)
+
 
 def rotation_matrix(rotate_deg):
     """R = Rz @ Ry @ Rx for angles [rx, ry, rz] in degrees."""
@@ -86,10 +108,8 @@ class Camera:
         self.eye = np.asarray(self.eye, dtype=np.float64)
         self.look_at = np.asarray(self.look_at, dtype=np.float64)
         self.up = np.asarray(self.up, dtype=np.float64)
-        f = self.look_at - self.eye
-        self.forward = f / np.linalg.norm(f)
-        r = np.cross(self.forward, self.up)
-        self.right = r / np.linalg.norm(r)
+        self.forward = unit_vector(self.look_at - self.eye)
+        self.right = unit_vector(np.cross(self.forward, unit_vector(self.up)))
         self.true_up = np.cross(self.right, self.forward)
 
     def pixel_directions(self, x, y):
@@ -358,12 +378,25 @@ def _build(data, source, base):
     if (not isinstance(res, list) or len(res) != 2
             or any(isinstance(x, bool) or not isinstance(x, int) for x in res) or min(res) < 1):
         rd.fail("camera.resolution", "[width, height], two positive integers", res, True)
-    f = look_at - eye
-    if not np.linalg.norm(f) > 0:
+    with np.errstate(over="ignore", invalid="ignore"):
+        f = look_at - eye
+    if not np.all(np.isfinite(f)):
+        rd.fail("camera.look_at", "a view direction look_at - eye that fits a float64 "
+                "(|camera.eye - camera.look_at| overflows)", look_at.tolist(), True)
+    if not np.max(np.abs(f)) > 0:
         rd.fail("camera.look_at", "a point different from camera.eye", look_at.tolist(), True)
-    # parallel to within the rounding of the cross product (a few ulps of |up|): no camera frame
-    if not np.linalg.norm(np.cross(f / np.linalg.norm(f), up)) > 16 * np.finfo(float).eps * np.linalg.norm(up):
+    if not np.max(np.abs(up)) > 0:
+        rd.fail("camera.up", "a non-zero vector", up.tolist(), True)
+    # parallel to within the rounding of the cross product (a few ulps): no camera frame
+    if not np.linalg.norm(np.cross(unit_vector(f), unit_vector(up))) > 16 * np.finfo(float).eps:
         rd.fail("camera.up", "a vector not parallel to the view direction (look_at - eye)", up.tolist(), True)
+    if not 2.0 * math.tan(math.radians(fov) / 2) / max(res) >= PIXEL_ANGLE_ULPS * np.finfo(float).eps:
+        rd.fail("camera.fov_y_deg", f"a field of view wide enough to tell {max(res)} pixels apart "
+                f"(neighbouring rays at least {PIXEL_ANGLE_ULPS} ulps apart)", fov, True)
+    lo, hi = LENGTH_RANGE
+    for k, p in (("eye", eye), ("look_at", look_at)):
+        if not np.max(np.abs(p)) <= hi:
+            rd.fail(f"camera.{k}", f"coordinates within +-{hi:g} (see idm.scene.LENGTH_RANGE)", p.tolist(), True)
     camera = Camera(eye, look_at, up, fov, (int(res[0]), int(res[1])))
     raw["camera"] = {"eye": eye.tolist(), "look_at": look_at.tolist(), "up": up.tolist(),
                      "fov_y_deg": fov, "resolution": [int(res[0]), int(res[1])]}
@@ -374,6 +407,7 @@ def _build(data, source, base):
     objects, raw_objects = [], []
     for k, od in enumerate(objs):
         obj, raw_obj = _build_object(rd, od, f"objects[{k}]", base)
+        _check_lengths(rd, obj, f"objects[{k}]")
         objects.append(obj)
         raw_objects.append(raw_obj)
     raw["objects"] = raw_objects
@@ -407,6 +441,23 @@ def _build(data, source, base):
     raw["render"] = {"ambient": ambient, "background": background.tolist()}
     return Scene(name=name, description=description, camera=camera, objects=objects, lights=lights,
                  ambient=ambient, background=background, source=source, raw=raw)
+
+
+def _check_lengths(rd, obj, key):
+    """Refuse an object whose size or position lies outside ``LENGTH_RANGE``."""
+    lo, hi = LENGTH_RANGE
+    with np.errstate(over="ignore", invalid="ignore"):
+        size = obj.length_scale()
+        t_lo, t_hi = obj.height_bounds
+        reach = max(abs(t_lo), abs(t_hi)) * float(np.max(np.abs(obj.transform.scale)))
+        c, r = obj.world_bounding_ball()
+        far = float(np.max(np.abs(c))) + r
+    if not lo <= size <= hi:
+        rd.fail(key, f"an object size within {lo:g} .. {hi:g} world units (radius/size times scale; "
+                     f"see idm.scene.LENGTH_RANGE)", size, True)
+    if not (reach <= hi and far <= hi):
+        rd.fail(f"{key}.displacement", f"heights and a position that keep the displaced object within "
+                f"+-{hi:g} world units of the origin (see idm.scene.LENGTH_RANGE)", max(reach, far), True)
 
 
 def _build_object(rd, od, key, base):

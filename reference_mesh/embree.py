@@ -15,6 +15,7 @@ the results do not depend on the number of threads.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -92,12 +93,17 @@ class EmbreeTracer:
         hi = np.max([np.max(v, axis=0) for v, _ in meshes], axis=0)
         self.centre = 0.5 * (lo + hi)
         self.extent = float(max(np.max(np.abs(v - self.centre)) for v, _ in meshes))
+        # a power of two (exact in float64 and float32) that brings the recentred extent to
+        # [1/2, 1): Embree's float32 products of coordinates then neither underflow (a mesh
+        # 1e-30 across has triangle determinants ~1e-90) nor overflow (one 1e30 across).
+        # Rounding to float32 is relative, so the ulp bounds of ``tolerances`` scale with it.
+        self.unit = math.ldexp(1.0, -math.frexp(self.extent)[1]) if self.extent > 0 else 1.0
         self.ulp = float32_ulp(self.extent)
         self.offset = shadow_offset(self.extent)
         self.n_triangles = int(sum(len(f) for _, f in meshes))
         self._scene = rtcore_scene.EmbreeScene(robust=True)
         for vertices, faces in meshes:
-            TriangleMesh(self._scene, (vertices - self.centre).astype(np.float32),
+            TriangleMesh(self._scene, ((vertices - self.centre) * self.unit).astype(np.float32),
                          np.ascontiguousarray(faces, dtype=np.int32))
         # embreex commits the scene on its first query: do it now, on one thread, so the BVH
         # build is timed here and concurrent queries never race to commit.
@@ -108,7 +114,11 @@ class EmbreeTracer:
         self.embree_bytes = max(0, rss_after - rss_before) if known else None
 
     def _recentre(self, origins):
-        return (np.asarray(origins, dtype=np.float64) - self.centre).astype(np.float32)
+        """Ray origins in Embree's frame: recentred, scaled by ``unit``, float32 (far-away
+        origins saturate to float32's largest finite value rather than inf)."""
+        o = (np.asarray(origins, dtype=np.float64) - self.centre) * self.unit
+        big = float(np.finfo(np.float32).max)
+        return np.clip(o, -big, big).astype(np.float32)
 
     def _map_chunks(self, n, work, threads):
         chunks = [slice(s, min(n, s + CHUNK)) for s in range(0, n, CHUNK)]
@@ -174,7 +184,7 @@ class EmbreeTracer:
         blocked = np.zeros(n, bool)
         o32 = self._recentre(origins)
         d32 = np.asarray(directions, dtype=np.float32)
-        far = np.asarray(tfar, dtype=np.float32)
+        far = (np.asarray(tfar, dtype=np.float64) * self.unit).astype(np.float32)     # inf stays inf
 
         def work(sl):
             blocked[sl] = self._scene.run(o32[sl], d32[sl], dists=far[sl], query="OCCLUDED") == OCCLUDED

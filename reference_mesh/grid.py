@@ -51,7 +51,28 @@ def axis_grid_lines(n_samples, subdivisions):
     return (m + k).astype(np.float64) / (2.0 * k * n)      # exact integers over one division
 
 
+MIN_AXIS_STEPS = 256
+"""Fewest grid steps along each parameter axis, whatever the texture size.
+
+k steps per texel resolve the height map, but the base surface needs steps of its own: a
+1-texel-wide texture at k = 2 would give a sphere of two meridians (a flat lens, most rays
+missing it).  256 steps around a full turn leave a chord sagitta of ``r (1 - cos(pi / 256))
+= 7.5e-5 r`` (tolerances: circle cut by a chord), below 0.01 px for an object 100 px
+across; textures of 128 samples or more along an axis at k >= 2 are not affected."""
+
+
+def axis_multiplier(n_samples, subdivisions):
+    """Factor m >= 1 such that k m steps per texel give at least ``MIN_AXIS_STEPS`` along the axis."""
+    return max(1, -(-MIN_AXIS_STEPS // (int(n_samples) * int(subdivisions))))
+
+
 def object_grid_lines(obj, subdivisions):
-    """Uniform grid lines ``(u_lines, v_lines)`` of one scene object at k subdivisions per texel."""
+    """Uniform grid lines ``(u_lines, v_lines)`` of one scene object at k subdivisions per texel
+    (more on an axis with fewer than ``MIN_AXIS_STEPS`` steps; for ``midpoint4`` the same
+    factor on both axes, so the steps stay square in texel units)."""
     H, W = obj.texture.shape
-    return axis_grid_lines(W, subdivisions), axis_grid_lines(H, subdivisions)
+    k = int(subdivisions)
+    mu, mv = axis_multiplier(W, k), axis_multiplier(H, k)
+    if obj.texture.interpolation == "midpoint4":
+        mu = mv = max(mu, mv)
+    return axis_grid_lines(W, k * mu), axis_grid_lines(H, k * mv)

@@ -69,6 +69,8 @@ All three are O(h^2) in the grid spacing h: halving h (doubling
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 SHADOW_OFFSET_ULPS = 4.0
@@ -77,7 +79,14 @@ SHADOW_OFFSET_ULPS = 4.0
 
 def float32_ulp(extent):
     """Spacing of float32 numbers at ``extent`` (float), the resolution of Embree's coordinates."""
-    return float(np.spacing(np.float32(abs(float(extent)))))
+    # float32 has a 24-bit significand: the spacing at |x| in [2^(e-1), 2^e) is 2^(e-24).  Computed
+    # in float64 so it holds at any scale: Embree sees the mesh scaled by a power of two to an
+    # extent near 1 (``embree.EmbreeTracer.unit``), where float32 is normal, and the relative
+    # rounding is the same at every scale.
+    x = abs(float(extent))
+    if x == 0.0:
+        return float(np.finfo(np.float32).smallest_subnormal)
+    return math.ldexp(1.0, math.frexp(x)[1] - 24)
 
 
 def shadow_offset(extent):

@@ -21,6 +21,13 @@ from reference_mesh.bench import interior_rays, noise_scene
 from reference_mesh.trace import shadow_rays
 
 
+@pytest.fixture(autouse=True)
+def texel_lattice_only(monkeypatch):
+    """These tests are about the lattice of k steps per texel on small textures: switch off the
+    floor of ``grid.MIN_AXIS_STEPS`` steps per axis (tested in test_reliability_reference.py)."""
+    monkeypatch.setattr(reference_mesh.grid, "MIN_AXIS_STEPS", 1)
+
+
 def scene_of(*objects, lights=(), resolution=(16, 16), eye=(0.0, -4.0, 0.0), look_at=(0.0, 0.0, 0.0)):
     return idm.load_scene({
         "camera": {"eye": list(eye), "look_at": list(look_at), "up": [0.0, 0.0, 1.0],
@@ -63,7 +70,9 @@ def test_build_sphere_constant_height_within_sagitta(k):
     assert err.min() >= -1e-14                               # inscribed: never outside
     assert err.max() <= bound * (1 + 1e-9)
     assert err.max() > 0.05 * bound                         # the bound is not vacuous
-    assert distance_to_ray(hits.position, o, d).max() <= 1e-14
+    # on the ray to float64 rounding of the barycentric point (a few 1e-15 at |P| ~ 1.25, more on the
+    # thin pole triangles of a dense grid)
+    assert distance_to_ray(hits.position, o, d).max() <= 4e-14
     np.testing.assert_allclose(hits.t, np.linalg.norm(hits.position - o, axis=1), rtol=0, atol=1e-14)
 
 

@@ -9,6 +9,7 @@ previous report is refused (exit 2).
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from idm.reconstruction import INTERPOLATIONS
@@ -113,4 +114,7 @@ def main(args):
               f"normal p99 {m['normal_angle_deg_p99']:.3g} deg, shadow mismatch {m['shadow_mismatch']:.4%}, "
               f"PSNR {m['image_psnr']:.2f} dB, SSIM {m['image_ssim']:.4f}")
     print(f"report: {index}")
-    return 0
+    failed = [r for r in results if r.reference_error]
+    for r in failed:
+        print(f"idm-harness run: error: {r.label}: {r.reference_error}", file=sys.stderr)
+    return 1 if failed else 0

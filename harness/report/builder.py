@@ -175,7 +175,12 @@ def scene_page(result, root, nav, annotated=True):
         bad = [c for c in checks if not c.ok]
         verdict = (f' <span class="verdict fail">{len(bad)} breach{"es" * (len(bad) != 1)}</span>' if bad
                    else f' <span class="verdict pass">all {len(checks)} checks pass</span>')
+    if result.reference_error:
+        verdict += ' <span class="verdict fail">reference failed</span>'
     body.append(f"<h1>{esc(result.label)}{verdict}</h1>")
+    if result.reference_error:
+        body.append(f'<p class="bad" id="reference-error"><b>Error in the reference, not in IDM</b>: '
+                    f'{esc(result.reference_error)}. The comparisons below measure the reference\'s failure.</p>')
     body.append(f'<p class="sub">{esc(scene.description)} — <code>{esc(scene.source)}</code></p>')
     p = result.params
     kv = [("resolution", f"{W} × {H}"), ("surfaces", ", ".join(p.get("surfaces", []))),
@@ -358,7 +363,7 @@ def scene_page(result, root, nav, annotated=True):
 def _scene_json(result):
     return {"label": result.label, "scene": result.scene.name, "source": result.scene.source,
             "hash": result.scene.content_hash(), "params": result.params, "wall_s": result.wall,
-            "cached": result.cached, "idm_vs_reference": result.comparison.to_dict(),
+            "cached": result.cached, "reference_error": result.reference_error, "idm_vs_reference": result.comparison.to_dict(),
             "bump_vs_reference": result.bump_comparison.to_dict() if result.bump_comparison else None,
             "stats": {e: _jsonable(_flatten(f.stats)) for e, f in result.frames.items()},
             "checks": [c.to_dict() for c in result.checks]}
@@ -388,9 +393,9 @@ def index_page(results, title, nav, pages=(), sections=(), gate=None, command=No
     for r in results:
         thumb = f'<img class="thumb" src="{esc(r.slug)}/idm.png" alt="{esc(r.label)}">'
         link = f'<a href="{esc(r.slug)}.html">{esc(r.label)}</a>'
-        status = ""
+        status = '<b class="bad">reference failed</b> ' if r.reference_error else ""
         if r.checks:
-            status = (f'<b class="bad">{len(r.breaches)} breach{"es" * (len(r.breaches) != 1)}</b>' if r.breaches
+            status += (f'<b class="bad">{len(r.breaches)} breach{"es" * (len(r.breaches) != 1)}</b>' if r.breaches
                       else '<span class="ok">pass</span>')
         rows.append([thumb, link, ", ".join(r.params.get("surfaces", [])), ", ".join(r.params.get("interpolation", [])),
                      r.params.get("method"), f"{r.scene.camera.resolution[0]}×{r.scene.camera.resolution[1]}"]
