@@ -3,8 +3,12 @@ histograms, legends and the page shell (CSS inlined, no external resources)."""
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import html
+import json
 import math
+import re
 from importlib import resources
 
 import numpy as np
@@ -145,6 +149,28 @@ def asset_text(name):
     return (resources.files("harness.report") / name).read_text(encoding="utf-8")
 
 
+def script_hash(source):
+    """The CSP source expression ``'sha256-…'`` that allows exactly this inline script text."""
+    return "'sha256-" + base64.b64encode(hashlib.sha256(source.encode("utf-8")).digest()).decode("ascii") + "'"
+
+
+def content_security_policy(script_sources=()):
+    """The page's CSP: nothing from the network; scripts only the page's own inline scripts, by
+    hash (no 'unsafe-inline': a name that slips past escaping still cannot run); styles inline
+    (the report's colour swatches are style attributes); images from the report folder."""
+    scripts = " ".join(script_hash(s) for s in script_sources) or "'none'"
+    return (f"default-src 'none'; img-src 'self' file: data: blob:; style-src 'unsafe-inline'; "
+            f"script-src {scripts}; connect-src data: blob:")
+
+
+def json_for_script(obj):
+    """JSON text safe inside a ``<script type="application/json">`` element: ``<``, ``>`` and
+    ``&`` as ``\\u`` escapes, so no name (``</script>``, ``<!--<script>``) can end the element or
+    switch the HTML parser into its double-escaped script state."""
+    text = json.dumps(obj, separators=(",", ":"), default=str)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
 def page(title, body, nav=(), scripts=(), head_extra=""):
     """A complete self-contained HTML page: inline CSS and scripts, no external URLs.
 
@@ -153,10 +179,13 @@ def page(title, body, nav=(), scripts=(), head_extra=""):
     """
     nav_html = " · ".join(
         f'<a href="{esc(h)}"{" class=cur" if cur else ""}>{esc(t)}</a>' for h, t, cur in nav)
-    js = "".join(f"<script>\n{s}\n</script>" for s in scripts)
+    sources = [f"\n{src}\n" for src in scripts]
+    for src in sources:
+        if re.search(r"</script|<!--", src, re.IGNORECASE):
+            raise ValueError("page: an inline script holds '</script' or '<!--' (escape it)")
+    js = "".join(f"<script>{src}</script>" for src in sources)
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
             f'<meta name="viewport" content="width=device-width, initial-scale=1">'
-            f"<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; img-src 'self' file: data: blob:; "
-            f"style-src 'unsafe-inline'; script-src 'unsafe-inline'; connect-src data: blob:\">"
+            f"<meta http-equiv=\"Content-Security-Policy\" content=\"{content_security_policy(sources)}\">"
             f"<title>{esc(title)}</title><style>\n{asset_text('style.css')}\n</style>{head_extra}</head>"
             f'<body><nav class="top">{nav_html}</nav><main>{body}</main>{js}</body></html>\n')

@@ -10,7 +10,7 @@ dtype, components per pixel and byte offset.
 
 Sizes, to keep a 512x512 report reasonable (about 8 MB of base64 for the
 fig13-cube scene): per engine t, height, uv (float32), normals (float16), flags
-and steps (uint16 unless a value needs uint32), object id (int8), shadow bits
+and steps (uint16 unless a value needs uint32), object id (int8, or int16/int32 past 127 objects), shadow bits
 (uint8 up to 8 lights) and the sRGB colour (uint8); for bump mapping only t,
 object id, shading normal, shadows and colour (its geometry is the undisplaced
 surface); the error maps as float32, angles and image errors as float16.  The hit position is not stored: the inspector rebuilds it as
@@ -21,13 +21,14 @@ exact |ΔP|).
 from __future__ import annotations
 
 import base64
-import json
 import zlib
 
 import numpy as np
 
 from idm.hits import FLAG_NAMES
 from idm.shading import srgb_preview
+
+from .html import json_for_script
 
 
 def _shuffle(a):
@@ -58,12 +59,21 @@ def _engine_arrays(frame, n_lights):
         "shading_normal": (np.asarray(frame.shading_normal, np.float64).reshape(n, 3).astype(np.float16), 3),
         "uv": (np.asarray(frame.uv, np.float64).reshape(n, 2).astype(np.float32), 2),
         "height": (np.asarray(frame.height, np.float64).ravel().astype(np.float32), 1),
-        "object_id": (np.clip(np.asarray(frame.object_id).ravel(), -1, 127).astype(np.int8), 1),
+        "object_id": (_object_ids(frame.object_id), 1),
         "flags": (flags.astype(fdt), 1),
         "steps": (_steps(frame.steps), 1),
         "shadow": (bits.astype(sdt), 1),
         "rgb": (srgb_preview(frame.image).reshape(n, 3), 3),
     }
+
+
+def _object_ids(ids):
+    """Object ids in the smallest signed type that holds them all (int8 up to 127 objects;
+    never clipped: a clipped id names, and looks up texels in, the wrong object)."""
+    a = np.asarray(ids).ravel()
+    top = int(a.max()) if a.size else 0
+    dt = np.int8 if top <= 127 else np.int16 if top <= 32767 else np.int32
+    return a.astype(dt)
 
 
 def _steps(steps):
@@ -121,6 +131,6 @@ def pack(result, maps_meta):
 
 
 def script_tags(manifest, data_b64):
-    meta = json.dumps(manifest, separators=(",", ":")).replace("</", "<\\/")
+    meta = json_for_script(manifest)
     return (f'<script type="application/json" id="inspector-meta">{meta}</script>\n'
             f'<script type="application/octet-stream" id="inspector-data">{data_b64}</script>\n')
