@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from idm.limits import DEFAULT_FRACTION, MemoryLimitError, parse_size, set_memory_limit
 from idm.scene import SceneError
 
 COMMANDS = {
@@ -24,8 +25,19 @@ COMMANDS = {
 }
 
 
+RENDERING = ("run", "gate", "bench", "sweep", "stress", "figures", "trace")
+"""Commands that render, and so take ``--memory-limit`` (``idm.limits``)."""
+
+
 class UsageError(ValueError):
     """Bad command-line input (exit 2)."""
+
+
+def _memory_size(text):
+    try:
+        return parse_size(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _available():
@@ -53,6 +65,10 @@ def build_parser():
     for name, (module, help_text) in modules.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         module.add_arguments(p)
+        if name in RENDERING:
+            p.add_argument("--memory-limit", type=_memory_size, metavar="SIZE",
+                           help="refuse scenes whose estimated memory exceeds SIZE (e.g. 8G, 512M; default: "
+                                f"{int(100 * DEFAULT_FRACTION)} %% of this machine's memory, or $IDM_MEMORY_LIMIT)")
         p.set_defaults(_main=module.main)
     return parser
 
@@ -66,14 +82,21 @@ def main(argv=None):
         parser.print_help()
         return 2
     try:
+        set_memory_limit(getattr(args, "memory_limit", None))
         return int(args._main(args) or 0)
-    except (SceneError, UsageError) as exc:
+    except (SceneError, UsageError, MemoryLimitError) as exc:
         print(f"idm-harness {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("idm-harness: interrupted", file=sys.stderr)
         return 130
+    finally:
+        set_memory_limit(None)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python -m harness.cli`` runs this file as ``__main__``, a second copy of the module whose
+    # UsageError the commands (importing ``harness.cli``) do not raise: run the real one.
+    from harness.cli import main as _main
+
+    sys.exit(_main())

@@ -89,8 +89,18 @@ def command_line(command, operands):
     return f"idm-harness {command} " + " ".join(shlex.quote(str(a)) for a in operands)
 
 
+SLUG_MAX = 80
+"""Longest slug (file and folder names are limited to 255 bytes; ``.<slug>.tmp-xxxxxxxx`` and
+``<slug>.html`` must fit): a longer name keeps its first characters and a digest of the whole."""
+
+
 def slugify(text):
     s = re.sub(r"[^A-Za-z0-9._-]+", "-", str(text)).strip("-.")
+    if len(s) > SLUG_MAX:
+        import hashlib
+
+        digest = hashlib.sha256(str(text).encode("utf-8", "surrogatepass")).hexdigest()[:10]
+        s = s[:SLUG_MAX - 11].rstrip("-.") + "-" + digest
     return s or "scene"
 
 
@@ -160,6 +170,24 @@ def check_reference(scene, frame, sample=REFERENCE_SAMPLE):
     return ""
 
 
+def check_memory(scene, subdivisions=None):
+    """Raise ``idm.limits.MemoryLimitError`` (exit 2) when a run of ``scene`` would not fit the
+    memory budget: its per-pixel arrays, and the reference mesh at ``subdivisions`` (a dicing
+    rate's k is known only after measuring the view; ``reference_mesh.build`` checks it then,
+    before tessellating)."""
+    from idm import limits
+
+    W, H = scene.camera.resolution
+    limits.check(limits.pixel_bytes(W, H), f"{scene.name}: the frames at {W} x {H} pixels",
+                 "a smaller --resolution")
+    try:
+        from reference_mesh.tessellate import DEFAULT_SUBDIVISIONS, check_mesh_memory
+    except ImportError:
+        return
+    k = DEFAULT_SUBDIVISIONS if subdivisions is None else subdivisions
+    check_mesh_memory(scene, [k] * len(scene.objects))
+
+
 def reference_params(subdivisions=None, dicing_rate=None):
     return {k: v for k, v in (("subdivisions", subdivisions), ("dicing_rate", dicing_rate)) if v is not None}
 
@@ -182,6 +210,7 @@ def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivision
     if eng["idm"] is _idm_render:
         check_method(method)
     label = label or scene.name
+    check_memory(scene, subdivisions if dicing_rate is None else 1)
     ref_params = reference_params(subdivisions, dicing_rate)
     frames, wall, cached = {}, {}, {}
 

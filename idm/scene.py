@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import limits
 from .reconstruction import INTERPOLATIONS
 from .surfaces import SURFACES, Surface
 from .textures import GENERATORS, HeightTexture, TextureError, generate, read_image
@@ -303,6 +304,32 @@ def builtin_scene_path(name):
     return Path(str(p))
 
 
+def describe_missing(path):
+    """Why ``path`` is not a readable regular file, in a few words ('' if it is one)."""
+    import errno
+    import os
+
+    try:
+        st = os.stat(path)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            return "is a symbolic link loop"
+        if exc.errno == errno.ENAMETOOLONG:
+            return "has a name too long for the file system"
+        if exc.errno == errno.EACCES:
+            return "cannot be reached (permission denied)"
+        if os.path.islink(path):
+            return "is a broken symbolic link"
+        return "does not exist"
+    import stat
+
+    if stat.S_ISDIR(st.st_mode):
+        return "is a folder, not a file"
+    if not stat.S_ISREG(st.st_mode):
+        return "is not a regular file"
+    return ""
+
+
 def _deep_merge(base, over):
     out = copy.deepcopy(base)
     for k, v in over.items():
@@ -337,9 +364,10 @@ def load_scene(scene, overrides=None, base_dir=None):
         if not path.exists() and not str(scene).endswith(".toml") and str(scene) in builtin_scenes():
             path = builtin_scene_path(str(scene))
         source = str(scene)
-        if not path.is_file():
+        why = describe_missing(path)
+        if why:
             raise SceneError(f"{source}: file: expected an existing scene file or one of the built-in "
-                             f"scenes ({', '.join(builtin_scenes())})")
+                             f"scenes ({', '.join(builtin_scenes())}); {str(path)!r} {why}")
         try:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         except tomllib.TOMLDecodeError as exc:
@@ -542,9 +570,10 @@ def _build_texture(rd, dd, key, base, periodic_u):
             path = Path(tex)
             if not path.is_absolute():
                 path = base / path
-            if not path.is_file():
+            why = describe_missing(path)
+            if why:
                 rd.fail(f"{key}.texture", f"a built-in generator ({', '.join(GENERATORS)}) or an existing "
-                        f"image file; {str(path)!r} does not exist")
+                        f"image file; {str(path)!r} {why}")
             samples = read_image(path)
             raw["file"] = str(path)
             raw["file_sha"] = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
@@ -556,6 +585,11 @@ def _build_texture(rd, dd, key, base, periodic_u):
         rd.fail(f"{key}.texture", f"a valid texture ({msg})")
     except SceneError:
         raise
+    except limits.MemoryLimitError as exc:
+        raise SceneError(f"{rd.source}: {key}.{'params.size' if tex in GENERATORS else 'texture'}: {exc}") from None
+    except MemoryError:
+        rd.fail(f"{key}.texture", f"a texture that fits in memory (building {tex!r} ran out of memory; "
+                "use a smaller params.size or raise --memory-limit)")
     except Exception as exc:  # an unreadable file, a broken image
         rd.fail(f"{key}.texture", f"a readable image file ({type(exc).__name__}: {exc})")
     if not np.all(np.isfinite(samples)):
@@ -565,6 +599,12 @@ def _build_texture(rd, dd, key, base, periodic_u):
     if (not isinstance(tiles, list) or len(tiles) != 2
             or any(isinstance(x, bool) or not isinstance(x, int) for x in tiles) or min(tiles) < 1):
         rd.fail(f"{key}.tiles", "[nu, nv], two positive integers", tiles, True)
+    try:
+        H0, W0 = samples.shape
+        limits.check(limits.texture_bytes(H0, W0, tiles), f"{W0} x {H0} samples tiled {tiles[0]} x {tiles[1]}",
+                     "fewer tiles or a smaller texture")
+    except limits.MemoryLimitError as exc:
+        raise SceneError(f"{rd.source}: {key}.tiles: {exc}") from None
     samples = np.tile(samples, (tiles[1], tiles[0]))
     scale = rd.number(dd, "scale", f"{key}.scale", default=1.0)
     offset = rd.number(dd, "offset", f"{key}.offset", default=0.0)

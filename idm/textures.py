@@ -6,11 +6,13 @@ takes ``size = [W, H]`` and its own parameters; unknown parameters are errors.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import limits
 from .reconstruction import INTERPOLATIONS, cell_bounds, reconstruct
 
 
@@ -24,7 +26,9 @@ def _size(params, default):
             or not all(isinstance(s, int) and not isinstance(s, bool) for s in size)
             or min(size) < 1):
         raise TextureError(f"params.size: expected [W, H] positive integers, got {size!r}")
-    return int(size[0]), int(size[1])
+    W, H = int(size[0]), int(size[1])
+    limits.check(limits.texture_bytes(H, W), f"a generated texture of {W} x {H} samples", "a smaller params.size")
+    return W, H
 
 
 def _num(params, key, default):
@@ -137,6 +141,38 @@ def generate(name, params):
     return fn(params)
 
 
+def _one_line(text):
+    lines = [ln.strip() for ln in str(text).splitlines() if ln.strip()]
+    return "; ".join(dict.fromkeys(lines)) or "unknown error"
+
+
+@contextmanager
+def _native_stderr():
+    """Capture what native code (libpng, libjpeg ...) writes to file descriptor 2 while the block
+    runs, so a corrupt file gives one error line of ours instead of a stray library line; yields a
+    callable returning the captured text."""
+    import os
+    import sys
+    import tempfile
+
+    captured = {"text": ""}
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except OSError:                     # no usable fd 2: nothing to capture
+        yield lambda: captured["text"]
+        return
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lambda: captured["text"]
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            captured["text"] = tmp.read().decode("utf-8", "replace")
+
+
 def read_image(path):
     """First channel of an image file as float64, row 0 = bottom row of the image.
 
@@ -148,16 +184,25 @@ def read_image(path):
     path = Path(path)
     if not path.is_file():
         raise TextureError(f"texture file {str(path)!r} does not exist")
-    inp = oiio.ImageInput.open(str(path))
+    with _native_stderr() as said:
+        inp = oiio.ImageInput.open(str(path))
     if inp is None:
-        raise TextureError(f"texture file {str(path)!r} cannot be read: {oiio.geterror()}")
+        raise TextureError(f"texture file {str(path)!r} cannot be read: {_one_line(oiio.geterror() or said())}")
     try:
         spec = inp.spec()
-        pixels = inp.read_image(0, 0, 0, 1, oiio.FLOAT)
+        if spec.width < 1 or spec.height < 1:
+            raise TextureError(f"texture file {str(path)!r} has no pixels ({spec.width} x {spec.height})")
+        # from the header, before decoding a pixel
+        limits.check(float(spec.width) * spec.height * limits.IMAGE_SAMPLE_BYTES
+                     + limits.texture_bytes(spec.height, spec.width),
+                     f"texture file {str(path)!r} ({spec.width} x {spec.height} pixels)", "a smaller image")
+        with _native_stderr() as said:
+            pixels = inp.read_image(0, 0, 0, 1, oiio.FLOAT)
+        if pixels is None:
+            raise TextureError(f"texture file {str(path)!r} cannot be decoded: "
+                               f"{_one_line(inp.geterror() or oiio.geterror() or said())}")
     finally:
         inp.close()
-    if pixels is None or spec.width < 1 or spec.height < 1:
-        raise TextureError(f"texture file {str(path)!r} has no readable pixels")
     A = np.asarray(pixels, dtype=np.float64).reshape(spec.height, spec.width)
     return np.ascontiguousarray(A[::-1])
 

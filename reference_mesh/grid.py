@@ -76,3 +76,16 @@ def object_grid_lines(obj, subdivisions):
     if obj.texture.interpolation == "midpoint4":
         mu = mv = max(mu, mv)
     return axis_grid_lines(W, k * mu), axis_grid_lines(H, k * mv)
+
+
+def grid_triangles(obj, subdivisions):
+    """Triangles ``tessellate`` makes of ``obj`` on ``object_grid_lines(obj, k)``, counted without
+    building the lines (for the memory check before a build): 2 per grid cell, at most 4 per cell
+    for ``midpoint4`` (its fans), so an upper bound there."""
+    H, W = obj.texture.shape
+    k = int(subdivisions)
+    mu, mv = axis_multiplier(W, k), axis_multiplier(H, k)
+    if obj.texture.interpolation == "midpoint4":
+        mu = mv = max(mu, mv)
+    cells = (float(W) * k * mu + 1.0) * (float(H) * k * mv + 1.0)
+    return cells * (4 if obj.texture.interpolation == "midpoint4" else 2)

@@ -42,7 +42,10 @@ import numpy as np
 
 from idm.surfaces import Sphere
 
-from .grid import object_grid_lines
+from .grid import grid_triangles, object_grid_lines
+
+DEFAULT_SUBDIVISIONS = 2
+"""k used when neither ``subdivisions`` nor a mesh is given (error O(k^-2) per texel)."""
 
 VERTEX_CHUNK = 1 << 18
 """Vertices evaluated per batch (bounds the temporaries of the surface evaluation)."""
@@ -159,6 +162,21 @@ def check_subdivisions(subdivisions):
     return int(subdivisions)
 
 
+def check_mesh_memory(scene, ks, knob="a smaller --subdivisions"):
+    """Raise ``idm.limits.MemoryLimitError`` before building when the meshes of ``scene`` at the
+    per-object ``ks`` would not fit the memory budget (and ValueError past Embree's int32 indices)."""
+    from idm import limits
+
+    counts = [grid_triangles(obj, k) for obj, k in zip(scene.objects, ks)]
+    ks_text = ", ".join(str(k) for k in ks) if len(set(ks)) > 1 else str(ks[0])
+    limits.check(sum(counts) * limits.MESH_TRIANGLE_BYTES,
+                 f"{scene.name}: the reference mesh ({sum(counts):.3g} triangles at k = {ks_text})", knob)
+    for obj, n in zip(scene.objects, counts):
+        if n / 2 >= np.iinfo(np.int32).max:
+            raise limits.MemoryLimitError(f"{scene.name}: {obj.name}: the reference mesh would have {n / 2:.3g} vertices, "
+                             f"more than Embree's int32 indices hold; use {knob}")
+
+
 def build(scene, subdivisions=None, *, dicing_rate=None):
     """Tessellate every object of a scene on a uniform grid.
 
@@ -189,6 +207,7 @@ def build(scene, subdivisions=None, *, dicing_rate=None):
                  "dicing_clamped": clamped}
     else:
         ks = [check_subdivisions(subdivisions)] * len(scene.objects)
+    check_mesh_memory(scene, ks, "a coarser --dicing-rate" if dicing_rate is not None else "a smaller --subdivisions")
     start = time.perf_counter()
     meshes, per_object = [], []
     for index, (obj, k) in enumerate(zip(scene.objects, ks)):

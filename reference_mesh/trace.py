@@ -23,10 +23,8 @@ from idm.hits import Frame, Hits
 from idm.shading import shade, surface_attributes
 
 from .embree import resolve_threads
-from .tessellate import MeshSet, build, check_subdivisions
+from .tessellate import DEFAULT_SUBDIVISIONS, MeshSet, build, check_subdivisions
 
-DEFAULT_SUBDIVISIONS = 2
-"""k used when neither ``subdivisions`` nor ``mesh`` is given (error O(k^-2) per texel)."""
 
 
 ENTRY_SLACK_ULPS = 4.0

@@ -57,7 +57,7 @@ def test_run_replaces_its_own_report(tmp_path, engines):
     (["run", "no-such-scene"], "no-such-scene: file: expected an existing scene file"),
     (["run", "default", "--resolution", "big"], "--resolution: expected WIDTHxHEIGHT"),
     (["run", "default", "--subdivisions", "0"], "--subdivisions: expected a positive integer"),
-    (["run", "default", "--tolerance", "-1"], "--tolerance: expected a positive number"),
+    (["run", "default", "--tolerance", "-1"], "--tolerance: expected a positive finite number"),
     (["gate", "no-such-suite"], "expected an existing suite file"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, needle, capsys, tmp_path, monkeypatch):

@@ -486,7 +486,7 @@ def main(args):
     from ..runner import command_line, slugify
 
     suite = load_suite(args.suite)
-    if args.tolerance is not None and not args.tolerance > 0:
+    if args.tolerance is not None and not 0 < args.tolerance < float("inf"):
         raise UsageError(f"--tolerance: expected a positive number, got {args.tolerance}")
     if not args.margin >= 1.0:
         raise UsageError(f"--margin: expected a number >= 1, got {args.margin}")

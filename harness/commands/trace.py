@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from idm.reconstruction import INTERPOLATIONS
+from idm.scene import LENGTH_RANGE, unit_vector
 
 from ..cli import UsageError
 
@@ -66,10 +67,13 @@ def _ray_from_args(scene, args):
     if not np.all(np.isfinite(vals)):
         raise UsageError("--ray: expected six finite numbers")
     o, d = vals[:3], vals[3:]
-    nd = float(np.linalg.norm(d))
-    if not nd > 0:
+    hi = LENGTH_RANGE[1]
+    if not np.max(np.abs(o)) <= hi:
+        raise UsageError(f"--ray: expected an origin with coordinates within +-{hi:g} world units "
+                         f"(idm.scene.LENGTH_RANGE), got {o.tolist()}")
+    if not np.max(np.abs(d)) > 0:
         raise UsageError("--ray: expected a non-zero direction")
-    return o, d / nd, "ray"
+    return o, unit_vector(d), "ray"
 
 
 def _pieces(obj, o, d):
