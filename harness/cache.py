@@ -8,9 +8,13 @@ digest of all three: ``Scene.content_hash()``, the parameters as JSON, and the
 editing the reference invalidates its cached frames without anyone bumping a
 number.
 
-Frames are stored as ``<key>.npz`` (every Frame array, ``stats`` as JSON),
-written to a temporary file and renamed, so a crashed run never leaves a
-half-written entry; an unreadable entry is treated as missing.
+Frames are stored as ``<key>.npz`` (every Frame array, ``stats`` as JSON, and
+the key itself), written to a temporary file and renamed, so a crashed run never
+leaves a half-written entry.  Nothing read back is trusted: an entry is used only
+if it is readable, holds its own key, and every array has the dtype and shape of
+a Frame of the scene it is looked up for, with finite values where a hit says so
+(``validate_frame``); anything else counts as a miss (``rejected``) and the frame
+is rendered again and stored over it.
 
 Location: ``$IDM_HARNESS_CACHE`` if set, else ``$XDG_CACHE_HOME/idm-harness``,
 else ``~/.cache/idm-harness``.
@@ -29,7 +33,7 @@ import numpy as np
 
 from idm.hits import Frame
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 _MODEL_FILES = ("hits.py", "scene.py", "surfaces.py", "textures.py", "reconstruction.py", "shading.py")
 
 
@@ -75,6 +79,52 @@ def frame_key(scene, engine, params, version):
     return hashlib.sha256(payload.encode()).hexdigest()[:32]
 
 
+_FRAME_DTYPES = {"hit": "b", "t": "f", "position": "f", "normal": "f", "shading_normal": "f", "uv": "f",
+                 "height": "f", "object_id": "iu", "flags": "iu", "steps": "iu", "shadow": "b", "image": "f"}
+_FRAME_TRAILING = {"position": (3,), "normal": (3,), "shading_normal": (3,), "uv": (2,), "image": (3,)}
+
+
+def validate_frame(arrays, scene=None):
+    """'' if ``arrays`` (Frame field -> array) can be a Frame of ``scene``, else what is wrong.
+
+    Checks every field's dtype kind and shape (H, W[, k]) and, at hit pixels, finite t, position,
+    normals, uv and a valid object id; at every pixel a finite image.  Without a scene only the
+    consistency between the fields is checked.
+    """
+    hit = arrays.get("hit")
+    if hit is None or hit.ndim != 2:
+        return "hit is not a 2-D array"
+    H, W = hit.shape
+    if scene is not None and (W, H) != tuple(scene.camera.resolution):
+        return f"resolution {W} x {H} is not the scene's {scene.camera.resolution}"
+    for name, kinds in _FRAME_DTYPES.items():
+        a = arrays.get(name)
+        if a is None:
+            return f"{name} is missing"
+        if a.dtype.kind not in kinds:
+            return f"{name} has dtype {a.dtype}"
+        want = (H, W) + _FRAME_TRAILING.get(name, ())
+        if name == "shadow":
+            n_lights = len(scene.lights) if scene is not None else a.shape[-1] if a.ndim == 3 else -1
+            want = (H, W, n_lights)
+        if a.shape != want:
+            return f"{name} has shape {a.shape}, expected {want}"
+    with np.errstate(invalid="ignore"):
+        if not np.all(np.isfinite(arrays["image"])):
+            return "image holds NaN or inf"
+        h = hit.astype(bool)
+        for name in ("t", "position", "normal", "shading_normal", "uv", "height"):
+            if not np.all(np.isfinite(arrays[name][h])):
+                return f"{name} holds NaN or inf at a hit pixel"
+        if np.any(arrays["t"][h] < 0) or np.any(np.isfinite(arrays["t"][~h])):
+            return "t is negative at a hit or finite at a miss"
+        ids = arrays["object_id"]
+        n_objects = len(scene.objects) if scene is not None else np.inf
+        if np.any(ids[h] < 0) or np.any(ids[h] >= n_objects) or np.any(ids[~h] != -1):
+            return "object_id is out of range"
+    return ""
+
+
 class FrameCache:
     """Frames on disk under ``root``; ``enabled=False`` makes every lookup miss and
     every store a no-op (the ``--no-cache`` flag)."""
@@ -84,23 +134,38 @@ class FrameCache:
         self.enabled = enabled
         self.hits = 0
         self.misses = 0
+        self.rejected = 0              # entries read but not trusted (see validate_frame)
+        self.last_rejection = ""
 
     def path(self, key):
         return self.root / f"{key}.npz"
 
-    def load(self, key):
+    def load(self, key, scene=None):
+        """The cached Frame for ``key``, or None (missing, unreadable or invalid).
+
+        scene : when given, the frame must have its resolution, lights and objects
+        """
         if not self.enabled:
             return None
         p = self.path(key)
         try:
             with np.load(p, allow_pickle=False) as z:
+                stored_key = str(z["key"])
                 arrays = {f.name: z[f.name] for f in fields(Frame) if f.name != "stats"}
                 stats = json.loads(str(z["stats"]))
-        except (OSError, KeyError, ValueError, EOFError):
+        except FileNotFoundError:
             self.misses += 1
             return None
-        except Exception:                      # a corrupt zip member raises zipfile errors
+        except Exception:                      # unreadable: OSError, a bad zip member, no such field
             self.misses += 1
+            self.rejected += 1
+            return None
+        problem = "" if stored_key == key else f"entry holds key {stored_key[:12]}…"
+        problem = problem or validate_frame(arrays, scene)
+        if problem or not isinstance(stats, dict):
+            self.misses += 1
+            self.rejected += 1
+            self.last_rejection = problem or "stats is not a table"
             return None
         self.hits += 1
         stats["cache"] = {"hit": True, "key": key}
@@ -118,7 +183,7 @@ class FrameCache:
             fd, tmp = tempfile.mkstemp(prefix=f".{key}.", suffix=".npz.tmp", dir=self.root)
             try:
                 with os.fdopen(fd, "wb") as fh:
-                    np.savez_compressed(fh, stats=np.array(stats), **arrays)
+                    np.savez_compressed(fh, stats=np.array(stats), key=np.array(key), **arrays)
                 os.replace(tmp, self.path(key))
             except BaseException:
                 Path(tmp).unlink(missing_ok=True)

@@ -228,7 +228,7 @@ def run_scene(scene, label=None, *, method="minmax", tolerance=None, subdivision
             raise EngineUnavailable(f"reference_mesh is not available ({exc})") from None
         step("reference (cache lookup)")
         t0 = time.perf_counter()
-        frame = cache.load(key)
+        frame = cache.load(key, scene)
         if frame is not None:
             frames["reference"], wall["reference"], cached["reference"] = frame, time.perf_counter() - t0, True
     if "reference" not in frames:
