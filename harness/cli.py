@@ -1,4 +1,4 @@
-"""``idm-harness``: the command line (DESIGN §5).
+"""``idm-harness``: the command line (docs/design.md, Command line and exit codes).
 
 Each subcommand lives in ``harness/commands/<name>.py`` and defines
 ``add_arguments(parser)`` and ``main(args) -> int``.  Exit codes: 0 ok, 1 a gate
@@ -14,6 +14,8 @@ import sys
 from idm.limits import DEFAULT_FRACTION, MemoryLimitError, parse_size, set_memory_limit
 from idm.scene import SceneError
 
+from .errors import UsageError
+
 COMMANDS = {
     "run": "render IDM, the reference mesh and bump mapping, compare, write an HTML report",
     "gate": "run a suite of scenes against metric thresholds (exit 1 on a breach)",
@@ -27,10 +29,6 @@ COMMANDS = {
 
 RENDERING = ("run", "gate", "bench", "sweep", "stress", "figures", "trace")
 """Commands that render, and so take ``--memory-limit`` (``idm.limits``)."""
-
-
-class UsageError(ValueError):
-    """Bad command-line input (exit 2)."""
 
 
 def _memory_size(text):
@@ -71,8 +69,6 @@ def build_parser():
                                 f"{int(100 * DEFAULT_FRACTION)} %% of this machine's memory, or $IDM_MEMORY_LIMIT)")
         p.set_defaults(_main=module.main)
     return parser
-
-
 
 
 def main(argv=None):

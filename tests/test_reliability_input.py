@@ -184,7 +184,7 @@ def test_folder_and_symlink_loop_are_named_as_such(tmp_path):
 
 
 def test_very_long_scene_name_writes_a_report(tmp_path):
-    from harness.runner import SLUG_MAX, slugify
+    from harness.report.outdir import SLUG_MAX, slugify
 
     name = "x" * 5000
     slug = slugify(name)

@@ -74,8 +74,8 @@ def test_empty_reference_frame_is_an_error_of_the_reference():
     assert check_reference(scene, good) == ""
 
 
-def test_run_reports_a_failed_reference_as_such(tmp_path, capsys):
-    from harness import runner
+def test_run_reports_a_failed_reference_as_such(tmp_path, capsys, monkeypatch):
+    from harness import engines
     from harness.cli import main
 
     def empty_reference(scene, **kw):
@@ -83,14 +83,9 @@ def test_run_reports_a_failed_reference_as_such(tmp_path, capsys):
         return Frame.from_hits(Hits.empty(W * H), (W, H), np.zeros((W * H, max(1, len(scene.lights))), bool),
                                np.zeros((W * H, 3)))
 
-    old = runner.ENGINES["reference"]
-    runner.ENGINES["reference"] = empty_reference
-    try:
-        out = tmp_path / "r"
-        code = main(["run", "default", "--resolution", "16x16", "--out", str(out), "-q", "--no-bump",
-                     "--no-annotated"])
-    finally:
-        runner.ENGINES["reference"] = old
+    monkeypatch.setitem(engines.RENDERERS, "reference", empty_reference)
+    out = tmp_path / "r"
+    code = main(["run", "default", "--resolution", "16x16", "--out", str(out), "-q", "--no-bump", "--no-annotated"])
     err = capsys.readouterr().err
     assert code == 1
     assert "reference" in err and "no hits" in err and err.count("\n") == 1

@@ -13,16 +13,18 @@ import math
 import sys
 from pathlib import Path
 
-from idm.reconstruction import INTERPOLATIONS
+from idm.search import DEFAULT_METHOD, METHODS
+from idm.texture.reconstruction import INTERPOLATIONS
 
-from ..cli import UsageError
+from ..errors import UsageError
 
 
 def add_arguments(parser):
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
                         help="scene files or built-in scene names (default: the built-in 'default')")
     parser.add_argument("--out", metavar="DIR", help="report folder (default reports/<scene>/)")
-    parser.add_argument("--method", default="minmax", choices=("minmax", "paper"), help="IDM method")
+    parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
+                        help=f"IDM method (default {DEFAULT_METHOD})")
     parser.add_argument("--tolerance", type=float, default=None, help="IDM tolerance (default: idm's own)")
     parser.add_argument("--subdivisions", "-k", type=int, default=None, metavar="K",
                         help="reference mesh grid steps per texel (default: reference_mesh's own)")
@@ -68,8 +70,9 @@ def main(args):
     from ..cache import FrameCache
     from ..progress import Progress
     from ..report import build_report, check_output_folder
+    from ..report.outdir import slugify
     from .. import runner
-    from ..runner import command_line, run_scene, slugify
+    from ..runner import command_line, run_scene
 
     names = args.scenes or ["default"]
     if args.subdivisions is not None and args.subdivisions < 1:
@@ -87,8 +90,6 @@ def main(args):
     check_output_folder(out)                                                 # before any long work
     for scene in scenes:                                # every scene's size before the first render
         runner.check_memory(scene, args.subdivisions if args.dicing_rate is None else 1)
-    if runner.ENGINES["idm"] is runner._idm_render:
-        runner.check_method(args.method)
     cache = None
     if args.cache or args.cache_dir:
         cache = FrameCache(args.cache_dir)

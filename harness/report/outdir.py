@@ -14,17 +14,33 @@ refused with a UsageError (exit 2) rather than overwritten.  Nothing outside
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..cli import UsageError
+from ..errors import UsageError
 
 MARKER = ".idm-harness-report"
+
+
+SLUG_MAX = 80
+"""Longest slug (file and folder names are limited to 255 bytes; ``.<slug>.tmp-xxxxxxxx`` and
+``<slug>.html`` must fit): a longer name keeps its first characters and a digest of the whole."""
+
+
+def slugify(text):
+    """A file-name-safe form of a scene label (letters, digits, '.', '_', '-'), at most ``SLUG_MAX``."""
+    s = re.sub(r"[^A-Za-z0-9._-]+", "-", str(text)).strip("-.")
+    if len(s) > SLUG_MAX:
+        digest = hashlib.sha256(str(text).encode("utf-8", "surrogatepass")).hexdigest()[:10]
+        s = s[:SLUG_MAX - 11].rstrip("-.") + "-" + digest
+    return s or "scene"
 
 
 def is_report_folder(path):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import limits
+from .. import limits
 from .reconstruction import INTERPOLATIONS, cell_bounds, reconstruct
 
 
