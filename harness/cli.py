@@ -15,6 +15,7 @@ from idm.limits import DEFAULT_FRACTION, MemoryLimitError, parse_size, set_memor
 from idm.scene import SceneError
 
 from .errors import UsageError
+from .safe_text import printable
 
 COMMANDS = {
     "run": "render IDM, the reference mesh and bump mapping, compare, write an HTML report",
@@ -81,7 +82,7 @@ def main(argv=None):
         set_memory_limit(getattr(args, "memory_limit", None))
         return int(args._main(args) or 0)
     except (SceneError, UsageError, MemoryLimitError) as exc:
-        print(f"idm-harness {args.command}: error: {exc}", file=sys.stderr)
+        print(f"idm-harness {args.command}: error: {printable(exc, newlines=False)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("idm-harness: interrupted", file=sys.stderr)

@@ -17,6 +17,7 @@ from idm.search import METHODS
 
 from ..errors import UsageError
 from ..gate.judge import fmt_number
+from ..safe_text import printable
 
 
 def add_arguments(parser):
@@ -73,16 +74,16 @@ def main(args):
             command=command_line("gate", [args.suite]))
     n_checks = sum(len(r.checks) for r in results)
     if args.calibrate:
-        print(f"gate {suite.name}: calibration ({len(results)} scenes, {wall:.1f} s, margin {args.margin:g}x)")
+        print(f"gate {printable(suite.name)}: calibration ({len(results)} scenes, {wall:.1f} s, margin {args.margin:g}x)")
         for label, m, direction, value, current, proposed in calibration_rows(results, suite.scenes, args.margin):
-            print(f"  {label:26s} {m:30s} {direction} measured {fmt_number(value):>11s}  suggested "
+            print(f"  {printable(label, False):26s} {m:30s} {direction} measured {fmt_number(value):>11s}  suggested "
                   f"{fmt_number(proposed):>11s}  current {'-' if current is None else fmt_number(current)}")
         print(f"report: {index}")
         return 0
     for c in breaches:
-        print(c.line())
+        print(printable(c.line(), False))
     verdict = "FAIL" if breaches else "pass"
-    print(f"gate {suite.name}: {verdict}, {len(breaches)} breach{'es' * (len(breaches) != 1)} in {n_checks} "
+    print(f"gate {printable(suite.name)}: {verdict}, {len(breaches)} breach{'es' * (len(breaches) != 1)} in {n_checks} "
           f"checks over {len(results)} scenes ({wall:.1f} s; reference cache {cache.hits} hits, "
           f"{cache.misses} misses{'' if cache.enabled else ', off'})")
     print(f"report: {index}")

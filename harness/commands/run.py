@@ -17,6 +17,7 @@ from idm.search import DEFAULT_METHOD, METHODS
 from idm.texture.reconstruction import INTERPOLATIONS
 
 from ..errors import UsageError
+from ..safe_text import printable
 
 
 def add_arguments(parser):
@@ -112,7 +113,7 @@ def main(args):
                              command=command, progress=progress, annotated=not args.no_annotated, pages=pages)
     for r in results:
         m = r.comparison.metrics
-        print(f"{r.label}: coverage mismatch {m['coverage_mismatch']:.4%} "
+        print(f"{printable(r.label, False)}: coverage mismatch {m['coverage_mismatch']:.4%} "
               f"({m['coverage_mismatch_interior']:.4%} away from silhouettes), "
               f"position error p99 {m['position_error_texels_p99']:.3g} texels, "
               f"normal p99 {m['normal_angle_deg_p99']:.3g} deg, shadow mismatch {m['shadow_mismatch']:.4%}, "
@@ -120,5 +121,5 @@ def main(args):
     print(f"report: {index}")
     failed = [r for r in results if r.reference_error]
     for r in failed:
-        print(f"idm-harness run: error: {r.label}: {r.reference_error}", file=sys.stderr)
+        print(f"idm-harness run: error: {printable(r.label, False)}: {r.reference_error}", file=sys.stderr)
     return 1 if failed else 0

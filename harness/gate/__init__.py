@@ -74,6 +74,8 @@ def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, to
                 progress.advance()
     for s, r in zip(suite.scenes, results):
         r.checks = judge(s.label, r.comparison.metrics, s.thresholds)
+        if r.reference_error:               # a failed reference judges nothing: one breach of its own
+            r.checks.append(Check(s.label, "reference_valid", 0.0, 1.0, "min", r.reference_error))
     wall = time.perf_counter() - t0
     breaches = [c for r in results for c in r.checks if not c.ok]
     n_checks = sum(len(r.checks) for r in results)
