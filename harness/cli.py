@@ -11,9 +11,6 @@ import argparse
 import importlib
 import sys
 
-from idm.limits import DEFAULT_FRACTION, MemoryLimitError, parse_size, set_memory_limit
-from idm.scene import SceneError
-
 from .errors import UsageError
 from .safe_text import printable
 
@@ -33,6 +30,8 @@ RENDERING = ("run", "gate", "bench", "sweep", "stress", "figures", "trace")
 
 
 def _memory_size(text):
+    from idm.limits import parse_size
+
     try:
         return parse_size(text)
     except ValueError as exc:
@@ -65,6 +64,8 @@ def build_parser():
         p = sub.add_parser(name, help=help_text, description=help_text)
         module.add_arguments(p)
         if name in RENDERING:
+            from idm.limits import DEFAULT_FRACTION
+
             p.add_argument("--memory-limit", type=_memory_size, metavar="SIZE",
                            help="refuse scenes whose estimated memory exceeds SIZE (e.g. 8G, 512M; default: "
                                 f"{int(100 * DEFAULT_FRACTION)} %% of this machine's memory, or $IDM_MEMORY_LIMIT)")
@@ -73,22 +74,37 @@ def build_parser():
 
 
 def main(argv=None):
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "command", None):
-        parser.print_help()
-        return 2
+    """Run the command line; returns the exit code (0 ok, 1 a check failed, 2 bad input, 130 interrupted).
+
+    Everything heavy (the commands' modules, numpy, numba, the engines) is imported in here, under
+    the interrupt guard, so Ctrl-C during an import is "interrupted" (130), not a traceback.
+    """
+    from . import interrupts
+
+    args = None
     try:
-        set_memory_limit(getattr(args, "memory_limit", None))
-        return int(args._main(args) or 0)
-    except (SceneError, UsageError, MemoryLimitError) as exc:
-        print(f"idm-harness {args.command}: error: {printable(exc, newlines=False)}", file=sys.stderr)
-        return 2
+        with interrupts.guard():
+            from idm.limits import MemoryLimitError, set_memory_limit
+            from idm.scene import SceneError
+
+            try:
+                parser = build_parser()
+                args = parser.parse_args(argv)
+                if not getattr(args, "command", None):
+                    parser.print_help()
+                    return 2
+                set_memory_limit(getattr(args, "memory_limit", None))
+                code = int(args._main(args) or 0)
+                interrupts.check()              # a SIGINT swallowed on the way is still an interrupt
+                return code
+            except (SceneError, UsageError, MemoryLimitError) as exc:
+                print(f"idm-harness {args.command}: error: {printable(exc, newlines=False)}", file=sys.stderr)
+                return 2
+            finally:
+                set_memory_limit(None)
     except KeyboardInterrupt:
         print("idm-harness: interrupted", file=sys.stderr)
         return 130
-    finally:
-        set_memory_limit(None)
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from idm.search import METHODS
 
+from .. import interrupts
 from ..errors import UsageError
 from ..gate.judge import fmt_number
 from ..safe_text import printable
@@ -73,6 +74,7 @@ def main(args):
             scheduler=args.scheduler,
             command=command_line("gate", [args.suite]))
     n_checks = sum(len(r.checks) for r in results)
+    interrupts.check()                  # a Ctrl-C swallowed on the way is not a pass
     if args.calibrate:
         print(f"gate {printable(suite.name)}: calibration ({len(results)} scenes, {wall:.1f} s, margin {args.margin:g}x)")
         for label, m, direction, value, current, proposed in calibration_rows(results, suite.scenes, args.margin):

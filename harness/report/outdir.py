@@ -8,8 +8,12 @@ fails the temporary folder is removed and ``out`` is left as it was.
 ``out`` may be missing, an empty folder, or a previous report of ours (it holds
 ``MARKER``).  Anything else — a file, a symlink, a folder of the user's — is
 refused with a UsageError (exit 2) rather than overwritten.  Nothing outside
-``out`` is touched except the hidden temporary siblings ``.<name>.tmp-*`` /
-``.<name>.old-*``, which exist only while the swap runs.
+``out`` is touched except the hidden temporary siblings ``.<name>.tmp-<host>-<pid>-*`` /
+``.<name>.old-<host>-<pid>-*``, which exist only while a run writes or swaps.  A run killed
+with SIGKILL cannot remove its own; the next run writing next to ``out`` removes every one
+whose process (same host, that pid) is gone.  The swap itself holds an exclusive ``flock`` on
+the parent folder, so two processes writing the same ``out`` take turns (the last one wins)
+instead of renaming into each other.
 """
 
 from __future__ import annotations
@@ -19,11 +23,13 @@ import json
 import os
 import re
 import shutil
+import socket
 import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
+from .. import interrupts
 from ..errors import UsageError
 
 MARKER = ".idm-harness-report"
@@ -83,6 +89,57 @@ def _umask_mode():
     return 0o777 & ~mask
 
 
+def _owner_tag():
+    host = re.sub(r"[^A-Za-z0-9_.]+", "_", socket.gethostname())[:40] or "host"
+    return f"{host}-{os.getpid()}"
+
+
+def _process_gone(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except (PermissionError, OverflowError, ValueError):
+        return False
+    return False
+
+
+def remove_stale_siblings(out):
+    """Remove ``.<name>.tmp-*`` / ``.<name>.old-*`` siblings of ``out`` left by dead processes of this
+    host (a SIGKILL mid-run); returns the paths removed."""
+    out = Path(out)
+    parent = out.absolute().parent
+    host = _owner_tag().rsplit("-", 1)[0]
+    removed = []
+    try:
+        entries = list(parent.iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        for kind in ("tmp", "old"):
+            prefix = f".{out.name}.{kind}-"
+            if not p.name.startswith(prefix) or p.is_symlink() or not p.is_dir():
+                continue
+            parts = p.name[len(prefix):].rsplit("-", 2)
+            if len(parts) == 3 and parts[0] == host and parts[1].isdigit() and _process_gone(int(parts[1])):
+                shutil.rmtree(p, ignore_errors=True)
+                removed.append(p)
+    return removed
+
+
+@contextmanager
+def _parent_lock(parent):
+    """An exclusive flock on the folder ``parent`` for the block (no lock file is left behind)."""
+    import fcntl
+
+    fd = os.open(parent, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)                 # releases the lock
+
+
 @contextmanager
 def report_folder(out, meta=None):
     """Yield a temporary folder; on success it atomically becomes ``out``.
@@ -97,7 +154,8 @@ def report_folder(out, meta=None):
     parent = out.absolute().parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
+        remove_stale_siblings(out)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-{_owner_tag()}-", dir=parent))
     except OSError as exc:
         raise UsageError(f"{out}: cannot create the output folder ({exc.strerror or exc})") from None
     try:
@@ -106,7 +164,9 @@ def report_folder(out, meta=None):
         marker = {"tool": "idm-harness", "kind": "report", "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         marker.update(meta or {})
         (tmp / MARKER).write_text(json.dumps(marker, indent=1, default=str), encoding="utf-8")
-        _swap_in(tmp, out)
+        interrupts.check()                         # a swallowed Ctrl-C publishes nothing
+        with _parent_lock(parent):
+            _swap_in(tmp, out)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
         raise UsageError(f"{out}: cannot write the report ({exc.strerror or exc})") from None
@@ -125,7 +185,7 @@ def _swap_in(tmp, out):
         out.rmdir()
         os.rename(tmp, out)
         return
-    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.absolute().parent))
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-{_owner_tag()}-", dir=out.absolute().parent))
     old.rmdir()
     os.rename(out, old)
     try:
