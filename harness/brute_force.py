@@ -211,6 +211,9 @@ class OracleEngine(Engine):
         l_dir, dist = light.towards(hits.position)
         side = np.sign(np.sum(hits.normal * l_dir, axis=1))[:, None]
         start = hits.position + 2 * self.step * side * hits.normal
+        # the segment from the moved start to the light (not the hit point's distance: marching that
+        # far from the moved start overshoots a point light by up to two steps)
+        l_dir, dist = light.towards(start)
         sh = intersect(self.scene, start, l_dir, t_min=0.0, t_max=dist, step=self.step)
         return Occlusion(sh.hit, len(hits), int(sh.steps.sum()))
 
