@@ -94,7 +94,7 @@ def check_reference(scene, frame, sample=REFERENCE_SAMPLE):
     return ""
 
 
-def check_memory(scene, subdivisions=None):
+def check_memory(scene, subdivisions=None, knob="a smaller --subdivisions"):
     """Raise ``idm.limits.MemoryLimitError`` (exit 2) when a run of ``scene`` would not fit the
     memory budget: its per-pixel arrays, and the reference mesh at ``subdivisions`` (a dicing
     rate's k is known only after measuring the view; ``reference_mesh.build`` checks it then,
@@ -109,7 +109,7 @@ def check_memory(scene, subdivisions=None):
     except ImportError:
         return
     k = DEFAULT_SUBDIVISIONS if subdivisions is None else subdivisions
-    check_mesh_memory(scene, [k] * len(scene.objects))
+    check_mesh_memory(scene, [k] * len(scene.objects), knob)
 
 
 def reference_params(subdivisions=None, dicing_rate=None):

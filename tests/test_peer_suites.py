@@ -124,7 +124,11 @@ def test_pbrt_reintersection_from_hits_on_random_convex_shapes(name):
         scene = object_scene(surface, params, 0.0, translate, rotate, scale)
         if not representable(name, scene):
             continue
-        eng, hits, _ = hits_into_shape(name, scene, surface, params, rng, 24)
+        try:
+            eng, hits, _ = hits_into_shape(name, scene, surface, params, rng, 24)
+        except ValueError as exc:           # the oracle refuses a march longer than its budget
+            assert name == "brute_force" and "march" in str(exc), (name, seed, exc)
+            continue
         if len(hits) == 0:
             continue
         checked += len(hits)

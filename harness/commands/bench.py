@@ -139,7 +139,10 @@ def _run_worker(engine, args):
         cmd += ["--threads", str(args.threads)]
     if args.resolution:
         cmd += ["--resolution", *map(str, args.resolution)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
+    env = dict(os.environ)
+    if getattr(args, "memory_limit", None):
+        env["IDM_MEMORY_LIMIT"] = str(args.memory_limit)                 # the workers' budget too
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     for line in proc.stdout.splitlines():
         if line.startswith("BENCH "):
             return json.loads(line[6:])
@@ -169,6 +172,9 @@ def main(args):
         if e not in ("idm", "bump", "mesh"):
             raise UsageError(f"--engines: expected a subset of idm,bump,mesh, got {e!r}")
     engines = [e for e in ("idm", "bump") if e in wanted] + ([f"mesh-k{k}" for k in ks] if "mesh" in wanted else [])
+    from harness.runner import check_memory
+
+    check_memory(scene, max(ks) if "mesh" in wanted else 1, "a smaller --k")            # before any worker starts
     W, H = scene.camera.resolution
     tex = sum(o.texture.nbytes for o in scene.objects)
     shapes = ", ".join(f"{o.texture.shape[1]}x{o.texture.shape[0]}" for o in scene.objects)

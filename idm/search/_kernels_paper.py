@@ -775,8 +775,38 @@ def _bound_height(kind, g, ox, oy, oz, dx, dy, dz, t, o1, o2, i1, i2, t_lo_h, t_
     return _height(kind, g, ox + t * dx, oy + t * dy, oz + t * dz)
 
 
+RECENTRE_RATIO = 1024.0
+"""Shift the ray's origin before solving the shell and domain quadratics when the ray passes at
+least this many times closer to the local origin than it starts (see ``_pieces``)."""
+
+
 @kernel
 def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
+    """``_pieces_at`` solved from the ray's point nearest the local origin when the ray starts far
+    away, with every t shifted back.
+
+    The quadratics of the bounds have coefficients ~|o|^2; a ray that starts 2.4e11 away and
+    passes by a cone of size 1 loses all the bits of its roots to cancellation (a "piece" on the
+    zero-thickness shell of a constant map came out 2464 units off the surface, giving hits with
+    v = 1439).  From the nearest point, o' = o + tc d, the coefficients are ~|o'|^2 and the roots
+    are good to |o'| eps; t = tc + t' adds one rounding of tc (found by the pbrt reintersection
+    test, tests/test_peer_suites.py).  Rays that start near the object are solved as they are.
+    """
+    dd = dx * dx + dy * dy + dz * dz
+    tc = -(ox * dx + oy * dy + oz * dz) / dd if dd > 0.0 else 0.0
+    px, py, pz = ox + tc * dx, oy + tc * dy, oz + tc * dz
+    far = (ox * ox + oy * oy + oz * oz) > RECENTRE_RATIO * RECENTRE_RATIO * (px * px + py * py + pz * pz)
+    if not (far and math.isfinite(tc)):
+        return _pieces_at(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out)
+    n, flags = _pieces_at(kind, g, t_lo_h, t_hi_h, px, py, pz, dx, dy, dz, t_min - tc, t_max - tc, out)
+    for k in range(n):
+        out[k, 0] = max(out[k, 0] + tc, t_min)
+        out[k, 1] = min(out[k, 1] + tc, t_max)
+    return n, flags
+
+
+@kernel
+def _pieces_at(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
     """The ray's pieces inside shell and domain, split where its height is lowest.
 
     out: (MAX_PIECES, 7) rows (t0, t1, code, h0, h1, s0, s1); returns (count, flags).  An
