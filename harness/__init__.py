@@ -9,15 +9,28 @@ must not spend half a second importing numpy and numba before the CLI can catch 
 (``harness.interrupts``).  ``compare`` and ``Comparison`` load on first use.
 """
 
+import importlib
+import sys
+import types
 
-def __getattr__(name):
-    if name in ("compare", "Comparison"):
-        import importlib
 
-        module = importlib.import_module("harness.compare")   # callable: harness.compare(test, ref)
+class _Harness(types.ModuleType):
+    """The package, with ``compare`` always the function: Python binds the attribute to the
+    submodule when ``harness.compare`` is first imported; the setter keeps the function."""
 
-        return module if name == "compare" else module.Comparison
-    raise AttributeError(f"module 'harness' has no attribute {name!r}")
+    @property
+    def compare(self):
+        return importlib.import_module("harness.compare").compare
 
+    @compare.setter
+    def compare(self, value):
+        pass
+
+    @property
+    def Comparison(self):
+        return importlib.import_module("harness.compare").Comparison
+
+
+sys.modules[__name__].__class__ = _Harness
 
 __all__ = ["Comparison", "compare"]

@@ -19,8 +19,6 @@ heatmaps with a legend (OpenImageIO).
 from __future__ import annotations
 
 import math
-import sys
-import types
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -208,14 +206,3 @@ def _by_flag(test, maps, cov, shadow_mm):
             row[f"{m}_max"] = float(vals.max()) if vals.size else math.nan
         rows.append(row)
     return rows
-
-
-class _CallableModule(types.ModuleType):
-    """``harness.compare`` names both this module and its function (``docs/design.md``); Python binds
-    the package attribute to the module when it is first imported, so the module calls the function."""
-
-    def __call__(self, test, ref, scene=None, **kwargs):
-        return compare(test, ref, scene, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
