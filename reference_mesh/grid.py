@@ -51,14 +51,14 @@ def axis_grid_lines(n_samples, subdivisions):
     return (m + k).astype(np.float64) / (2.0 * k * n)      # exact integers over one division
 
 
-MIN_AXIS_STEPS = 256
+MIN_AXIS_STEPS = 128
 """Fewest grid steps along each parameter axis, whatever the texture size.
 
 k steps per texel resolve the height map, but the base surface needs steps of its own: a
 1-texel-wide texture at k = 2 would give a sphere of two meridians (a flat lens, most rays
-missing it).  256 steps around a full turn leave a chord sagitta of ``r (1 - cos(pi / 256))
-= 7.5e-5 r`` (tolerances: circle cut by a chord), below 0.01 px for an object 100 px
-across; textures of 128 samples or more along an axis at k >= 2 are not affected."""
+missing it).  128 steps around a full turn leave a chord sagitta of ``r (1 - cos(pi / 128))
+= 3.0e-4 r`` (tolerances: circle cut by a chord), 0.03 px for an object 100 px across;
+textures of 64 samples or more along an axis at k >= 2 are not affected."""
 
 
 def axis_multiplier(n_samples, subdivisions):

@@ -27,12 +27,6 @@ from .tessellate import DEFAULT_SUBDIVISIONS, MeshSet, build, check_subdivisions
 
 
 
-ENTRY_SLACK_ULPS = 4.0
-"""How far (float32 ulps at the mesh's extent) a float64 re-solve may fall outside the triangle
-Embree reported and still be kept unclipped: Embree's own decision errs by at most ~2.6 ulps
-(see ``tolerances``), so a crossing that close is the neighbour's edge seen through rounding."""
-
-
 def check_rays(origins, directions):
     """Validated float64 copies ``(origins, unit directions)`` of two (n, 3) arrays.
 
@@ -121,15 +115,15 @@ def _trace(scene, mesh, origins, directions, threads):
         sel = np.flatnonzero(geom_id == g)
         if sel.size:
             _fill_object(scene.objects[obj_mesh.object_id], obj_mesh, hits, sel, prim_id[sel],
-                         bu[sel], bv[sel], origins[sel], directions[sel], tracer.ulp)
+                         bu[sel], bv[sel], origins[sel], directions[sel])
     return hits
 
 
-def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, tracer_ulp=0.0):
+def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions):
     """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object."""
     tri = obj_mesh.faces[prim]                               # (m, 3)
     p0, p1, p2 = (obj_mesh.vertices[tri[:, c]] for c in range(3))
-    w = barycentrics(p0, p1, p2, origins, directions, bu, bv, slack=tracer_ulp)
+    w = barycentrics(p0, p1, p2, origins, directions, bu, bv)
 
     def interpolate(values):
         return np.einsum("mk,mk...->m...", w, values[tri])
@@ -156,7 +150,7 @@ def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, t
     hits.object_id[rows] = obj_mesh.object_id
 
 
-def barycentrics(p0, p1, p2, origins, directions, bu, bv, slack=0.0):
+def barycentrics(p0, p1, p2, origins, directions, bu, bv):
     """Barycentric weights of each hit on its float64 triangle.
 
     The ray is intersected again, in float64, with the triangle Embree found
@@ -164,10 +158,9 @@ def barycentrics(p0, p1, p2, origins, directions, bu, bv, slack=0.0):
     plane to float64 precision instead of carrying Embree's float32 error (~1e-7 of
     the scene, along the triangle).  Where the float64 crossing falls just outside
     the triangle (Embree's float32 test picked it for a ray through a neighbour within
-    its rounding), the crossing is kept, on the ray and on the triangle's plane extended, as long
-    as it lies within ``ENTRY_SLACK_ULPS`` float32 ulps (``slack``) of the triangle (the plane of
-    a neighbour differs from the surface there by far less than the ulps themselves); further
-    out the weights are clipped to the triangle; where the ray is parallel
+    its rounding), the weights are clipped to the triangle, so the point stays on the surface
+    (off the ray by at most Embree's float32 error; the shadow offset of ``tolerances`` is
+    derived for points on their triangle); where the ray is parallel
     to the float64 plane (zero determinant), Embree's own barycentrics are used.
 
     Parameters
@@ -193,17 +186,8 @@ def barycentrics(p0, p1, p2, origins, directions, bu, bv, slack=0.0):
     safe = np.where(ok, det, 1.0)
     w1 = np.where(ok, np.sum(tvec * pvec, axis=1) / safe, bu)
     w2 = np.where(ok, np.sum(directions * qvec, axis=1) / safe, bv)
-    w = np.stack([1.0 - w1 - w2, w1, w2], axis=1)
-    # distance outside the triangle across each edge: -w_i times the altitude to vertex i
-    area2 = np.linalg.norm(np.cross(e1, e2), axis=1)
-    edges = np.stack([np.linalg.norm(p2 - p1, axis=1), np.linalg.norm(e2, axis=1),
-                      np.linalg.norm(e1, axis=1)], axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        outside = -w * (area2[:, None] / edges)
-    near = ok & np.all(np.where(w < 0, outside <= ENTRY_SLACK_ULPS * slack, True), axis=1)
-    clipped = np.maximum(w, 0.0)
-    clipped /= np.sum(clipped, axis=1, keepdims=True)
-    return np.where(near[:, None], w, clipped)
+    w = np.maximum(np.stack([1.0 - w1 - w2, w1, w2], axis=1), 0.0)
+    return w / np.sum(w, axis=1, keepdims=True)
 
 
 def shadow_rays(light, points, normals, offset):

@@ -168,9 +168,11 @@ def test_intersect_far_origins_keep_accuracy():
     assert np.max(np.abs(far.t[near.hit] - L - near.t[near.hit])) <= 1e-8 * sc.length_scale()
 
 
-def test_intersect_errors_against_reference_mesh_fall_with_k():
+def test_intersect_errors_against_reference_mesh_fall_with_k(monkeypatch):
     """Position error of the reference mesh against idm shrinks ~k^-2 (chords of a smooth surface)."""
     reference_mesh = pytest.importorskip("reference_mesh")
+    # k steps per texel exactly: no floor of grid.MIN_AXIS_STEPS on this small texture
+    monkeypatch.setattr(reference_mesh.grid, "MIN_AXIS_STEPS", 1)
     sc = idm.load_scene(acc.noise_scene("sphere", "bicubic", seed=4, smooth=2, texture_scale=0.1))
     rng = np.random.default_rng(6)
     o = rng.normal(size=(400, 3))

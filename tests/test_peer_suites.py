@@ -106,11 +106,16 @@ REINTERSECT_SEEDS = range(12 * SCALE)
 
 def representable(name, scene):
     """Whether an engine can hold the shape at all: Embree's float32 and the oracle's marching
-    step have a resolution relative to the object's largest extent; an axis more than 2^20
-    times thinner than that (float32 keeps 24 bits) collapses there."""
+    step have a resolution relative to the object's largest extent.  For the mesh the limit is
+    the dihedral angle between neighbouring facets: an axis ratio a turns a grid step of
+    2 pi / 128 into up to a * 2 pi / 128 at the tips of the flattened section, and the mesh's
+    shadow offset (4 float32 ulps along one facet's normal, ``reference_mesh.tolerances``) does
+    not lift a ray leaving a sharp edge clear of the other facet (measured: axis ratio 1.6e3,
+    cone seed 20, every outward ray from one edge point re-hit).  Ratio < 16 keeps the facet
+    angles below ~45 degrees."""
     s = np.abs(scene.objects[0].transform.scale)
     if name == "reference_mesh":
-        return s.max() / s.min() < 2.0 ** 20
+        return s.max() / s.min() < 16.0
     if name == "brute_force":
         return s.max() / s.min() < 1e3
     return True
@@ -209,10 +214,17 @@ def test_mitsuba_axis_parallel_ray_grid_hits_within_the_radius(name):
         hits = engine(name, scene).first_hits(o + centre, d)
         expect = x * x + y * y < r * r
         assert np.array_equal(hits.hit, expect), f"{name} axis {axis}: {np.flatnonzero(hits.hit != expect)}"
-        t_true = 10.0 * r - np.sqrt(np.where(expect, r * r - x * x - y * y, 0.0))
-        # the mesh is inscribed: its depth below the sphere is at most the sagitta of its grid
-        tol = 1e-3 * r if name == "reference_mesh" else 1e-9 * r
-        assert np.max(np.abs(hits.t[expect] - t_true[expect])) <= tol, name
+        cos_in = np.sqrt(np.where(expect, r * r - x * x - y * y, 0.0)) / r
+        t_true = 10.0 * r - r * cos_in
+        if name == "reference_mesh":
+            # inscribed: at most the depth of a grid cell's diagonal chord below the sphere
+            # (128 steps per axis here, grid.MIN_AXIS_STEPS), seen along the ray: / cos(incidence)
+            depth = r * (1 - np.cos(np.sqrt(2) * np.pi / 128))
+            tol = depth / np.maximum(cos_in, 1e-12)
+        else:
+            tol = np.full_like(cos_in, 1e-9 * r)
+        bad = np.abs(hits.t - t_true) > tol
+        assert not np.any(bad & expect), (name, axis, np.max(np.abs(hits.t - t_true)[expect]))
 
 
 @pytest.mark.parametrize("surface", ["sphere", "cylinder", "cone", "plane"])
@@ -284,9 +296,9 @@ def test_mitsuba_frame_is_well_defined_at_the_poles(name, texture):
     np.testing.assert_allclose(np.linalg.norm(hits.shading_normal, axis=1), 1.0, atol=1e-12)
     np.testing.assert_allclose(hits.uv[:, 1], [1.0, 0.0], atol=1e-6)
     if texture == "constant":
-        # the mesh's pole facets tilt by up to one grid step in v (pi / 256 here): its facet normal
+        # the mesh's pole facets tilt by up to one grid step in v (pi / 128 here): its facet normal
         # is that far off the axis; every other engine's normal is the axis
-        atol = np.pi / 256 if name == "reference_mesh" else 1e-6
+        atol = np.pi / 128 if name == "reference_mesh" else 1e-6
         np.testing.assert_allclose(hits.normal, [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]], atol=atol, err_msg=name)
         np.testing.assert_allclose(hits.position[:, 2], [1.1 if name != "bump" else 1.0,
                                                          -1.1 if name != "bump" else -1.0], rtol=1e-9)

@@ -71,9 +71,7 @@ def test_build_sphere_constant_height_within_sagitta(k):
     assert err.min() >= -1e-14                               # inscribed: never outside
     assert err.max() <= bound * (1 + 1e-9)
     assert err.max() > 0.05 * bound                         # the bound is not vacuous
-    # on the ray to float64 rounding of the barycentric point (a few 1e-15 at |P| ~ 1.25, more on the
-    # thin pole triangles of a dense grid)
-    assert distance_to_ray(hits.position, o, d).max() <= 4e-14
+    assert distance_to_ray(hits.position, o, d).max() <= 1e-14
     np.testing.assert_allclose(hits.t, np.linalg.norm(hits.position - o, axis=1), rtol=0, atol=1e-14)
 
 
