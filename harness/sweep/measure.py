@@ -13,8 +13,11 @@ caches: reported as ``first_call_s``, never mixed into the timing), then ``repea
 whole frames, each timed end to end (preparation included: a pyramid, a mesh and its
 BVH); the median is the point's time (``harness.sweep.run`` keeps at most one timing
 task per machine in flight).  One more render under ``tracemalloc``
-gives the peak of numpy/Python memory; Embree's own memory (not traced) is added from
-the engine's ``embree_bytes``.
+gives the peak of numpy/Python memory; Embree's own memory (not traced) is added to the
+peak from the engine's ``embree_bytes``.  ``structure_bytes`` holds only the arrays the
+engine reports (deterministic): ``embree_bytes`` is the growth of resident memory over
+the BVH build, which depends on what the process freed before (a fresh worker and a
+process that has built meshes already differ by megabytes), so it is its own column.
 
 **Error.** At the sampled pixels: position error |p - p_true| in scene-size units and
 in texel units (``harness.metrics.texel_world_length``) over pixels both hit (p50, p99,
@@ -158,7 +161,7 @@ def measure_point(point, ref):
         tracemalloc.stop()
     st = frame.stats
     embree = st.get("embree_bytes") or 0
-    structure = int(st.get("structure_bytes", 0) or 0) + int(st.get("bytes", 0) or 0) + int(embree)
+    structure = int(st.get("structure_bytes", 0) or 0) + int(st.get("bytes", 0) or 0)
     median = statistics.median(times)
     rays = int(st["rays_cast"])
     timings = st["timings"]
@@ -169,7 +172,7 @@ def measure_point(point, ref):
         "rays_per_s": rays / median if median > 0 else float("inf"),
         "primary_time_per_ray_s": trace_s / max(int(st["primary_rays"]), 1),
         "structure_bytes": structure, "texture_bytes": int(st.get("texture_bytes", 0)),
-        "peak_bytes": int(peak_traced) + int(embree),
+        "peak_bytes": int(peak_traced) + int(embree), "embree_bytes": int(embree),
         "triangles": st.get("triangles"),
         "steps_mean": st.get("steps_mean"),
         "host": platform.node(),
