@@ -68,3 +68,13 @@ def test_gate_breaches_when_the_reference_fails(tmp_path, capsys, monkeypatch):
     rc = main(["gate", str(suite), "--out", str(tmp_path / "g"), "--no-cache", "-q", "--no-annotated"])
     out = capsys.readouterr().out
     assert rc == 1 and "reference_valid" in out and "no hits" in out
+
+
+def test_gate_refuses_a_suite_beyond_the_memory_limit_before_rendering(tmp_path, capsys):
+    suite = tmp_path / "big.toml"
+    suite.write_text('name = "big"\n[defaults]\nresolution = [16, 16]\nsubdivisions = 100000\n[thresholds]\n'
+                     'coverage_mismatch = 1.0\n\n[[scenes]]\nscene = "default"\n')
+    rc = main(["gate", str(suite), "--out", str(tmp_path / "g"), "--no-cache", "-q", "--memory-limit", "8G"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "reference mesh" in err and "--memory-limit" in err
+    assert not (tmp_path / "g").exists()
