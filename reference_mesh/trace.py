@@ -133,9 +133,13 @@ def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions):
     height = interpolate(obj_mesh.height)
 
     facet = np.cross(p1 - p0, p2 - p0)
+    # scaled by its largest component before the norm: |facet|^2 of a triangle 1e88 across is
+    # 1e352, which overflowed to inf and left a zero normal (shadow rays then started on the facet)
+    biggest = np.max(np.abs(facet), axis=1, keepdims=True)
+    ok = (biggest[:, 0] > 0) & np.isfinite(biggest[:, 0])
+    facet = facet / np.where(ok[:, None], biggest, 1.0)
     length = np.linalg.norm(facet, axis=1, keepdims=True)
     n_surface = obj.transform.normal_to_world(obj.surface.N(uv[:, 0], uv[:, 1]))
-    ok = length[:, 0] > 0
     facet = np.where(ok[:, None], facet / np.where(ok[:, None], length, 1.0), n_surface)
     facet = np.where(np.sum(facet * n_surface, axis=1, keepdims=True) < 0, -facet, facet)
     _, shading_normal, _ = surface_attributes(obj, uv)

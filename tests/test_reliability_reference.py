@@ -91,3 +91,18 @@ def test_run_reports_a_failed_reference_as_such(tmp_path, capsys, monkeypatch):
     assert "reference" in err and "no hits" in err and err.count("\n") == 1
     page = (out / "default.html").read_text()
     assert 'id="reference-error"' in page and "Error in the reference, not in IDM" in page
+
+
+@pytest.mark.parametrize("radius", [1e-99, 1.0, 1e99])
+def test_reference_shadows_at_extreme_scales_match_idm(radius):
+    # was: at radius >= 1e90 the facet normal's |n|^2 overflowed, normals came out zero and half
+    # of the lit sphere shadowed itself (shadow mismatch 53 %)
+    import harness.engines  # noqa: F401  (registers reference_mesh)
+    from idm.engine import render
+
+    scene = sphere_scene(radius=radius, scale=0.1 * radius)
+    ref, mine = render("reference_mesh", scene), render("minmax", scene)
+    assert np.array_equal(ref.hit, mine.hit) or (ref.hit != mine.hit).sum() <= 2
+    both = ref.hit & mine.hit
+    assert (ref.shadow[both] != mine.shadow[both]).sum() <= 2
+    assert np.all(np.isfinite(ref.normal[ref.hit])) and np.allclose(np.linalg.norm(ref.normal[ref.hit], axis=1), 1.0)
