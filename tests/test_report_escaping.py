@@ -101,3 +101,11 @@ def test_browser_inspector_shows_object_261_by_name(hostile_report):
             assert not errors, errors
         finally:
             b.close()
+
+
+def test_inspector_keeps_values_past_float32_range():
+    from harness.report.inspector import _compact
+
+    assert _compact(np.array([1.0, np.nan, np.inf])).dtype == np.float32
+    big = _compact(np.array([3e99, np.nan]))
+    assert big.dtype == np.float64 and big[0] == 3e99          # not inf in the inspector

@@ -45,7 +45,7 @@ def _engine_arrays(frame, n_lights):
     H, W = frame.hit.shape
     n = H * W
     hit = np.asarray(frame.hit, bool).ravel()
-    t = np.where(hit, frame.t.ravel(), np.nan).astype(np.float32)
+    t = _compact(np.where(hit, frame.t.ravel(), np.nan))
     flags = np.asarray(frame.flags, np.uint32).ravel()
     fdt = np.uint16 if flags.size == 0 or int(flags.max()) < 65536 else np.uint32
     shadow = np.asarray(frame.shadow, bool).reshape(n, -1)[:, :min(n_lights, 32)]
@@ -58,13 +58,22 @@ def _engine_arrays(frame, n_lights):
         "normal": (np.asarray(frame.normal, np.float64).reshape(n, 3).astype(np.float16), 3),
         "shading_normal": (np.asarray(frame.shading_normal, np.float64).reshape(n, 3).astype(np.float16), 3),
         "uv": (np.asarray(frame.uv, np.float64).reshape(n, 2).astype(np.float32), 2),
-        "height": (np.asarray(frame.height, np.float64).ravel().astype(np.float32), 1),
+        "height": (_compact(np.asarray(frame.height, np.float64).ravel()), 1),
         "object_id": (_object_ids(frame.object_id), 1),
         "flags": (flags.astype(fdt), 1),
         "steps": (_steps(frame.steps), 1),
         "shadow": (bits.astype(sdt), 1),
         "rgb": (srgb_preview(frame.image).reshape(n, 3), 3),
     }
+
+
+def _compact(values, small=np.float32):
+    """``values`` as float32, or float64 where a finite value would overflow float32 (a scene
+    1e99 across: its t and position errors would show as infinity in the inspector)."""
+    a = np.asarray(values, np.float64)
+    finite = a[np.isfinite(a)]
+    fits = finite.size == 0 or float(np.max(np.abs(finite))) < float(np.finfo(small).max)
+    return a.astype(small if fits else np.float64)
 
 
 def _object_ids(ids):
@@ -98,7 +107,8 @@ def pack(result, maps_meta):
                 arrays.append((f"{e}.{name}", a, comps))
     for name, _, _ in maps_meta:
         dt = np.float16 if name in HALF_MAPS else np.float32
-        arrays.append((f"err.{name}", np.asarray(cmp.maps[name], np.float64).ravel().astype(dt), 1))
+        values = np.asarray(cmp.maps[name], np.float64).ravel()
+        arrays.append((f"err.{name}", values.astype(dt) if dt == np.float16 else _compact(values), 1))
     if result.bump_comparison is not None:
         arrays.append(("bump_err.image_error",
                        np.asarray(result.bump_comparison.maps["image_error"]).ravel().astype(np.float16), 1))
