@@ -27,7 +27,14 @@ from idm.hits import FLAG_NAMES
 
 from . import metrics as M
 
-__all__ = ["Comparison", "compare"]
+__all__ = ["Comparison", "compare", "reference_limits"]
+
+UNCERTAIN_WARN = 0.02
+"""Share of the union of hit pixels the reference may leave unproven before the report warns."""
+
+BOUND_WARN_RELATIVE = 1e-9
+"""A reference bound (p99) above this fraction of the scene size that also exceeds IDM's
+difference (p99) limits what the comparison can see: the report warns."""
 
 
 @dataclass
@@ -104,12 +111,17 @@ def compare(test, ref, scene=None, worst=10):
     pixel_angle = M.pixel_angle(scene) if scene is not None else None
 
     th, rh = np.asarray(test.hit, bool), np.asarray(ref.hit, bool)
+    # pixels where the reference could not prove its own result are judged nowhere
+    unsure = np.asarray(getattr(ref, "uncertain", None) if getattr(ref, "uncertain", None) is not None
+                        else np.zeros((H, W), bool), bool)
+    bound = np.asarray(getattr(ref, "bound", None) if getattr(ref, "bound", None) is not None
+                       else np.full((H, W), np.nan), np.float64)
     union = th | rh
-    both = th & rh
+    both = th & rh & ~unsure
     same_obj = both & (test.object_id == ref.object_id)
 
     # ---- coverage
-    cov = th ^ rh
+    cov = (th ^ rh) & ~unsure
     sil = M.silhouette_mask(ref, pixel_angle)       # judged against the truth: a hole in test is no silhouette
     n_union = int(union.sum())
     n_cov = int(cov.sum())
@@ -122,6 +134,9 @@ def compare(test, ref, scene=None, worst=10):
         "coverage_mismatch_near_silhouette": int(near.sum()) / n_cov if n_cov else 0.0,
         "coverage_mismatch_interior": int((cov & ~sil).sum()) / n_union if n_union else 0.0,
         "object_mismatch": int((both & ~same_obj).sum()) / int(both.sum()) if both.any() else 0.0,
+        "reference_uncertain_pixels": float(unsure.sum()),
+        "reference_uncertain": int((unsure & union).sum()) / n_union if n_union else 0.0,
+        "reference_certified": float(bool(np.any(np.isfinite(bound[rh & ~unsure])))),
     }
 
     finite = (np.isfinite(test.t) & np.isfinite(test.height)
@@ -153,24 +168,48 @@ def compare(test, ref, scene=None, worst=10):
             maps["position_error_texels"] = put(both, dp / texel)
     else:
         maps["position_error_texels"] = nanmap.copy()
+    # ---- against the reference's own proven error (NaN bound: not certified, counted as 0)
+    b = bound[both]
+    b0 = np.where(np.isfinite(b), b, 0.0)
+    maps["position_error_attributable"] = put(both, np.maximum(0.0, dp - b0))
+    if scene is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            maps["position_error_attributable_texels"] = put(both, np.maximum(0.0, dp - b0) / texel)
+    else:
+        maps["position_error_attributable_texels"] = nanmap.copy()
+    maps["reference_bound"] = put(rh & ~unsure & np.isfinite(bound), bound[rh & ~unsure & np.isfinite(bound)])
+    certified = bool(np.any(np.isfinite(b)))
+    for name, unit in M.ATTRIBUTABLE.items():
+        vals = maps[name][both]
+        limit = b if unit == "world" else (b / texel if scene is not None else np.full(b.shape, np.nan))
+        ok = np.isfinite(vals) & np.isfinite(limit)
+        metrics[f"{name}_attributable_share"] = (float(np.count_nonzero(vals[ok] > limit[ok]) / ok.sum())
+                                                 if certified and ok.any() else math.nan)
 
     # ---- shadows, over (pixel, light) pairs hit in both
     ts, rs = np.asarray(test.shadow, bool), np.asarray(ref.shadow, bool)
     n_lights = ts.shape[-1]
-    shadow_mm = (ts ^ rs) & both[..., None]
+    sh_unsure = getattr(ref, "shadow_uncertain", None)
+    sh_unsure = np.zeros(rs.shape, bool) if sh_unsure is None else np.asarray(sh_unsure, bool)
+    shadow_mm = (ts ^ rs) & both[..., None] & ~sh_unsure
     boundary = M.shadow_boundary_mask(ref)
-    n_pairs = int(both.sum()) * n_lights
+    n_pairs = int((both[..., None] & ~sh_unsure).sum())
     n_sh = int(shadow_mm.sum())
     metrics.update({
         "shadow_mismatch": n_sh / n_pairs if n_pairs else 0.0,
         "shadow_mismatch_pixels": float(n_sh),
         "shadow_mismatch_near_boundary": int((shadow_mm & boundary).sum()) / n_sh if n_sh else 0.0,
         "shadow_mismatch_interior": int((shadow_mm & ~boundary).sum()) / n_pairs if n_pairs else 0.0,
+        "reference_uncertain_shadows": float((sh_unsure & both[..., None]).sum()),
     })
 
     # ---- image
+    # pixels whose reference hit or shadow is unproven are left out: there the reference's
+    # colour is the facet's, which the reference itself does not vouch for
     t_img, r_img = M.srgb_float(test.image), M.srgb_float(ref.image)
-    maps["image_error"] = np.max(np.abs(t_img - r_img), axis=-1)
+    judged = ~(unsure | sh_unsure.any(axis=-1))
+    r_img = np.where(judged[..., None], r_img, t_img)
+    maps["image_error"] = np.where(judged, np.max(np.abs(t_img - r_img), axis=-1), np.nan)
     metrics["image_psnr"], metrics["image_ssim"] = M.image_scores(t_img, r_img)
 
     maps = {name: maps[name] for name in M.METRICS}       # display order
@@ -183,10 +222,35 @@ def compare(test, ref, scene=None, worst=10):
             metrics[f"{name}_{stat}"] = s[stat]
 
     masks = {"coverage_mismatch": cov, "near_silhouette": sil, "shadow_mismatch": shadow_mm,
+             "reference_uncertain": unsure, "reference_uncertain_shadow": sh_unsure,
              "near_shadow_boundary": boundary, "both_hit": both, "union_hit": union,
              "test_hit": th, "ref_hit": rh}
     return Comparison(metrics=metrics, maps=maps, masks=masks, summaries=summaries,
                       by_flag=_by_flag(test, maps, cov, shadow_mm), resolution=(W, H))
+
+
+def reference_limits(metrics, scene_size=None):
+    """Why the reference limits a comparison, as short sentences (empty: it does not).
+
+    * it certifies nothing (a facet reference: no per-pixel bound);
+    * it leaves more than ``UNCERTAIN_WARN`` of the hit pixels unproven;
+    * its bound (p99) is larger than IDM's difference (p99) and than
+      ``BOUND_WARN_RELATIVE`` of the scene size: IDM's errors hide inside it.
+    """
+    out = []
+    if not metrics.get("reference_certified", 0):
+        out.append("the reference certifies nothing (facet hits, no per-pixel bound)")
+        return out
+    unc = metrics.get("reference_uncertain", 0.0)
+    if unc > UNCERTAIN_WARN:
+        out.append(f"the reference could not prove {100 * unc:.1f} % of the pixels (grazing rays, "
+                   f"silhouettes, thin features): they are left out")
+    bound, diff = metrics.get("reference_bound_p99", math.nan), metrics.get("position_error_p99", math.nan)
+    if (scene_size and math.isfinite(bound) and math.isfinite(diff) and bound > diff
+            and bound > BOUND_WARN_RELATIVE * scene_size):
+        out.append(f"the reference's bound (p99 {bound:.2g}) exceeds IDM's difference (p99 {diff:.2g}): "
+                   f"IDM's error there is below what this reference can resolve")
+    return out
 
 
 def _by_flag(test, maps, cov, shadow_mm):

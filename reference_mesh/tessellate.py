@@ -42,10 +42,15 @@ import numpy as np
 
 from idm.surfaces import Sphere
 
+<<<<<<< HEAD
 from .grid import grid_triangles, object_grid_lines
 
 DEFAULT_SUBDIVISIONS = 2
 """k used when neither ``subdivisions`` nor a mesh is given (error O(k^-2) per texel)."""
+=======
+from .grid import object_grid_lines
+from .tolerances import triangle_bounds
+>>>>>>> main
 
 VERTEX_CHUNK = 1 << 18
 """Vertices evaluated per batch (bounds the temporaries of the surface evaluation)."""
@@ -74,6 +79,9 @@ class ObjectMesh:
         The grid lines the mesh was built on.
     object_id : int
         Index of the object in ``scene.objects``.
+    bound : (m,) float64
+        Certified two-sided distance of each triangle to the exact displaced surface over
+        its (u, v) patch, world units (``tolerances.triangle_bounds``).
     """
 
     vertices: np.ndarray
@@ -83,6 +91,7 @@ class ObjectMesh:
     u_lines: np.ndarray
     v_lines: np.ndarray
     object_id: int
+    bound: np.ndarray | None = None
 
     @property
     def n_triangles(self):
@@ -91,7 +100,13 @@ class ObjectMesh:
     @property
     def nbytes(self):
         """Bytes of the mesh arrays (vertices, faces, uv, height)."""
-        return self.vertices.nbytes + self.faces.nbytes + self.uv.nbytes + self.height.nbytes
+        extra = self.bound.nbytes if self.bound is not None else 0
+        return self.vertices.nbytes + self.faces.nbytes + self.uv.nbytes + self.height.nbytes + extra
+
+    @property
+    def max_bound(self):
+        """The largest triangle bound (world units), 0.0 for an empty mesh."""
+        return float(np.max(self.bound)) if self.bound is not None and len(self.bound) else 0.0
 
     def to_trimesh(self):
         """The mesh as a ``trimesh.Trimesh`` (no processing: vertices and faces kept as they are)."""
@@ -124,6 +139,7 @@ class MeshSet:
     scene_hash: str
     stats: dict = field(default_factory=dict)
     _tracer: object = field(default=None, repr=False, compare=False)
+    _fields: object = field(default=None, repr=False, compare=False)
 
     @property
     def n_triangles(self):
@@ -162,6 +178,7 @@ def check_subdivisions(subdivisions):
     return int(subdivisions)
 
 
+<<<<<<< HEAD
 def check_mesh_memory(scene, ks, knob="a smaller --subdivisions"):
     """Raise ``idm.limits.MemoryLimitError`` before building when the meshes of ``scene`` at the
     per-object ``ks`` would not fit the memory budget (and ValueError past Embree's int32 indices)."""
@@ -179,6 +196,10 @@ def check_mesh_memory(scene, ks, knob="a smaller --subdivisions"):
 
 def build(scene, subdivisions=None, *, dicing_rate=None):
     """Tessellate every object of a scene on a uniform grid.
+=======
+def build(scene, subdivisions=None, *, dicing_rate=None, tolerance=None):
+    """Tessellate every object of a scene: uniform, by screen-space rate, or to a tolerance.
+>>>>>>> main
 
     Parameters
     ----------
@@ -189,6 +210,11 @@ def build(scene, subdivisions=None, *, dicing_rate=None):
         Instead of ``subdivisions``: the largest projected edge length in pixels; each
         object gets the smallest k that meets it where the camera sees it
         (``dicing.subdivisions_for_rate``).
+    tolerance : float, optional
+        Instead of both: the largest certified triangle bound (world units) wanted where a
+        camera or shadow ray can meet the surface; each patch is diced until its bound is below
+        it, patches no such ray can meet stay at the coarsest level, and neighbouring levels are
+        stitched crack-free (``reference_mesh.adaptive``).
 
     Returns
     -------
@@ -199,6 +225,10 @@ def build(scene, subdivisions=None, *, dicing_rate=None):
     from .dicing import subdivisions_for_rate
 
     extra = {}
+    if tolerance is not None:
+        if subdivisions is not None or dicing_rate is not None:
+            raise ValueError("tolerance: expected it instead of subdivisions and dicing_rate, got both")
+        return _build_to_tolerance(scene, tolerance)
     if dicing_rate is not None:
         if subdivisions is not None:
             raise ValueError("subdivisions and dicing_rate: expected one of them, got both")
@@ -216,6 +246,7 @@ def build(scene, subdivisions=None, *, dicing_rate=None):
         mesh = tessellate(obj, u_lines, v_lines, object_id=index)
         meshes.append(mesh)
         per_object.append({"name": obj.name, "subdivisions": k, "triangles": mesh.n_triangles,
+                           "max_bound": mesh.max_bound,
                            "vertices": len(mesh.vertices), "bytes": mesh.nbytes,
                            "build_seconds": time.perf_counter() - t0})
     k_all = ks[0] if len(set(ks)) == 1 else None
@@ -224,9 +255,29 @@ def build(scene, subdivisions=None, *, dicing_rate=None):
              "triangles": sum(p["triangles"] for p in per_object),
              "vertices": sum(p["vertices"] for p in per_object),
              "bytes": sum(p["bytes"] for p in per_object),
+             "max_bound": max(p["max_bound"] for p in per_object),
              "build_seconds": time.perf_counter() - start,
              "per_object": per_object, **extra}
     return MeshSet(meshes, k_all, scene.content_hash(), stats)
+
+
+def _build_to_tolerance(scene, tolerance):
+    from .adaptive import build_objects
+
+    start = time.perf_counter()
+    meshes, per_object = [], []
+    for obj, (mesh, info) in zip(scene.objects, build_objects(scene, tolerance)):
+        meshes.append(mesh)
+        per_object.append({"name": obj.name, "subdivisions": None, "triangles": mesh.n_triangles,
+                           "max_bound": mesh.max_bound, "vertices": len(mesh.vertices), "bytes": mesh.nbytes,
+                           **info})
+    stats = {"subdivisions": None, "subdivisions_per_object": [None] * len(meshes), "tolerance": float(tolerance),
+             "triangles": sum(p["triangles"] for p in per_object),
+             "vertices": sum(p["vertices"] for p in per_object),
+             "bytes": sum(p["bytes"] for p in per_object),
+             "max_bound": max(p["max_bound"] for p in per_object),
+             "build_seconds": time.perf_counter() - start, "per_object": per_object}
+    return MeshSet(meshes, None, scene.content_hash(), stats)
 
 
 def tessellate(obj, u_lines, v_lines, object_id=0):
@@ -264,8 +315,10 @@ def tessellate(obj, u_lines, v_lines, object_id=0):
         raise ValueError(f"tessellate: {len(uv)} vertices do not fit Embree's int32 indices; "
                          f"use fewer subdivisions")
     vertices, height = _evaluate(obj, uv)
-    return ObjectMesh(vertices=vertices, faces=faces.astype(np.int32), uv=uv, height=height,
-                      u_lines=u_lines, v_lines=v_lines, object_id=int(object_id))
+    faces = faces.astype(np.int32)
+    bound = triangle_bounds(obj, uv, faces, vertices)
+    return ObjectMesh(vertices=vertices, faces=faces, uv=uv, height=height,
+                      u_lines=u_lines, v_lines=v_lines, object_id=int(object_id), bound=bound)
 
 
 def _check_lines(obj, u_lines, v_lines):
