@@ -53,7 +53,6 @@ class SceneResult:
         return [c for c in self.checks if not c.ok]
 
 
-<<<<<<< HEAD
 REFERENCE_SAMPLE = 16
 """The oracle check of a reference frame casts rays through a REFERENCE_SAMPLE^2 grid of pixels."""
 
@@ -113,9 +112,6 @@ def check_memory(scene, subdivisions=None, knob="a smaller --subdivisions"):
     check_mesh_memory(scene, [k] * len(scene.objects), knob)
 
 
-def reference_params(subdivisions=None, dicing_rate=None):
-    return {k: v for k, v in (("subdivisions", subdivisions), ("dicing_rate", dicing_rate)) if v is not None}
-=======
 def reference_params(subdivisions=None, dicing_rate=None, refine=True, tolerance=None):
     """The reference's options as passed to its renderer (and keyed in the cache).  Hits are
     refined on the exact surface and certified by default; ``refine=False`` (facet hits) is
@@ -125,7 +121,6 @@ def reference_params(subdivisions=None, dicing_rate=None, refine=True, tolerance
     if not refine:
         out["refine"] = False
     return out
->>>>>>> main
 
 
 def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdivisions=None, dicing_rate=None,
@@ -145,12 +140,8 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
     """
     eng = dict(RENDERERS, **(engines or {}))
     label = label or scene.name
-<<<<<<< HEAD
-    check_memory(scene, subdivisions if dicing_rate is None else 1)
-    ref_params = reference_params(subdivisions, dicing_rate)
-=======
+    check_memory(scene, subdivisions if dicing_rate is None and mesh_tolerance is None else 1)
     ref_params = reference_params(subdivisions, dicing_rate, refine, mesh_tolerance)
->>>>>>> main
     frames, wall, cached = {}, {}, {}
 
     def step(text):

@@ -42,15 +42,11 @@ import numpy as np
 
 from idm.surfaces import Sphere
 
-<<<<<<< HEAD
 from .grid import grid_triangles, object_grid_lines
+from .tolerances import triangle_bounds
 
 DEFAULT_SUBDIVISIONS = 2
 """k used when neither ``subdivisions`` nor a mesh is given (error O(k^-2) per texel)."""
-=======
-from .grid import object_grid_lines
-from .tolerances import triangle_bounds
->>>>>>> main
 
 VERTEX_CHUNK = 1 << 18
 """Vertices evaluated per batch (bounds the temporaries of the surface evaluation)."""
@@ -178,7 +174,6 @@ def check_subdivisions(subdivisions):
     return int(subdivisions)
 
 
-<<<<<<< HEAD
 def check_mesh_memory(scene, ks, knob="a smaller --subdivisions"):
     """Raise ``idm.limits.MemoryLimitError`` before building when the meshes of ``scene`` at the
     per-object ``ks`` would not fit the memory budget (and ValueError past Embree's int32 indices)."""
@@ -194,12 +189,8 @@ def check_mesh_memory(scene, ks, knob="a smaller --subdivisions"):
                              f"more than Embree's int32 indices hold; use {knob}")
 
 
-def build(scene, subdivisions=None, *, dicing_rate=None):
-    """Tessellate every object of a scene on a uniform grid.
-=======
 def build(scene, subdivisions=None, *, dicing_rate=None, tolerance=None):
     """Tessellate every object of a scene: uniform, by screen-space rate, or to a tolerance.
->>>>>>> main
 
     Parameters
     ----------

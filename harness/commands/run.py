@@ -86,28 +86,21 @@ def main(args):
         raise UsageError(f"--subdivisions: expected a positive integer, got {args.subdivisions}")
     if args.subdivisions is not None and args.dicing_rate is not None:
         raise UsageError("--subdivisions and --dicing-rate: expected at most one of them")
-<<<<<<< HEAD
     if args.dicing_rate is not None and not 0 < args.dicing_rate < math.inf:
         raise UsageError(f"--dicing-rate: expected a positive finite number, got {args.dicing_rate}")
-    if args.tolerance is not None and not 0 < args.tolerance < math.inf:
-        raise UsageError(f"--tolerance: expected a positive finite number, got {args.tolerance}")
-=======
-    if args.dicing_rate is not None and not args.dicing_rate > 0:
-        raise UsageError(f"--dicing-rate: expected a positive number, got {args.dicing_rate}")
     if args.mesh_tolerance is not None and (args.subdivisions is not None or args.dicing_rate is not None):
         raise UsageError("--mesh-tolerance: expected it instead of --subdivisions and --dicing-rate, got both")
-    if args.mesh_tolerance is not None and not args.mesh_tolerance > 0:
-        raise UsageError(f"--mesh-tolerance: expected a positive number, got {args.mesh_tolerance}")
-    if args.tolerance is not None and not args.tolerance > 0:
-        raise UsageError(f"--tolerance: expected a positive number, got {args.tolerance}")
->>>>>>> main
+    if args.mesh_tolerance is not None and not 0 < args.mesh_tolerance < math.inf:
+        raise UsageError(f"--mesh-tolerance: expected a positive finite number, got {args.mesh_tolerance}")
+    if args.tolerance is not None and not 0 < args.tolerance < math.inf:
+        raise UsageError(f"--tolerance: expected a positive finite number, got {args.tolerance}")
     res = parse_resolution(args.resolution) if args.resolution else None
     over = scene_overrides(res, args.interpolation)
     scenes = [idm.load_scene(n, overrides=over or None) for n in names]      # SceneError -> exit 2
     out = Path(args.out) if args.out else Path("reports") / (slugify(scenes[0].name) if len(scenes) == 1 else "run")
     check_output_folder(out)                                                 # before any long work
     for scene in scenes:                                # every scene's size before the first render
-        runner.check_memory(scene, args.subdivisions if args.dicing_rate is None else 1)
+        runner.check_memory(scene, args.subdivisions if args.dicing_rate is None and args.mesh_tolerance is None else 1)
     cache = None
     if args.cache or args.cache_dir:
         cache = FrameCache(args.cache_dir)
