@@ -263,7 +263,7 @@ def build_objects(scene, tolerance):
     eps = check_tolerance(tolerance)
     grids, e1s, balls = [], [], []
     for obj in scene.objects:
-        u_lines, v_lines = object_grid_lines(obj, 1)
+        u_lines, v_lines = object_grid_lines(obj, 1, min_steps=1)
         e1 = patch_bounds(obj, u_lines, v_lines)
         grids.append((u_lines, v_lines))
         e1s.append(e1)
@@ -276,7 +276,7 @@ def build_objects(scene, tolerance):
                 "tolerance_clamped": clamped}
         if obj.texture.interpolation == "midpoint4":
             k = int(level.max())
-            ul, vl = object_grid_lines(obj, k)
+            ul, vl = object_grid_lines(obj, k, min_steps=1)
             mesh = tessellate(obj, ul, vl, object_id=index)
             info["uniform_k"] = k
         else:

@@ -61,18 +61,22 @@ missing it).  128 steps around a full turn leave a chord sagitta of ``r (1 - cos
 textures of 64 samples or more along an axis at k >= 2 are not affected."""
 
 
-def axis_multiplier(n_samples, subdivisions):
-    """Factor m >= 1 such that k m steps per texel give at least ``MIN_AXIS_STEPS`` along the axis."""
-    return max(1, -(-MIN_AXIS_STEPS // (int(n_samples) * int(subdivisions))))
+def axis_multiplier(n_samples, subdivisions, min_steps=None):
+    """Factor m >= 1 such that k m steps per texel give at least ``min_steps`` (default
+    ``MIN_AXIS_STEPS``) along the axis."""
+    floor = MIN_AXIS_STEPS if min_steps is None else int(min_steps)
+    return max(1, -(-floor // (int(n_samples) * int(subdivisions))))
 
 
-def object_grid_lines(obj, subdivisions):
+def object_grid_lines(obj, subdivisions, min_steps=None):
     """Uniform grid lines ``(u_lines, v_lines)`` of one scene object at k subdivisions per texel
     (more on an axis with fewer than ``MIN_AXIS_STEPS`` steps; for ``midpoint4`` the same
-    factor on both axes, so the steps stay square in texel units)."""
+    factor on both axes, so the steps stay square in texel units).  ``min_steps=1``: the plain
+    lattice of k steps per texel (the tolerance dicing of ``adaptive`` refines to a certified
+    bound, which covers the base surface's chords itself)."""
     H, W = obj.texture.shape
     k = int(subdivisions)
-    mu, mv = axis_multiplier(W, k), axis_multiplier(H, k)
+    mu, mv = axis_multiplier(W, k, min_steps), axis_multiplier(H, k, min_steps)
     if obj.texture.interpolation == "midpoint4":
         mu = mv = max(mu, mv)
     return axis_grid_lines(W, k * mu), axis_grid_lines(H, k * mv)
