@@ -11,9 +11,8 @@ import argparse
 import importlib
 import sys
 
-from idm.scene import SceneError
-
 from .errors import UsageError
+from .safe_text import printable
 
 COMMANDS = {
     "run": "render IDM, the reference mesh and bump mapping, compare, write an HTML report",
@@ -24,6 +23,19 @@ COMMANDS = {
     "figures": "the paper's figures reproduced side by side",
     "trace": "every step of the search for one ray",
 }
+
+
+RENDERING = ("run", "gate", "bench", "sweep", "stress", "figures", "trace")
+"""Commands that render, and so take ``--memory-limit`` (``idm.limits``)."""
+
+
+def _memory_size(text):
+    from idm.limits import parse_size
+
+    try:
+        return parse_size(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _available():
@@ -56,25 +68,53 @@ def build_parser():
     for name, (module, help_text) in modules.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         module.add_arguments(p)
+        if name in RENDERING:
+            from idm.limits import DEFAULT_FRACTION
+
+            p.add_argument("--memory-limit", type=_memory_size, metavar="SIZE",
+                           help="refuse scenes whose estimated memory exceeds SIZE (e.g. 8G, 512M; default: "
+                                f"{int(100 * DEFAULT_FRACTION)} %% of this machine's memory, or $IDM_MEMORY_LIMIT)")
         p.set_defaults(_main=module.main)
     return parser
 
 
 def main(argv=None):
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "command", None):
-        parser.print_help()
-        return 2
+    """Run the command line; returns the exit code (0 ok, 1 a check failed, 2 bad input, 130 interrupted).
+
+    Everything heavy (the commands' modules, numpy, numba, the engines) is imported in here, under
+    the interrupt guard, so Ctrl-C during an import is "interrupted" (130), not a traceback.
+    """
+    from . import interrupts
+
+    args = None
     try:
-        return int(args._main(args) or 0)
-    except (SceneError, UsageError) as exc:
-        print(f"idm-harness {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        with interrupts.guard():
+            from idm.limits import MemoryLimitError, set_memory_limit
+            from idm.scene import SceneError
+
+            try:
+                parser = build_parser()
+                args = parser.parse_args(argv)
+                if not getattr(args, "command", None):
+                    parser.print_help()
+                    return 2
+                set_memory_limit(getattr(args, "memory_limit", None))
+                code = int(args._main(args) or 0)
+                interrupts.check()              # a SIGINT swallowed on the way is still an interrupt
+                return code
+            except (SceneError, UsageError, MemoryLimitError) as exc:
+                print(f"idm-harness {args.command}: error: {printable(exc, newlines=False)}", file=sys.stderr)
+                return 2
+            finally:
+                set_memory_limit(None)
     except KeyboardInterrupt:
         print("idm-harness: interrupted", file=sys.stderr)
         return 130
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python -m harness.cli`` runs this file as ``__main__``, a second copy of the module whose
+    # UsageError the commands (importing ``harness.cli``) do not raise: run the real one.
+    from harness.cli import main as _main
+
+    sys.exit(_main())

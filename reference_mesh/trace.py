@@ -23,10 +23,8 @@ from idm.hits import Hits
 from idm.shading import surface_attributes
 
 from .embree import resolve_threads
-from .tessellate import MeshSet, build, check_subdivisions
+from .tessellate import DEFAULT_SUBDIVISIONS, MeshSet, build, check_subdivisions
 
-DEFAULT_SUBDIVISIONS = 2
-"""k used when neither ``subdivisions`` nor ``mesh`` is given (error O(k^-2) per texel)."""
 
 
 def check_rays(origins, directions):
@@ -181,9 +179,13 @@ def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, r
     height = interpolate(obj_mesh.height)
 
     facet = np.cross(p1 - p0, p2 - p0)
+    # scaled by its largest component before the norm: |facet|^2 of a triangle 1e88 across is
+    # 1e352, which overflowed to inf and left a zero normal (shadow rays then started on the facet)
+    biggest = np.max(np.abs(facet), axis=1, keepdims=True)
+    ok = (biggest[:, 0] > 0) & np.isfinite(biggest[:, 0])
+    facet = facet / np.where(ok[:, None], biggest, 1.0)
     length = np.linalg.norm(facet, axis=1, keepdims=True)
     n_surface = obj.transform.normal_to_world(obj.surface.N(uv[:, 0], uv[:, 1]))
-    ok = length[:, 0] > 0
     facet = np.where(ok[:, None], facet / np.where(ok[:, None], length, 1.0), n_surface)
     facet = np.where(np.sum(facet * n_surface, axis=1, keepdims=True) < 0, -facet, facet)
     _, shading_normal, _ = surface_attributes(obj, uv)
@@ -258,7 +260,9 @@ def barycentrics(p0, p1, p2, origins, directions, bu, bv):
     plane to float64 precision instead of carrying Embree's float32 error (~1e-7 of
     the scene, along the triangle).  Where the float64 crossing falls just outside
     the triangle (Embree's float32 test picked it for a ray through a neighbour within
-    its rounding), the weights are clipped to the triangle; where the ray is parallel
+    its rounding), the weights are clipped to the triangle, so the point stays on the surface
+    (off the ray by at most Embree's float32 error; the shadow offset of ``tolerances`` is
+    derived for points on their triangle); where the ray is parallel
     to the float64 plane (zero determinant), Embree's own barycentrics are used.
 
     Parameters

@@ -22,6 +22,13 @@ from harness.measure.scenes import interior_rays
 from reference_mesh.trace import shadow_rays
 
 
+@pytest.fixture(autouse=True)
+def texel_lattice_only(monkeypatch):
+    """These tests are about the lattice of k steps per texel on small textures: switch off the
+    floor of ``grid.MIN_AXIS_STEPS`` steps per axis (tested in test_reliability_reference.py)."""
+    monkeypatch.setattr(reference_mesh.grid, "MIN_AXIS_STEPS", 1)
+
+
 def scene_of(*objects, lights=(), resolution=(16, 16), eye=(0.0, -4.0, 0.0), look_at=(0.0, 0.0, 0.0)):
     return idm.load_scene({
         "camera": {"eye": list(eye), "look_at": list(look_at), "up": [0.0, 0.0, 1.0],

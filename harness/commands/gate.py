@@ -16,8 +16,10 @@ from pathlib import Path
 
 from idm.search import METHODS
 
+from .. import interrupts
 from ..errors import UsageError
 from ..gate.judge import fmt_number
+from ..safe_text import printable
 
 
 def add_arguments(parser):
@@ -52,7 +54,7 @@ def main(args):
     from ..runner import command_line
 
     suite = load_suite(args.suite)
-    if args.tolerance is not None and not args.tolerance > 0:
+    if args.tolerance is not None and not 0 < args.tolerance < float("inf"):
         raise UsageError(f"--tolerance: expected a positive number, got {args.tolerance}")
     if not args.margin >= 1.0:
         raise UsageError(f"--margin: expected a number >= 1, got {args.margin}")
@@ -65,6 +67,10 @@ def main(args):
         suite.scenes = [s for s in suite.scenes if s.label in args.only]
     out = Path(args.out) if args.out else Path("reports") / f"gate-{slugify(suite.name)}"
     check_output_folder(out)
+    from ..runner import check_memory
+
+    for entry in suite.scenes:                              # every scene's size before the first render
+        check_memory(entry.scene, entry.subdivisions if entry.dicing_rate is None else 1)
     cache = FrameCache(args.cache_dir, enabled=not args.no_cache)
     progress = Progress(total=len(suite.scenes), enabled=False if args.quiet else None)
     with progress:
@@ -74,18 +80,19 @@ def main(args):
             scheduler=args.scheduler,
             command=command_line("gate", [args.suite]))
     n_checks = sum(len(r.checks) for r in results)
+    interrupts.check()                  # a Ctrl-C swallowed on the way is not a pass
     if args.calibrate:
-        print(f"gate {suite.name}: calibration ({len(results)} scenes, {duration(time.perf_counter() - started)}, "
+        print(f"gate {printable(suite.name)}: calibration ({len(results)} scenes, {duration(time.perf_counter() - started)}, "
               f"margin {args.margin:g}x)")
         for label, m, direction, value, current, proposed in calibration_rows(results, suite.scenes, args.margin):
-            print(f"  {label:26s} {m:30s} {direction} measured {fmt_number(value):>11s}  suggested "
+            print(f"  {printable(label, False):26s} {m:30s} {direction} measured {fmt_number(value):>11s}  suggested "
                   f"{fmt_number(proposed):>11s}  current {'-' if current is None else fmt_number(current)}")
         print(f"report: {index}")
         return 0
     for c in breaches:
-        print(c.line())
+        print(printable(c.line(), False))
     verdict = "FAIL" if breaches else "pass"
-    print(f"gate {suite.name}: {verdict}, {len(breaches)} breach{'es' * (len(breaches) != 1)} in {n_checks} "
+    print(f"gate {printable(suite.name)}: {verdict}, {len(breaches)} breach{'es' * (len(breaches) != 1)} in {n_checks} "
           f"checks over {len(results)} scenes ({duration(time.perf_counter() - started)} in all, of which "
           f"{duration(wall)} rendering and comparing; reference cache {cache.hits} hits, "
           f"{cache.misses} misses{'' if cache.enabled else ', off'})")
