@@ -32,7 +32,7 @@ def main(args):
     from ..figures import Context, build_gallery, select
     from ..progress import Progress
     from ..report import check_output_folder
-    from ..runner import command_line
+    from ..runner import check_memory, command_line
     from .run import parse_resolution
 
     try:
@@ -42,9 +42,13 @@ def main(args):
     res = parse_resolution(args.resolution) if args.resolution else DEFAULT_RESOLUTION
     out = Path(args.out) if args.out else Path("reports") / "figures"
     check_output_folder(out)
+    ctx = Context(resolution=res)
+    for panel in panels:                        # memory budget (--memory-limit), before any rendering
+        for name in panel.scenes:
+            check_memory(ctx.scene(name))
     progress = Progress(total=len(panels), enabled=False if args.quiet else None)
     with progress:
-        ctx = Context(resolution=res, progress=progress)
+        ctx.progress = progress
         index, claims = build_gallery(out, panels, ctx, command=command_line("figures", args.only or []))
     for c in claims:
         if c["verdict"] != "not measured":

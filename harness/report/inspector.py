@@ -10,9 +10,9 @@ dtype, components per pixel and byte offset.
 
 Sizes, to keep a 512x512 report reasonable (about 8 MB of base64 for the
 fig13-cube scene): per engine t, height, uv (float32), normals (float16), flags
-and steps (uint16 unless a value needs uint32), object id (int8), shadow bits
+and steps (uint16 unless a value needs uint32), object id (int8, or int16/int32 past 127 objects), shadow bits
 (uint8 up to 8 lights) and the sRGB colour (uint8); for bump mapping only t,
-object id, shading normal, shadows and colour (its geometry is the undisplaced
+object id, shading normal, (u, v) (where it looked the texture up), shadows and colour (its geometry is the undisplaced
 surface); the error maps as float32, angles and image errors as float16.  The hit position is not stored: the inspector rebuilds it as
 eye + t·d from the camera in the manifest (the position error map holds the
 exact |ΔP|).
@@ -21,13 +21,14 @@ exact |ΔP|).
 from __future__ import annotations
 
 import base64
-import json
 import zlib
 
 import numpy as np
 
 from idm.hits import FLAG_NAMES
 from idm.shading import srgb_preview
+
+from .html import json_for_script
 
 
 def _shuffle(a):
@@ -36,15 +37,15 @@ def _shuffle(a):
     return b.reshape(-1, size).T.tobytes() if size > 1 else b.tobytes()
 
 
-BUMP_FIELDS = ("t", "object_id", "shading_normal", "shadow", "rgb")     # the rest is the base surface's
-HALF_MAPS = ("normal_angle_deg", "shading_normal_angle_deg", "blinn_vs_geometric_deg", "image_error")
+BUMP_FIELDS = ("t", "object_id", "shading_normal", "uv", "shadow", "rgb")   # the rest is the base surface's
+HALF_MAPS = ("normal_angle_deg", "shading_normal_angle_deg", "blinn_vs_geometric_deg", "image_error", "image_flip")
 
 
 def _engine_arrays(frame, n_lights):
     H, W = frame.hit.shape
     n = H * W
     hit = np.asarray(frame.hit, bool).ravel()
-    t = np.where(hit, frame.t.ravel(), np.nan).astype(np.float32)
+    t = _compact(np.where(hit, frame.t.ravel(), np.nan))
     flags = np.asarray(frame.flags, np.uint32).ravel()
     fdt = np.uint16 if flags.size == 0 or int(flags.max()) < 65536 else np.uint32
     shadow = np.asarray(frame.shadow, bool).reshape(n, -1)[:, :min(n_lights, 32)]
@@ -57,8 +58,8 @@ def _engine_arrays(frame, n_lights):
         "normal": (np.asarray(frame.normal, np.float64).reshape(n, 3).astype(np.float16), 3),
         "shading_normal": (np.asarray(frame.shading_normal, np.float64).reshape(n, 3).astype(np.float16), 3),
         "uv": (np.asarray(frame.uv, np.float64).reshape(n, 2).astype(np.float32), 2),
-        "height": (np.asarray(frame.height, np.float64).ravel().astype(np.float32), 1),
-        "object_id": (np.clip(np.asarray(frame.object_id).ravel(), -1, 127).astype(np.int8), 1),
+        "height": (_compact(np.asarray(frame.height, np.float64).ravel()), 1),
+        "object_id": (_object_ids(frame.object_id), 1),
         "flags": (flags.astype(fdt), 1),
         "steps": (_steps(frame.steps), 1),
         "shadow": (bits.astype(sdt), 1),
@@ -70,6 +71,24 @@ def _engine_arrays(frame, n_lights):
                        | (np.asarray(frame.shadow_uncertain, bool).reshape(n, -1).any(axis=1).astype(np.uint8)
                           << 1)), 1),
     }
+
+
+def _compact(values, small=np.float32):
+    """``values`` as float32, or float64 where a finite value would overflow float32 (a scene
+    1e99 across: its t and position errors would show as infinity in the inspector)."""
+    a = np.asarray(values, np.float64)
+    finite = a[np.isfinite(a)]
+    fits = finite.size == 0 or float(np.max(np.abs(finite))) < float(np.finfo(small).max)
+    return a.astype(small if fits else np.float64)
+
+
+def _object_ids(ids):
+    """Object ids in the smallest signed type that holds them all (int8 up to 127 objects;
+    never clipped: a clipped id names, and looks up texels in, the wrong object)."""
+    a = np.asarray(ids).ravel()
+    top = int(a.max()) if a.size else 0
+    dt = np.int8 if top <= 127 else np.int16 if top <= 32767 else np.int32
+    return a.astype(dt)
 
 
 def _steps(steps):
@@ -94,7 +113,8 @@ def pack(result, maps_meta):
                 arrays.append((f"{e}.{name}", a, comps))
     for name, _, _ in maps_meta:
         dt = np.float16 if name in HALF_MAPS else np.float32
-        arrays.append((f"err.{name}", np.asarray(cmp.maps[name], np.float64).ravel().astype(dt), 1))
+        values = np.asarray(cmp.maps[name], np.float64).ravel()
+        arrays.append((f"err.{name}", values.astype(dt) if dt == np.float16 else _compact(values), 1))
     if result.bump_comparison is not None:
         arrays.append(("bump_err.image_error",
                        np.asarray(result.bump_comparison.maps["image_error"]).ravel().astype(np.float16), 1))
@@ -127,6 +147,6 @@ def pack(result, maps_meta):
 
 
 def script_tags(manifest, data_b64):
-    meta = json.dumps(manifest, separators=(",", ":")).replace("</", "<\\/")
+    meta = json_for_script(manifest)
     return (f'<script type="application/json" id="inspector-meta">{meta}</script>\n'
             f'<script type="application/octet-stream" id="inspector-data">{data_b64}</script>\n')
