@@ -48,10 +48,12 @@ def test_figures_only_one_panel_writes_the_page_pngs_and_every_claim(gallery):
     assert 0 <= m["coverage_mismatch"] < 0.2 and math.isfinite(m["image_psnr"])
 
 
-def test_figures_bad_only_is_one_line_and_exit_2(tmp_path, capsys):
-    assert main(["figures", "--only", "99", "--out", str(tmp_path / "g")]) == 2
+@pytest.mark.parametrize("argv,needle", [(["--only", "99"], "--only"), (["--only", "13", "--memory-limit", "1M"],
+                                                                        "--memory-limit")])
+def test_figures_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, needle):
+    assert main(["figures", *argv, "--out", str(tmp_path / "g")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--only" in err[0] and "13" in err[0]
+    assert len(err) == 1 and needle in err[0]
     assert not (tmp_path / "g").exists()
 
 
