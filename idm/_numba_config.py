@@ -51,18 +51,22 @@ def set_threads(threads):
 
 
 _PACKAGE = Path(__file__).resolve().parent
+# packages whose private modules hold kernels built with these flags: idm and the reference
+# mesh (its certified refinement, ``reference_mesh/_kernels_refine.py``, calls idm's kernels)
+_KERNEL_PACKAGES = [p for p in (_PACKAGE, _PACKAGE.parent / "reference_mesh") if p.is_dir()]
 _STAMP = "numba-sources.sha256"
 
 
 def _kernel_sources():
     # the modules that hold kernels (private modules by convention) and the constants they read
     files = [_PACKAGE / "_numba_config.py", _PACKAGE / "hits.py", _PACKAGE / "tolerances.py"]
-    files += sorted(f for f in _PACKAGE.rglob("_*.py") if not f.name.startswith("__"))
+    for package in _KERNEL_PACKAGES:
+        files += sorted(f for f in package.rglob("_*.py") if not f.name.startswith("__"))
     return [f for f in dict.fromkeys(files) if f.is_file()]
 
 
 def _cache_folders():
-    return [d for d in _PACKAGE.rglob("__pycache__") if d.is_dir()]
+    return [d for package in _KERNEL_PACKAGES for d in package.rglob("__pycache__") if d.is_dir()]
 
 
 def purge_stale_caches():

@@ -79,8 +79,11 @@ from __future__ import annotations
 import numpy as np
 
 from idm.surfaces import Cone, Cylinder, Plane, Sphere
+from idm.surfaces._kernels import pack_surface
+from idm.texture._kernels import INTERP_CODES
 
-from .tolerances import cell_index, texture_derivative_bounds
+from . import _kernels_refine as _k
+from .tolerances import texture_derivative_bounds
 
 MAX_STEPS = 400
 """Steps of the march per (ray, object) before a ray is declared uncertain."""
@@ -130,24 +133,6 @@ class _DerivativeTables:
         self.levels = np.stack(levels)               # (n_levels + 1, 2, rows, cols)
         self.second = np.stack([tables["Tuu"], tables["Tuv"], tables["Tvv"]])
 
-    def local(self, u, v, du, dv, Tu, Tv):
-        """Tighter (max|T_u|, max|T_v|) from the values at (u, v) where the reachable box
-        ``[u +- du] x [v +- dv]`` stays inside one smooth piece of the reconstruction (one
-        cell; for midpoint4 one of its four triangles): the value there plus the piece's
-        second-derivative bounds times the reach (first-order Taylor bound).  inf elsewhere."""
-        H, W = self.texture.shape
-        x, y = u * W - 0.5, v * H - 0.5
-        f, g = x - np.floor(x), y - np.floor(y)
-        df, dg = du * W, dv * H
-        inside = (f - df >= 0) & (f + df < 1) & (g - dg >= 0) & (g + dg < 1)
-        if self.texture.interpolation == "midpoint4":
-            inside &= (np.abs(g - f) > df + dg) & (np.abs(g + f - 1) > df + dg)
-        row, col = cell_index(self.texture, u, v)
-        tuu, tuv, tvv = self.second[:, row, col]
-        tu = np.abs(Tu) + tuu * du + tuv * dv
-        tv = np.abs(Tv) + tuv * du + tvv * dv
-        return np.where(inside, tu, np.inf), np.where(inside, tv, np.inf)
-
     def _dilate(self, D, s):
         rows, cols = D.shape[1:]
         up = np.clip(np.arange(rows) + s, 0, rows - 1)
@@ -159,16 +144,6 @@ class _DerivativeTables:
             right = np.clip(np.arange(cols) + s, 0, cols - 1)
             left = np.clip(np.arange(cols) - s, 0, cols - 1)
         return np.maximum.reduce([D, D[:, :, right], D[:, :, left]])
-
-    def lookup(self, u, v, du, dv):
-        """(max|T_u|, max|T_v|) over the cells reachable from (u, v) moving by at most du, dv."""
-        H, W = self.texture.shape
-        need = np.maximum(np.ceil(du * W), np.ceil(dv * H))
-        need = np.where(np.isfinite(need), need, np.inf)
-        level = np.searchsorted(self.radii, need)           # len(radii): the global maximum
-        row, col = cell_index(self.texture, u, v)
-        out = self.levels[level, :, row, col]               # (n, 2)
-        return out[:, 0], out[:, 1]
 
 
 class ObjectField:
@@ -185,6 +160,7 @@ class ObjectField:
         self.length_scale = float(obj.surface.length_scale())
         self.t_min, self.t_max = (float(x) for x in obj.height_bounds)
         self.scale = float(scale)
+        self._kernel_args = None
         s = self.surface
         if isinstance(s, Plane):
             self.grad_u, self.grad_v = 1.0 / s.size[0], 1.0 / s.size[1]
@@ -228,51 +204,29 @@ class ObjectField:
             ok &= (np.minimum(u0, u1) >= 0.0) & (np.maximum(u0, u1) <= 1.0)
         return ok
 
-    def g(self, o, d, t):
-        """g and whether the point is in the surface's (u, v) domain, at o + t d (local)."""
-        X = o + t[:, None] * d
-        u, v, h = self.surface.to_uvh(X)
-        return h - self.obj.texture(u, v), self.surface.in_domain(u, v)
+    def kernel_args(self):
+        """The object's arguments of the kernels in ``_kernels_refine`` (built once)."""
+        if self._kernel_args is None:
+            tex, tables = self.obj.texture, self.tables
+            kind, sp = pack_surface(self.surface, self.t_min, self.t_max)
+            grad = np.array([getattr(self, "grad_u", np.nan), getattr(self, "grad_v", np.nan)])
+            consts = (tables.t_abs, self.t_min, self.t_max, self.length_scale,
+                      G_ROUNDING_ULPS * EPS, SPAN_AXIS_FRACTION)
+            self._kernel_args = (kind, sp, grad, np.ascontiguousarray(tex.heights, np.float64),
+                                 INTERP_CODES[tex.interpolation], bool(tex.periodic_u),
+                                 np.ascontiguousarray(tables.levels), tables.radii,
+                                 np.ascontiguousarray(tables.second), consts)
+        return self._kernel_args
 
-    def step_terms(self, o, d, dlen, t, span):
-        """At o + t d: g, eps_g, the Lipschitz constant over [t, t + span'], span' (the span
-        capped near the axis) and the t distance to the (u, v) domain (0 inside)."""
-        X = o + t[:, None] * d
-        s = self.surface
-        u, v, h = s.to_uvh(X)
-        T, T_u, T_v = self.obj.texture.evaluate(u, v)
-        g = h - T
-        if isinstance(s, Plane):
-            span_eff = span
-            gu, gv = self.grad_u, self.grad_v
-            du = np.maximum(0.0, np.maximum(-u, u - 1.0)) * s.size[0]
-            dv = np.maximum(0.0, np.maximum(-v, v - 1.0)) * s.size[1]
-            dom = np.maximum(du, dv) / dlen
-        else:
-            rho = np.hypot(X[:, 0], X[:, 1])
-            span_eff = np.minimum(span, SPAN_AXIS_FRACTION * rho / dlen)
-            move = dlen * span_eff
-            with np.errstate(divide="ignore"):
-                gu = 1.0 / (2 * np.pi * (rho - move))
-                if isinstance(s, Sphere):
-                    gv = 1.0 / (np.pi * (np.linalg.norm(X, axis=1) - move))
-                    dom = np.zeros_like(g)
-                else:
-                    gv = self.grad_v
-                    dom = np.maximum(0.0, np.maximum(-v, v - 1.0)) / gv / dlen
-        move = dlen * span_eff
-        with np.errstate(invalid="ignore"):        # inf * 0 on the axis: NaN reach, global bounds
-            du, dv = gu * move, gv * move
-        tu, tv = self.tables.lookup(u, v, du, dv)
-        lu, lv = self.tables.local(u, v, du, dv, T_u, T_v)
-        tu, tv = np.minimum(tu, lu), np.minimum(tv, lv)
-        lip_rel = np.sqrt(1.0 + (tu * gu) ** 2 + (tv * gv) ** 2)
-        size = np.linalg.norm(o, axis=1) + np.abs(t) * dlen + self.length_scale
-        eps_g = G_ROUNDING_ULPS * EPS * (size * lip_rel + self.tables.t_abs)
-        # outside the shell T_min <= h <= T_max there is no root, and |grad h| = 1
-        shell = np.maximum(h - self.t_max, self.t_min - h) - G_ROUNDING_ULPS * EPS * size
-        dom = np.maximum(dom, shell / dlen)
-        return g, eps_g, dlen * lip_rel, span_eff, dom
+    def point_terms(self, o, d, t):
+        """At o + t d (local): g, eps_g (see ``march``) and whether the point is in the
+        surface's (u, v) domain."""
+        n = len(t)
+        g, eps_g, inside = np.empty(n), np.empty(n), np.empty(n, bool)
+        o, d = np.ascontiguousarray(o, np.float64), np.ascontiguousarray(d, np.float64)
+        _k.point_terms(*self.kernel_args(), o, d, np.linalg.norm(d, axis=1),
+                       np.linalg.norm(o, axis=1), np.ascontiguousarray(t, np.float64), g, eps_g, inside)
+        return g, eps_g, inside
 
 
 def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS):
@@ -298,73 +252,17 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS):
     steps : (n,) int64
     """
     n = len(o)
-    dlen = np.linalg.norm(d, axis=1)
-    ta = lo.astype(np.float64).copy()
-    tb = np.full(n, np.nan) if b is None else np.asarray(b, np.float64).copy()
-    fb = np.full(n, np.nan) if gb is None else np.asarray(gb, np.float64).copy()
-    bracket = np.isfinite(tb)
+    o, d = np.ascontiguousarray(o, np.float64), np.ascontiguousarray(d, np.float64)
+    lo, hi = np.ascontiguousarray(lo, np.float64), np.ascontiguousarray(hi, np.float64)
+    b = np.full(n, np.nan) if b is None else np.ascontiguousarray(b, np.float64)
+    gb = np.full(n, np.nan) if gb is None else np.ascontiguousarray(gb, np.float64)
+    bracket = np.isfinite(b)
     status = np.zeros(n, np.int8)
     steps = np.zeros(n, np.int64)
-    span = np.maximum(np.where(bracket, tb, hi) - lo, 0.0)
-    a, fa = ta.copy(), np.full(n, np.nan)       # Illinois' far-from-b end (not certified)
-    side = np.zeros(n, np.int8)                 # last Illinois update: +1 b side, -1 a side
-    trial = np.full(n, np.nan)
-    unsure = np.zeros(n, np.int64)             # trials that landed within eps_g of zero
-    p_t, p_g = np.full(n, np.nan), np.full(n, np.nan)   # last march point with a reliable sign
-    stop = np.where(bracket, tb, hi)
-    status[stop < lo] = 1                       # an empty stretch: nothing to prove
-    active = np.flatnonzero(lo <= stop)
-    while active.size:
-        idx = active
-        g, eps_g, lip, span_eff, dom = field.step_terms(o[idx], d[idx], dlen[idx], ta[idx], span[idx])
-        reliable = np.abs(g) > eps_g
-        p_t[idx[reliable]], p_g[idx[reliable]] = ta[idx[reliable]], g[reliable]
-        fresh = ~np.isfinite(fa[idx])
-        fa[idx[fresh]] = g[fresh]
-        # Illinois on [a, b]: the trial proposed last round, evaluated now
-        br = bracket[idx] & np.isfinite(trial[idx])
-        if np.any(br):
-            j = idx[br]
-            gm, _ = field.g(o[j], d[j], trial[j])
-            sure = np.abs(gm) > eps_g[br]
-            inside = sure & (np.sign(gm) == np.sign(fb[j]))
-            outside = sure & ~inside
-            on_b, on_a = j[inside], j[outside]
-            fa[on_b[side[on_b] == 1]] *= 0.5
-            tb[on_b], fb[on_b], side[on_b] = trial[on_b], gm[inside], 1
-            fb[on_a[side[on_a] == -1]] *= 0.5
-            a[on_a], fa[on_a], side[on_a] = trial[on_a], gm[outside], -1
-            unsure[j[~sure]] += 1
-        steps[idx] += 1
-        # the certified step
-        ahead = ta[idx] >= a[idx]
-        a[idx[ahead]], fa[idx[ahead]] = ta[idx[ahead]], g[ahead]
-        reach = np.maximum(np.abs(g) - eps_g, 0.0) / lip
-        step = np.maximum(np.minimum(reach, span_eff), dom)
-        span[idx] = np.where(reach >= span_eff, 2.0 * span_eff, 2.0 * reach)
-        t_new = ta[idx] + step
-        ta[idx] = np.where(bracket[idx], np.minimum(t_new, tb[idx]), t_new)
-        stalled = step <= 4 * EPS * np.abs(ta[idx])
-        done_free = ~bracket[idx] & (ta[idx] >= hi[idx])
-        done_root = bracket[idx] & (tb[idx] - ta[idx] <= gap)
-        status[idx[done_free]] = 1
-        # a stalled bracketed row goes on shrinking t_b until its trials land on rounding noise
-        stuck = stalled & (~bracket[idx] | (unsure[idx] >= 3))
-        out = done_free | done_root | stuck | (steps[idx] >= max_steps)
-        keep = idx[~out & bracket[idx]]
-        if keep.size:
-            aa, bb, f1, f2 = np.maximum(a[keep], ta[keep]), tb[keep], fa[keep], fb[keep]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                m = bb - f2 * (bb - aa) / (f2 - f1)
-            bad = ~np.isfinite(m) | (m <= aa) | (m >= bb)
-            m = np.where(bad, 0.5 * (aa + bb), m)
-            # after a trial on rounding noise, try just above it (a sure inside sign there
-            # closes the bracket to within the gap)
-            noisy = unsure[keep] > 0
-            last = trial[keep]
-            m = np.where(noisy & np.isfinite(last), np.minimum(last + 0.5 * gap * unsure[keep], 0.5 * (last + bb)), m)
-            trial[keep] = m
-        active = idx[~out]
+    ta, tb, a, fa, fb, p_t, p_g = (np.empty(n) for _ in range(7))
+    # the loop of the module docstring, one ray at a time (``_kernels_refine.march_rows``)
+    _k.march_rows(*field.kernel_args(), o, d, np.linalg.norm(d, axis=1), np.linalg.norm(o, axis=1),
+                  lo, hi, b, gb, float(gap), int(max_steps), status, ta, tb, a, fa, fb, p_t, p_g, steps)
     # bracketed rows: a root on [p, t_b] (sign change, [p, t_b] inside the domain) and none on
     # [lo, t_a) with p <= t_a put the first root in [t_a, t_b]
     rows = np.flatnonzero(bracket & np.isfinite(p_t))
@@ -401,9 +299,8 @@ def _bracket_end(field, o, d, lo, t_mesh, reach, hi):
     # the mesh's own t carries float64 rounding: never look closer than a few hundred ulps
     reach = np.maximum(reach, BRACKET_FLOOR_ULPS * EPS * (np.abs(t_mesh) * dlen + field.length_scale))
     before = np.maximum(lo, t_mesh - np.where(np.isfinite(reach), reach, 0.0))
-    g0, eps0, _, _, _ = field.step_terms(o, d, dlen, before, np.zeros(len(o)))
-    _, in0 = field.g(o, d, before)
-    gl, epsl, _, _, _ = field.step_terms(o, d, dlen, lo, np.zeros(len(o)))
+    g0, eps0, in0 = field.point_terms(o, d, before)
+    gl, epsl, _ = field.point_terms(o, d, lo)
     use_lo = ~((np.abs(g0) > eps0) & in0)
     g0 = np.where(use_lo, gl, g0)
     b = np.full(len(o), np.nan)
@@ -414,8 +311,7 @@ def _bracket_end(field, o, d, lo, t_mesh, reach, hi):
             break
         j = np.flatnonzero(todo)
         t = np.minimum(t_mesh[j] + factor * reach[j], hi[j])
-        g, eps_g, _, _, _ = field.step_terms(o[j], d[j], dlen[j], t, np.zeros(len(j)))
-        _, inside = field.g(o[j], d[j], t)
+        g, eps_g, inside = field.point_terms(o[j], d[j], t)
         good = inside & (np.abs(g) > eps_g) & (np.sign(g) != np.sign(g0[j]))
         b[j[good]], gb[j[good]] = t[good], g[good]
         todo[j[good]] = False
