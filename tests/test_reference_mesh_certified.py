@@ -164,3 +164,92 @@ def test_frames_carry_bound_and_uncertainty_through_the_cache(tmp_path):
     for name in ("bound", "uncertain", "shadow_uncertain"):
         np.testing.assert_array_equal(getattr(back, name), getattr(frame, name))
     assert np.all(np.isfinite(back.bound[back.hit & ~back.uncertain]))
+
+
+def _local_rays(scene, n, seed):
+    """Random rays in the object's frame, their ball stretch, the facet hits and the reach of
+    each hit triangle's bound slab (as ``trace._trace`` gives them to ``refine``)."""
+    from idm.hits import Hits
+    from reference_mesh.refine import scene_fields
+    from reference_mesh.trace import _fill_object
+
+    rng = np.random.default_rng(seed)
+    o, d = random_rays(scene, n, rng)
+    mesh = reference_mesh.build(scene, 1)
+    geom, prim, bu, bv = mesh.tracer().intersect(o, d, 1)
+    facets, reach = Hits.empty(n), np.full(n, np.nan)
+    sel = np.flatnonzero(geom == 0)
+    _fill_object(scene.objects[0], mesh.objects[0], facets, sel, prim[sel], bu[sel], bv[sel],
+                 o[sel], d[sel], reach)
+    field = scene_fields(scene)[0]
+    obj = scene.objects[0]
+    lo_, hi = field.ball_interval(obj.transform.to_local(o), obj.transform.vector_to_local(d))
+    return (field, obj.transform.to_local(o), obj.transform.vector_to_local(d),
+            np.maximum(lo_, 0.0), hi, facets, reach)
+
+
+def _assert_same_march(a, b, scale, rows_ok=0.99):
+    """Two march results (status, t_a, t_b, root, steps) agree: the same status and steps on
+    (nearly) every ray (a different rounding may move a borderline ray), and the same t to
+    rounding where both proved."""
+    (sa, taa, tba, ra, na), (sb, tab, tbb, rb, nb) = a, b
+    same = (sa == sb) & (na == nb)
+    assert same.mean() >= rows_ok, f"{np.sum(~same)} of {len(sa)} rays marched differently"
+    both = same & (sa == 1)
+    for x, y in ((taa, tab), (tba, tbb), (ra, rb)):
+        fin = both & np.isfinite(x)
+        assert np.array_equal(np.isfinite(x[both]), np.isfinite(y[both]))
+        assert np.all(np.abs(x[fin] - y[fin]) <= 1e-12 * scale)
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+def test_numba_march_takes_the_steps_of_the_numpy_description(surface, interpolation):
+    """The march kernel (one ray at a time) against the vectorised numpy description of the
+    proof (tests/refine_numpy.py, independent code): free marches, bracket ends and brackets."""
+    import refine_numpy
+    from reference_mesh import refine
+
+    scene = small_scene(surface, interpolation, transformed=True)
+    scale = scene.length_scale()
+    field, o, d, lo, hi, facets, reach = _local_rays(scene, 400, 5)
+    live = np.flatnonzero(lo <= hi)
+    free = (refine.march(field, o[live], d[live], lo[live], hi[live]),
+            refine_numpy.march(field, o[live], d[live], lo[live], hi[live]))
+    _assert_same_march(*free, scale)
+    assert np.any(free[0][0] == 1) and np.any(free[0][0] == 0)     # both outcomes exercised
+    rows = np.flatnonzero(facets.hit)
+    args = (o[rows], d[rows], lo[rows], facets.t[rows], reach[rows], hi[rows])
+    b1, g1 = refine._bracket_end(field, *args)
+    b2, g2 = refine_numpy.bracket_end(field, *args)
+    assert np.array_equal(np.isfinite(b1), np.isfinite(b2)) and np.isfinite(b1).mean() > 0.9
+    ok = np.isfinite(b1)
+    assert np.all(np.abs(b1[ok] - b2[ok]) <= 1e-14 * scale)
+    assert np.all(np.abs(g1[ok] - g2[ok]) <= 1e-12 * scale)
+    r = rows[ok]
+    gap = refine.GAP_RELATIVE * scale
+    bracketed = (refine.march(field, o[r], d[r], lo[r], hi[r], b1[ok], g1[ok], gap),
+                 refine_numpy.march(field, o[r], d[r], lo[r], hi[r], b1[ok], g1[ok], gap))
+    _assert_same_march(*bracketed, scale)
+    assert np.mean(bracketed[0][0] == 1) > 0.9
+
+
+def test_march_results_do_not_depend_on_the_thread_count():
+    from idm._numba_config import set_threads
+    from reference_mesh import refine
+
+    scene = small_scene("sphere", "bicubic", transformed=True)
+    field, o, d, lo, hi, facets, reach = _local_rays(scene, 2000, 9)
+    rows = np.flatnonzero(facets.hit)
+    b, gb = refine._bracket_end(field, o[rows], d[rows], lo[rows], facets.t[rows],
+                                reach[rows], hi[rows])
+    out = []
+    for threads in (1, 2):
+        prev = set_threads(threads)
+        try:
+            out.append(refine.march(field, o[rows], d[rows], lo[rows], hi[rows], b, gb,
+                                    refine.GAP_RELATIVE * scene.length_scale()))
+        finally:
+            set_threads(prev)
+    for x, y in zip(*out):
+        assert np.array_equal(x, y, equal_nan=True)
