@@ -9,8 +9,9 @@
 * numba's on-disk cache is keyed on each kernel's *own* source file only, not on
   the modules it calls: a changed ``idm.surfaces._kernels.py`` would leave stale machine code
   in the cache of ``_kernels_minmax.py``.  ``purge_stale_caches`` (run at import)
-  keeps a digest of every kernel source of the package and deletes the package's
-  numba cache files when it changes.
+  keeps a digest of every kernel source of ``idm`` and of ``reference_mesh`` (whose
+  ``_kernels_refine.py`` calls idm's kernels) and deletes both packages' numba cache
+  files when it changes.
 * ``JIT_PARALLEL`` adds ``parallel=True`` for the ray-loop drivers (``prange``);
   per-ray work is independent, so results do not depend on the thread count.
 """

@@ -253,3 +253,15 @@ def test_march_results_do_not_depend_on_the_thread_count():
             set_threads(prev)
     for x, y in zip(*out):
         assert np.array_equal(x, y, equal_nan=True)
+
+
+def test_the_refinement_kernels_are_in_the_numba_cache_digest():
+    """A changed reference kernel must purge stale numba caches like a changed idm kernel."""
+    from pathlib import Path
+
+    from idm import _numba_config
+    import reference_mesh._kernels_refine as k
+
+    assert Path(k.__file__).resolve() in [f.resolve() for f in _numba_config._kernel_sources()]
+    folder = Path(k.__file__).resolve().parent / "__pycache__"
+    assert folder in [f.resolve() for f in _numba_config._cache_folders()]
