@@ -11,6 +11,7 @@ writes ``calibration.toml`` into the report) instead of judging them.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from idm.search import METHODS
@@ -42,8 +43,9 @@ def add_arguments(parser):
 
 
 def main(args):
+    started = time.perf_counter()
     from ..cache import FrameCache
-    from ..gate import calibration_rows, load_suite, run_suite
+    from ..gate import calibration_rows, duration, load_suite, run_suite
     from ..progress import Progress
     from ..report import check_output_folder
     from ..report.outdir import slugify
@@ -73,7 +75,8 @@ def main(args):
             command=command_line("gate", [args.suite]))
     n_checks = sum(len(r.checks) for r in results)
     if args.calibrate:
-        print(f"gate {suite.name}: calibration ({len(results)} scenes, {wall:.1f} s, margin {args.margin:g}x)")
+        print(f"gate {suite.name}: calibration ({len(results)} scenes, {duration(time.perf_counter() - started)}, "
+              f"margin {args.margin:g}x)")
         for label, m, direction, value, current, proposed in calibration_rows(results, suite.scenes, args.margin):
             print(f"  {label:26s} {m:30s} {direction} measured {fmt_number(value):>11s}  suggested "
                   f"{fmt_number(proposed):>11s}  current {'-' if current is None else fmt_number(current)}")
@@ -83,7 +86,8 @@ def main(args):
         print(c.line())
     verdict = "FAIL" if breaches else "pass"
     print(f"gate {suite.name}: {verdict}, {len(breaches)} breach{'es' * (len(breaches) != 1)} in {n_checks} "
-          f"checks over {len(results)} scenes ({wall:.1f} s; reference cache {cache.hits} hits, "
+          f"checks over {len(results)} scenes ({duration(time.perf_counter() - started)} in all, of which "
+          f"{duration(wall)} rendering and comparing; reference cache {cache.hits} hits, "
           f"{cache.misses} misses{'' if cache.enabled else ', off'})")
     print(f"report: {index}")
     return 1 if breaches else 0

@@ -19,6 +19,14 @@ from .junit import junit_xml
 from .suite import Suite, SuiteScene, Threshold, builtin_suites, load_suite
 
 
+def duration(seconds):
+    """``12.3 s`` under a minute, ``4 min 05 s`` above."""
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    m, s = divmod(int(round(seconds)), 60)
+    return f"{m} min {s:02d} s"
+
+
 def _run_on_cluster(suite, options, cache, scheduler, progress):
     """Each scene as one task on the Dask cluster at ``scheduler`` (its workers need this
     package and the scene files; the reference cache folder is theirs, if they share it)."""
@@ -100,12 +108,12 @@ def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, to
                                         [[a, b, c, d, "—" if e is None else e, "—" if f is None else f]
                                          for a, b, c, d, e, f in rows])))
     gate = {"suite": suite.name, "breaches": [] if calibrate else breaches, "n_checks": n_checks,
-            "wall": f"{wall:.1f} s"}
+            "wall": f"scenes rendered and compared in {duration(wall)}"}
     index = build_report(out, results, title=f"idm-harness gate: {suite.name}", index_sections=sections,
                          root_files=files, gate=gate, command=command, progress=progress, annotated=annotated,
                          meta={"suite": suite.name})
     return results, breaches, wall, index
 
 
-__all__ = ["Check", "Suite", "SuiteScene", "Threshold", "builtin_suites", "calibration_rows", "calibration_toml",
+__all__ = ["Check", "Suite", "SuiteScene", "Threshold", "builtin_suites", "calibration_rows", "calibration_toml", "duration",
            "fmt_number", "json_number", "judge", "junit_xml", "load_suite", "run_suite", "suggest"]
