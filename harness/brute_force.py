@@ -29,6 +29,9 @@ from idm.hits import Hits
 from idm.shading import fill_attributes
 
 BISECTION_STEPS = 64   # halvings of dt: 2**-64 * dt is below float64 resolution for any t
+MAX_MARCH_STEPS = 1 << 22
+"""Most marching steps along one ray; a longer march (a shell far larger than its texels, e.g.
+heights 1e37 on a unit sphere) is refused with a ValueError instead of running for days."""
 
 
 def default_step(scene, oversample=4.0):
@@ -82,6 +85,10 @@ def _march(obj, o, d, t_lo, t_hi, dt, block=64):
     active = np.flatnonzero(t_lo < t_hi)
     if active.size == 0:
         return t_hit, evals
+    longest = float(np.max(t_hi[active] - t_lo[active]))
+    if not longest / dt <= MAX_MARCH_STEPS:
+        raise ValueError(f"brute_force: a ray's march through the shell would take {longest / dt:.3g} steps of "
+                         f"{dt:.3g} (at most {MAX_MARCH_STEPS}); pass a larger step")
     t_start = t_lo.copy()
     f_prev = np.full(n, np.nan)
     f_prev[active] = _f(obj, o[active], d[active], t_lo[active, None])[:, 0]
@@ -204,6 +211,9 @@ class OracleEngine(Engine):
         l_dir, dist = light.towards(hits.position)
         side = np.sign(np.sum(hits.normal * l_dir, axis=1))[:, None]
         start = hits.position + 2 * self.step * side * hits.normal
+        # the segment from the moved start to the light (not the hit point's distance: marching that
+        # far from the moved start overshoots a point light by up to two steps)
+        l_dir, dist = light.towards(start)
         sh = intersect(self.scene, start, l_dir, t_min=0.0, t_max=dist, step=self.step)
         return Occlusion(sh.hit, len(hits), int(sh.steps.sum()))
 

@@ -9,12 +9,15 @@ previous report is refused (exit 2).
 
 from __future__ import annotations
 
+import math
+import sys
 from pathlib import Path
 
 from idm.search import DEFAULT_METHOD, METHODS
 from idm.texture.reconstruction import INTERPOLATIONS
 
 from ..errors import UsageError
+from ..safe_text import printable
 
 
 def add_arguments(parser):
@@ -80,6 +83,7 @@ def main(args):
     from ..progress import Progress
     from ..report import build_report, check_output_folder
     from ..report.outdir import slugify
+    from .. import runner
     from ..runner import command_line, run_scene
 
     names = args.scenes or ["default"]
@@ -87,19 +91,21 @@ def main(args):
         raise UsageError(f"--subdivisions: expected a positive integer, got {args.subdivisions}")
     if args.subdivisions is not None and args.dicing_rate is not None:
         raise UsageError("--subdivisions and --dicing-rate: expected at most one of them")
-    if args.dicing_rate is not None and not args.dicing_rate > 0:
-        raise UsageError(f"--dicing-rate: expected a positive number, got {args.dicing_rate}")
+    if args.dicing_rate is not None and not 0 < args.dicing_rate < math.inf:
+        raise UsageError(f"--dicing-rate: expected a positive finite number, got {args.dicing_rate}")
     if args.mesh_tolerance is not None and (args.subdivisions is not None or args.dicing_rate is not None):
         raise UsageError("--mesh-tolerance: expected it instead of --subdivisions and --dicing-rate, got both")
-    if args.mesh_tolerance is not None and not args.mesh_tolerance > 0:
-        raise UsageError(f"--mesh-tolerance: expected a positive number, got {args.mesh_tolerance}")
-    if args.tolerance is not None and not args.tolerance > 0:
-        raise UsageError(f"--tolerance: expected a positive number, got {args.tolerance}")
+    if args.mesh_tolerance is not None and not 0 < args.mesh_tolerance < math.inf:
+        raise UsageError(f"--mesh-tolerance: expected a positive finite number, got {args.mesh_tolerance}")
+    if args.tolerance is not None and not 0 < args.tolerance < math.inf:
+        raise UsageError(f"--tolerance: expected a positive finite number, got {args.tolerance}")
     res = parse_resolution(args.resolution) if args.resolution else None
     over = scene_overrides(res, args.interpolation)
     scenes = [idm.load_scene(n, overrides=over or None) for n in names]      # SceneError -> exit 2
     out = Path(args.out) if args.out else Path("reports") / (slugify(scenes[0].name) if len(scenes) == 1 else "run")
     check_output_folder(out)                                                 # before any long work
+    for scene in scenes:                                # every scene's size before the first render
+        runner.check_memory(scene, args.subdivisions if args.dicing_rate is None and args.mesh_tolerance is None else 1)
     cache = None
     if args.cache or args.cache_dir:
         cache = FrameCache(args.cache_dir)
@@ -123,10 +129,13 @@ def main(args):
                              command=command, progress=progress, annotated=not args.no_annotated, pages=pages)
     for r in results:
         m = r.comparison.metrics
-        print(f"{r.label}: coverage mismatch {m['coverage_mismatch']:.4%} "
+        print(f"{printable(r.label, False)}: coverage mismatch {m['coverage_mismatch']:.4%} "
               f"({m['coverage_mismatch_interior']:.4%} away from silhouettes), "
               f"position error p99 {m['position_error_texels_p99']:.3g} texels, "
               f"normal p99 {m['normal_angle_deg_p99']:.3g} deg, shadow mismatch {m['shadow_mismatch']:.4%}, "
               f"PSNR {m['image_psnr']:.2f} dB, SSIM {m['image_ssim']:.4f}, ꟻLIP mean {m['image_flip_mean']:.4f}")
     print(f"report: {index}")
-    return 0
+    failed = [r for r in results if r.reference_error]
+    for r in failed:
+        print(f"idm-harness run: error: {printable(r.label, False)}: {r.reference_error}", file=sys.stderr)
+    return 1 if failed else 0

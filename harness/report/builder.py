@@ -271,7 +271,12 @@ def scene_page(result, root, nav, annotated=True):
         bad = [c for c in checks if not c.ok]
         verdict = (f' <span class="verdict fail">{len(bad)} breach{"es" * (len(bad) != 1)}</span>' if bad
                    else f' <span class="verdict pass">all {len(checks)} checks pass</span>')
+    if result.reference_error:
+        verdict += ' <span class="verdict fail">reference failed</span>'
     body.append(f"<h1>{esc(result.label)}{verdict}</h1>")
+    if result.reference_error:
+        body.append(f'<p class="bad" id="reference-error"><b>Error in the reference, not in IDM</b>: '
+                    f'{esc(result.reference_error)}. The comparisons below measure the reference\'s failure.</p>')
     body.append(f'<p class="sub">{esc(scene.description)} — <code>{esc(scene.source)}</code></p>')
     p = result.params
     kv = [("resolution", f"{W} × {H}"), ("surfaces", ", ".join(p.get("surfaces", []))),
@@ -473,7 +478,7 @@ def scene_page(result, root, nav, annotated=True):
 def _scene_json(result):
     return {"label": result.label, "scene": result.scene.name, "source": result.scene.source,
             "hash": result.scene.content_hash(), "params": result.params, "wall_s": result.wall,
-            "cached": result.cached, "memory": result.memory,
+            "cached": result.cached, "memory": result.memory, "reference_error": result.reference_error,
             "idm_vs_reference": result.comparison.to_dict(),
             "bump_vs_reference": result.bump_comparison.to_dict() if result.bump_comparison else None,
             "stats": {e: jsonable(_flatten(f.stats)) for e, f in result.frames.items()},
@@ -502,6 +507,7 @@ def index_page(results, title, nav, pages=(), sections=(), gate=None, command=No
                 + "</table>")
     rows = []
     with_gate = bool(gate) or any(r.checks for r in results)
+    with_status = with_gate or any(r.reference_error for r in results)
     for r in results:
         thumb = f'<img class="thumb" src="{esc(r.slug)}/idm.png" alt="{esc(r.label)}">'
         link = f'<a href="{esc(r.slug)}.html">{esc(r.label)}</a>'
@@ -510,13 +516,16 @@ def index_page(results, title, nav, pages=(), sections=(), gate=None, command=No
         row += [_index_value(m, r.comparison.metrics.get(m)) for m in INDEX_METRICS]
         row += [r.wall.get("idm"),
                 f"{fmt(r.wall.get('reference'))} (cache)" if r.cached.get("reference") else r.wall.get("reference")]
-        if with_gate:
-            row.append(f'<span class="verdict fail">{len(r.breaches)} breach{"es" * (len(r.breaches) != 1)}</span>'
-                       if r.breaches else '<span class="verdict pass">pass</span>' if r.checks else "—")
+        if with_status:
+            status = '<b class="bad">reference failed</b> ' if r.reference_error else ""
+            if r.checks:
+                status += (f'<span class="verdict fail">{len(r.breaches)} breach{"es" * (len(r.breaches) != 1)}</span>'
+                           if r.breaches else '<span class="verdict pass">pass</span>')
+            row.append(status or "—")
         rows.append(row)
     heads = ["", "scene", "surfaces", "reconstruction", "method", "pixels"] + \
-            [_index_head(m) for m in INDEX_METRICS] + ["IDM (s)", "reference (s)"] + (["gate"] if with_gate else [])
-    body.append('<h2 id="scenes">Scenes</h2>' + table(heads, rows, raw_cols=(0, 1, len(heads) - 1) if with_gate
+            [_index_head(m) for m in INDEX_METRICS] + ["IDM (s)", "reference (s)"] + (["gate"] if with_status else [])
+    body.append('<h2 id="scenes">Scenes</h2>' + table(heads, rows, raw_cols=(0, 1, len(heads) - 1) if with_status
                                                       else (0, 1)))
     if not with_gate:
         body.append('<p class="muted">No thresholds were judged (<code>idm-harness run</code>); '
