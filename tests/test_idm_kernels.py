@@ -188,15 +188,35 @@ def test_pyramid_range_equals_min_max_of_cells(periodic):
             cidx = np.arange(c0, c0 + nc)
         want_lo = lo0[r0:r1 + 1][:, cidx].min()
         want_hi = hi0[r0:r1 + 1][:, cidx].max()
-        # the pyramid may only widen the range (coarse nodes), never narrow it
+        # the pyramid may only widen the range (coarse nodes, float32 outward), never narrow it
         assert got[0] <= want_lo and got[1] >= want_hi
-        assert got[0] >= lo0.min() and got[1] <= hi0.max()
+        # ... and no further than the extremes of the level-0 cells, rounded outward once
+        lo_all, hi_all = minmax.outward_float32(lo0.min(), hi0.max())
+        assert got[0] >= lo_all and got[1] <= hi_all
 
 
-def test_prepared_memory_within_four_times_the_texture():
-    sc = idm.load_scene("default")
-    p = minmax.prepare(sc.objects[0])
-    assert p.nbytes <= 4 * sc.objects[0].texture.nbytes
+def test_float32_pyramid_is_outward_and_one_step_wide():
+    """Level 0 bounds every cell's float64 bounds, within one float32 step of them."""
+    from idm.texture.reconstruction import cell_bounds
+
+    A = RNG.normal(size=(17, 23)) * np.array([1.0, 1e-7, 3e5])[RNG.integers(0, 3, size=(17, 23))]
+    for interp in ("bilinear", "midpoint4", "bicubic"):
+        lo0, hi0 = cell_bounds(A, interp, True)
+        lo, hi, off, rows, cols = minmax.build_pyramid(lo0, hi0)
+        assert lo.dtype == np.float32 and hi.dtype == np.float32
+        l32 = lo[:lo0.size].reshape(lo0.shape).astype(np.float64)
+        h32 = hi[:hi0.size].reshape(hi0.shape).astype(np.float64)
+        assert np.all(l32 <= lo0) and np.all(h32 >= hi0)
+        # the next float32 inward would no longer bound the cell
+        assert np.all(np.nextafter(lo[:lo0.size], np.float32(np.inf)).reshape(lo0.shape) > lo0)
+        assert np.all(np.nextafter(hi[:hi0.size], np.float32(-np.inf)).reshape(hi0.shape) < hi0)
+
+
+def test_prepared_memory_within_1_4_times_the_texture():
+    for name in ("default", "fig13-cube"):
+        sc = idm.load_scene(name)
+        p = minmax.prepare(sc.objects[0])
+        assert p.nbytes <= 1.4 * sc.objects[0].texture.nbytes
 
 
 def test_cone_sublevel_is_the_offset_cone():

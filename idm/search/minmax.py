@@ -31,8 +31,10 @@ class MinMaxPrepared:
     kind, sp : the surface encoding of ``idm.surfaces._kernels``.
     heights : (H, W) float64 texture heights (shared with the texture, not copied).
     interp, periodic : reconstruction code, column wrap.
-    lo, hi : flat float64 min-max pyramid over the (H + 1) x Wc cells; level L at
-        ``offsets[L]``, shaped ``(rows[L], cols[L])``; level 0 = ``cell_bounds``.
+    lo, hi : flat float32 min-max pyramid over the (H + 1) x Wc cells; level L at
+        ``offsets[L]``, shaped ``(rows[L], cols[L])``; level 0 = ``cell_bounds``
+        rounded outward to float32 (``outward_float32``), so every node still bounds
+        its cells and the structure is about 4/3 of one float64 texture's bytes.
     pad_T : the padding added to T bounds.
     """
 
@@ -60,10 +62,25 @@ class MinMaxPrepared:
         return self.lo[o:o + r * c].reshape(r, c), self.hi[o:o + r * c].reshape(r, c)
 
 
+def outward_float32(lo, hi):
+    """(lo, hi) float64 bounds as float32 rounded outward: lo32 <= lo and hi32 >= hi
+    elementwise (one float32 step down / up where the nearest float32 lies inside)."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    lo32, hi32 = lo.astype(np.float32), hi.astype(np.float32)
+    down = lo32.astype(np.float64) > lo
+    up = hi32.astype(np.float64) < hi
+    lo32[down] = np.nextafter(lo32[down], np.float32(-np.inf))
+    hi32[up] = np.nextafter(hi32[up], np.float32(np.inf))
+    return lo32, hi32
+
+
 def build_pyramid(lo0, hi0):
-    """Min-max pyramid: level L+1 holds the min / max of 2 x 2 nodes of level L
-    (odd edges: the last node alone).  Returns (lo, hi, offsets, rows, cols)."""
-    los, his = [np.ascontiguousarray(lo0, dtype=np.float64)], [np.ascontiguousarray(hi0, dtype=np.float64)]
+    """Min-max pyramid: level 0 is (lo0, hi0) rounded outward to float32; level L+1
+    holds the min / max of 2 x 2 nodes of level L (odd edges: the last node alone;
+    min / max of float32 values are exact, so every level stays conservative).
+    Returns (lo, hi, offsets, rows, cols); lo and hi are flat float32 arrays."""
+    lo32, hi32 = outward_float32(lo0, hi0)
+    los, his = [np.ascontiguousarray(lo32)], [np.ascontiguousarray(hi32)]
     while los[-1].shape[0] > 1 or los[-1].shape[1] > 1:
         lo, hi = los[-1], his[-1]
         r, c = lo.shape
