@@ -110,11 +110,13 @@ class IDMEngine(Engine):
         return {"shading": "idm", "method": self.method, "tolerance": self.tolerance,
                 "threads": _threads(self.threads), "structure_bytes": self.nbytes}
 
-    def nearest(self, origins, directions, t_min, t_max, own_object=None, own_sense=None):
+    def nearest(self, origins, directions, t_min, t_max, own_object=None, own_sense=None, any_hit=False):
         """(t, object_id, uv, flags, steps): nearest root over all objects.
 
         own_object / own_sense : (n,) int arrays; rows whose ray starts on object k get
         that object searched with the given sense (shadow rays), others sense 0.
+        any_hit : only whether a root exists matters (shadow rays): see ``idm.search``;
+            a ray blocked by one object is not searched on the next ones.
         """
         n = len(origins)
         best_t = np.full(n, np.inf)
@@ -130,9 +132,9 @@ class IDMEngine(Engine):
             if own_object is not None:
                 mine = own_object == k
                 sense[mine] = own_sense[mine]
-            t, u, v, fl, st = self.module.trace(obj, self.prepared[k], o_l, d_l, t_min,
-                                                np.minimum(t_max, best_t), self.tolerance,
-                                                self.threads, sense)
+            t_hi = np.where(np.isfinite(best_t), -np.inf, t_max) if any_hit else np.minimum(t_max, best_t)
+            t, u, v, fl, st = self.module.trace(obj, self.prepared[k], o_l, d_l, t_min, t_hi, self.tolerance,
+                                                self.threads, sense, any_hit=any_hit)
             closer = t < best_t
             best_t[closer] = t[closer]
             best_obj[closer] = k
@@ -164,7 +166,8 @@ class IDMEngine(Engine):
     def occluded(self, hits, light):
         l_dir, dist = light.towards(hits.position)
         sense = _leaving_sense(hits.normal, l_dir)
-        t, _, _, _, steps = self.nearest(hits.position, l_dir, np.zeros(len(hits)), dist, hits.object_id, sense)
+        t, _, _, _, steps = self.nearest(hits.position, l_dir, np.zeros(len(hits)), dist, hits.object_id, sense,
+                                         any_hit=True)
         return Occlusion(np.isfinite(t), len(hits), int(steps.sum()))
 
 

@@ -60,18 +60,36 @@ class Transform:
         return np.asarray(x_local) @ self.M.T + self.translate
 
     def to_local(self, x_world):
-        return (np.asarray(x_world) - self.translate) @ self.M_inv.T
+        return _affine(x_world, self.M_inv, self.translate)
 
     def vector_to_local(self, d_world):
         """Directions: not normalised, so a ray parameter t keeps its world meaning."""
-        return np.asarray(d_world) @ self.M_inv.T
+        return _affine(d_world, self.M_inv, None)
 
     def vector_to_world(self, d_local):
         return np.asarray(d_local) @ self.M.T
 
     def normal_to_world(self, n_local):
-        n = np.asarray(n_local) @ self.normal_matrix.T
-        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+        from ._kernels_transform import linear_rows_unit
+
+        x = np.ascontiguousarray(n_local, dtype=np.float64)
+        flat = x.reshape(-1, 3)
+        out = np.empty_like(flat)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            linear_rows_unit(flat, self.normal_matrix, out)
+        return out.reshape(x.shape)
+
+
+def _affine(x, M, t):
+    """Rows of x (shape (..., 3)) mapped to M (x - t) (t None: M x), by a numba loop
+    (the hot maps of the ray engines; see ``idm._kernels_transform``)."""
+    from ._kernels_transform import affine_rows
+
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    flat = x.reshape(-1, 3)
+    out = np.empty_like(flat)
+    affine_rows(flat, M, np.zeros(3) if t is None else t, out)
+    return out.reshape(x.shape)
 
 
 @dataclass

@@ -10,7 +10,7 @@ method is a module (imported lazily) that provides exactly two functions:
     is reused for every ray batch of one render (primary and shadow rays) and must
     expose ``nbytes`` (int): the extra memory it holds, for the benchmark.
 
-``trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads, sense)
+``trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads, sense, any_hit=False)
         -> (t, u, v, flags, steps)``
     First root of ``g(t) = h(X(t)) - T(u(X(t)), v(X(t)))`` on the ray
     ``X(t) = o_local + t d_local`` with ``t_min < t < t_max``.
@@ -28,6 +28,11 @@ method is a module (imported lazily) that provides exactly two functions:
         they leave: ``idm/render.py`` passes the sense opposite to the leaving one
         (from the geometric normal), so the originating root is excluded without
         any epsilon.  Other objects get 0.
+
+    any_hit : bool.  True (shadow rays): only whether a root exists is asked; a
+        method may then stop at the first proven root without locating it, and
+        return for such a ray any finite t in (t_min, t_max) and unspecified u, v,
+        flags (the ``paper`` method ignores it; ``minmax`` stops at the bracket).
 
     Returns t (n,) float64 (inf on a miss), u, v (n,) float64 (NaN on a miss),
     flags (n,) uint32 (bits of ``idm.hits``; set on misses too), steps (n,) int64.

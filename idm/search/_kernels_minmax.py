@@ -395,9 +395,15 @@ def _rec(ev, nev, typ, dec, depth, ta, tb, h_lo, h_hi, T_lo, T_hi, i0, i1, j0, j
 
 @kernel
 def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-               ox0, oy0, oz0, dx, dy, dz, t_lo, t_hi, sense, tol, max_steps,
+               ox0, oy0, oz0, dx, dy, dz, t_lo, t_hi, sense, tol, max_steps, any_hit,
                S, ivl, C, Wk, E, ev):
     """(t, u, v, flags, steps, events) of the first root of g on (t_lo, t_hi); t = inf on a miss.
+
+    any_hit : only whether a root exists is wanted (shadow rays): the search stops at
+        the first sign change of g that is proven to lie in the domain (the segment's
+        conservative (u, v) extent inside it), without solving for the root; t is
+        then the middle of that bracket (finite, inside (t_lo, t_hi)), u and v are
+        NaN and flags hold only the shell's (no per-segment flags).
 
     ev : (m, N_EV) float64 event log (m = 0: none); ``events`` counts the events
         that happened (rows beyond m are not written).
@@ -570,6 +576,10 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             continue
         nev = _rec(ev, nev, ev_kind, DEC_CROSSING, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
                    i0, i1, j0, j1, ga, gb)
+        if any_hit and (kind == geo.SPHERE or (v_lo >= 0.0 and v_hi <= 1.0 and (
+                not plane or (u_lo >= 0.0 and u_lo + u_len <= 1.0)))):
+            # a root of g lies in [a, b] and every point of [a, b] is in the domain
+            return tc + 0.5 * (a + b), np.nan, np.nan, flags, steps, nev
         tr, n_eval = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol)
         steps += n_eval
         u, v, _ = geo.to_uvh(kind, sp, ox + tr * dx, oy + tr * dy, oz + tr * dz)
@@ -594,7 +604,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
 
 @parallel_kernel
 def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-                O, D, t_lo, t_hi, sense, tol, max_steps,
+                O, D, t_lo, t_hi, sense, tol, max_steps, any_hit,
                 out_t, out_u, out_v, out_flags, out_steps):
     """Trace every ray (rows of O, D) in parallel; results into the out_* arrays."""
     n = O.shape[0]
@@ -610,7 +620,7 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
             out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
                 kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
                 O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2], t_lo[r], t_hi[r], sense[r], tol,
-                max_steps, S, ivl, C, Wk, E, ev)
+                max_steps, any_hit, S, ivl, C, Wk, E, ev)
 
 
 @kernel
@@ -623,5 +633,5 @@ def trace_one(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T
     Wk = np.empty((4, 4))
     E = np.empty((4, 4))
     return _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-                      o[0], o[1], o[2], d[0], d[1], d[2], t_lo, t_hi, sense, tol, max_steps,
+                      o[0], o[1], o[2], d[0], d[1], d[2], t_lo, t_hi, sense, tol, max_steps, False,
                       S, ivl, C, Wk, E, ev)

@@ -113,8 +113,9 @@ def prepare(obj):
                           cols=cols, pad_T=PAD_T_REL * mag)
 
 
-def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads=None, sense=None):
-    """First root of g on each ray (interface: ``idm.search``)."""
+def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads=None, sense=None, any_hit=False):
+    """First root of g on each ray (interface: ``idm.search``; ``any_hit``: whether a
+    root exists only, see ``_kernels_minmax._trace_ray``)."""
     from ._kernels_minmax import trace_batch
 
     p = prepared
@@ -134,7 +135,7 @@ def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads=None
     prev = set_threads(threads)
     try:
         trace_batch(p.kind, p.sp, p.heights, p.interp, p.periodic, p.lo, p.hi, p.offsets, p.rows, p.cols,
-                    p.pad_T, o, d, t_lo, t_hi, sense, float(tolerance), MAX_STEPS,
+                    p.pad_T, o, d, t_lo, t_hi, sense, float(tolerance), MAX_STEPS, bool(any_hit),
                     out_t, out_u, out_v, out_flags, out_steps)
     finally:
         set_threads(prev)

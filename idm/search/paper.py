@@ -149,7 +149,7 @@ def _as_rows(x, n, name, dtype=np.float64):
     return a
 
 
-def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance=None, threads=None, sense=None):
+def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance=None, threads=None, sense=None, any_hit=False):
     """First root of h(X(t)) - T(u, v) on each ray, by the paper's search (idm.search interface).
 
     o_local, d_local : (n, 3) float64 local-frame origins and (unnormalised) directions.
