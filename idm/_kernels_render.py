@@ -118,16 +118,20 @@ def hit_attributes(kind, sp, A, interp, periodic, U, V, bump, out_T, out_n, out_
             if gx * Nx + gy * Ny + gz * Nz < 0.0:
                 gx, gy, gz = -gx, -gy, -gz
         out_n[r, 0], out_n[r, 1], out_n[r, 2] = gx, gy, gz
-        # Blinn: |S_u x S_v| N + T_u (N x S_v) - T_v (N x S_u)
-        cx, cy, cz = _cross(sux, suy, suz, svx, svy, svz)
-        nl = math.sqrt(cx * cx + cy * cy + cz * cz)
-        ax, ay, az = _cross(Nx, Ny, Nz, svx, svy, svz)
-        bx, by, bz = _cross(Nx, Ny, Nz, sux, suy, suz)
-        bnx = nl * Nx + T_u * ax - T_v * bx
-        bny = nl * Ny + T_u * ay - T_v * by
-        bnz = nl * Nz + T_u * az - T_v * bz
-        ln = math.sqrt(bnx * bnx + bny * bny + bnz * bnz)
-        if ln > 0.0 and math.isfinite(ln):
-            out_s[r, 0], out_s[r, 1], out_s[r, 2] = bnx / ln, bny / ln, bnz / ln
-        else:
-            out_s[r, 0], out_s[r, 1], out_s[r, 2] = Nx, Ny, Nz
+        out_s[r, 0], out_s[r, 1], out_s[r, 2] = blinn(Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, T_u, T_v)
+
+
+@kernel(inline="always")
+def blinn(Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, T_u, T_v):
+    """Unit Blinn normal |S_u x S_v| N + T_u (N x S_v) - T_v (N x S_u) (N where it vanishes)."""
+    cx, cy, cz = _cross(sux, suy, suz, svx, svy, svz)
+    nl = math.sqrt(cx * cx + cy * cy + cz * cz)
+    ax, ay, az = _cross(Nx, Ny, Nz, svx, svy, svz)
+    bx, by, bz = _cross(Nx, Ny, Nz, sux, suy, suz)
+    bnx = nl * Nx + T_u * ax - T_v * bx
+    bny = nl * Ny + T_u * ay - T_v * by
+    bnz = nl * Nz + T_u * az - T_v * bz
+    ln = math.sqrt(bnx * bnx + bny * bny + bnz * bnz)
+    if ln > 0.0 and math.isfinite(ln):
+        return bnx / ln, bny / ln, bnz / ln
+    return Nx, Ny, Nz

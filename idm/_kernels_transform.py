@@ -12,7 +12,7 @@ import math
 
 from numba import prange
 
-from idm._numba_config import parallel_kernel
+from idm._numba_config import kernel, parallel_kernel
 
 
 @parallel_kernel
@@ -25,15 +25,18 @@ def affine_rows(X, M, t, out):
             out[i, j] = x0 * M[j, 0] + x1 * M[j, 1] + x2 * M[j, 2]
 
 
+@kernel(inline="always")
+def unit_map(M, x0, x1, x2):
+    """M @ x / |M @ x| (a zero vector gives NaN as numpy would)."""
+    y0 = x0 * M[0, 0] + x1 * M[0, 1] + x2 * M[0, 2]
+    y1 = x0 * M[1, 0] + x1 * M[1, 1] + x2 * M[1, 2]
+    y2 = x0 * M[2, 0] + x1 * M[2, 1] + x2 * M[2, 2]
+    n = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+    return y0 / n, y1 / n, y2 / n
+
+
 @parallel_kernel
 def linear_rows_unit(X, M, out):
-    """out[i] = M @ X[i] / |M @ X[i]| (normals; a zero row gives NaN as numpy would)."""
+    """out[i] = M @ X[i] / |M @ X[i]| (normals)."""
     for i in prange(X.shape[0]):
-        x0, x1, x2 = X[i, 0], X[i, 1], X[i, 2]
-        y0 = x0 * M[0, 0] + x1 * M[0, 1] + x2 * M[0, 2]
-        y1 = x0 * M[1, 0] + x1 * M[1, 1] + x2 * M[1, 2]
-        y2 = x0 * M[2, 0] + x1 * M[2, 1] + x2 * M[2, 2]
-        n = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
-        out[i, 0] = y0 / n
-        out[i, 1] = y1 / n
-        out[i, 2] = y2 / n
+        out[i, 0], out[i, 1], out[i, 2] = unit_map(M, X[i, 0], X[i, 1], X[i, 2])

@@ -9,8 +9,8 @@
 * numba's on-disk cache is keyed on each kernel's *own* source file only, not on
   the modules it calls: a changed ``idm.surfaces._kernels.py`` would leave stale machine code
   in the cache of ``_kernels_minmax.py``.  ``purge_stale_caches`` (run at import)
-  keeps a digest of every kernel source of the package and deletes the package's
-  numba cache files when it changes.
+  keeps a digest of every kernel source of the package (and of ``reference_mesh``,
+  whose kernels call ours) and deletes their numba cache files when it changes.
 * ``JIT_PARALLEL`` adds ``parallel=True`` for the ray-loop drivers (``prange``);
   per-ray work is independent, so results do not depend on the thread count.
 """
@@ -51,18 +51,22 @@ def set_threads(threads):
 
 
 _PACKAGE = Path(__file__).resolve().parent
+# the packages whose kernels use these flags (reference_mesh's float64 rebuild calls
+# idm kernels, so its cache goes stale with them)
+_ROOTS = [_PACKAGE] + [p for p in (_PACKAGE.parent / "reference_mesh",) if p.is_dir()]
 _STAMP = "numba-sources.sha256"
 
 
 def _kernel_sources():
     # the modules that hold kernels (private modules by convention) and the constants they read
     files = [_PACKAGE / "_numba_config.py", _PACKAGE / "hits.py", _PACKAGE / "tolerances.py"]
-    files += sorted(f for f in _PACKAGE.rglob("_*.py") if not f.name.startswith("__"))
+    for root in _ROOTS:
+        files += sorted(f for f in root.rglob("_*.py") if not f.name.startswith("__"))
     return [f for f in dict.fromkeys(files) if f.is_file()]
 
 
 def _cache_folders():
-    return [d for d in _PACKAGE.rglob("__pycache__") if d.is_dir()]
+    return [d for root in _ROOTS for d in root.rglob("__pycache__") if d.is_dir()]
 
 
 def purge_stale_caches():

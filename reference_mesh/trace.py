@@ -20,9 +20,9 @@ import numpy as np
 from idm.engine import Engine, Occlusion, register_engine
 from idm.engine import render as render_engine
 from idm.hits import Hits
-from idm.shading import surface_attributes
 
 from .embree import resolve_threads
+from .rebuild import fill_object
 from .tessellate import MeshSet, build, check_subdivisions
 
 DEFAULT_SUBDIVISIONS = 2
@@ -122,34 +122,10 @@ def _trace(scene, mesh, origins, directions, threads):
 
 
 def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions):
-    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object."""
-    tri = obj_mesh.faces[prim]                               # (m, 3)
-    p0, p1, p2 = (obj_mesh.vertices[tri[:, c]] for c in range(3))
-    w = barycentrics(p0, p1, p2, origins, directions, bu, bv)
-
-    def interpolate(values):
-        return np.einsum("mk,mk...->m...", w, values[tri])
-
-    position = w[:, :1] * p0 + w[:, 1:2] * p1 + w[:, 2:] * p2
-    uv = interpolate(obj_mesh.uv)
-    height = interpolate(obj_mesh.height)
-
-    facet = np.cross(p1 - p0, p2 - p0)
-    length = np.linalg.norm(facet, axis=1, keepdims=True)
-    n_surface = obj.transform.normal_to_world(obj.surface.N(uv[:, 0], uv[:, 1]))
-    ok = length[:, 0] > 0
-    facet = np.where(ok[:, None], facet / np.where(ok[:, None], length, 1.0), n_surface)
-    facet = np.where(np.sum(facet * n_surface, axis=1, keepdims=True) < 0, -facet, facet)
-    _, shading_normal, _ = surface_attributes(obj, uv)
-
-    hits.hit[rows] = True
-    hits.t[rows] = np.sum((position - origins) * directions, axis=1)
-    hits.position[rows] = position
-    hits.normal[rows] = facet
-    hits.shading_normal[rows] = shading_normal
-    hits.uv[rows] = uv
-    hits.height[rows] = height
-    hits.object_id[rows] = obj_mesh.object_id
+    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object
+    (the float64 rebuild described in the module docstring, one numba pass:
+    ``reference_mesh.rebuild``)."""
+    fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions)
 
 
 def barycentrics(p0, p1, p2, origins, directions, bu, bv):

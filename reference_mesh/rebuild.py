@@ -1,0 +1,47 @@
+"""The float64 rebuild of Embree's hits on one object, in one numba pass.
+
+``reference_mesh.trace._fill_object`` calls ``fill_object``: the kernel
+(``_kernels_rebuild.rebuild``) re-solves each ray against its float64 triangle,
+interpolates the hit point, uv and T, orients the facet normal and evaluates the
+Blinn shading normal, so no per-hit numpy temporaries are made (the numpy
+twin of the same steps is ``trace.barycentrics`` + ``idm.shading.surface_attributes``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from idm._numba_config import set_threads
+from idm.surfaces import _kernels as geo
+from idm.texture._kernels import INTERP_CODES
+
+
+def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, threads=None):
+    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object."""
+    from ._kernels_rebuild import rebuild
+
+    m = len(rows)
+    kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
+    tex = obj.texture
+    pos, n_geo, n_sh, uv = (np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 2)))
+    t, height = np.empty(m), np.empty(m)
+    f64 = np.float64
+    prev = set_threads(threads)
+    try:
+        rebuild(np.ascontiguousarray(obj_mesh.vertices, f64), np.ascontiguousarray(obj_mesh.faces),
+                np.ascontiguousarray(obj_mesh.uv, f64), np.ascontiguousarray(obj_mesh.height, f64),
+                np.ascontiguousarray(prim, np.int64), np.ascontiguousarray(bu, f64), np.ascontiguousarray(bv, f64),
+                np.ascontiguousarray(origins, f64), np.ascontiguousarray(directions, f64),
+                kind, sp, np.ascontiguousarray(tex.heights, f64), INTERP_CODES[tex.interpolation],
+                bool(tex.periodic_u), np.ascontiguousarray(obj.transform.normal_matrix),
+                pos, t, uv, height, n_geo, n_sh)
+    finally:
+        set_threads(prev)
+    hits.hit[rows] = True
+    hits.t[rows] = t
+    hits.position[rows] = pos
+    hits.normal[rows] = n_geo
+    hits.shading_normal[rows] = n_sh
+    hits.uv[rows] = uv
+    hits.height[rows] = height
+    hits.object_id[rows] = obj_mesh.object_id
