@@ -16,6 +16,11 @@ loaded); "traced" is the peak of an additional run under tracemalloc (numpy
 and Python allocations only, not Embree's).  For IDM, "structure" is the
 min-max pyramid's bytes (the method's extra memory beyond the texture).
 
+``--all`` instead runs IDM and the default reference mesh
+(``reference_mesh.DEFAULT_SUBDIVISIONS``) end to end on every built-in scene, at
+512x512 unless ``--resolution`` is given, and prints one row per scene with the
+mesh / IDM ratio (the claim that IDM beats the explicit mesh everywhere).
+
 Not a test: the figures depend on the machine and its load; targets are
 printed next to the ratios for reference.
 """
@@ -48,6 +53,9 @@ def add_arguments(parser):
     parser.add_argument("--engines", default="idm,bump,mesh",
                         help="comma-separated subset of idm,bump,mesh (default: all)")
     parser.add_argument("--json", help="also write the figures as JSON to this path")
+    parser.add_argument("--all", action="store_true", dest="all_scenes",
+                        help="IDM vs the default reference mesh end to end on every built-in scene "
+                             "(512x512 unless --resolution; the scene argument is then not used)")
     parser.add_argument("--worker", help=argparse_suppress())
 
 
@@ -81,6 +89,8 @@ def _render_fn(engine, args):
         return lambda sc: idm.render(sc, shading="bump", threads=args.threads)
     import reference_mesh
 
+    if engine == "mesh-default":
+        return lambda sc: reference_mesh.render(sc, threads=args.threads)
     k = int(engine.split("-k")[1])
     return lambda sc: reference_mesh.render(sc, subdivisions=k, threads=args.threads)
 
@@ -150,12 +160,54 @@ def _mb(x):
     return "-" if x is None else f"{x / 2**20:8.1f}"
 
 
+def _main_all(args):
+    """``--all``: IDM vs the default reference mesh on every built-in scene."""
+    import copy
+
+    import idm
+    from reference_mesh import DEFAULT_SUBDIVISIONS
+
+    res = tuple(args.resolution) if args.resolution else (512, 512)
+    names = idm.builtin_scenes()
+    print(f"idm-harness bench --all: {len(names)} built-in scenes at {res[0]}x{res[1]}; IDM ({args.method}) vs the "
+          f"default reference mesh (k = {DEFAULT_SUBDIVISIONS}), end to end (preparation + primary and shadow rays "
+          f"+ shading); median of {args.repeats} repeat(s); cpu cores: {os.cpu_count()}")
+    hdr = f"{'scene':16s} {'IDM s':>8s} {'mesh s':>8s} {'mesh/IDM':>9s}  IDM phases (median s)"
+    print(hdr)
+    print("-" * (len(hdr) + 40))
+    rows = []
+    for name in names:
+        a = copy.copy(args)
+        a.scene, a.resolution = name, list(res)
+        r_idm, r_mesh = _run_worker("idm", a), _run_worker("mesh-default", a)
+        m_idm, m_mesh = statistics.median(r_idm["totals"]), statistics.median(r_mesh["totals"])
+        ph = " ".join(f"{k}={statistics.median(p.get(k, 0.0) for p in r_idm['phases']):.3f}"
+                      for k in r_idm["phases"][0] if k != "total")
+        print(f"{name:16s} {m_idm:8.3f} {m_mesh:8.3f} {m_mesh / m_idm:9.2f}  {ph}", flush=True)
+        rows.append({"scene": name, "idm_s": m_idm, "mesh_s": m_mesh, "mesh_over_idm": m_mesh / m_idm,
+                     "idm": r_idm, "mesh": r_mesh})
+    slower = [r["scene"] for r in rows if r["mesh_over_idm"] < 1.0]
+    print()
+    print("IDM faster than the default reference mesh on every scene" if not slower else
+          f"IDM NOT faster than the default reference mesh on: {', '.join(slower)}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"resolution": list(res), "subdivisions": DEFAULT_SUBDIVISIONS, "rows": rows}, fh, indent=1,
+                      default=float)
+    return 0
+
+
 def main(args):
     if args.worker:
         return _worker(args)
     from harness.errors import UsageError
 
     import idm
+
+    if args.all_scenes:
+        if args.repeats < 1:
+            raise UsageError("--repeats: expected a positive integer")
+        return _main_all(args)
 
     try:
         scene = _load(args)
