@@ -8,8 +8,8 @@ Per ray, in the object's local frame:
 2. front-to-back subdivision with an explicit stack (each entry caches the point
    records and g of its two ends, so a split costs one new point): a popped
    segment ``[a, b]`` gets its exact height interval and conservative (u, v)
-   extent (``idm.surfaces._kernels.segment_extent_cached``); the texel cells it may touch give
-   the min/max of T from the min-max pyramid (``_pyramid_range``) or, when they
+   extent (``idm.surfaces._kernels.segment_extent_line``; what depends on the line
+   alone is computed once per ray); the texel cells it may touch give the min/max of T from the min-max pyramid (``_pyramid_range``) or, when they
    are at most 2 x 2, the bounds of the reconstruction over the segment's
    sub-rectangle of each cell (``_subrect_values``: exact for bilinear and
    midpoint4, the Bernstein net of the reparametrised sub-patch for bicubic),
@@ -430,6 +430,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     # the tolerance can be no finer than the float spacing of s
     span = max(abs(ivl[0, 0]), abs(ivl[n - 1, 1]))
     tol = max(tol, T_FLOOR_ULPS * EPS * span)
+    lc = geo.line_constants(kind, sp, ox, oy, oz, dx, dy, dz)     # once per ray
     top = 0
     for k in range(n - 1, -1, -1):
         a, b = ivl[k, 0], ivl[k, 1]
@@ -454,8 +455,8 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             flags |= BUDGET_EXHAUSTED
             nev = _rec(ev, nev, EV_BUDGET, 0, top, tc + a, tc + b, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, 0.0, 0.0)
             break
-        h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent_cached(
-            kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, ra, ub, vb, hb, rb)
+        h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent_line(
+            kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, ra, ub, vb, hb, rb)
         if kind != geo.SPHERE:
             if v_hi < 0.0 or v_lo > 1.0 or (plane and (u_lo + u_len < 0.0 or u_lo > 1.0)):
                 nev = _rec(ev, nev, EV_SEGMENT, DEC_DOMAIN, top, tc + a, tc + b, h_lo, h_hi, 0.0, 0.0,

@@ -60,7 +60,11 @@ Functions (all ``@njit``; scalars in, tuples out):
     by the rounding of the endpoint evaluations.
 ``point_record(kind, sp, o, d, t) -> (u, v, h, rho)`` and
 ``segment_extent_cached(kind, sp, o, d, a, b, *record_a, *record_b)``
-    the same from the cached records of the two ends (one new point per split).
+    the same from the cached records of the two ends (one new point per split);
+    ``line_constants(kind, sp, o, d)`` and ``segment_extent_line(kind, sp, o, d,
+    lc, a, b, *record_a, *record_b)`` split it into what depends on the line only
+    (lengths, the closest approaches to the centre and the axis, the latitude
+    extremum: computed once per ray) and the per-segment rest; same numbers.
 ``segment_rates(kind, sp, o, d, a, b) -> (dh_lo, dh_hi, du_lo, du_hi, dv_lo, dv_hi)``
     intervals of dh/dt, du/dt, dv/dt on ``[a, b]`` (inf where unbounded).
 ``range_flags(kind, sp, o, d, a, b, H) -> flags``
@@ -553,20 +557,59 @@ def point_record(kind, sp, ox, oy, oz, dx, dy, dz, t):
 
 
 @kernel
+def line_constants(kind, sp, ox, oy, oz, dx, dy, dz):
+    """What ``segment_extent_cached`` needs of the line alone (see ``segment_extent_line``):
+    (|d|, |o|, |o_xy|, |d_xy|, A2, B2, cz, t_c, q_c, t_s, v_s) with t_c the parameter of
+    the closest approach to the centre (sphere) or the axis (cylinder) and q_c the
+    distance there (sphere) or the height there (cylinder), t_s / v_s the sphere's
+    latitude extremum; NaN where a parameter does not exist (never inside a segment)."""
+    dl = math.sqrt(dx * dx + dy * dy + dz * dz)
+    ol = math.sqrt(ox * ox + oy * oy + oz * oz)
+    A2 = dx * dx + dy * dy
+    B2 = ox * dx + oy * dy
+    oxy = math.hypot(ox, oy)
+    dxy = math.sqrt(A2)
+    cz = ox * dy - oy * dx
+    tc, qc, ts, vs = np.nan, np.nan, np.nan, np.nan
+    if kind == SPHERE:
+        AA = A2 + dz * dz
+        if AA > 0.0:
+            tc = -(B2 + oz * dz) / AA
+            qc = ol                      # the origin is the closest approach
+            if tc != 0.0:
+                qc = math.hypot(math.hypot(ox + tc * dx, oy + tc * dy), oz + tc * dz)
+        C2 = ox * ox + oy * oy
+        n0 = dz * C2 - oz * B2
+        n1 = dz * B2 - oz * A2
+        if n1 != 0.0:
+            ts = -n0 / n1
+            xs, ys, zs = ox + ts * dx, oy + ts * dy, oz + ts * dz
+            vs = math.atan2(zs, math.hypot(xs, ys)) / math.pi + 0.5
+    elif kind == CYLINDER and A2 > 0.0:
+        tc = -B2 / A2
+        qc = math.hypot(ox + tc * dx, oy + tc * dy) - sp[0]
+    return dl, ol, oxy, dxy, A2, B2, cz, tc, qc, ts, vs
+
+
+@kernel
 def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b):
     """``segment_extent`` from the ``point_record`` of both ends."""
+    lc = line_constants(kind, sp, ox, oy, oz, dx, dy, dz)
+    return segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b)
+
+
+@kernel
+def segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b):
+    """``segment_extent_cached`` given ``lc = line_constants(kind, sp, o, d)``."""
     if kind == PLANE:
         e = POINT_PAD
         return (min(ha, hb), max(ha, hb), min(ua, ub) - e, abs(ub - ua) + 2 * e,
                 min(va, vb) - e, max(va, vb) + e)
-    dl = math.sqrt(dx * dx + dy * dy + dz * dz)
+    dl, ol, oxy, dxy, A2, B2, cz, tc, qc, ts, vs = lc
     tmax = max(abs(a), abs(b))
     # rounding of the end positions, for the angle paddings (u: of x and y only)
-    perr = POINT_PAD * (math.sqrt(ox * ox + oy * oy + oz * oz) + tmax * dl)
-    A2 = dx * dx + dy * dy
-    B2 = ox * dx + oy * dy
-    perr_xy = POINT_PAD * (math.hypot(ox, oy) + tmax * math.sqrt(A2))
-    cz = ox * dy - oy * dx
+    perr = POINT_PAD * (ol + tmax * dl)
+    perr_xy = POINT_PAD * (oxy + tmax * dxy)
     ulo, ulen = _arc(ua, ub, cz)
     rmin_end = min(rho_a, rho_b)
     if A2 == 0.0:
@@ -587,12 +630,8 @@ def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rh
             ulen = ulen + 2.0 * du
     if kind == SPHERE:
         R = sp[0]
-        AA = A2 + dz * dz
-        tr = -(B2 + oz * dz) / AA if AA > 0.0 else a
-        if a < tr < b:
-            rmin = math.sqrt(ox * ox + oy * oy + oz * oz)   # the origin is the closest approach
-            if tr != 0.0:
-                rmin = math.hypot(math.hypot(ox + tr * dx, oy + tr * dy), oz + tr * dz)
+        if a < tc < b:
+            rmin = qc
             h_lo = rmin - R
         else:
             h_lo = min(ha, hb)
@@ -600,23 +639,15 @@ def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rh
         h_hi = max(ha, hb)
         v_lo, v_hi = min(va, vb), max(va, vb)
         # latitude extremum: v' = N(t) / (pi rho |X|^2) with N linear in t
-        C2 = ox * ox + oy * oy
-        n0 = dz * C2 - oz * B2
-        n1 = dz * B2 - oz * A2
-        if n1 != 0.0:
-            ts = -n0 / n1
-            if a < ts < b:
-                xs, ys, zs = ox + ts * dx, oy + ts * dy, oz + ts * dz
-                vs = math.atan2(zs, math.hypot(xs, ys)) / math.pi + 0.5
-                v_lo, v_hi = min(v_lo, vs), max(v_hi, vs)
+        if a < ts < b:
+            v_lo, v_hi = min(v_lo, vs), max(v_hi, vs)
         dv = perr / (math.pi * max(rmin, 1e-300)) + POINT_PAD
         h_err = POINT_PAD * (abs(ha) + abs(hb) + 2.0 * R)
         return h_lo - h_err, h_hi + h_err, ulo, ulen, v_lo - dv, v_hi + dv
     if kind == CYLINDER:
         R = sp[0]
-        t_ax = -B2 / A2 if A2 > 0.0 else a
-        if a < t_ax < b:
-            h_lo = math.hypot(ox + t_ax * dx, oy + t_ax * dy) - R
+        if a < tc < b:
+            h_lo = qc
         else:
             h_lo = min(ha, hb)
         h_hi = max(ha, hb)
