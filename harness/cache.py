@@ -29,7 +29,7 @@ import numpy as np
 
 from idm.hits import Frame
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 # the shared model the reference builds on (a missing file would silently drop out of the digest:
 # tests/test_gate.py checks that every one exists)
 _MODEL_FILES = ("hits.py", "scene.py", "toml_input.py", "engine.py", "shading.py", "surfaces/__init__.py",

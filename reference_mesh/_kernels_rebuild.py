@@ -24,13 +24,16 @@ from idm.texture._kernels import reconstruct
 
 
 @parallel_kernel
-def rebuild(P, F, UV, HT, prim, bu, bv, O, D, kind, sp, A, interp, periodic, Mn,
-            out_pos, out_t, out_uv, out_h, out_n, out_s):
+def rebuild(P, F, UV, HT, prim, bu, bv, O, D, kind, sp, A, interp, periodic, Mn, bound,
+            out_pos, out_t, out_uv, out_h, out_n, out_s, out_reach):
     """Fill row r of the out_* arrays for the hit of ray (O[r], D[r]) on face F[prim[r]].
 
     P (nv, 3) world vertices, F (nf, 3) faces, UV (nv, 2), HT (nv,) per-vertex uv and
     T; bu, bv Embree's barycentrics; kind, sp the packed surface; A, interp,
-    periodic the texture; Mn (3, 3) the normal matrix (local -> world)."""
+    periodic the texture; Mn (3, 3) the normal matrix (local -> world).  bound (nf,):
+    the faces' certified bounds, or empty; then out_reach[r] gets bound / |cos| of the
+    ray against the facet (how far beyond the hit it leaves the bound slab; inf for a
+    degenerate facet)."""
     for r in prange(prim.shape[0]):
         f = prim[r]
         i0, i1, i2 = F[f, 0], F[f, 1], F[f, 2]
@@ -79,3 +82,5 @@ def rebuild(P, F, UV, HT, prim, bu, bv, O, D, kind, sp, A, interp, periodic, Mn,
         if fx * nx + fy * ny + fz * nz < 0.0:
             fx, fy, fz = -fx, -fy, -fz
         out_n[r, 0], out_n[r, 1], out_n[r, 2] = fx, fy, fz
+        if bound.shape[0] > 0:
+            out_reach[r] = bound[f] / abs(fx * dx + fy * dy + fz * dz) if ln > 0.0 else math.inf

@@ -16,15 +16,19 @@ from idm.surfaces import _kernels as geo
 from idm.texture._kernels import INTERP_CODES
 
 
-def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, threads=None):
-    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object."""
+def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None, threads=None):
+    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object;
+    ``reach[rows]`` (when given and the mesh has certified bounds) gets how far beyond the hit
+    the ray leaves the triangle's bound slab."""
     from ._kernels_rebuild import rebuild
 
     m = len(rows)
     kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
     tex = obj.texture
     pos, n_geo, n_sh, uv = (np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 2)))
-    t, height = np.empty(m), np.empty(m)
+    t, height, out_reach = np.empty(m), np.empty(m), np.empty(m)
+    with_reach = reach is not None and obj_mesh.bound is not None
+    bound = np.ascontiguousarray(obj_mesh.bound, np.float64) if with_reach else np.empty(0)
     f64 = np.float64
     prev = set_threads(threads)
     try:
@@ -33,8 +37,8 @@ def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, th
                 np.ascontiguousarray(prim, np.int64), np.ascontiguousarray(bu, f64), np.ascontiguousarray(bv, f64),
                 np.ascontiguousarray(origins, f64), np.ascontiguousarray(directions, f64),
                 kind, sp, np.ascontiguousarray(tex.heights, f64), INTERP_CODES[tex.interpolation],
-                bool(tex.periodic_u), np.ascontiguousarray(obj.transform.normal_matrix),
-                pos, t, uv, height, n_geo, n_sh)
+                bool(tex.periodic_u), np.ascontiguousarray(obj.transform.normal_matrix), bound,
+                pos, t, uv, height, n_geo, n_sh, out_reach)
     finally:
         set_threads(prev)
     hits.hit[rows] = True
@@ -45,3 +49,5 @@ def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, th
     hits.uv[rows] = uv
     hits.height[rows] = height
     hits.object_id[rows] = obj_mesh.object_id
+    if with_reach:
+        reach[rows] = out_reach
