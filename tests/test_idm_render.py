@@ -210,3 +210,27 @@ def test_multiple_objects_take_the_nearest_hit():
     both = h.hit & ref.hit
     assert np.mean(h.object_id[both] == ref.object_id[both]) >= 0.99
     assert set(np.unique(h.object_id[h.hit])) == {0, 1}
+
+
+@pytest.mark.parametrize("name", ["fig15-cube-int", "cone-noise", "plane-noise"])
+def test_any_hit_shadow_search_agrees_with_the_full_search(name):
+    """Shadow rays stop at the first proven crossing (``any_hit``): the same rays are
+    blocked as when the first root is solved for, and t stays inside the segment."""
+    from idm.engine import get_engine
+    from idm.render import _leaving_sense
+
+    sc = idm.load_scene(name).with_resolution(40, 40)
+    eng = get_engine("minmax")(sc)
+    o, d = sc.camera.rays()
+    h = eng.first_hits(o, d)
+    sub = h.take(np.flatnonzero(h.hit))
+    l_dir, dist = sc.lights[0].towards(sub.position)
+    sense = _leaving_sense(sub.normal, l_dir)
+    zeros = np.zeros(len(sub))
+    t_full = eng.nearest(sub.position, l_dir, zeros, dist, sub.object_id, sense)[0]
+    t_any, _, _, _, steps_any = eng.nearest(sub.position, l_dir, zeros, dist, sub.object_id, sense, any_hit=True)
+    assert np.array_equal(np.isfinite(t_any), np.isfinite(t_full))
+    blocked = np.isfinite(t_any)
+    assert np.all((t_any[blocked] > 0) & (t_any[blocked] <= dist[blocked]))
+    if name == "fig15-cube-int":
+        assert blocked.any()        # the case exercises blocked rays
