@@ -197,3 +197,21 @@ def test_transform_round_trip_and_normals():
     n = np.array([[0.0, 0.0, 1.0]])
     t = np.array([[1.0, 1.0, 0.0]])
     assert abs(np.dot(tf.normal_to_world(n)[0], tf.vector_to_world(t)[0])) < 1e-13
+
+
+def test_transform_maps_of_many_rows_match_the_matrix_products():
+    """The numba loops behind to_local / vector_to_local / normal_to_world (from 64 rows
+    on) agree with the matrix products they replace, and small inputs take numpy's."""
+    rng = np.random.default_rng(5)
+    tf = idm.Transform(rng.normal(size=3), rng.uniform(-180, 180, 3), rng.uniform(0.3, 3, 3))
+    eps = np.finfo(float).eps
+    for n in (1, 63, 64, 5000):
+        x = rng.normal(size=(n, 3)) * 3
+        want = (x - tf.translate) @ tf.M_inv.T
+        assert np.all(np.abs(tf.to_local(x) - want) <= 4 * eps * (np.abs(x - tf.translate) @ np.abs(tf.M_inv.T)))
+        want = x @ tf.M_inv.T
+        assert np.all(np.abs(tf.vector_to_local(x) - want) <= 4 * eps * (np.abs(x) @ np.abs(tf.M_inv.T)))
+        nn = x @ tf.normal_matrix.T
+        want = nn / np.linalg.norm(nn, axis=-1, keepdims=True)
+        assert np.allclose(tf.normal_to_world(x), want, rtol=0, atol=1e-14)
+    assert tf.to_local(x[0]).shape == (3,) and tf.normal_to_world(x[:2].reshape(1, 2, 3)).shape == (1, 2, 3)
