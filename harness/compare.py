@@ -211,6 +211,7 @@ def compare(test, ref, scene=None, worst=10):
     r_img = np.where(judged[..., None], r_img, t_img)
     maps["image_error"] = np.where(judged, np.max(np.abs(t_img - r_img), axis=-1), np.nan)
     metrics["image_psnr"], metrics["image_ssim"] = M.image_scores(t_img, r_img)
+    maps["image_flip"] = M.flip_map(t_img, r_img)
 
     maps = {name: maps[name] for name in M.METRICS}       # display order
     summaries = {}
