@@ -74,8 +74,13 @@ def rebuild(P, F, UV, HT, prim, bu, bv, O, D, kind, sp, A, interp, periodic, Mn,
         bx, by, bz = blinn(Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, T_u, T_v)
         out_s[r, 0], out_s[r, 1], out_s[r, 2] = unit_map(Mn, bx, by, bz)
         fx, fy, fz = _cross(e1x, e1y, e1z, e2x, e2y, e2z)
-        ln = math.sqrt(fx * fx + fy * fy + fz * fz)
-        if ln > 0.0:
+        # scaled by its largest component before the norm (|facet|^2 of a huge triangle
+        # would overflow to inf)
+        big = max(abs(fx), abs(fy), abs(fz))
+        ok = big > 0.0 and math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)
+        if ok:
+            fx, fy, fz = fx / big, fy / big, fz / big
+            ln = math.sqrt(fx * fx + fy * fy + fz * fz)
             fx, fy, fz = fx / ln, fy / ln, fz / ln
         else:
             fx, fy, fz = nx, ny, nz
@@ -83,4 +88,4 @@ def rebuild(P, F, UV, HT, prim, bu, bv, O, D, kind, sp, A, interp, periodic, Mn,
             fx, fy, fz = -fx, -fy, -fz
         out_n[r, 0], out_n[r, 1], out_n[r, 2] = fx, fy, fz
         if bound.shape[0] > 0:
-            out_reach[r] = bound[f] / abs(fx * dx + fy * dy + fz * dz) if ln > 0.0 else math.inf
+            out_reach[r] = bound[f] / abs(fx * dx + fy * dy + fz * dz) if ok else math.inf

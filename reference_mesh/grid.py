@@ -51,7 +51,45 @@ def axis_grid_lines(n_samples, subdivisions):
     return (m + k).astype(np.float64) / (2.0 * k * n)      # exact integers over one division
 
 
-def object_grid_lines(obj, subdivisions):
-    """Uniform grid lines ``(u_lines, v_lines)`` of one scene object at k subdivisions per texel."""
+MIN_AXIS_STEPS = 128
+"""Fewest grid steps along each parameter axis, whatever the texture size.
+
+k steps per texel resolve the height map, but the base surface needs steps of its own: a
+1-texel-wide texture at k = 2 would give a sphere of two meridians (a flat lens, most rays
+missing it).  128 steps around a full turn leave a chord sagitta of ``r (1 - cos(pi / 128))
+= 3.0e-4 r`` (tolerances: circle cut by a chord), 0.03 px for an object 100 px across;
+textures of 64 samples or more along an axis at k >= 2 are not affected."""
+
+
+def axis_multiplier(n_samples, subdivisions, min_steps=None):
+    """Factor m >= 1 such that k m steps per texel give at least ``min_steps`` (default
+    ``MIN_AXIS_STEPS``) along the axis."""
+    floor = MIN_AXIS_STEPS if min_steps is None else int(min_steps)
+    return max(1, -(-floor // (int(n_samples) * int(subdivisions))))
+
+
+def object_grid_lines(obj, subdivisions, min_steps=None):
+    """Uniform grid lines ``(u_lines, v_lines)`` of one scene object at k subdivisions per texel
+    (more on an axis with fewer than ``MIN_AXIS_STEPS`` steps; for ``midpoint4`` the same
+    factor on both axes, so the steps stay square in texel units).  ``min_steps=1``: the plain
+    lattice of k steps per texel (the tolerance dicing of ``adaptive`` refines to a certified
+    bound, which covers the base surface's chords itself)."""
     H, W = obj.texture.shape
-    return axis_grid_lines(W, subdivisions), axis_grid_lines(H, subdivisions)
+    k = int(subdivisions)
+    mu, mv = axis_multiplier(W, k, min_steps), axis_multiplier(H, k, min_steps)
+    if obj.texture.interpolation == "midpoint4":
+        mu = mv = max(mu, mv)
+    return axis_grid_lines(W, k * mu), axis_grid_lines(H, k * mv)
+
+
+def grid_triangles(obj, subdivisions):
+    """Triangles ``tessellate`` makes of ``obj`` on ``object_grid_lines(obj, k)``, counted without
+    building the lines (for the memory check before a build): 2 per grid cell, at most 4 per cell
+    for ``midpoint4`` (its fans), so an upper bound there."""
+    H, W = obj.texture.shape
+    k = int(subdivisions)
+    mu, mv = axis_multiplier(W, k), axis_multiplier(H, k)
+    if obj.texture.interpolation == "midpoint4":
+        mu = mv = max(mu, mv)
+    cells = (float(W) * k * mu + 1.0) * (float(H) * k * mv + 1.0)
+    return cells * (4 if obj.texture.interpolation == "midpoint4" else 2)

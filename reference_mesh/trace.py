@@ -23,10 +23,8 @@ from idm.hits import Hits
 
 from .embree import resolve_threads
 from .rebuild import fill_object
-from .tessellate import MeshSet, build, check_subdivisions
+from .tessellate import DEFAULT_SUBDIVISIONS, MeshSet, build, check_subdivisions
 
-DEFAULT_SUBDIVISIONS = 2
-"""k used when neither ``subdivisions`` nor ``mesh`` is given (error O(k^-2) per texel)."""
 
 
 def check_rays(origins, directions):
@@ -230,7 +228,9 @@ def barycentrics(p0, p1, p2, origins, directions, bu, bv):
     plane to float64 precision instead of carrying Embree's float32 error (~1e-7 of
     the scene, along the triangle).  Where the float64 crossing falls just outside
     the triangle (Embree's float32 test picked it for a ray through a neighbour within
-    its rounding), the weights are clipped to the triangle; where the ray is parallel
+    its rounding), the weights are clipped to the triangle, so the point stays on the surface
+    (off the ray by at most Embree's float32 error; the shadow offset of ``tolerances`` is
+    derived for points on their triangle); where the ray is parallel
     to the float64 plane (zero determinant), Embree's own barycentrics are used.
 
     Parameters

@@ -189,11 +189,14 @@ def _run_worker(engine, args, quiet=False):
         cmd += ["--threads", str(args.threads)]
     if args.resolution:
         cmd += ["--resolution", args.resolution]
+    env = dict(os.environ)
+    if getattr(args, "memory_limit", None):
+        env["IDM_MEMORY_LIMIT"] = str(args.memory_limit)                 # the workers' budget too
     t0 = time.perf_counter()
     result = None
     other = []                          # the worker's other output (stderr too): the last line explains a failure
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                          env=dict(os.environ)) as proc:
+                          env=env) as proc:
         for line in proc.stdout:
             if line.startswith("BENCH "):
                 result = json.loads(line[6:])
@@ -290,6 +293,9 @@ def main(args):
                                                   if asked is not None and asked > cores else
                                                   "" if asked is not None else " (all cores)"))
     engines = [e for e in ("idm", "bump") if e in wanted] + ([f"mesh-k{k}" for k in ks] if "mesh" in wanted else [])
+    from harness.runner import check_memory
+
+    check_memory(scene, max(ks) if "mesh" in wanted else 1, "a smaller --k")            # before any worker starts
     W, H = scene.camera.resolution
     tex = sum(o.texture.nbytes for o in scene.objects)
     shapes = ", ".join(f"{o.texture.shape[1]}x{o.texture.shape[0]}" for o in scene.objects)
