@@ -66,7 +66,8 @@ def outward_float32(lo, hi):
     """(lo, hi) float64 bounds as float32 rounded outward: lo32 <= lo and hi32 >= hi
     elementwise (one float32 step down / up where the nearest float32 lies inside)."""
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
-    lo32, hi32 = lo.astype(np.float32), hi.astype(np.float32)
+    with np.errstate(over="ignore"):     # beyond float32: +-inf, stepped back inward below only where still outward
+        lo32, hi32 = lo.astype(np.float32), hi.astype(np.float32)
     down = lo32.astype(np.float64) > lo
     up = hi32.astype(np.float64) < hi
     lo32[down] = np.nextafter(lo32[down], np.float32(-np.inf))
