@@ -10,7 +10,7 @@
   the modules it calls: a changed ``idm.surfaces._kernels.py`` would leave stale machine code
   in the cache of ``_kernels_minmax.py``.  ``purge_stale_caches`` (run at import)
   keeps a digest of every kernel source of ``idm`` and of ``reference_mesh`` (whose
-  ``_kernels_refine.py`` calls idm's kernels) and deletes both packages' numba cache
+  ``_kernels_refine.py`` and ``_kernels_rebuild.py`` call idm's kernels) and deletes both packages' numba cache
   files when it changes.
 * ``JIT_PARALLEL`` adds ``parallel=True`` for the ray-loop drivers (``prange``);
   per-ray work is independent, so results do not depend on the thread count.
@@ -53,7 +53,7 @@ def set_threads(threads):
 
 _PACKAGE = Path(__file__).resolve().parent
 # packages whose private modules hold kernels built with these flags: idm and the reference
-# mesh (its certified refinement, ``reference_mesh/_kernels_refine.py``, calls idm's kernels)
+# mesh (its certified refinement and float64 rebuild kernels call idm's kernels)
 _KERNEL_PACKAGES = [p for p in (_PACKAGE, _PACKAGE.parent / "reference_mesh") if p.is_dir()]
 _STAMP = "numba-sources.sha256"
 

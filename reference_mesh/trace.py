@@ -20,9 +20,9 @@ import numpy as np
 from idm.engine import Engine, Occlusion, register_engine
 from idm.engine import render as render_engine
 from idm.hits import Hits
-from idm.shading import surface_attributes
 
 from .embree import resolve_threads
+from .rebuild import fill_object
 from .tessellate import DEFAULT_SUBDIVISIONS, MeshSet, build, check_subdivisions
 
 
@@ -166,42 +166,10 @@ def _refine(scene, mesh, hits, origins, directions, reach):
 
 def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None):
     """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object;
-    ``reach[rows]`` gets how far beyond the hit the ray leaves the triangle's bound slab."""
-    tri = obj_mesh.faces[prim]                               # (m, 3)
-    p0, p1, p2 = (obj_mesh.vertices[tri[:, c]] for c in range(3))
-    w = barycentrics(p0, p1, p2, origins, directions, bu, bv)
-
-    def interpolate(values):
-        return np.einsum("mk,mk...->m...", w, values[tri])
-
-    position = w[:, :1] * p0 + w[:, 1:2] * p1 + w[:, 2:] * p2
-    uv = interpolate(obj_mesh.uv)
-    height = interpolate(obj_mesh.height)
-
-    facet = np.cross(p1 - p0, p2 - p0)
-    # scaled by its largest component before the norm: |facet|^2 of a triangle 1e88 across is
-    # 1e352, which overflowed to inf and left a zero normal (shadow rays then started on the facet)
-    biggest = np.max(np.abs(facet), axis=1, keepdims=True)
-    ok = (biggest[:, 0] > 0) & np.isfinite(biggest[:, 0])
-    facet = facet / np.where(ok[:, None], biggest, 1.0)
-    length = np.linalg.norm(facet, axis=1, keepdims=True)
-    n_surface = obj.transform.normal_to_world(obj.surface.N(uv[:, 0], uv[:, 1]))
-    facet = np.where(ok[:, None], facet / np.where(ok[:, None], length, 1.0), n_surface)
-    facet = np.where(np.sum(facet * n_surface, axis=1, keepdims=True) < 0, -facet, facet)
-    _, shading_normal, _ = surface_attributes(obj, uv)
-
-    hits.hit[rows] = True
-    hits.t[rows] = np.sum((position - origins) * directions, axis=1)
-    hits.position[rows] = position
-    hits.normal[rows] = facet
-    hits.shading_normal[rows] = shading_normal
-    hits.uv[rows] = uv
-    hits.height[rows] = height
-    hits.object_id[rows] = obj_mesh.object_id
-    if reach is not None and obj_mesh.bound is not None:
-        cos = np.abs(np.sum(facet * directions, axis=1))
-        with np.errstate(divide="ignore"):
-            reach[rows] = np.where(ok, obj_mesh.bound[prim] / cos, np.inf)
+    ``reach[rows]`` gets how far beyond the hit the ray leaves the triangle's bound slab.
+    (The float64 rebuild described in the module docstring, in one numba pass:
+    ``reference_mesh.rebuild``.)"""
+    fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach)
 
 
 def _certify_shadows(scene, mesh, hits, blocked, unsure, light, threads):

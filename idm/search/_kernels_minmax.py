@@ -8,8 +8,8 @@ Per ray, in the object's local frame:
 2. front-to-back subdivision with an explicit stack (each entry caches the point
    records and g of its two ends, so a split costs one new point): a popped
    segment ``[a, b]`` gets its exact height interval and conservative (u, v)
-   extent (``idm.surfaces._kernels.segment_extent_cached``); the texel cells it may touch give
-   the min/max of T from the min-max pyramid (``_pyramid_range``) or, when they
+   extent (``idm.surfaces._kernels.segment_extent_line``; what depends on the line
+   alone is computed once per ray); the texel cells it may touch give the min/max of T from the min-max pyramid (``_pyramid_range``) or, when they
    are at most 2 x 2, the bounds of the reconstruction over the segment's
    sub-rectangle of each cell (``_subrect_values``: exact for bilinear and
    midpoint4, the Bernstein net of the reparametrised sub-patch for bicubic),
@@ -395,9 +395,15 @@ def _rec(ev, nev, typ, dec, depth, ta, tb, h_lo, h_hi, T_lo, T_hi, i0, i1, j0, j
 
 @kernel
 def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-               ox0, oy0, oz0, dx, dy, dz, t_lo, t_hi, sense, tol, max_steps,
+               ox0, oy0, oz0, dx, dy, dz, t_lo, t_hi, sense, tol, max_steps, any_hit,
                S, ivl, C, Wk, E, ev):
     """(t, u, v, flags, steps, events) of the first root of g on (t_lo, t_hi); t = inf on a miss.
+
+    any_hit : only whether a root exists is wanted (shadow rays): the search stops at
+        the first sign change of g that is proven to lie in the domain (the segment's
+        conservative (u, v) extent inside it), without solving for the root; t is
+        then the middle of that bracket (finite, inside (t_lo, t_hi)), u and v are
+        NaN and flags hold only the shell's (no per-segment flags).
 
     ev : (m, N_EV) float64 event log (m = 0: none); ``events`` counts the events
         that happened (rows beyond m are not written).
@@ -424,6 +430,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     # the tolerance can be no finer than the float spacing of s
     span = max(abs(ivl[0, 0]), abs(ivl[n - 1, 1]))
     tol = max(tol, T_FLOOR_ULPS * EPS * span)
+    lc = geo.line_constants(kind, sp, ox, oy, oz, dx, dy, dz)     # once per ray
     top = 0
     for k in range(n - 1, -1, -1):
         a, b = ivl[k, 0], ivl[k, 1]
@@ -448,8 +455,8 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             flags |= BUDGET_EXHAUSTED
             nev = _rec(ev, nev, EV_BUDGET, 0, top, tc + a, tc + b, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, 0.0, 0.0)
             break
-        h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent_cached(
-            kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, ra, ub, vb, hb, rb)
+        h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent_line(
+            kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, ra, ub, vb, hb, rb)
         if kind != geo.SPHERE:
             if v_hi < 0.0 or v_lo > 1.0 or (plane and (u_lo + u_len < 0.0 or u_lo > 1.0)):
                 nev = _rec(ev, nev, EV_SEGMENT, DEC_DOMAIN, top, tc + a, tc + b, h_lo, h_hi, 0.0, 0.0,
@@ -570,6 +577,10 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             continue
         nev = _rec(ev, nev, ev_kind, DEC_CROSSING, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
                    i0, i1, j0, j1, ga, gb)
+        if any_hit and (kind == geo.SPHERE or (v_lo >= 0.0 and v_hi <= 1.0 and (
+                not plane or (u_lo >= 0.0 and u_lo + u_len <= 1.0)))):
+            # a root of g lies in [a, b] and every point of [a, b] is in the domain
+            return tc + 0.5 * (a + b), np.nan, np.nan, flags, steps, nev
         tr, n_eval = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol)
         steps += n_eval
         u, v, _ = geo.to_uvh(kind, sp, ox + tr * dx, oy + tr * dy, oz + tr * dz)
@@ -594,7 +605,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
 
 @parallel_kernel
 def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-                O, D, t_lo, t_hi, sense, tol, max_steps,
+                O, D, t_lo, t_hi, sense, tol, max_steps, any_hit,
                 out_t, out_u, out_v, out_flags, out_steps):
     """Trace every ray (rows of O, D) in parallel; results into the out_* arrays."""
     n = O.shape[0]
@@ -610,7 +621,7 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
             out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
                 kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
                 O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2], t_lo[r], t_hi[r], sense[r], tol,
-                max_steps, S, ivl, C, Wk, E, ev)
+                max_steps, any_hit, S, ivl, C, Wk, E, ev)
 
 
 @kernel
@@ -623,5 +634,5 @@ def trace_one(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T
     Wk = np.empty((4, 4))
     E = np.empty((4, 4))
     return _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-                      o[0], o[1], o[2], d[0], d[1], d[2], t_lo, t_hi, sense, tol, max_steps,
+                      o[0], o[1], o[2], d[0], d[1], d[2], t_lo, t_hi, sense, tol, max_steps, False,
                       S, ivl, C, Wk, E, ev)
