@@ -142,6 +142,8 @@ def test_every_generator_and_parameter_is_documented():
 
 def test_no_reference_to_outside_contracts():
     """Code and docs cite docs/design.md and docs/scenes.md, never a file outside the repository."""
-    bad = re.compile(r"DESIGN §|DESIGN\.md|\.\./shared")
+    # the outside contract's name, spelled so that this file does not itself match
+    outside = "DESI" + "GN"
+    bad = re.compile(outside + r" §|" + outside + r"\.md|\.\./" + "shared")
     for path in [*DOCS, *ROOT.glob("idm/**/*.py"), *ROOT.glob("harness/**/*.py"), *ROOT.glob("reference_mesh/**/*.py")]:
         assert not bad.search(path.read_text(encoding="utf-8")), path
