@@ -265,6 +265,13 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS):
                   lo, hi, b, gb, float(gap), int(max_steps), status, ta, tb, a, fa, fb, p_t, p_g, steps)
     # bracketed rows: a root on [p, t_b] (sign change, [p, t_b] inside the domain) and none on
     # [lo, t_a) with p <= t_a put the first root in [t_a, t_b]
+    return finish_march(field, o, d, bracket, status, ta, tb, a, fa, fb, p_t, p_g, steps)
+
+
+def finish_march(field, o, d, bracket, status, ta, tb, a, fa, fb, p_t, p_g, steps):
+    """The march's last step, shared by every implementation of the loop: a bracketed row is
+    certified (status 1) when g changes sign on [p, t_b] inside the domain; the root estimate
+    is the secant of the final bracket, clipped to [t_a, t_b]."""
     rows = np.flatnonzero(bracket & np.isfinite(p_t))
     if rows.size:
         ok = (np.sign(p_g[rows]) != np.sign(fb[rows])) & field.segment_in_domain(

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from idm.surfaces import Plane, Sphere
-from reference_mesh.refine import (BRACKET_FLOOR_ULPS, BRACKET_STEPS, EPS, G_ROUNDING_ULPS,
+from reference_mesh.refine import (finish_march, BRACKET_FLOOR_ULPS, BRACKET_STEPS, EPS, G_ROUNDING_ULPS,
                                    MAX_STEPS, SPAN_AXIS_FRACTION)
 from reference_mesh.tolerances import cell_index
 
@@ -152,16 +152,7 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS):
             m = np.where(noisy & np.isfinite(last), np.minimum(last + 0.5 * gap * unsure[keep], 0.5 * (last + bb)), m)
             trial[keep] = m
         active = idx[~out]
-    rows = np.flatnonzero(bracket & np.isfinite(p_t))
-    if rows.size:
-        ok = (np.sign(p_g[rows]) != np.sign(fb[rows])) & field.segment_in_domain(
-            o[rows], d[rows], p_t[rows], tb[rows])
-        status[rows[ok]] = 1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        est = tb - fb * (tb - a) / (fb - fa)
-    est = np.where(np.isfinite(est), est, tb)
-    root = np.where(bracket, np.clip(est, ta, tb), np.nan)
-    return status, ta, tb, root, steps
+    return finish_march(field, o, d, bracket, status, ta, tb, a, fa, fb, p_t, p_g, steps)
 
 
 def bracket_end(field, o, d, lo, t_mesh, reach, hi):
