@@ -30,9 +30,18 @@ JIT_PARALLEL = dict(JIT, parallel=True)
 njit = numba.njit
 
 
-def kernel(fn=None, **extra):
-    """``numba.njit`` with the project's flags (``@kernel`` or ``@kernel(inline="always")``)."""
-    opts = dict(JIT, **extra)
+def kernel(fn=None, *, nrt=False, **extra):
+    """``numba.njit`` with the project's flags (``@kernel`` or ``@kernel(inline="always")``).
+
+    nrt : numba's reference counting of arrays.  Off by default: a kernel that only
+        reads and writes the arrays it is given (borrowed from its caller, which
+        holds them for the call) then makes no atomic increments and decrements of
+        their counts on every call -- in the search's inner loop those were about a
+        sixth of the time on one thread, and more on two, where both threads bump
+        the same counts of the shared texture and pyramid.  ``nrt=True`` for a
+        kernel that allocates an array or returns one.
+    """
+    opts = dict(JIT, _nrt=bool(nrt), **extra)     # always explicit: numba's callees inherit it otherwise
     if fn is None:
         return lambda f: numba.njit(**opts)(f)
     return numba.njit(**opts)(fn)

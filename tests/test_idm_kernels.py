@@ -45,6 +45,9 @@ def test_reconstruct_numba_matches_numpy(interpolation, periodic):
     got = np.array([rec.reconstruct(A, code, periodic, a, b) for a, b in zip(u, v)]).T
     for k in range(3):
         np.testing.assert_allclose(got[k], ref[k], rtol=1e-13, atol=1e-13)
+    # the value-only evaluation (the search's g) is the same number, bit for bit
+    only = np.array([rec.value(A, code, periodic, a, b) for a, b in zip(u, v)])
+    np.testing.assert_array_equal(only, got[0])
 
 
 @pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
@@ -156,9 +159,9 @@ def test_subrect_bounds_contain_samples(interpolation):
         g0, g1 = np.sort(RNG.uniform(0, 1, 2))
         if RNG.random() < 0.2:
             f1 = f0                                   # degenerate (constant u)
-        lo, hi = km._subrect_values(A, code, True, i, j, f0, f1, g0, g1, C, Wk)
         if code == rec.BICUBIC:
             km._bicubic_coeffs(A, True, i, j, C)
+        lo, hi = km._subrect_values(A, code, True, i, j, f0, f1, g0, g1, C, Wk)
         tf_lo, tf_hi, tg_lo, tg_hi = km._subrect_slopes(A, code, True, i, j, f0, f1, g0, g1, C, Wk, E)
         ff, gg = np.meshgrid(np.linspace(f0, f1, 9), np.linspace(g0, g1, 9))
         vals = np.array([rec.cell_value(A, code, True, i, j, f, g) for f, g in zip(ff.ravel(), gg.ravel())])

@@ -121,6 +121,21 @@ def _bicubic_coeffs(A, periodic, i, j, C):
             C[p, q] = 0.0 + _CR[0, p] * r0 + _CR[1, p] * r1 + _CR[2, p] * r2 + _CR[3, p] * r3
 
 
+@kernel(inline="always")
+def _cached_coeffs(A, periodic, i, j, Cc, ck):
+    """Slot k of the cell (i, j)'s ``_bicubic_coeffs`` in the cache ``Cc[k]`` (4 slots,
+    keys ``ck[k] = (i, j)``; filled on a miss).  The slot is fixed by the parities of i
+    and j, so the (at most) 2 x 2 cells of one segment never evict each other; the
+    coefficients depend on the texture and (i, j) only, so the cache lives as long as
+    its caller's batch of rays of one object, whatever the thread count."""
+    k = (i & 1) * 2 + (j & 1)
+    if ck[k, 0] != i or ck[k, 1] != j:
+        _bicubic_coeffs(A, periodic, i, j, Cc[k])
+        ck[k, 0] = i
+        ck[k, 1] = j
+    return k
+
+
 @kernel
 def _poly_range(C, ng, nf, g0, dg, f0, df, Wk):
     """Range of sum_{p<=ng, q<=nf} C[p, q] g^p f^q over [g0, g0+dg] x [f0, f0+df],
@@ -180,9 +195,9 @@ def _bilinear_at(a00, a10, a01, a11, f, g):
 
 @kernel
 def _subrect_values(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk):
-    """(lo, hi) of the reconstruction over the sub-rectangle [f0,f1] x [g0,g1] of cell (i, j)."""
+    """(lo, hi) of the reconstruction over the sub-rectangle [f0,f1] x [g0,g1] of cell (i, j)
+    (bicubic: C must hold the cell's power coefficients, ``_bicubic_coeffs``)."""
     if interp == BICUBIC:
-        _bicubic_coeffs(A, periodic, i, j, C)
         return _poly_range(C, 3, 3, g0, g1 - g0, f0, f1 - f0, Wk)
     a00, a10, a01, a11 = corners(A, i, j, periodic)
     if interp == BILINEAR:
@@ -396,7 +411,7 @@ def _rec(ev, nev, typ, dec, depth, ta, tb, h_lo, h_hi, T_lo, T_hi, i0, i1, j0, j
 @kernel
 def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
                ox0, oy0, oz0, dx, dy, dz, t_lo, t_hi, sense, tol, max_steps, any_hit,
-               S, ivl, C, Wk, E, ev):
+               S, ivl, Cc, ck, Wk, E, ev):
     """(t, u, v, flags, steps, events) of the first root of g on (t_lo, t_hi); t = inf on a miss.
 
     any_hit : only whether a root exists is wanted (shadow rays): the search stops at
@@ -410,7 +425,10 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
 
     S : (STACK, 12) scratch stack of segments: the point records of both ends
         (columns 0-4 and 5-9) and g at both ends (10, 11; NaN until evaluated).
+    Cc, ck : (4, 4, 4) / (4, 2) cache of bicubic cell coefficients (``_cached_coeffs``;
+        ``new_coeff_cache``), shared by the rays of one batch.
     """
+    C = Cc[0]
     H, W = A.shape
     flags = 0
     dd = dx * dx + dy * dy + dz * dz
@@ -490,6 +508,8 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                 for j in range(j0, j1 + 1):
                     f0 = min(max(x_lo - j, 0.0), 1.0)
                     f1 = min(max(x_hi - j, 0.0), 1.0)
+                    if interp == BICUBIC:
+                        C = Cc[_cached_coeffs(A, periodic, i, j, Cc, ck)]
                     lo_c, hi_c = _subrect_values(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk)
                     T_lo = min(T_lo, lo_c)
                     T_hi = max(T_hi, hi_c)
@@ -507,7 +527,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                         f0 = min(max(x_lo - j, 0.0), 1.0)
                         f1 = min(max(x_hi - j, 0.0), 1.0)
                         if interp == BICUBIC:
-                            _bicubic_coeffs(A, periodic, i, j, C)
+                            C = Cc[_cached_coeffs(A, periodic, i, j, Cc, ck)]
                         a1, a2, a3, a4 = _subrect_slopes(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk, E)
                         tf_lo = min(tf_lo, a1)
                         tf_hi = max(tf_hi, a2)
@@ -603,6 +623,14 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     return INF, np.nan, np.nan, flags, steps, nev
 
 
+@kernel(nrt=True)
+def new_coeff_cache():
+    """An empty ``_cached_coeffs`` cache: (Cc, ck), no key valid (cells have |i| < 2^62)."""
+    ck = np.empty((4, 2), np.int64)
+    ck[:] = -(1 << 62)
+    return np.empty((4, 4, 4)), ck
+
+
 @parallel_kernel
 def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
                 O, D, t_lo, t_hi, sense, tol, max_steps, any_hit,
@@ -613,7 +641,7 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
     for c in prange(nchunks):
         S = np.empty((STACK, 12))
         ivl = np.empty((8, 2))
-        C = np.empty((4, 4))
+        Cc, ck = new_coeff_cache()
         Wk = np.empty((4, 4))
         E = np.empty((4, 4))
         ev = np.empty((0, N_EV))
@@ -621,18 +649,18 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
             out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
                 kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
                 O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2], t_lo[r], t_hi[r], sense[r], tol,
-                max_steps, any_hit, S, ivl, C, Wk, E, ev)
+                max_steps, any_hit, S, ivl, Cc, ck, Wk, E, ev)
 
 
-@kernel
+@kernel(nrt=True)
 def trace_one(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
               o, d, t_lo, t_hi, sense, tol, max_steps, ev):
     """One ray with its event log (``ev``: (m, N_EV)); returns (t, u, v, flags, steps, events)."""
     S = np.empty((STACK, 12))
     ivl = np.empty((8, 2))
-    C = np.empty((4, 4))
+    Cc, ck = new_coeff_cache()
     Wk = np.empty((4, 4))
     E = np.empty((4, 4))
     return _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
                       o[0], o[1], o[2], d[0], d[1], d[2], t_lo, t_hi, sense, tol, max_steps, False,
-                      S, ivl, C, Wk, E, ev)
+                      S, ivl, Cc, ck, Wk, E, ev)

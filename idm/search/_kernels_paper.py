@@ -285,7 +285,7 @@ def _chord_cuts(interp, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, nsub, cuts):
     return n + 1
 
 
-@kernel
+@kernel(nrt=True)
 def _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in):
     """The final step of §4: the projected ray inside one texel, taken as the straight
     chord from (fa, ga, ha) to (fb, gb, hb) in cell coordinates, intersected with the
@@ -524,7 +524,7 @@ def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
     return n, flags
 
 
-@kernel
+@kernel(nrt=True)
 def _pieces_at(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
     """The ray's pieces inside shell and domain, split where its height is lowest.
 
@@ -601,7 +601,7 @@ def _pieces_at(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, ou
     return n, flags
 
 
-@kernel
+@kernel(nrt=True)
 def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
                 ox, oy, oz, dx, dy, dz, t_min, t_max, sense, max_nodes, ev):
     """The paper's search for one ray.  Returns (t, u, v, flags, steps, n_events)."""
@@ -855,7 +855,7 @@ def trace_batch(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, O, D, t_
             D[k, 0], D[k, 1], D[k, 2], t_min[k], t_max[k], sense[k], max_nodes, ev)
 
 
-@kernel
+@kernel(nrt=True)
 def trace_one(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, o, d, t_min, t_max, sense,
               max_nodes, ev):
     """One ray with its events recorded into ``ev`` (rows beyond its length are dropped)."""

@@ -148,7 +148,29 @@ def reconstruct(A, interp, periodic, u, v):
 
 
 @kernel
+def cell_value_only(A, interp, periodic, i, j, f, g):
+    """T inside cell (i, j) at fractions (f, g): ``cell_value``'s first number, the same
+    operations in the same order, without the derivatives' work."""
+    if interp == BICUBIC:
+        H, W = A.shape
+        wf0, wf1, wf2, wf3, _, _, _, _ = _cr_weights(f)
+        wg0, wg1, wg2, wg3, _, _, _, _ = _cr_weights(g)
+        wf = (wf0, wf1, wf2, wf3)
+        wg = (wg0, wg1, wg2, wg3)
+        val = 0.0
+        for a in range(4):
+            r = row_index(i + a - 1, H)
+            for b in range(4):
+                val = val + wg[a] * wf[b] * A[r, col_index(j + b - 1, W, periodic)]
+        return val
+    a00, a10, a01, a11 = corners(A, i, j, periodic)
+    if interp == BILINEAR:
+        return (1 - f) * (1 - g) * a00 + f * (1 - g) * a10 + (1 - f) * g * a01 + f * g * a11
+    return midpoint4_plane(midpoint4_triangle(f, g), a00, a10, a01, a11, f, g)[0]
+
+
+@kernel
 def value(A, interp, periodic, u, v):
     """T at (u, v)."""
     i, j, f, g = cell_of(A, u, v)
-    return cell_value(A, interp, periodic, i, j, f, g)[0]
+    return cell_value_only(A, interp, periodic, i, j, f, g)
