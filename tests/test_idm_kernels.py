@@ -6,6 +6,8 @@ leave the bound (seeded; a failing case prints its seed / index).
 
 import math
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -263,3 +265,48 @@ def test_hit_attributes_match_the_scene_model(surface, interpolation):
     np.testing.assert_allclose(obj.transform.normal_to_world(n), n_ref, rtol=0, atol=1e-12)
     np.testing.assert_allclose(obj.transform.normal_to_world(s), s_ref, rtol=0, atol=1e-12)
     assert np.all(np.isfinite(n)) and np.all(np.isfinite(s))
+
+
+
+_NRT_CHECK = """
+import importlib, sys
+import numba
+from numba.core import types
+import idm
+from idm.search import minmax
+obj = idm.load_scene("cylinder-noise").objects[0]
+minmax.trace_ray(obj, [0.0, -4.0, 0.0], [0.0, 1.0, 0.0])    # compiles the search and every kernel it calls
+checked = 0
+for name in sys.argv[1:]:
+    mod = importlib.import_module(name)
+    for fn in vars(mod).values():
+        if not isinstance(fn, numba.core.registry.CPUDispatcher) or fn.targetoptions.get("_nrt", True):
+            continue
+        for cres in fn.overloads.values():
+            ret = cres.signature.return_type
+            parts = list(ret) if isinstance(ret, types.BaseTuple) else [ret]
+            if any(isinstance(p, types.Array) for p in parts):
+                print("RETURNS AN ARRAY", name, fn.__name__, ret)
+            checked += 1
+print("checked", checked)
+"""
+
+
+def test_kernels_without_reference_counting_return_no_arrays(tmp_path):
+    """A kernel compiled without numba's reference counting (``kernel(nrt=False)``, the
+    default) may read and write the arrays it is given but must not hand one back: its
+    caller would release a reference that was never taken (numba itself refuses only a
+    new array).  In a fresh process with an empty numba cache (so that every kernel a
+    search reaches is compiled, and its signatures are known), check them all."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), NUMBA_NUM_THREADS="1")
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parents[1]), env.get("PYTHONPATH", "")])
+    out = subprocess.run([sys.executable, "-c", _NRT_CHECK, "idm.search._kernels_minmax", "idm.surfaces._kernels",
+                          "idm.texture._kernels"],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "RETURNS AN ARRAY" not in out.stdout, out.stdout
+    assert int(out.stdout.split("checked")[-1]) > 20, out.stdout
