@@ -32,7 +32,8 @@ method is a module (imported lazily) that provides exactly two functions:
     any_hit : bool.  True (shadow rays): only whether a root exists is asked; a
         method may then stop at the first proven root without locating it, and
         return for such a ray any finite t in (t_min, t_max) and unspecified u, v,
-        flags (the ``paper`` method ignores it; ``minmax`` stops at the bracket).
+        flags (the ``paper`` method ignores it; ``minmax`` stops at the bracket and
+        returns only the shell's flags, on every ray).
 
     Returns t (n,) float64 (inf on a miss), u, v (n,) float64 (NaN on a miss),
     flags (n,) uint32 (bits of ``idm.hits``; set on misses too), steps (n,) int64.

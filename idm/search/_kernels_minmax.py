@@ -418,13 +418,16 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
         the first sign change of g that is proven to lie in the domain (the segment's
         conservative (u, v) extent inside it), without solving for the root; t is
         then the middle of that bracket (finite, inside (t_lo, t_hi)), u and v are
-        NaN and flags hold only the shell's (no per-segment flags).
+        NaN and flags hold only the shell's (no per-segment or per-range flags, hit
+        or miss).
 
     ev : (m, N_EV) float64 event log (m = 0: none); ``events`` counts the events
         that happened (rows beyond m are not written).
 
     S : (STACK, 12) scratch stack of segments: the point records of both ends
         (columns 0-4 and 5-9) and g at both ends (10, 11; NaN until evaluated).
+    ivl : (8, 10) scratch: the shell's pieces (``shell_intervals``, columns 0-1) and the
+        point records of their ends (2-5, 6-9).
     Cc, ck : (4, 4, 4) / (4, 2) cache of bicubic cell coefficients (``_cached_coeffs``;
         ``new_coeff_cache``), shared by the rays of one batch.
     """
@@ -454,6 +457,8 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
         a, b = ivl[k, 0], ivl[k, 1]
         ua, va, ha, ra = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
         ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
+        ivl[k, 2], ivl[k, 3], ivl[k, 4], ivl[k, 5] = ua, va, ha, ra      # kept for the flags below
+        ivl[k, 6], ivl[k, 7], ivl[k, 8], ivl[k, 9] = ub, vb, hb, rb
         top = _push(S, top, a, ua, va, ha, ra, np.nan, b, ub, vb, hb, rb, np.nan)
     steps = 0
     t_hit = INF
@@ -611,13 +616,19 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
         nev = _rec(ev, nev, EV_HIT, 0, top, tc + tr, tc + tr, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, u, v)
         t_hit, u_hit, v_hit = tr, u, v
         break
-    # flags of the part of the ray that was searched
-    for k in range(n):
+    # flags of the part of the ray that was searched (from the pieces' end records;
+    # not for any_hit, whose callers want no flags)
+    for k in range(0 if any_hit else n):
         a = ivl[k, 0]
         b = min(ivl[k, 1], t_hit)
         if a > b:
             break
-        flags |= geo.range_flags(kind, sp, ox, oy, oz, dx, dy, dz, a, b, H)
+        if b == ivl[k, 1]:
+            ub, vb, hb, rb = ivl[k, 6], ivl[k, 7], ivl[k, 8], ivl[k, 9]
+        else:
+            ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
+        flags |= geo.range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b,
+                                      ivl[k, 2], ivl[k, 3], ivl[k, 4], ivl[k, 5], ub, vb, hb, rb, H)
     if t_hit < INF:
         return tc + t_hit, u_hit, v_hit, flags, steps, nev
     return INF, np.nan, np.nan, flags, steps, nev
@@ -640,7 +651,7 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
     nchunks = (n + CHUNK - 1) // CHUNK
     for c in prange(nchunks):
         S = np.empty((STACK, 12))
-        ivl = np.empty((8, 2))
+        ivl = np.empty((8, 10))
         Cc, ck = new_coeff_cache()
         Wk = np.empty((4, 4))
         E = np.empty((4, 4))
@@ -657,7 +668,7 @@ def trace_one(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T
               o, d, t_lo, t_hi, sense, tol, max_steps, ev):
     """One ray with its event log (``ev``: (m, N_EV)); returns (t, u, v, flags, steps, events)."""
     S = np.empty((STACK, 12))
-    ivl = np.empty((8, 2))
+    ivl = np.empty((8, 10))
     Cc, ck = new_coeff_cache()
     Wk = np.empty((4, 4))
     E = np.empty((4, 4))

@@ -68,7 +68,9 @@ Functions (all ``@njit``; scalars in, tuples out):
 ``segment_rates(kind, sp, o, d, a, b) -> (dh_lo, dh_hi, du_lo, du_hi, dv_lo, dv_hi)``
     intervals of dh/dt, du/dt, dv/dt on ``[a, b]`` (inf where unbounded).
 ``range_flags(kind, sp, o, d, a, b, H) -> flags``
-    pole / equator / seam / turning-point flags of the ray on ``[a, b]``.
+    pole / equator / seam / turning-point flags of the ray on ``[a, b]``;
+    ``range_flags_line(kind, sp, o, d, lc, a, b, *record_a, *record_b, H)`` the same
+    from the line constants and the end records.
 """
 
 from __future__ import annotations
@@ -764,17 +766,26 @@ def segment_rates(kind, sp, ox, oy, oz, dx, dy, dz, a, b):
 @kernel
 def range_flags(kind, sp, ox, oy, oz, dx, dy, dz, a, b, H):
     """Pole, equator, seam, turning-point and through-axis flags of the ray on [a, b]."""
+    if not (a <= b) or kind == PLANE:
+        return 0
+    ua, va, ha, ra = point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
+    ub, vb, hb, rb = point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
+    lc = line_constants(kind, sp, ox, oy, oz, dx, dy, dz)
+    return range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, ra, ub, vb, hb, rb, H)
+
+
+@kernel
+def range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b, H):
+    """``range_flags`` given ``lc = line_constants(...)`` and the ``point_record`` of both
+    ends (the search has them): the same flags."""
     flags = 0
     if not (a <= b) or kind == PLANE:
         return flags
-    h_lo, h_hi, ulo, ulen, v_lo, v_hi = segment_extent(kind, sp, ox, oy, oz, dx, dy, dz, a, b)
+    h_lo, h_hi, ulo, ulen, v_lo, v_hi = segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b,
+                                                            ua, va, ha, rho_a, ub, vb, hb, rho_b)
     if ulo + ulen > 1.0 or ulen >= 1.0:
         flags |= SEAM
-    cz = ox * dy - oy * dx
-    dl = math.sqrt(dx * dx + dy * dy + dz * dz)
-    ol = math.sqrt(ox * ox + oy * oy + oz * oz)
-    A2 = dx * dx + dy * dy
-    B2 = ox * dx + oy * dy
+    dl, ol, oxy, dxy, A2, B2, cz, tc, qc, ts, vs = lc
     if abs(cz) <= AXIS_REL * (ol + sp[SP_SCALE]) * dl:
         flags |= AXIS_PLANE
         t_ax = -B2 / A2 if A2 > 0.0 else a
@@ -787,12 +798,8 @@ def range_flags(kind, sp, ox, oy, oz, dx, dy, dz, a, b, H):
         za, zb = oz + a * dz, oz + b * dz
         if (za < 0.0 < zb) or (zb < 0.0 < za):
             flags |= EQUATOR
-        C2 = ox * ox + oy * oy
-        n1 = dz * B2 - oz * A2
-        if n1 != 0.0:
-            ts = -(dz * C2 - oz * B2) / n1
-            if a < ts < b:
-                flags |= TURNING_POINT
+        if a < ts < b:          # the latitude extremum (NaN where the line has none)
+            flags |= TURNING_POINT
     elif kind == CONE:
         ca, sa = sp[4], sp[5]
         pa = _rho_rate(ox + a * dx, oy + a * dy, dx, dy, True)
