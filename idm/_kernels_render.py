@@ -21,6 +21,7 @@ import math
 import numpy as np
 from numba import prange
 
+from idm._kernels_transform import unit_map
 from idm._numba_config import kernel, parallel_kernel
 from idm.surfaces import _kernels as geo
 from idm.texture._kernels import reconstruct
@@ -94,31 +95,69 @@ def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
+@kernel(inline="always")
+def _attributes_at(kind, sp, A, interp, periodic, u, v, bump):
+    """(T, geometric normal (3), Blinn normal (3)) at (u, v) in the local frame
+    (``bump``: the geometric normal is the base normal N)."""
+    T, T_u, T_v = reconstruct(A, interp, periodic, u, v)
+    Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, nux, nuy, nuz, nvx, nvy, nvz = _frame(kind, sp, u, v)
+    # geometric normal of P = S + T N
+    if bump:
+        gx, gy, gz = Nx, Ny, Nz
+    else:
+        pux, puy, puz = sux + T_u * Nx + T * nux, suy + T_u * Ny + T * nuy, suz + T_u * Nz + T * nuz
+        pvx, pvy, pvz = svx + T_v * Nx + T * nvx, svy + T_v * Ny + T * nvy, svz + T_v * Nz + T * nvz
+        gx, gy, gz = _cross(pux, puy, puz, pvx, pvy, pvz)
+        ln = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if ln > 0.0 and math.isfinite(ln):
+            gx, gy, gz = gx / ln, gy / ln, gz / ln
+        else:
+            gx, gy, gz = Nx, Ny, Nz
+        if gx * Nx + gy * Ny + gz * Nz < 0.0:
+            gx, gy, gz = -gx, -gy, -gz
+    bx, by, bz = blinn(Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, T_u, T_v)
+    return T, gx, gy, gz, bx, by, bz
+
+
 @parallel_kernel
 def hit_attributes(kind, sp, A, interp, periodic, U, V, bump, out_T, out_n, out_s):
     """T, geometric normal (``bump``: the base normal N) and Blinn normal at (U, V), local frame."""
     n = U.shape[0]
     for r in prange(n):
-        u, v = U[r], V[r]
-        T, T_u, T_v = reconstruct(A, interp, periodic, u, v)
-        Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, nux, nuy, nuz, nvx, nvy, nvz = _frame(kind, sp, u, v)
+        T, gx, gy, gz, bx, by, bz = _attributes_at(kind, sp, A, interp, periodic, U[r], V[r], bump)
         out_T[r] = T
-        # geometric normal of P = S + T N
-        if bump:
-            gx, gy, gz = Nx, Ny, Nz
-        else:
-            pux, puy, puz = sux + T_u * Nx + T * nux, suy + T_u * Ny + T * nuy, suz + T_u * Nz + T * nuz
-            pvx, pvy, pvz = svx + T_v * Nx + T * nvx, svy + T_v * Ny + T * nvy, svz + T_v * Nz + T * nvz
-            gx, gy, gz = _cross(pux, puy, puz, pvx, pvy, pvz)
-            ln = math.sqrt(gx * gx + gy * gy + gz * gz)
-            if ln > 0.0 and math.isfinite(ln):
-                gx, gy, gz = gx / ln, gy / ln, gz / ln
-            else:
-                gx, gy, gz = Nx, Ny, Nz
-            if gx * Nx + gy * Ny + gz * Nz < 0.0:
-                gx, gy, gz = -gx, -gy, -gz
         out_n[r, 0], out_n[r, 1], out_n[r, 2] = gx, gy, gz
-        out_s[r, 0], out_s[r, 1], out_s[r, 2] = blinn(Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, T_u, T_v)
+        out_s[r, 0], out_s[r, 1], out_s[r, 2] = bx, by, bz
+
+
+@parallel_kernel
+def fill_hits(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, graze_cos, graze_bit,
+              out_pos, out_n, out_s, out_T, out_uv, out_obj, out_flags):
+    """The ``Hits`` fields of the rows of O, D that hit object ``k`` (``obj_id == k``,
+    finite ``t``), in one pass: position O + t D, the world normals (``M``: the
+    object's normal matrix; ``idm.scene.Transform.normal_to_world``), T, uv, the
+    object id and (``graze_bit`` != 0) the grazing flag: |D / |D| . normal| below
+    ``graze_cos``, summed as numpy's ``norm`` and ``sum`` along a row do."""
+    n = O.shape[0]
+    for r in prange(n):
+        if obj_id[r] != k or not math.isfinite(t[r]):
+            continue
+        tr = t[r]
+        dx, dy, dz = D[r, 0], D[r, 1], D[r, 2]
+        out_pos[r, 0], out_pos[r, 1], out_pos[r, 2] = O[r, 0] + tr * dx, O[r, 1] + tr * dy, O[r, 2] + tr * dz
+        u, v = uv[r, 0], uv[r, 1]
+        T, gx, gy, gz, bx, by, bz = _attributes_at(kind, sp, A, interp, periodic, u, v, bump)
+        nx, ny, nz = unit_map(M, gx, gy, gz)
+        out_n[r, 0], out_n[r, 1], out_n[r, 2] = nx, ny, nz
+        out_s[r, 0], out_s[r, 1], out_s[r, 2] = unit_map(M, bx, by, bz)
+        out_T[r] = T
+        out_uv[r, 0], out_uv[r, 1] = u, v
+        out_obj[r] = k
+        if graze_bit != 0:
+            dl = math.sqrt(dx * dx + dy * dy + dz * dz)
+            c = abs(dx / dl * nx + dy / dl * ny + dz / dl * nz)
+            if c < graze_cos:
+                out_flags[r] |= graze_bit
 
 
 @kernel(inline="always")

@@ -185,54 +185,41 @@ for _name in METHODS:
     register_engine(type(f"IDMEngine_{_name}", (IDMEngine,), {"name": _name, "method": _name}))
 
 
-def _attributes(scene, hits, obj_id, uv, bump=False, threads=None):
-    """Fill normal, shading_normal, height, uv and object_id of the rows that hit.
-
-    The numba twin of ``shading.fill_attributes`` (same contract formulas; ``bump``:
-    the geometric normal is the base surface's N)."""
-    from ._kernels_render import hit_attributes
+def _fill_hits(scene, hits, origins, directions, t, obj_id, uv, bump=False, threads=None):
+    """Fill position, normal, shading_normal, height, uv and object_id of the rows that
+    hit, and (not ``bump``) the GRAZING flag, per object in one kernel pass
+    (``_kernels_render.fill_hits``; the numba twin of ``shading.fill_attributes``, same
+    contract formulas; ``bump``: the geometric normal is the base surface's N)."""
+    from ._kernels_render import fill_hits
     from .texture._kernels import INTERP_CODES
 
-    for k, obj in enumerate(scene.objects):
-        sel = np.flatnonzero(hits.hit & (obj_id == k))
-        if len(sel) == 0:
-            continue
-        kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
-        u = np.ascontiguousarray(uv[sel, 0])
-        v = np.ascontiguousarray(uv[sel, 1])
-        T = np.empty(len(sel))
-        n_geo = np.empty((len(sel), 3))
-        n_sh = np.empty((len(sel), 3))
-        prev = set_threads(threads)
-        try:
-            hit_attributes(kind, sp, obj.texture.heights, INTERP_CODES[obj.texture.interpolation],
-                           bool(obj.texture.periodic_u), u, v, bool(bump), T, n_geo, n_sh)
-        finally:
-            set_threads(prev)
-        tf = obj.transform
-        hits.normal[sel] = tf.normal_to_world(n_geo)
-        hits.shading_normal[sel] = tf.normal_to_world(n_sh)
-        hits.height[sel] = T
-        hits.uv[sel] = uv[sel]
-        hits.object_id[sel] = k
+    O = np.ascontiguousarray(origins, dtype=np.float64)
+    D = np.ascontiguousarray(directions, dtype=np.float64)
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    obj_id = np.ascontiguousarray(obj_id, dtype=np.int64)
+    uv = np.ascontiguousarray(uv, dtype=np.float64)
+    graze = 0 if bump else int(_hits.GRAZING)
+    prev = set_threads(threads)
+    try:
+        for k, obj in enumerate(scene.objects):
+            kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                fill_hits(kind, sp, obj.texture.heights, INTERP_CODES[obj.texture.interpolation],
+                          bool(obj.texture.periodic_u), bool(bump), np.ascontiguousarray(obj.transform.normal_matrix),
+                          k, O, D, t, obj_id, uv, GRAZING_COS, graze, hits.position, hits.normal,
+                          hits.shading_normal, hits.height, hits.uv, hits.object_id, hits.flags)
+    finally:
+        set_threads(prev)
 
 
 def _make_hits(scene, origins, directions, t, obj_id, uv, flags, steps, threads=None):
     n = len(origins)
     hits = Hits.empty(n)
-    hit = np.isfinite(t)
-    hits.hit[:] = hit
+    hits.hit[:] = np.isfinite(t)
     hits.t[:] = t
     hits.flags[:] = flags
     hits.steps[:] = steps
-    hits.position[hit] = origins[hit] + t[hit, None] * directions[hit]
-    _attributes(scene, hits, obj_id, uv, threads=threads)
-    if np.any(hit):
-        dn = directions[hit] / np.linalg.norm(directions[hit], axis=1, keepdims=True)
-        cos = np.abs(np.sum(dn * hits.normal[hit], axis=1))
-        graze = cos < GRAZING_COS
-        rows = np.flatnonzero(hit)[graze]
-        hits.flags[rows] |= np.uint32(_hits.GRAZING)
+    _fill_hits(scene, hits, origins, directions, t, obj_id, uv, threads=threads)
     return hits
 
 
@@ -323,11 +310,9 @@ class BumpEngine(Engine):
                                   _per_ray(t_max, n, "t_max", np.inf))
         t0 = time.perf_counter()
         hits = Hits.empty(n)
-        hit = np.isfinite(t)
-        hits.hit[:] = hit
+        hits.hit[:] = np.isfinite(t)
         hits.t[:] = t
-        hits.position[hit] = origins[hit] + t[hit, None] * directions[hit]
-        _attributes(self.scene, hits, obj, uv, bump=True, threads=self.threads)
+        _fill_hits(self.scene, hits, origins, directions, t, obj, uv, bump=True, threads=self.threads)
         self.last_phases["attributes"] = time.perf_counter() - t0
         return hits
 
