@@ -30,7 +30,6 @@ cases and special-case tables all take names from here.
 
 from __future__ import annotations
 
-import gc
 import resource
 import time
 import tracemalloc
@@ -126,19 +125,6 @@ def render_frame(engine, start=None):
     ``shadow_steps_mean``, ``peak_rss_bytes`` (the process's high-water mark), when
     tracemalloc is tracing ``peak_traced_bytes``, and the engine's own ``stats()``.
     """
-    # the frame makes no reference cycles; Python's cyclic collector would otherwise
-    # walk every live object (numba's compiled code included: ~10^5 of them) about
-    # once a frame, tens of milliseconds
-    collecting = gc.isenabled()
-    gc.disable()
-    try:
-        return _render_frame(engine, start)
-    finally:
-        if collecting:
-            gc.enable()
-
-
-def _render_frame(engine, start):
     scene = engine.scene
     start = time.perf_counter() if start is None else start
     timings = dict(engine.prepare_timings)
