@@ -83,7 +83,13 @@ def _pyramid_range(plo, phi, loff, lrows, lcols, r0, r1, c0, nc, periodic):
     big, small = max(nr, nc), min(nr, nc)
     L = max(_ceil_log2(small), _ceil_log2(big) - 2)
     L = min(L, loff.shape[0] - 1)
-    off, cols = loff[L], lcols[L]
+    return _level_range(plo, phi, loff[L], lcols[L], L, C0, r0, r1, c0, nc)
+
+
+@kernel(inline="always")
+def _level_range(plo, phi, off, cols, L, C0, r0, r1, c0, nc):
+    """(min, max) of pyramid level L's nodes over the level-0 cells rows r0..r1 and nc
+    columns from c0 (those past the last column wrap to the first)."""
     lo, hi = INF, -INF
     rr0, rr1 = r0 >> L, r1 >> L
     if c0 + nc <= C0:
@@ -504,8 +510,20 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
         split = False
         ev_kind = EV_CELLS
         if i1 - i0 <= 1 and j1 - j0 <= 1:
-            # at most 2 x 2 cells: bounds of the reconstruction over the segment's
-            # sub-rectangle of each cell (these shrink with the segment)
+            # at most 2 x 2 cells: first their cell bounds (pyramid level 0, a few reads;
+            # conservative like every level), then the bounds of the reconstruction
+            # over the segment's sub-rectangle of each cell (these shrink with the
+            # segment)
+            c0 = j0 + 1
+            if wrap:
+                c0 = j0 % W
+                if c0 < 0:
+                    c0 += W
+            T_lo, T_hi = _level_range(plo, phi, 0, lcols[0], 0, lcols[0], i0 + 1, i1 + 1, c0, j1 - j0 + 1)
+            if h_lo > T_hi + pad_T or h_hi < T_lo - pad_T:
+                nev = _rec(ev, nev, EV_CELLS, DEC_BOUNDS, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
+                           i0, i1, j0, j1, 0.0, 0.0)
+                continue
             T_lo, T_hi = INF, -INF
             for i in range(i0, i1 + 1):
                 g0 = min(max(y_lo - i, 0.0), 1.0)
