@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import numba
@@ -50,6 +51,27 @@ def kernel(fn=None, *, nrt=False, **extra):
 def parallel_kernel(fn):
     """``numba.njit(parallel=True)`` with the project's flags, for ray-loop drivers."""
     return numba.njit(**JIT_PARALLEL)(fn)
+
+
+# prange iterations handed out dynamically, this many at a time (``parallel_region``)
+DYNAMIC_CHUNK = 8
+
+
+@contextmanager
+def parallel_region(threads):
+    """For the parallel kernels run inside: ``set_threads(threads)`` and dynamic
+    scheduling of their ``prange`` loops (``DYNAMIC_CHUNK`` iterations per grab,
+    ``numba.set_parallel_chunksize``) instead of one equal share per thread, so that a
+    thread with the costly rays (a frame's lower half, a core shared with another
+    job) does not hold up the rest.  Which thread runs an iteration never changes
+    its result.  Both settings are restored on exit."""
+    prev = set_threads(threads)
+    prev_chunk = numba.set_parallel_chunksize(DYNAMIC_CHUNK)
+    try:
+        yield
+    finally:
+        numba.set_parallel_chunksize(prev_chunk)
+        set_threads(prev)
 
 
 def set_threads(threads):

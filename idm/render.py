@@ -28,7 +28,7 @@ import numba
 import numpy as np
 
 from . import hits as _hits
-from ._numba_config import set_threads
+from ._numba_config import parallel_region, set_threads
 from .engine import Engine, Occlusion, get_engine, register_engine
 from .engine import render as render_engine
 from .hits import Hits
@@ -199,8 +199,7 @@ def _fill_hits(scene, hits, origins, directions, t, obj_id, uv, bump=False, thre
     obj_id = np.ascontiguousarray(obj_id, dtype=np.int64)
     uv = np.ascontiguousarray(uv, dtype=np.float64)
     graze = 0 if bump else int(_hits.GRAZING)
-    prev = set_threads(threads)
-    try:
+    with parallel_region(threads):
         for k, obj in enumerate(scene.objects):
             kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -208,8 +207,6 @@ def _fill_hits(scene, hits, origins, directions, t, obj_id, uv, bump=False, thre
                           bool(obj.texture.periodic_u), bool(bump), np.ascontiguousarray(obj.transform.normal_matrix),
                           k, O, D, t, obj_id, uv, GRAZING_COS, graze, hits.position, hits.normal,
                           hits.shading_normal, hits.height, hits.uv, hits.object_id, hits.flags)
-    finally:
-        set_threads(prev)
 
 
 def _make_hits(scene, origins, directions, t, obj_id, uv, flags, steps, threads=None):

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idm._numba_config import set_threads
+from idm._numba_config import parallel_region
 
 from idm.surfaces import _kernels as geo
 from idm.texture._kernels import INTERP_CODES
@@ -133,13 +133,10 @@ def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads=None
     out_v = np.empty(n)
     out_flags = np.zeros(n, np.uint32)
     out_steps = np.zeros(n, np.int64)
-    prev = set_threads(threads)
-    try:
+    with parallel_region(threads):
         trace_batch(p.kind, p.sp, p.heights, p.interp, p.periodic, p.lo, p.hi, p.offsets, p.rows, p.cols,
                     p.pad_T, o, d, t_lo, t_hi, sense, float(tolerance), MAX_STEPS, bool(any_hit),
                     out_t, out_u, out_v, out_flags, out_steps)
-    finally:
-        set_threads(prev)
     return out_t, out_u, out_v, out_flags, out_steps
 
 
