@@ -112,12 +112,14 @@ def _level_range(plo, phi, off, cols, L, C0, r0, r1, c0, nc):
 def _bicubic_coeffs(A, periodic, i, j, C):
     """C[p, q]: T(f, g) = sum C[p, q] g^p f^q on cell (i, j) (Catmull-Rom)."""
     H, W = A.shape
+    c0, c1 = col_index(j - 1, W, periodic), col_index(j, W, periodic)
+    c2, c3 = col_index(j + 1, W, periodic), col_index(j + 2, W, periodic)
     for a in range(4):
         r = row_index(i + a - 1, H)
-        s0 = A[r, col_index(j - 1, W, periodic)]
-        s1 = A[r, col_index(j, W, periodic)]
-        s2 = A[r, col_index(j + 1, W, periodic)]
-        s3 = A[r, col_index(j + 2, W, periodic)]
+        s0 = A[r, c0]
+        s1 = A[r, c1]
+        s2 = A[r, c2]
+        s3 = A[r, c3]
         for q in range(4):
             C[a, q] = _CR[0, q] * s0 + _CR[1, q] * s1 + _CR[2, q] * s2 + _CR[3, q] * s3
     # along g: rows of C are sample rows a; mix into powers p (in place via columns)

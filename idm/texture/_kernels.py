@@ -123,13 +123,15 @@ def cell_value(A, interp, periodic, i, j, f, g):
         dwf = (df0, df1, df2, df3)
         wg = (wg0, wg1, wg2, wg3)
         dwg = (dg0, dg1, dg2, dg3)
+        cols = (col_index(j - 1, W, periodic), col_index(j, W, periodic), col_index(j + 1, W, periodic),
+                col_index(j + 2, W, periodic))
         val = 0.0
         vf = 0.0
         vg = 0.0
         for a in range(4):
             r = row_index(i + a - 1, H)
             for b in range(4):
-                s = A[r, col_index(j + b - 1, W, periodic)]
+                s = A[r, cols[b]]
                 val = val + wg[a] * wf[b] * s
                 vf = vf + wg[a] * dwf[b] * s
                 vg = vg + dwg[a] * wf[b] * s
@@ -157,11 +159,13 @@ def cell_value_only(A, interp, periodic, i, j, f, g):
         wg0, wg1, wg2, wg3, _, _, _, _ = _cr_weights(g)
         wf = (wf0, wf1, wf2, wf3)
         wg = (wg0, wg1, wg2, wg3)
+        cols = (col_index(j - 1, W, periodic), col_index(j, W, periodic), col_index(j + 1, W, periodic),
+                col_index(j + 2, W, periodic))
         val = 0.0
         for a in range(4):
             r = row_index(i + a - 1, H)
             for b in range(4):
-                val = val + wg[a] * wf[b] * A[r, col_index(j + b - 1, W, periodic)]
+                val = val + wg[a] * wf[b] * A[r, cols[b]]
         return val
     a00, a10, a01, a11 = corners(A, i, j, periodic)
     if interp == BILINEAR:
