@@ -461,13 +461,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     tol = max(tol, T_FLOOR_ULPS * EPS * span)
     lc = geo.line_constants(kind, sp, ox, oy, oz, dx, dy, dz)     # once per ray
     top = 0
-    for k in range(n - 1, -1, -1):
-        a, b = ivl[k, 0], ivl[k, 1]
-        ua, va, ha, ra = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
-        ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
-        ivl[k, 2], ivl[k, 3], ivl[k, 4], ivl[k, 5] = ua, va, ha, ra      # kept for the flags below
-        ivl[k, 6], ivl[k, 7], ivl[k, 8], ivl[k, 9] = ub, vb, hb, rb
-        top = _push(S, top, a, ua, va, ha, ra, np.nan, b, ub, vb, hb, rb, np.nan)
+    pushed = 0          # pieces pushed so far: piece k + 1 only once piece k is done
     steps = 0
     t_hit = INF
     u_hit = np.nan
@@ -476,7 +470,17 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     yH = float(H)
     plane = kind == geo.PLANE
     wrap = periodic and not plane
-    while top > 0:
+    while True:
+        if top == 0:
+            if pushed == n:
+                break
+            a, b = ivl[pushed, 0], ivl[pushed, 1]
+            ua, va, ha, ra = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
+            ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
+            ivl[pushed, 2], ivl[pushed, 3], ivl[pushed, 4], ivl[pushed, 5] = ua, va, ha, ra   # for the flags
+            ivl[pushed, 6], ivl[pushed, 7], ivl[pushed, 8], ivl[pushed, 9] = ub, vb, hb, rb
+            top = _push(S, top, a, ua, va, ha, ra, np.nan, b, ub, vb, hb, rb, np.nan)
+            pushed += 1
         top -= 1
         a, ua, va, ha, ra = S[top, 0], S[top, 1], S[top, 2], S[top, 3], S[top, 4]
         b, ub, vb, hb, rb = S[top, 5], S[top, 6], S[top, 7], S[top, 8], S[top, 9]
@@ -643,12 +647,17 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
         b = min(ivl[k, 1], t_hit)
         if a > b:
             break
-        if b == ivl[k, 1]:
-            ub, vb, hb, rb = ivl[k, 6], ivl[k, 7], ivl[k, 8], ivl[k, 9]
-        else:
+        if k >= pushed:      # not reached (the step budget ran out)
+            ua, va, ha, ra = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
             ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
+        else:
+            ua, va, ha, ra = ivl[k, 2], ivl[k, 3], ivl[k, 4], ivl[k, 5]
+            if b == ivl[k, 1]:
+                ub, vb, hb, rb = ivl[k, 6], ivl[k, 7], ivl[k, 8], ivl[k, 9]
+            else:
+                ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
         flags |= geo.range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b,
-                                      ivl[k, 2], ivl[k, 3], ivl[k, 4], ivl[k, 5], ub, vb, hb, rb, H)
+                                      ua, va, ha, ra, ub, vb, hb, rb, H)
     if t_hit < INF:
         return tc + t_hit, u_hit, v_hit, flags, steps, nev
     return INF, np.nan, np.nan, flags, steps, nev
