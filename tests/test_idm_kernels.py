@@ -200,6 +200,49 @@ def test_pyramid_range_equals_min_max_of_cells(periodic):
         assert got[0] >= lo_all and got[1] <= hi_all
 
 
+
+@pytest.mark.parametrize("periodic", [True, False])
+def test_level0_range_of_two_by_two_cells_bounds_dense_samples(periodic):
+    """The search's first test of a segment in at most 2 x 2 cells reads those cells'
+    level-0 nodes (``_level_range`` at L = 0, the column wrap at the seam included):
+    that range must hold the reconstruction sampled densely over the cells."""
+    from idm.texture.reconstruction import cell_bounds
+
+    H, W = 6, 9
+    A = RNG.normal(size=(H, W))
+    for interp in INTERPOLATIONS:
+        code = rec.INTERP_CODES[interp]
+        lo0, hi0 = cell_bounds(A, interp, periodic)
+        lo, hi, off, rows, cols = minmax.build_pyramid(lo0, hi0)
+        f = np.linspace(0.0, 1.0, 7)
+        for _ in range(60):
+            i0 = int(RNG.integers(-1, H))
+            j0 = int(RNG.integers(0 if periodic else -1, W))
+            i1 = min(i0 + int(RNG.integers(0, 2)), H - 1)
+            j1 = j0 + int(RNG.integers(0, 2))
+            if not periodic:
+                j1 = min(j1, W - 1)
+            c0 = j0 % W if periodic else j0 + 1
+            got_lo, got_hi = km._level_range(lo, hi, 0, cols[0], 0, cols[0], i0 + 1, i1 + 1, c0, j1 - j0 + 1)
+            vals = [rec.cell_value(A, code, periodic, i, j, a, b)[0]
+                    for i in range(i0, i1 + 1) for j in range(j0, j1 + 1) for a in f for b in f]
+            assert got_lo <= min(vals) and got_hi >= max(vals)
+
+
+def test_cached_bicubic_coefficients_are_the_cells_own():
+    """``_cached_coeffs`` under a random walk over cells (evictions included) always
+    hands back exactly the cell's ``_bicubic_coeffs``."""
+    A = RNG.normal(size=(7, 10))
+    Cc, ck = km.new_coeff_cache()
+    C = np.empty((4, 4))
+    i, j = 2, 3
+    for _ in range(400):
+        i += int(RNG.integers(-1, 2))
+        j += int(RNG.integers(-1, 2))
+        k = km._cached_coeffs(A, True, i, j, Cc, ck)
+        km._bicubic_coeffs(A, True, i, j, C)
+        np.testing.assert_array_equal(Cc[k], C)
+
 def test_float32_pyramid_is_outward_and_one_step_wide():
     """Level 0 bounds every cell's float64 bounds, within one float32 step of them."""
     from idm.texture.reconstruction import cell_bounds
@@ -265,6 +308,57 @@ def test_hit_attributes_match_the_scene_model(surface, interpolation):
     np.testing.assert_allclose(obj.transform.normal_to_world(n), n_ref, rtol=0, atol=1e-12)
     np.testing.assert_allclose(obj.transform.normal_to_world(s), s_ref, rtol=0, atol=1e-12)
     assert np.all(np.isfinite(n)) and np.all(np.isfinite(s))
+
+
+@pytest.mark.parametrize("bump", [False, True])
+def test_hits_filled_in_one_pass_match_the_scene_model(bump):
+    """``idm.render``'s one-pass hit filling (``_kernels_render.fill_hits``) against the
+    numpy model: position o + t d, ``shading.fill_attributes``' normals, T and uv on a
+    rotated, non-uniformly scaled object beside a second one, misses untouched, and
+    the grazing flag exactly where |d . n| / |d| < GRAZING_COS (IDM; none for bump)."""
+    from idm.hits import GRAZING, Hits
+    from idm.render import _fill_hits
+    from idm.shading import fill_attributes
+    from idm.tolerances import GRAZING_COS
+
+    sc = idm.load_scene({"camera": {"eye": [0, -6, 1], "look_at": [0, 0, 0], "up": [0, 0, 1], "resolution": [4, 4]},
+                         "objects": [dict(SURFACE_OBJECTS["sphere"], rotate_deg=[20.0, 40.0, 10.0],
+                                          scale=[1.0, 1.5, 0.7], translate=[0.3, 0.0, 0.0],
+                                          displacement={"texture": "noise", "params": {"size": [12, 7], "seed": 4},
+                                                        "scale": 0.2, "interpolation": "bicubic"}),
+                                     dict(SURFACE_OBJECTS["plane"], translate=[0.0, 0.0, -2.0])]})
+    n = 500
+    O = RNG.normal(size=(n, 3)) * 3.0
+    D = RNG.normal(size=(n, 3))
+    t = np.abs(RNG.normal(size=n)) + 0.1
+    obj = RNG.integers(-1, 2, n)
+    t[obj == -1] = np.inf
+    uv = np.column_stack([RNG.random(n), RNG.random(n)])
+    uv[obj == -1] = np.nan
+    first = Hits.empty(n)
+    _fill_hits(sc, first, O, D, t, obj, uv, bump=bump)
+    # rays along the surface (|d . n| / |d| ~ 1e-4) on the hit rows among the first 40
+    tangent = np.cross(np.nan_to_num(first.normal[:40]), RNG.normal(size=(40, 3)))
+    D[:40] = tangent + 1e-4 * np.linalg.norm(tangent, axis=1, keepdims=True) * np.nan_to_num(first.normal[:40])
+    got = Hits.empty(n)
+    _fill_hits(sc, got, O, D, t, obj, uv, bump=bump)
+    want = Hits.empty(n)
+    hit = obj >= 0
+    fill_attributes(sc, want, obj, uv, rows=hit)
+    if bump:     # the geometric normal of bump mapping is the base surface's
+        for k, o in enumerate(sc.objects):
+            sel = np.flatnonzero(obj == k)
+            want.normal[sel] = o.transform.normal_to_world(o.surface.N(uv[sel, 0], uv[sel, 1]))
+    np.testing.assert_array_equal(got.position[hit], O[hit] + t[hit, None] * D[hit])
+    assert np.all(np.isnan(got.position[~hit])) and np.all(np.isnan(got.normal[~hit]))
+    for f in ("normal", "shading_normal", "height", "uv"):
+        np.testing.assert_allclose(getattr(got, f)[hit], getattr(want, f)[hit], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(got.object_id, np.where(hit, obj, -1))
+    D[~hit] = 1.0            # (zero tangents on the misses: no direction to normalise; not looked at)
+    dn = D / np.linalg.norm(D, axis=1, keepdims=True)
+    grazing = hit & (np.abs(np.sum(dn * got.normal, axis=1)) < GRAZING_COS)
+    assert grazing.sum() >= 10
+    np.testing.assert_array_equal((got.flags & GRAZING) != 0, grazing & (not bump))
 
 
 
