@@ -9,6 +9,12 @@ its excess over the resident memory when ``fn`` started (what the work added).
 Where the reset is not available (another OS, a locked-down /proc) the figures
 are ``None`` and the report says "not measured" rather than showing the process
 mark as if it were the engine's.
+
+In a long-lived process (a Dask worker that has measured other points) memory
+that earlier work freed may still be resident in the allocator's heap; work that
+reuses it would not raise the mark.  ``measure(fn, trim=True)`` first hands such
+memory back to the system (glibc's ``malloc_trim``, where it exists), so that what
+``fn`` touches is counted whether it is fresh or reused.
 """
 
 from __future__ import annotations
@@ -34,8 +40,29 @@ def _reset_peak():
         return False
 
 
-def measure(fn):
-    """Run ``fn()``; return (its result, {"peak_rss_bytes", "extra_rss_bytes"}) (None where unknown)."""
+def _trim():
+    """Return the heap's free pages to the system (glibc); False where not available."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return bool(libc.malloc_trim(0) >= 0)
+    except (OSError, AttributeError):
+        return False
+
+
+def available():
+    """Can this process measure a piece of work's peak (the reset exists)?"""
+    return _status_bytes("VmRSS") is not None and _reset_peak()
+
+
+def measure(fn, trim=False):
+    """Run ``fn()``; return (its result, {"peak_rss_bytes", "extra_rss_bytes"}) (None where unknown).
+
+    trim : first return the allocator's free memory to the system (see the module docstring)."""
+    if trim:
+        _trim()
     start = _status_bytes("VmRSS")
     ok = start is not None and _reset_peak()
     result = fn()

@@ -23,13 +23,13 @@ def add_arguments(parser):
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
                         help="scene files or built-in scene names (default: fig13-cube)")
     parser.add_argument("--quick", action="store_true",
-                        help="a small grid (4 tolerances, k = 1, 2, 256x256, textures up to 512^2, one timed repeat)")
+                        help="a small grid (4 tolerances, k = 1, 2, 256x256, textures up to 1024^2)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="a running Dask scheduler (tcp://host:port) instead of a local cluster")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="workers of the local cluster (default: min(2, CPUs))")
     parser.add_argument("--repeats", type=int, default=None, metavar="N",
-                        help="timed repeats per point (default 3, --quick 1)")
+                        help="timed repeats per point (default 3)")
     parser.add_argument("--truth-rays", type=int, default=None, metavar="N",
                         help="pixels sampled for the oracle's truth per scene variant (default 1500)")
     parser.add_argument("--out", metavar="DIR", help="report folder (default reports/sweep/)")

@@ -38,8 +38,8 @@ IMAGE_SIZES = (128, 256, 512, 1024)
 
 QUICK = {"tolerances": (1e-3, 1e-6, 1e-9, 1e-12), "subdivisions": (1, 2), "dicing_rates": (2.0,),
          "mesh_tolerances": (1e-3,),
-         "texture_sizes": (64, 256, 512), "mesh_texture_sizes": (64, 256, 512), "image_sizes": (128, 256),
-         "resolution": 256, "repeats": 1}
+         "texture_sizes": (64, 256, 1024), "mesh_texture_sizes": (64, 256, 1024), "image_sizes": (128, 256),
+         "resolution": 256, "repeats": 3}
 FULL = {"tolerances": TOLERANCES, "subdivisions": SUBDIVISIONS, "dicing_rates": DICING_RATES,
         "mesh_tolerances": MESH_TOLERANCES,
         "texture_sizes": TEXTURE_SIZES, "mesh_texture_sizes": MESH_TEXTURE_SIZES, "image_sizes": IMAGE_SIZES,

@@ -8,16 +8,24 @@ size and resolution, and every point of that scene is judged on the same pixels.
 scene size are resolved; what it cannot see is a feature thinner than its marching
 step, which is a quarter of the shortest texel.)
 
-**Time.** ``measure_point`` renders once at 16 x 16 first (numba compilation and
-caches: reported as ``first_call_s``, never mixed into the timing), then ``repeats``
-whole frames, each timed end to end (preparation included: a pyramid, a mesh and its
-BVH); the median is the point's time (``harness.sweep.run`` keeps at most one timing
-task per machine in flight).  One more render under ``tracemalloc``
-gives the peak of numpy/Python memory; Embree's own memory (not traced) is added to the
-peak from the engine's ``embree_bytes``.  ``structure_bytes`` holds only the arrays the
-engine reports (deterministic): ``embree_bytes`` is the growth of resident memory over
-the BVH build, which depends on what the process freed before (a fresh worker and a
-process that has built meshes already differ by megabytes), so it is its own column.
+**Time.** ``measure_point`` first warms the engine up on a small copy of the point's
+scene (16 x 16 pixels, every height function resampled to 8 x 8 texels: the same
+kernels, numba compilation and caches, but no large structure to build), reported as
+``first_call_s`` and never mixed into the timing; then it renders ``repeats`` whole
+frames, each timed end to end (preparation included: a pyramid, a mesh and its BVH);
+the median is the point's time (``harness.sweep.run`` keeps at most one timing task
+per machine in flight).
+
+**Memory.** ``peak_bytes`` is the most resident memory any timed frame added to the
+process (``harness.memory.measure``: the allocator's free memory is handed back to
+the system first, the kernel's high-water mark is reset, and read back after the
+frame), so it counts every allocation of the frame -- numpy, numba's kernels and
+Embree's BVH alike -- at no cost to the timing.  Where the mark cannot be reset
+(not Linux) one more frame is rendered under ``tracemalloc`` instead and Embree's
+own bytes are added (``peak_method`` says which).  ``structure_bytes`` holds only
+the arrays the engine reports (deterministic); ``embree_bytes`` is the growth of
+resident memory over the BVH build, which depends on what the process freed before,
+so it is its own column.
 
 **Error.** At the sampled pixels: position error |p - p_true| in scene-size units and
 in texel units (``harness.metrics.texel_world_length``) over pixels both hit (p50, p99,
@@ -39,30 +47,36 @@ import numpy as np
 TRUTH_RAYS = 1500
 
 
+def resample(scene, n):
+    """A copy of ``scene`` whose every height function is resampled to ``n`` x ``n``
+    (each object's reconstruction evaluated at the new texel centres, so the surface is
+    the same function at another sampling)."""
+    from idm.texture import HeightTexture
+
+    scene = copy.copy(scene)
+    objects = []
+    for obj in scene.objects:
+        tex = obj.texture
+        u = (np.arange(n) + 0.5) / n
+        uu, vv = np.meshgrid(u, u)
+        samples = tex(uu.ravel(), vv.ravel()).reshape(n, n)
+        new = HeightTexture(samples, interpolation=tex.interpolation, periodic_u=tex.periodic_u,
+                            source=f"{tex.source} resampled to {n}x{n}")
+        o = copy.copy(obj)
+        o.texture = new
+        objects.append(o)
+    scene.objects = objects
+    return scene
+
+
 def build_scene(spec):
     """The scene of a point: loaded, at its resolution, its height function resampled to
-    ``texture_size`` squared where asked (each object's reconstruction evaluated at the
-    new texel centres, so the surface is the same function at another sampling)."""
+    ``texture_size`` squared where asked (``resample``)."""
     import idm
-    from idm.texture import HeightTexture
 
     scene = idm.load_scene(spec["scene"]).with_resolution(*spec["resolution"])
     n = spec.get("texture_size")
-    if n:
-        scene = copy.copy(scene)
-        objects = []
-        for obj in scene.objects:
-            tex = obj.texture
-            u = (np.arange(n) + 0.5) / n
-            uu, vv = np.meshgrid(u, u)
-            samples = tex(uu.ravel(), vv.ravel()).reshape(n, n)
-            new = HeightTexture(samples, interpolation=tex.interpolation, periodic_u=tex.periodic_u,
-                                source=f"{tex.source} resampled to {n}x{n}")
-            o = copy.copy(obj)
-            o.texture = new
-            objects.append(o)
-        scene.objects = objects
-    return scene
+    return resample(scene, n) if n else scene
 
 
 def _pixel_sample(scene, n, seed):
@@ -131,10 +145,17 @@ def errors(scene, frame, ref):
     }
 
 
+def warm_up_scene(scene, texels=8, pixels=16):
+    """A small copy of ``scene``: the same objects, lights and camera at ``pixels``
+    squared, every height function resampled to ``texels`` squared (``resample``)."""
+    return resample(scene.with_resolution(pixels, pixels), texels)
+
+
 def measure_point(point, ref):
     """Time, memory and errors of one point (a dict of figures, JSON-able)."""
     from idm.engine import render_frame
 
+    from .. import memory
     from ..engines import get_engine
 
     scene = build_scene(point)
@@ -146,21 +167,31 @@ def measure_point(point, ref):
         return render_frame(cls(sc, **opts), start)
 
     t0 = time.perf_counter()
-    render(scene.with_resolution(16, 16))
+    render(warm_up_scene(scene))
     first_call = time.perf_counter() - t0
-    times, frame = [], None
+    rss = memory.available()
+    times, peaks, frame = [], [], None
     for _ in range(max(1, int(point["repeats"]))):
-        t0 = time.perf_counter()
-        frame = render(scene)
-        times.append(time.perf_counter() - t0)
-    tracemalloc.start()
-    try:
-        render(scene)
-        peak_traced = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+        if rss:
+            t0 = time.perf_counter()
+            frame, mem = memory.measure(lambda: render(scene), trim=True)
+            times.append(time.perf_counter() - t0)
+            peaks.append(mem["extra_rss_bytes"])
+        else:
+            t0 = time.perf_counter()
+            frame = render(scene)
+            times.append(time.perf_counter() - t0)
     st = frame.stats
     embree = st.get("embree_bytes") or 0
+    if rss and all(p is not None for p in peaks):
+        peak, method = max(peaks), "rss"
+    else:
+        tracemalloc.start()
+        try:
+            render(scene)
+            peak, method = tracemalloc.get_traced_memory()[1] + int(embree), "tracemalloc"
+        finally:
+            tracemalloc.stop()
     structure = int(st.get("structure_bytes", 0) or 0) + int(st.get("bytes", 0) or 0)
     median = statistics.median(times)
     rays = int(st["rays_cast"])
@@ -172,7 +203,7 @@ def measure_point(point, ref):
         "rays_per_s": rays / median if median > 0 else float("inf"),
         "primary_time_per_ray_s": trace_s / max(int(st["primary_rays"]), 1),
         "structure_bytes": structure, "texture_bytes": int(st.get("texture_bytes", 0)),
-        "peak_bytes": int(peak_traced) + int(embree), "embree_bytes": int(embree),
+        "peak_bytes": int(peak), "peak_method": method, "embree_bytes": int(embree),
         "triangles": st.get("triangles"),
         "steps_mean": st.get("steps_mean"),
         "host": platform.node(),
@@ -181,4 +212,4 @@ def measure_point(point, ref):
     return out
 
 
-__all__ = ["build_scene", "errors", "measure_point", "truth"]
+__all__ = ["build_scene", "errors", "measure_point", "resample", "truth", "warm_up_scene"]
