@@ -29,7 +29,7 @@ def add_arguments(parser):
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="workers of the local cluster (default: min(2, CPUs))")
     parser.add_argument("--repeats", type=int, default=None, metavar="N",
-                        help="timed repeats per point (default 3)")
+                        help="timed repeats per point (default 3; fewer once a point's frames have taken 10 s)")
     parser.add_argument("--truth-rays", type=int, default=None, metavar="N",
                         help="pixels sampled for the oracle's truth per scene variant (default 1500)")
     parser.add_argument("--out", metavar="DIR", help="report folder (default reports/sweep/)")

@@ -12,8 +12,10 @@ step, which is a quarter of the shortest texel.)
 scene (16 x 16 pixels, every height function resampled to 8 x 8 texels: the same
 kernels, numba compilation and caches, but no large structure to build), reported as
 ``first_call_s`` and never mixed into the timing; then it renders ``repeats`` whole
-frames, each timed end to end (preparation included: a pyramid, a mesh and its BVH);
-the median is the point's time (``harness.sweep.run`` keeps at most one timing task
+frames, each timed end to end (preparation included: a pyramid, a mesh and its BVH),
+stopping early once the timed frames have taken ``TIME_BUDGET_S`` in all (a frame of
+half a minute varies by far less than the spread of short ones, and timing it three
+times would triple the sweep's longest points); the median is the point's time (``harness.sweep.run`` keeps at most one timing task
 per machine in flight).
 
 **Memory.** ``peak_bytes`` is the most resident memory any timed frame added to the
@@ -45,6 +47,7 @@ import tracemalloc
 import numpy as np
 
 TRUTH_RAYS = 1500
+TIME_BUDGET_S = 10.0     # timed repeats of a point stop once they have taken this long (>= 1 repeat)
 
 
 def resample(scene, n):
@@ -181,6 +184,8 @@ def measure_point(point, ref):
             t0 = time.perf_counter()
             frame = render(scene)
             times.append(time.perf_counter() - t0)
+        if sum(times) >= TIME_BUDGET_S:
+            break
     st = frame.stats
     embree = st.get("embree_bytes") or 0
     if rss and all(p is not None for p in peaks):

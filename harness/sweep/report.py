@@ -168,12 +168,12 @@ def build(out, rows, info, command=None):
         knob = [r for r in rs if r["kind"] == "knob"]
         front = {id(knob[i]) for i in pareto_front(knob)}
         body = [[r["series"], r["value"], r["resolution"][0], r.get("texture_size") or "—", r["time_s"],
-                 r["first_call_s"], r["rays_per_s"] / 1e6, r["error_p99"], r["error_texels_p99"], r["normal_deg_p99"],
+                 len(r.get("times_s") or []) or "—", r["first_call_s"], r["rays_per_s"] / 1e6, r["error_p99"], r["error_texels_p99"], r["normal_deg_p99"],
                  r["coverage_mismatch"] * 100, r["shadow_mismatch"] * 100, r["structure_bytes"] / 2**20,
                  r["peak_bytes"] / 2**20, "yes" if id(r) in front else "", "cached" if r["cached"] else ""]
                 for r in rs]
         html.append("<h3>Every point</h3>" + table(
-            ["series", "value", "px", "texture N", "time s", "first call s", "Mrays/s", "p99 err / size",
+            ["series", "value", "px", "texture N", "time s", "frames timed", "first call s", "Mrays/s", "p99 err / size",
              "p99 err texels", "p99 normal °", "coverage %", "shadow %", "structure MiB", "peak MiB", "Pareto",
              ""], body))
         sections.append(Section(f"{scene}", "".join(html), anchor=slug))
@@ -182,7 +182,10 @@ def build(out, rows, info, command=None):
     files["summary.json"] = json.dumps(jsonable(summary), indent=1, default=str)
     intro = Section("How to read this", (
         "<p>Each point renders a whole frame with one engine at one setting; its time is the median of "
-        "repeats, compilation excluded (<i>first call</i>). Errors are measured against the brute-force "
+        "the timed frames (fewer once they have taken 10 s), compilation excluded (<i>first call</i>: a "
+        "warm-up on a 16² copy with 8² texels). <i>Peak</i> is the most resident memory a timed frame "
+        "added to its process (numpy, numba and Embree alike); <i>structure</i> the engine's own arrays. "
+        "Errors are measured against the brute-force "
         "oracle on a seeded sample of pixels (position error relative to the scene size and in texels, "
         "normal angle, coverage and shadow mismatch). The reference mesh appears <i>raw</i> (its facets). "
         f"Points computed: {info['computed']}, from the cache: {info['cached']}; scheduler "

@@ -10,8 +10,9 @@ package installed and the scene files at the same paths).
 Timing points never disturb each other: the client keeps at most **one timing task
 per machine** in flight (``timing_slots``: one worker per host), so on one machine the
 points are timed one after the other, and a cluster of M machines times M at once,
-one each.  The oracle's truth tasks (no timing) run on any worker, in parallel with
-them.  A timing task whose worker dies is run again elsewhere (``retries``;
+one each.  Nor do the truths disturb them: the oracle's truth tasks (no timing) run
+first, on every worker in parallel, and the first timing task starts only when all
+of them have finished.  A timing task whose worker dies is run again elsewhere (``retries``;
 ``allow_other_workers``), and the slots are refreshed from the live workers after
 every point.
 
@@ -145,7 +146,7 @@ def run_points(points, *, scheduler=None, workers=None, cache=None, progress=Non
     if progress is not None:
         progress.advance(info["cached"])
     if todo:
-        from distributed import as_completed
+        from distributed import as_completed, wait
 
         client, cluster = _client(scheduler, workers)
         try:
@@ -156,6 +157,9 @@ def run_points(points, *, scheduler=None, workers=None, cache=None, progress=Non
                 sk = json.dumps(spec, sort_keys=True)
                 if sk not in truths:
                     truths[sk] = client.submit(truth, spec, truth_rays or TRUTH_RAYS, pure=False, retries=3)
+            if progress is not None:
+                progress.step(f"truth: the oracle on {len(truths)} scene variant(s)")
+            wait(list(truths.values()))           # no truth runs beside a timed frame
             pending = list(todo)
             inflight = {}                       # future -> (point index, worker address)
             done, started = 0, time.perf_counter()
