@@ -65,6 +65,7 @@ def resample(scene, n):
         samples = tex(uu.ravel(), vv.ravel()).reshape(n, n)
         new = HeightTexture(samples, interpolation=tex.interpolation, periodic_u=tex.periodic_u,
                             source=f"{tex.source} resampled to {n}x{n}")
+        new.bounds()        # cached on the texture, as loading a scene does: not part of any frame
         o = copy.copy(obj)
         o.texture = new
         objects.append(o)
