@@ -10,10 +10,12 @@ Per ray, in the object's local frame:
    segment ``[a, b]`` gets its exact height interval and conservative (u, v)
    extent (``idm.surfaces._kernels.segment_extent_line``; what depends on the line
    alone is computed once per ray); the texel cells it may touch give the min/max of T from the min-max pyramid (``_pyramid_range``) or, when they
-   are at most 2 x 2, the bounds of the reconstruction over the segment's
-   sub-rectangle of each cell (``_subrect_values``: exact for bilinear and
-   midpoint4, the Bernstein net of the reparametrised sub-patch for bicubic),
-   which shrink with the segment.  Segments whose height interval misses the T
+   are at most 2 x 2, first those cells' level-0 bounds (``_level_range``) and
+   then the bounds of the reconstruction over the segment's sub-rectangle of
+   each cell (``_subrect_values``: exact for bilinear and midpoint4, the
+   Bernstein net of the reparametrised sub-patch for bicubic, from cell
+   coefficients cached per batch, ``_cached_coeffs``), which shrink with the
+   segment.  Segments whose height interval misses the T
    interval are discarded, the rest split at the middle;
 3. in at most 2 x 2 cells, an interval bound of g'(t) = h' - T_u u' - T_v v'
    (``_subrect_slopes``, ``idm.surfaces._kernels.segment_rates``) that excludes 0 proves g
