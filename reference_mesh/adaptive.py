@@ -62,6 +62,9 @@ from .tolerances import (cell_index, patch_second_derivative_bounds, texture_der
 MAX_LEVEL = 64
 """Finest patch level (sub-divisions per k = 1 cell); a tolerance finer than it allows is clamped."""
 
+INDEX_CHUNK = 1 << 18
+"""Faces whose lattice keys are turned into vertex indices at once (bounds the temporaries)."""
+
 
 def check_tolerance(tolerance):
     if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not math.isfinite(tolerance) \
@@ -86,10 +89,14 @@ def _patch_balls(obj, u_lines, v_lines, e1):
     """Centres (n, 3) and radii (n,) of the balls holding each patch's exact surface (world)."""
     uu, vv = np.meshgrid(u_lines, v_lines)
     P, _ = _evaluate(obj, np.stack([uu.ravel(), vv.ravel()], axis=1))
+    del uu, vv
     P = P.reshape(len(v_lines), len(u_lines), 3)
-    corners = np.stack([P[:-1, :-1], P[:-1, 1:], P[1:, :-1], P[1:, 1:]])      # (4, nv-1, nu-1, 3)
-    centre = corners.mean(axis=0)
-    radius = np.max(np.linalg.norm(corners - centre, axis=-1), axis=0) + e1.reshape(centre.shape[:2])
+    corners = (P[:-1, :-1], P[:-1, 1:], P[1:, :-1], P[1:, 1:])
+    centre = (((corners[0] + corners[1]) + corners[2]) + corners[3]) / 4.0       # their mean
+    radius = np.linalg.norm(corners[0] - centre, axis=-1)
+    for c in corners[1:]:
+        np.maximum(radius, np.linalg.norm(c - centre, axis=-1), out=radius)
+    radius += e1.reshape(centre.shape[:2])
     return centre.reshape(-1, 3), radius.ravel()
 
 
@@ -152,8 +159,9 @@ def levels_for(e1, tolerance, need):
     return level, bool(np.any(need & (level < k)))
 
 
-def tessellate_levels(obj, u_lines, v_lines, level, object_id=0):
-    """The crack-free mesh of one object with per-patch levels (see the module docstring)."""
+def tessellate_levels(obj, u_lines, v_lines, level, object_id=0, tables=None):
+    """The crack-free mesh of one object with per-patch levels (see the module docstring);
+    ``tables``: ``texture_derivative_bounds(obj.texture)`` if already computed."""
     nv, nu = level.shape
     periodic = obj.surface.periodic_u
     K = int(level.max())
@@ -170,7 +178,6 @@ def tessellate_levels(obj, u_lines, v_lines, level, object_id=0):
         return gv * nU + gu
 
     faces, extra_uv = [], []
-    n_lattice = (nv * K + 1) * nU
 
     def side_points(c0, c1, r0, r1, m):
         """Lattice keys along a patch side from (c0, r0) to (c1, r1), m segments."""
@@ -230,23 +237,38 @@ def tessellate_levels(obj, u_lines, v_lines, level, object_id=0):
                     pts = side_points(x0, x1, y0, y1, m)
                     faces.append(np.stack([pts[:-1], pts[1:], np.full(m, -1 - centre)], axis=1))
     faces = np.concatenate([f.reshape(-1, 3) for f in faces])
-    # lattice keys -> vertices (only those used), centroids appended
-    lattice = faces >= 0
-    used = np.unique(faces[lattice])
-    index = np.full(n_lattice, -1, np.int64)
-    index[used] = np.arange(used.size)
-    out = np.where(lattice, index[np.where(lattice, faces, 0)], used.size + (-1 - faces))
+    # lattice keys -> vertices (only those used, in key order), centroids appended after them
+    used = _sorted_unique(faces[faces >= 0])
+    if used.size + len(extra_uv) >= np.iinfo(np.int32).max:
+        raise ValueError(f"tessellate_levels: {used.size + len(extra_uv)} vertices do not fit Embree's int32 "
+                         f"indices; use a larger tolerance")
+    out = np.empty(faces.shape, np.int32)
+    for start in range(0, len(faces), INDEX_CHUNK):
+        f = faces[start:start + INDEX_CHUNK]
+        lattice = f >= 0
+        out[start:start + INDEX_CHUNK] = np.where(lattice, np.searchsorted(used, np.where(lattice, f, used[0])),
+                                                  used.size + (-1 - f))
+    del faces
     gu, gv = used % nU, used // nU
     uv = np.stack([_lattice_param(u_lines, gu, K), _lattice_param(v_lines, gv, K)], axis=1)
+    del used, gu, gv
     if extra_uv:
         e = np.asarray(extra_uv, np.float64)
         uv = np.concatenate([uv, np.stack([_lattice_param(u_lines, e[:, 0], K),
                                            _lattice_param(v_lines, e[:, 1], K)], axis=1)])
     vertices, height = _evaluate(obj, uv)
-    out = out.astype(np.int32)
-    bound = triangle_bounds(obj, uv, out, vertices)
+    bound = triangle_bounds(obj, uv, out, vertices, tables)
     return ObjectMesh(vertices=vertices, faces=out, uv=uv, height=height, u_lines=u_lines, v_lines=v_lines,
                       object_id=int(object_id), bound=bound)
+
+
+def _sorted_unique(keys):
+    """``np.unique`` of a 1-D integer array (sorted, distinct), sorting ``keys`` in place: a plain
+    sort and a neighbour test, without ``np.unique``'s extra copies (and its hashing, slower here)."""
+    keys.sort()
+    if keys.size == 0:
+        return keys
+    return keys[np.concatenate(([True], keys[1:] != keys[:-1]))]
 
 
 def _lattice_param(lines, g, K):
@@ -261,16 +283,20 @@ def _lattice_param(lines, g, K):
 def build_objects(scene, tolerance):
     """Per object: (ObjectMesh, stats dict) diced to ``tolerance`` where needed."""
     eps = check_tolerance(tolerance)
-    grids, e1s, balls = [], [], []
+    grids, e1s, balls, tables = [], [], [], []
     for obj in scene.objects:
         u_lines, v_lines = object_grid_lines(obj, 1, min_steps=1)
-        e1 = patch_bounds(obj, u_lines, v_lines)
+        tables.append(texture_derivative_bounds(obj.texture))
+        e1 = patch_bounds(obj, u_lines, v_lines, tables[-1])
         grids.append((u_lines, v_lines))
         e1s.append(e1)
         balls.append(_patch_balls(obj, u_lines, v_lines, e1.ravel()))
     need = [n.reshape(e.shape) for n, e in zip(needed_patches(scene, balls), e1s)]
+    del balls
     out = []
     for index, (obj, (u_lines, v_lines), e1, nd) in enumerate(zip(scene.objects, grids, e1s, need)):
+        tb = tables[index]
+        tables[index] = None                      # dropped once the object's mesh is built
         level, clamped = levels_for(e1, eps, nd)
         info = {"patches": int(level.size), "patches_needed": int(nd.sum()), "max_level": int(level.max()),
                 "tolerance_clamped": clamped}
@@ -280,6 +306,6 @@ def build_objects(scene, tolerance):
             mesh = tessellate(obj, ul, vl, object_id=index)
             info["uniform_k"] = k
         else:
-            mesh = tessellate_levels(obj, u_lines, v_lines, level, object_id=index)
+            mesh = tessellate_levels(obj, u_lines, v_lines, level, object_id=index, tables=tb)
         out.append((mesh, info))
     return out

@@ -237,6 +237,9 @@ def bilinear_triangle_gap(twist, hu, hv):
 VERTEX_ROUNDING_ULPS = 8.0
 """Float64 rounding of a mesh vertex (surface evaluation, transform) in ulps of its coordinates."""
 
+BOUND_CHUNK = 1 << 16
+"""Triangles whose bounds ``triangle_bounds`` computes at once (bounds its temporaries: ~20 MB)."""
+
 
 def texture_derivative_bounds(texture):
     """Per-cell bounds of |T|, |T_u|, |T_v|, |T_uu|, |T_uv|, |T_vv| of a HeightTexture.
@@ -359,17 +362,22 @@ def triangle_bounds(obj, uv, faces, vertices, tables=None):
     -------
     (m,) float64
         ``e = (A hu^2 + 2 B hu hv + C hv^2) / 8`` times the transform's largest scale, plus
-        the vertices' rounding (see the derivation above).
+        the vertices' rounding (see the derivation above).  Computed ``BOUND_CHUNK``
+        triangles at a time (every term is per triangle), so the temporaries stay small.
     """
     tables = texture_derivative_bounds(obj.texture) if tables is None else tables
-    fu, fv = uv[faces, 0], uv[faces, 1]                            # (m, 3)
-    u0, u1 = fu.min(axis=1), fu.max(axis=1)
-    v0, v1 = fv.min(axis=1), fv.max(axis=1)
-    row, col = cell_index(obj.texture, 0.5 * (u0 + u1), 0.5 * (v0 + v1))
-    tb = {k: t[row, col] for k, t in tables.items()}
-    A, B, C = patch_second_derivative_bounds(obj.surface, tb, v0, v1)
-    hu, hv = u1 - u0, v1 - v0
-    e = (A * hu * hu + 2 * B * hu * hv + C * hv * hv) / 8.0
     scale = float(np.max(np.abs(obj.transform.scale)))
     rounding = VERTEX_ROUNDING_ULPS * np.spacing(float(np.max(np.abs(vertices)))) if len(vertices) else 0.0
-    return e * scale + rounding
+    out = np.empty(len(faces))
+    for start in range(0, len(faces), BOUND_CHUNK):
+        sl = slice(start, min(len(faces), start + BOUND_CHUNK))
+        f = faces[sl]
+        fu, fv = uv[f, 0], uv[f, 1]                                    # (chunk, 3)
+        u0, u1 = fu.min(axis=1), fu.max(axis=1)
+        v0, v1 = fv.min(axis=1), fv.max(axis=1)
+        row, col = cell_index(obj.texture, 0.5 * (u0 + u1), 0.5 * (v0 + v1))
+        tb = {k: t[row, col] for k, t in tables.items()}
+        A, B, C = patch_second_derivative_bounds(obj.surface, tb, v0, v1)
+        hu, hv = u1 - u0, v1 - v0
+        out[sl] = (A * hu * hu + 2 * B * hu * hv + C * hv * hv) / 8.0 * scale + rounding
+    return out
