@@ -25,6 +25,9 @@ from .embree import resolve_threads
 from .rebuild import fill_object
 from .tessellate import DEFAULT_SUBDIVISIONS, MeshSet, build, check_subdivisions
 
+TRACE_CHUNK = 1 << 16
+"""Rays traced and rebuilt at once by ``intersect`` (every ray is independent: the chunk bounds
+the per-ray temporaries, ~10 MB, not the results)."""
 
 
 def check_rays(origins, directions):
@@ -120,16 +123,19 @@ def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None)
     """Hits of the rays on the mesh; ``refine`` as for ``intersect``.  ``facets``, a dict, gets
     the facet hit points and normals (``position``, ``normal``) before any refinement."""
     tracer = mesh.tracer()
-    geom_id, prim_id, bu, bv = tracer.intersect(origins, directions, threads)
     n = len(origins)
     hits = Hits.empty(n)
     hits.steps[:] = 1
-    reach = np.full(n, np.nan)
-    for g, obj_mesh in enumerate(mesh.objects):
-        sel = np.flatnonzero(geom_id == g)
-        if sel.size:
-            _fill_object(scene.objects[obj_mesh.object_id], obj_mesh, hits, sel, prim_id[sel],
-                         bu[sel], bv[sel], origins[sel], directions[sel], reach)
+    reach = np.full(n, np.nan) if refine else None        # only the refinement reads it
+    for start in range(0, n, TRACE_CHUNK):
+        sl = slice(start, min(n, start + TRACE_CHUNK))
+        geom_id, prim_id, bu, bv = tracer.intersect(origins[sl], directions[sl], threads)
+        for g, obj_mesh in enumerate(mesh.objects):
+            sel = np.flatnonzero(geom_id == g)
+            if sel.size:
+                rows = start + sel
+                _fill_object(scene.objects[obj_mesh.object_id], obj_mesh, hits, rows, prim_id[sel],
+                             bu[sel], bv[sel], origins[rows], directions[rows], reach)
     if facets is not None:
         facets["position"], facets["normal"] = hits.position.copy(), hits.normal.copy()
     if refine:

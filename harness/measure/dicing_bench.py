@@ -46,13 +46,16 @@ build = time.perf_counter() - t0
 o, d = scene.camera.rays()
 t0 = time.perf_counter()
 geom, prim, bu, bv = tracer.intersect(o, d)
-hits = reference_mesh.intersect(scene, o, d, mesh=mesh)
 trace = time.perf_counter() - t0
 bound = 0.0
 for g, om in enumerate(mesh.objects):
     sel = geom == g
     if sel.any():
         bound = max(bound, float(np.max(om.bound[prim[sel]])))
+del geom, prim, bu, bv, sel          # the bench's own arrays: not part of the reference's peak
+t0 = time.perf_counter()
+hits = reference_mesh.intersect(scene, o, d, mesh=mesh)
+trace += time.perf_counter() - t0
 print(json.dumps({"triangles": mesh.n_triangles, "build": build, "trace": trace, "bound": bound,
                   "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
 """
