@@ -25,9 +25,9 @@ from .embree import resolve_threads
 from .rebuild import fill_object
 from .tessellate import DEFAULT_SUBDIVISIONS, MeshSet, build, check_subdivisions
 
-TRACE_CHUNK = 1 << 16
-"""Rays traced and rebuilt at once by ``intersect`` (every ray is independent: the chunk bounds
-the per-ray temporaries, ~10 MB, not the results)."""
+TRACE_CHUNK = 1 << 14
+"""Rays traced and rebuilt at once by ``intersect``, per thread (every ray is independent, so the
+chunk only bounds the per-ray temporaries, ~200 bytes a ray, not the results)."""
 
 
 def check_rays(origins, directions):
@@ -127,8 +127,9 @@ def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None)
     hits = Hits.empty(n)
     hits.steps[:] = 1
     reach = np.full(n, np.nan) if refine else None        # only the refinement reads it
-    for start in range(0, n, TRACE_CHUNK):
-        sl = slice(start, min(n, start + TRACE_CHUNK))
+    chunk = TRACE_CHUNK * resolve_threads(threads)
+    for start in range(0, n, chunk):
+        sl = slice(start, min(n, start + chunk))
         geom_id, prim_id, bu, bv = tracer.intersect(origins[sl], directions[sl], threads)
         for g, obj_mesh in enumerate(mesh.objects):
             sel = np.flatnonzero(geom_id == g)
