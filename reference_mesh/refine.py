@@ -121,16 +121,16 @@ class _DerivativeTables:
         self.t_abs = float(np.max(tables["T"]))
         H, W = texture.shape
         self.radii = [0]
-        levels = [np.stack([tables["Tu"], tables["Tv"]])]
         while self.radii[-1] < max(H, W):
-            r = self.radii[-1]
-            s = max(r, 1)
-            levels.append(self._dilate(levels[-1], s))
-            self.radii.append(r + s)
+            self.radii.append(self.radii[-1] + max(self.radii[-1], 1))
         self.radii = np.asarray(self.radii, np.int64)
-        glob = levels[0].reshape(2, -1).max(axis=1)
-        levels.append(np.broadcast_to(glob[:, None, None], levels[0].shape).copy())
-        self.levels = np.stack(levels)               # (n_levels + 1, 2, rows, cols)
+        # (n_levels + 1, 2, rows, cols), filled in place (no list of levels to stack: one copy)
+        self.levels = np.empty((len(self.radii) + 1, 2) + tables["Tu"].shape)
+        self.levels[0, 0], self.levels[0, 1] = tables["Tu"], tables["Tv"]
+        for i, r in enumerate(self.radii[:-1]):
+            self.levels[i + 1] = self._dilate(self.levels[i], max(int(r), 1))
+        glob = self.levels[0].reshape(2, -1).max(axis=1)
+        self.levels[-1] = glob[:, None, None]
         self.second = np.stack([tables["Tuu"], tables["Tuv"], tables["Tvv"]])
 
     def _dilate(self, D, s):
