@@ -30,6 +30,19 @@ TRACE_CHUNK = 1 << 14
 chunk only bounds the per-ray temporaries, ~200 bytes a ray, not the results)."""
 
 
+REFINE_CHUNK = 1 << 15
+"""Rays refined at once (bounds the march's per-ray temporaries, ~200 bytes a ray)."""
+
+
+def ray_chunks(n, size):
+    """Slices cutting ``range(n)`` into ``max(1, n // size)`` nearly equal chunks: each holds at
+    least ``size`` rays (or all of them), so every chunk takes the same row-count paths (e.g. the
+    transforms' numba maps from ``idm.scene._KERNEL_ROWS`` rows on) as the whole would."""
+    c = max(1, n // size)
+    edges = [i * n // c for i in range(c + 1)]
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
 def check_rays(origins, directions):
     """Validated float64 copies ``(origins, unit directions)`` of two (n, 3) arrays.
 
@@ -152,8 +165,11 @@ def _refine(scene, mesh, hits, origins, directions, reach):
 
     if mesh._fields is None:
         mesh._fields = scene_fields(scene)
-    proven, t, bound, steps = refine(scene, mesh._fields, origins, directions, hits.object_id,
-                                     hits.t, reach)
+    n = len(hits)
+    proven, t, bound, steps = np.empty(n, bool), np.empty(n), np.empty(n), np.empty(n, np.int64)
+    for sl in ray_chunks(n, REFINE_CHUNK):                # every ray is proven on its own
+        proven[sl], t[sl], bound[sl], steps[sl] = refine(scene, mesh._fields, origins[sl], directions[sl],
+                                                         hits.object_id[sl], hits.t[sl], reach[sl])
     hits.steps += steps
     hits.bound[:] = bound
     hits.uncertain[:] = ~proven
@@ -184,12 +200,19 @@ def _certify_shadows(scene, mesh, hits, blocked, unsure, light, threads):
     ``refine.shadow_proofs`` (the mesh's first hit along each segment is the hint); where no
     proof is found the facet's shadow stays in ``blocked`` and ``unsure`` is set (uncertain
     primary hits are unsure too).  ``hits`` are hit rows.  Returns the number of rays cast."""
-    from .refine import shadow_proofs
-
     unsure[hits.uncertain] = True
     rows = np.flatnonzero(hits.hit & ~hits.uncertain)
     if rows.size == 0:
         return 0
+    for part in ray_chunks(rows.size, REFINE_CHUNK):       # every segment is proven on its own
+        _certify_shadow_rows(scene, mesh, hits, rows[part], blocked, unsure, light, threads)
+    return int(rows.size)
+
+
+def _certify_shadow_rows(scene, mesh, hits, rows, blocked, unsure, light, threads):
+    """``_certify_shadows`` on the proven hit rows ``rows``."""
+    from .refine import shadow_proofs
+
     points = hits.position[rows]
     d, dist = light.towards(points)
     tfar = dist if light.kind == "point" else np.full(len(rows), np.inf)
@@ -224,7 +247,6 @@ def _certify_shadows(scene, mesh, hits, blocked, unsure, light, threads):
                                     next_hint=hint)
     blocked[rows[proven]] = proof_blocked[proven]
     unsure[rows[~proven]] = True
-    return int(rows.size)
 
 
 def barycentrics(p0, p1, p2, origins, directions, bu, bv):
@@ -349,6 +371,7 @@ class MeshEngine(Engine):
         live = tfar > 0
         blocked[live] = self.tracer.occluded(o[live], d[live], tfar[live], self.threads)
         n = int(np.count_nonzero(live))
+        del o, d, tfar, live
         if not self.refine:
             return Occlusion(blocked, n, n)
         unsure = np.zeros(len(hits), bool)
