@@ -41,6 +41,11 @@ def _embreex():
     return rtcore_scene, TriangleMesh
 
 
+def _row_chunks(n, size=1 << 16):
+    """Slices of ``range(n)``, ``size`` rows each (elementwise work without full-size temporaries)."""
+    return [slice(s, min(n, s + size)) for s in range(0, n, size)]
+
+
 def resolve_threads(threads):
     """Thread count: ``os.cpu_count()`` for None, else a positive int (ValueError otherwise)."""
     if threads is None:
@@ -92,7 +97,8 @@ class EmbreeTracer:
         lo = np.min([np.min(v, axis=0) for v, _ in meshes], axis=0)
         hi = np.max([np.max(v, axis=0) for v, _ in meshes], axis=0)
         self.centre = 0.5 * (lo + hi)
-        self.extent = float(max(np.max(np.abs(v - self.centre)) for v, _ in meshes))
+        self.extent = float(max(np.max(np.abs(v[s] - self.centre))
+                                for v, _ in meshes for s in _row_chunks(len(v))))
         # a power of two (exact in float64 and float32) that brings the recentred extent to
         # [1/2, 1): Embree's float32 products of coordinates then neither underflow (a mesh
         # 1e-30 across has triangle determinants ~1e-90) nor overflow (one 1e30 across).
@@ -103,8 +109,11 @@ class EmbreeTracer:
         self.n_triangles = int(sum(len(f) for _, f in meshes))
         self._scene = rtcore_scene.EmbreeScene(robust=True)
         for vertices, faces in meshes:
-            TriangleMesh(self._scene, ((vertices - self.centre) * self.unit).astype(np.float32),
-                         np.ascontiguousarray(faces, dtype=np.int32))
+            v32 = np.empty(vertices.shape, np.float32)
+            for s in _row_chunks(len(vertices)):          # (no full-size float64 temporaries)
+                v32[s] = (vertices[s] - self.centre) * self.unit
+            TriangleMesh(self._scene, v32, np.ascontiguousarray(faces, dtype=np.int32))
+            del v32
         # embreex commits the scene on its first query: do it now, on one thread, so the BVH
         # build is timed here and concurrent queries never race to commit.
         self._scene.run(np.zeros((1, 3), np.float32), np.array([[0.0, 0.0, 1.0]], np.float32))
