@@ -265,3 +265,33 @@ def test_the_refinement_kernels_are_in_the_numba_cache_digest():
     assert Path(k.__file__).resolve() in [f.resolve() for f in _numba_config._kernel_sources()]
     folder = Path(k.__file__).resolve().parent / "__pycache__"
     assert folder in [f.resolve() for f in _numba_config._cache_folders()]
+
+
+def test_certified_hits_do_not_depend_on_how_the_rays_are_cut():
+    """``intersect`` traces, rebuilds and refines in chunks of rays (``trace.TRACE_CHUNK``,
+    ``REFINE_CHUNK``): every ray must come out bit for bit the same whichever chunk it is in."""
+    from dataclasses import fields
+
+    scene = idm.load_scene("fig6-spikes").with_resolution(256, 256)      # 65 536 rays: several chunks
+    mesh = reference_mesh.build(scene, 1)
+    o, d = scene.camera.rays()
+    whole = reference_mesh.intersect(scene, o, d, mesh=mesh, refine=True)
+    cut = 20_000                                          # not a multiple of any chunk
+    parts = [reference_mesh.intersect(scene, o[s], d[s], mesh=mesh, refine=True)
+             for s in (slice(0, cut), slice(cut, None))]
+    assert whole.hit.sum() > 0.3 * len(o) and not whole.uncertain.all()
+    for f in fields(whole):
+        joined = np.concatenate([getattr(p, f.name) for p in parts])
+        assert np.array_equal(getattr(whole, f.name), joined, equal_nan=joined.dtype.kind == "f"), f.name
+
+
+def test_ray_chunks_cover_the_rays_in_order_with_chunks_no_smaller_than_asked():
+    from reference_mesh.trace import ray_chunks
+
+    for n, size in ((0, 8), (5, 8), (8, 8), (15, 8), (16, 8), (100_003, 32_768), (65_536, 32_768)):
+        chunks = ray_chunks(n, size)
+        assert chunks[0].start == 0 and chunks[-1].stop == n
+        assert all(a.stop == b.start for a, b in zip(chunks[:-1], chunks[1:]))
+        lengths = [c.stop - c.start for c in chunks]
+        assert len(chunks) == 1 or min(lengths) >= size
+        assert max(lengths) < 2 * size or len(chunks) == 1

@@ -178,3 +178,40 @@ def test_tolerance_dicing_keeps_unseen_patches_coarse_and_seen_hits_on_needed_pa
     assert need[iv, iu].all()
     # and the triangles there meet the tolerance, while the unseen ones are coarse
     assert np.max(mesh.objects[0].bound) > tol
+
+
+def test_tolerance_dicing_memory_follows_the_triangles_not_the_finest_lattice():
+    """A 128 x 128 plane seen through a narrow camera: a few patches at the finest level, the
+    rest at level 1.  Numbering the vertices must not allocate over the finest level's lattice
+    ((128 x 64 + 1)^2 keys, half a gigabyte as int64), only in proportion to the mesh."""
+    import tracemalloc
+
+    from reference_mesh import adaptive
+
+    scene = idm.load_scene({"camera": {"eye": [0.3, 0.3, 0.3], "look_at": [0.3, 0.3, 0.0], "up": [0, 1, 0],
+                                       "fov_y_deg": 0.5, "resolution": [8, 8]},
+                            "objects": [{"surface": "plane", "size": [2.0, 2.0],
+                                         "displacement": {"texture": "noise",
+                                                          "params": {"size": [128, 128], "seed": 5},
+                                                          "scale": 0.02}}], "lights": []})
+    tracemalloc.start()
+    try:
+        mesh = reference_mesh.build(scene, tolerance=1e-9)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    info = mesh.stats["per_object"][0]
+    assert info["max_level"] == adaptive.MAX_LEVEL and info["patches_needed"] < 0.01 * info["patches"]
+    lattice_bytes = 8 * (128 * adaptive.MAX_LEVEL + 1) ** 2
+    assert peak < 10 * mesh.nbytes + (8 << 20) < lattice_bytes / 8
+
+
+def test_sorted_unique_is_numpy_unique():
+    from reference_mesh.adaptive import _sorted_unique
+
+    rng = np.random.default_rng(4)
+    for n in (0, 1, 7, 10_000):
+        keys = rng.integers(0, max(1, n // 3), n)
+        expected = np.unique(keys)
+        got = _sorted_unique(keys.copy())
+        assert got.dtype == expected.dtype and np.array_equal(got, expected)
