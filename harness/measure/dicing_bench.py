@@ -77,7 +77,7 @@ def uniform_k_for(scene, eps):
     ks, tris = [], 0
     balls, e1s, grids = [], [], []
     for obj in scene.objects:
-        u_lines, v_lines = object_grid_lines(obj, 1)
+        u_lines, v_lines = object_grid_lines(obj, 1, min_steps=1)     # the patches of adaptive.build_objects
         e1 = adaptive.patch_bounds(obj, u_lines, v_lines)
         e1s.append(e1)
         grids.append((u_lines, v_lines))
