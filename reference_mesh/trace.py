@@ -25,13 +25,13 @@ from .embree import resolve_threads
 from .rebuild import fill_object
 from .tessellate import DEFAULT_SUBDIVISIONS, MeshSet, build, check_subdivisions
 
-TRACE_CHUNK = 1 << 14
+TRACE_CHUNK = 1 << 15
 """Rays traced and rebuilt at once by ``intersect``, per thread (every ray is independent, so the
 chunk only bounds the per-ray temporaries, ~200 bytes a ray, not the results)."""
 
-
-REFINE_CHUNK = 1 << 15
-"""Rays refined at once (bounds the march's per-ray temporaries, ~200 bytes a ray)."""
+REFINE_CHUNK = 1 << 16
+"""Rays refined, and shadow segments proven, at once (bounds the march's per-ray temporaries,
+~200 bytes a ray; few enough chunks that the parallel kernels' start-up stays negligible)."""
 
 
 def ray_chunks(n, size):

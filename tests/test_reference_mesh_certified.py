@@ -272,14 +272,21 @@ def test_certified_hits_do_not_depend_on_how_the_rays_are_cut():
     ``REFINE_CHUNK``): every ray must come out bit for bit the same whichever chunk it is in."""
     from dataclasses import fields
 
-    scene = idm.load_scene("fig6-spikes").with_resolution(256, 256)      # 65 536 rays: several chunks
+    from reference_mesh import trace
+
+    scene = idm.load_scene("fig6-spikes").with_resolution(256, 256)
     mesh = reference_mesh.build(scene, 1)
     o, d = scene.camera.rays()
-    whole = reference_mesh.intersect(scene, o, d, mesh=mesh, refine=True)
+    # and as many rays from the eye away from the sphere (cheap misses), in the middle: 2 refine chunks
+    half = len(o) // 2
+    o = np.concatenate([o[:half], o, o[half:]])
+    d = np.concatenate([d[:half], -d, d[half:]])
+    assert len(o) >= 2 * trace.REFINE_CHUNK
+    whole = reference_mesh.intersect(scene, o, d, mesh=mesh, refine=True, threads=1)
     cut = 20_000                                          # not a multiple of any chunk
-    parts = [reference_mesh.intersect(scene, o[s], d[s], mesh=mesh, refine=True)
+    parts = [reference_mesh.intersect(scene, o[s], d[s], mesh=mesh, refine=True, threads=1)
              for s in (slice(0, cut), slice(cut, None))]
-    assert whole.hit.sum() > 0.3 * len(o) and not whole.uncertain.all()
+    assert 0.15 * len(o) < whole.hit.sum() < 0.5 * len(o) and not whole.uncertain.all()
     for f in fields(whole):
         joined = np.concatenate([getattr(p, f.name) for p in parts])
         assert np.array_equal(getattr(whole, f.name), joined, equal_nan=joined.dtype.kind == "f"), f.name
