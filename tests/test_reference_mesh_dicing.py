@@ -215,3 +215,18 @@ def test_sorted_unique_is_numpy_unique():
         expected = np.unique(keys)
         got = _sorted_unique(keys.copy())
         assert got.dtype == expected.dtype and np.array_equal(got, expected)
+
+
+def test_dicing_bench_tolerance_rows_report_the_mesh_they_measured():
+    import io
+
+    from harness.measure import dicing_bench
+
+    out = io.StringIO()
+    rows = dicing_bench.run(("fig6-spikes",), res=32, rel_tolerance=1e-2, out=out, tolerance_only=True)
+    scene = idm.load_scene("fig6-spikes").with_resolution(32, 32)
+    eps = 1e-2 * scene.length_scale()
+    mesh = reference_mesh.build(scene, tolerance=eps)
+    assert [r["scene"] for r in rows] == ["fig6-spikes"] and rows[0]["triangles"] == mesh.n_triangles
+    assert 0 < rows[0]["bound"] <= eps and rows[0]["rss"] > 50 * 2**20
+    assert "fig6-spikes" in out.getvalue() and "uniform" not in out.getvalue()

@@ -93,7 +93,9 @@ def uniform_k_for(scene, eps):
     return k, tris
 
 
-def run(scenes=("fig13-cube", "fig6-spikes"), res=512, rel_tolerance=1e-4, out=sys.stdout):
+def run(scenes=("fig13-cube", "fig6-spikes"), res=512, rel_tolerance=1e-4, out=sys.stdout, tolerance_only=False):
+    """Print (and return) the rows; ``tolerance_only``: the tolerance rows alone (no uniform or
+    dicing_rate builds)."""
     import idm
 
     print(f"dicing modes at {res}x{res}; tolerance eps = {rel_tolerance:g} x scene size; each row a fresh "
@@ -107,6 +109,10 @@ def run(scenes=("fig13-cube", "fig6-spikes"), res=512, rel_tolerance=1e-4, out=s
         scene = idm.load_scene(name).with_resolution(res, res)
         eps = rel_tolerance * scene.length_scale()
         tol = _run(name, res, "tolerance", eps)
+        if tolerance_only:
+            rows.append({"scene": name, "mode": f"tolerance {eps:.2g}", **tol})
+            _print_row(out, name, rows[-1]["mode"], tol)
+            continue
         k, tris = uniform_k_for(scene, eps)
         if tris <= MAX_BUILD:
             uni, est = _run(name, res, "uniform", k), ""
@@ -125,12 +131,15 @@ def run(scenes=("fig13-cube", "fig6-spikes"), res=512, rel_tolerance=1e-4, out=s
         rate = _run(name, res, "dicing_rate", 1.0)
         for mode, r in ((f"tolerance {eps:.2g}", tol), (f"uniform k={k}{est}", uni), ("dicing_rate 1 px", rate)):
             rows.append({"scene": name, "mode": mode, **r})
-            print(f"{name:12s} {mode:22s} {r['triangles']:11d} {r['build']:8.2f} {r['trace']:8.2f} "
-                  f"{r['build'] + r['trace']:11.2f} {r['rss'] / 2**20:7.0f} MB {r['bound']:13.2e}", file=out,
-                  flush=True)
+            _print_row(out, name, mode, r)
         print(f"{name:12s} uniform / tolerance: {uni['triangles'] / tol['triangles']:.1f}x triangles, "
               f"{(uni['build'] + uni['trace']) / (tol['build'] + tol['trace']):.1f}x build+trace", file=out)
     return rows
+
+
+def _print_row(out, name, mode, r):
+    print(f"{name:12s} {mode:22s} {r['triangles']:11d} {r['build']:8.2f} {r['trace']:8.2f} "
+          f"{r['build'] + r['trace']:11.2f} {r['rss'] / 2**20:7.0f} MB {r['bound']:13.2e}", file=out, flush=True)
 
 
 def uniform_k_for_k(scene, k):
@@ -147,9 +156,11 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--resolution", type=int, default=512)
     p.add_argument("--rel-tolerance", type=float, default=1e-4, help="tolerance as a fraction of the scene size")
+    p.add_argument("--tolerance-only", action="store_true",
+                   help="only the tolerance rows (its peak RSS is the memory target; ~10 s a scene)")
     p.add_argument("scenes", nargs="*", default=["fig13-cube", "fig6-spikes"])
     args = p.parse_args(argv)
-    run(tuple(args.scenes), args.resolution, args.rel_tolerance)
+    run(tuple(args.scenes), args.resolution, args.rel_tolerance, tolerance_only=args.tolerance_only)
     return 0
 
 
