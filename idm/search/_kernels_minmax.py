@@ -46,7 +46,7 @@ from idm.hits import BUDGET_EXHAUSTED
 
 from idm.surfaces import _kernels as geo
 from idm.tolerances import CLIP_PAD_REL, EPS, T_FLOOR_ULPS
-from idm.texture._kernels import BICUBIC, BILINEAR, col_index, corners, row_index, value
+from idm.texture._kernels import BICUBIC, BILINEAR, bicubic_columns, corners, row_index, value
 
 STACK = 256
 CHUNK = 64
@@ -114,8 +114,7 @@ def _level_range(plo, phi, off, cols, L, C0, r0, r1, c0, nc):
 def _bicubic_coeffs(A, periodic, i, j, C):
     """C[p, q]: T(f, g) = sum C[p, q] g^p f^q on cell (i, j) (Catmull-Rom)."""
     H, W = A.shape
-    c0, c1 = col_index(j - 1, W, periodic), col_index(j, W, periodic)
-    c2, c3 = col_index(j + 1, W, periodic), col_index(j + 2, W, periodic)
+    c0, c1, c2, c3 = bicubic_columns(j, W, periodic)
     for a in range(4):
         r = row_index(i + a - 1, H)
         s0 = A[r, c0]

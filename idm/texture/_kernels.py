@@ -100,6 +100,13 @@ def midpoint4_plane(tri, a00, a10, a01, a11, f, g):
 
 
 @kernel(inline="always")
+def bicubic_columns(j, W, periodic):
+    """The four sample columns j - 1 .. j + 2 of bicubic cell column j (wrapped or clamped)."""
+    return (col_index(j - 1, W, periodic), col_index(j, W, periodic), col_index(j + 1, W, periodic),
+            col_index(j + 2, W, periodic))
+
+
+@kernel(inline="always")
 def corner_value(interp, a00, a10, a01, a11, f, g):
     """(T, dT/df, dT/dg) of bilinear or midpoint4 inside a cell, from its four samples
     (``corners``): what ``cell_value`` evaluates for those two, for callers that
@@ -123,8 +130,7 @@ def cell_value(A, interp, periodic, i, j, f, g):
         dwf = (df0, df1, df2, df3)
         wg = (wg0, wg1, wg2, wg3)
         dwg = (dg0, dg1, dg2, dg3)
-        cols = (col_index(j - 1, W, periodic), col_index(j, W, periodic), col_index(j + 1, W, periodic),
-                col_index(j + 2, W, periodic))
+        cols = bicubic_columns(j, W, periodic)
         val = 0.0
         vf = 0.0
         vg = 0.0
@@ -159,8 +165,7 @@ def cell_value_only(A, interp, periodic, i, j, f, g):
         wg0, wg1, wg2, wg3, _, _, _, _ = _cr_weights(g)
         wf = (wf0, wf1, wf2, wf3)
         wg = (wg0, wg1, wg2, wg3)
-        cols = (col_index(j - 1, W, periodic), col_index(j, W, periodic), col_index(j + 1, W, periodic),
-                col_index(j + 2, W, periodic))
+        cols = bicubic_columns(j, W, periodic)
         val = 0.0
         for a in range(4):
             r = row_index(i + a - 1, H)
