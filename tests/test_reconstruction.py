@@ -92,3 +92,31 @@ def test_bicubic_overshoots_samples_but_not_its_bounds():
     assert val.max() > 1.0 + 1e-3 and val.min() < -1e-3
     lo, hi = cell_bounds(S, "bicubic", True)
     assert hi.max() >= val.max() and lo.min() <= val.min()
+
+
+@pytest.mark.parametrize("interp", INTERPOLATIONS)
+@pytest.mark.parametrize("periodic", [True, False])
+def test_cell_bounds_in_blocks_are_the_bounds_of_one_block(interp, periodic):
+    """Blocks of rows (one row each, a few, or the whole texture at once) give the same
+    numbers, and the minmax pyramid built from the blocks is the one built from the whole."""
+    from idm.search import minmax
+    from idm.texture import HeightTexture
+    from idm.texture.reconstruction import cell_bound_blocks
+
+    A = np.random.default_rng(7).normal(size=(37, 53))
+
+    def whole(block):
+        parts = list(cell_bound_blocks(A, interp, periodic, block_elements=block))
+        assert [p[0] for p in parts] == sorted(p[0] for p in parts) and parts[-1][1] == A.shape[0] + 1
+        return np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts])
+
+    one = whole(10**9)
+    for block in (1, 54 * 5, 54 * 11 + 3):
+        lo, hi = whole(block)
+        assert np.array_equal(lo, one[0]) and np.array_equal(hi, one[1])
+    tex = HeightTexture(A, interpolation=interp, periodic_u=periodic)
+    (lo, hi, off, rows, cols), t_min, t_max = minmax._texture_pyramid(tex)
+    ref = minmax.build_pyramid(*one)
+    for a, b in zip((lo, hi, off, rows, cols), ref):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+    assert (t_min, t_max) == (float(one[0].min()), float(one[1].max()))

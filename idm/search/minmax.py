@@ -75,40 +75,90 @@ def outward_float32(lo, hi):
     return lo32, hi32
 
 
+def _level_shapes(r, c):
+    """Shapes of the pyramid's levels over an r x c level 0 (halving, odd edges rounded up)."""
+    shapes = [(r, c)]
+    while r > 1 or c > 1:
+        r, c = (r + 1) // 2, (c + 1) // 2
+        shapes.append((r, c))
+    return shapes
+
+
+def _pyramid_buffers(shape):
+    """Empty flat float32 (lo, hi) for every level over a level 0 of ``shape``, and the
+    level table (offsets, rows, cols)."""
+    shapes = _level_shapes(*shape)
+    rows = np.array([r for r, _ in shapes], dtype=np.int64)
+    cols = np.array([c for _, c in shapes], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(rows * cols)[:-1]]).astype(np.int64)
+    total = int(np.sum(rows * cols))
+    return np.empty(total, np.float32), np.empty(total, np.float32), offsets, rows, cols
+
+
+def _reduce_2x2(src, out, fn):
+    """out[i, j] = fn over src's nodes 2i..2i+1 x 2j..2j+1 that exist (odd edges: the last
+    row / column alone), without padded copies of ``src``."""
+    r, c = src.shape
+    r2, c2 = r // 2, c // 2
+    fn(fn(src[0:2 * r2:2, 0:2 * c2:2], src[1:2 * r2:2, 0:2 * c2:2]),
+       fn(src[0:2 * r2:2, 1:2 * c2:2], src[1:2 * r2:2, 1:2 * c2:2]), out=out[:r2, :c2])
+    if c % 2:
+        fn(src[0:2 * r2:2, c - 1], src[1:2 * r2:2, c - 1], out=out[:r2, c2])
+    if r % 2:
+        fn(src[r - 1, 0:2 * c2:2], src[r - 1, 1:2 * c2:2], out=out[r2, :c2])
+    if r % 2 and c % 2:
+        out[r2, c2] = src[r - 1, c - 1]
+
+
+def _fill_coarse_levels(lo_all, hi_all, offsets, rows, cols):
+    """Levels 1.. from level 0, in place: the min / max of 2 x 2 nodes (odd edges: the
+    last node alone; min / max of float32 values are exact, so every level stays
+    conservative)."""
+    for L in range(1, len(rows)):
+        o, r, c = int(offsets[L - 1]), int(rows[L - 1]), int(cols[L - 1])
+        o2, r2, c2 = int(offsets[L]), int(rows[L]), int(cols[L])
+        _reduce_2x2(lo_all[o:o + r * c].reshape(r, c), lo_all[o2:o2 + r2 * c2].reshape(r2, c2), np.minimum)
+        _reduce_2x2(hi_all[o:o + r * c].reshape(r, c), hi_all[o2:o2 + r2 * c2].reshape(r2, c2), np.maximum)
+
+
 def build_pyramid(lo0, hi0):
     """Min-max pyramid: level 0 is (lo0, hi0) rounded outward to float32; level L+1
-    holds the min / max of 2 x 2 nodes of level L (odd edges: the last node alone;
-    min / max of float32 values are exact, so every level stays conservative).
+    holds the min / max of 2 x 2 nodes of level L (odd edges: the last node alone).
     Returns (lo, hi, offsets, rows, cols); lo and hi are flat float32 arrays."""
     lo32, hi32 = outward_float32(lo0, hi0)
-    los, his = [np.ascontiguousarray(lo32)], [np.ascontiguousarray(hi32)]
-    while los[-1].shape[0] > 1 or los[-1].shape[1] > 1:
-        lo, hi = los[-1], his[-1]
-        r, c = lo.shape
-        if r % 2:
-            lo, hi = np.vstack([lo, lo[-1:]]), np.vstack([hi, hi[-1:]])
-        if c % 2:
-            lo, hi = np.hstack([lo, lo[:, -1:]]), np.hstack([hi, hi[:, -1:]])
-        los.append(np.minimum(np.minimum(lo[0::2, 0::2], lo[1::2, 0::2]),
-                              np.minimum(lo[0::2, 1::2], lo[1::2, 1::2])))
-        his.append(np.maximum(np.maximum(hi[0::2, 0::2], hi[1::2, 0::2]),
-                              np.maximum(hi[0::2, 1::2], hi[1::2, 1::2])))
-    rows = np.array([x.shape[0] for x in los], dtype=np.int64)
-    cols = np.array([x.shape[1] for x in los], dtype=np.int64)
-    offsets = np.concatenate([[0], np.cumsum(rows * cols)[:-1]]).astype(np.int64)
-    return (np.concatenate([x.ravel() for x in los]), np.concatenate([x.ravel() for x in his]),
-            offsets, rows, cols)
+    lo, hi, offsets, rows, cols = _pyramid_buffers(lo32.shape)
+    n0 = lo32.size
+    lo[:n0], hi[:n0] = lo32.ravel(), hi32.ravel()
+    _fill_coarse_levels(lo, hi, offsets, rows, cols)
+    return lo, hi, offsets, rows, cols
+
+
+def _texture_pyramid(tex):
+    """``build_pyramid(*tex.cell_bounds())`` and the bounds' (min, max), the same numbers,
+    built a block of cell rows at a time (``cell_bound_blocks``): level 0 is written as
+    float32 as each block comes, so neither the float64 cell bounds nor their
+    temporaries are ever held for the whole texture."""
+    from idm.texture.reconstruction import cell_bound_blocks
+
+    H, W = tex.heights.shape
+    shape = (H + 1, W if tex.periodic_u else W + 1)
+    lo, hi, offsets, rows, cols = _pyramid_buffers(shape)
+    lo0, hi0 = lo[:shape[0] * shape[1]].reshape(shape), hi[:shape[0] * shape[1]].reshape(shape)
+    t_min, t_max = np.inf, -np.inf
+    for r0, r1, lb, hb in cell_bound_blocks(tex.heights, tex.interpolation, tex.periodic_u):
+        t_min, t_max = min(t_min, float(lb.min())), max(t_max, float(hb.max()))
+        lo0[r0:r1], hi0[r0:r1] = outward_float32(lb, hb)
+    _fill_coarse_levels(lo, hi, offsets, rows, cols)
+    return (lo, hi, offsets, rows, cols), t_min, t_max
 
 
 def prepare(obj):
     """Build the per-object data (min-max pyramid over the cell bounds)."""
     tex = obj.texture
-    lo0, hi0 = tex.cell_bounds()
-    t_min, t_max = float(lo0.min()), float(hi0.max())
+    (lo, hi, offsets, rows, cols), t_min, t_max = _texture_pyramid(tex)
     kind, sp = geo.pack_surface(obj.surface, t_min, t_max)
-    lo, hi, offsets, rows, cols = build_pyramid(lo0, hi0)
     heights = np.ascontiguousarray(tex.heights, dtype=np.float64)
-    mag = float(np.max(np.abs(heights))) + float(sp[geo.SP_SCALE])
+    mag = max(-float(heights.min()), float(heights.max())) + float(sp[geo.SP_SCALE])   # max |h|, no temporary
     return MinMaxPrepared(kind=kind, sp=sp, heights=heights, interp=INTERP_CODES[tex.interpolation],
                           periodic=bool(tex.periodic_u), lo=lo, hi=hi, offsets=offsets, rows=rows,
                           cols=cols, pad_T=PAD_T_REL * mag)

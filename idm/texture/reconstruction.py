@@ -153,13 +153,67 @@ def reconstruct(A, u, v, interpolation="bilinear", periodic_u=True):
     return fn(A, u, v, periodic_u)
 
 
+BLOCK_ELEMENTS = 1 << 16
+"""Cells per block of ``cell_bound_blocks`` (bounds the temporaries: the bicubic control
+net is 16 arrays of one block, ~0.5 MB each, not of the whole texture)."""
+
+
+def _padded_rows(A, periodic_u, pad, p0, p1):
+    """Rows ``p0 .. p1 - 1`` of the samples padded by ``pad`` on every side (wrap/clamp rules):
+    row ``p`` is sample row ``p - pad``."""
+    H, W = A.shape
+    rows = _row(np.arange(p0 - pad, p1 - pad), H)
+    cols = _col(np.arange(-pad, W + pad), W, periodic_u)
+    return A[np.ix_(rows, cols)]
+
+
 def _padded_cells(A, periodic_u, pad):
     """Samples padded by ``pad`` on every side with the wrap/clamp index rules."""
+    return _padded_rows(A, periodic_u, pad, 0, A.shape[0] + 2 * pad)
+
+
+def cell_bound_blocks(A, interpolation="bilinear", periodic_u=True, block_elements=BLOCK_ELEMENTS):
+    """``cell_bounds`` a block of rows at a time: yields ``(r0, r1, lo, hi)``, the bounds
+    of rows ``r0 .. r1 - 1`` of ``cell_bounds``' arrays (the same numbers: every bound is
+    computed from its own cell's samples alone), so a caller can consume them without
+    holding the whole float64 arrays and their temporaries."""
+    A = np.asarray(A, dtype=np.float64)
     H, W = A.shape
-    rows = _row(np.arange(-pad, H + pad), H)
-    cols = np.arange(-pad, W + pad)
-    cols = _col(cols, W, periodic_u)
-    return A[np.ix_(rows, cols)]
+    if interpolation not in INTERPOLATIONS:
+        raise ValueError(f"interpolation: expected one of {INTERPOLATIONS}, got {interpolation!r}")
+    step = max(1, int(block_elements) // (W + 1))
+    for r0 in range(0, H + 1, step):
+        r1 = min(H + 1, r0 + step)
+        n = r1 - r0
+        # output row r (cell i = r - 1) reads padded rows r .. r + 3 (pad 2)
+        P = _padded_rows(A, periodic_u, 2, r0, r1 + 3)      # P[q, c] = A[r0 + q - 2, c - 2]
+        if interpolation in ("bilinear", "midpoint4"):
+            c00 = P[1:n + 1, 1:W + 2]
+            c10 = P[1:n + 1, 2:W + 3]
+            c01 = P[2:n + 2, 1:W + 2]
+            c11 = P[2:n + 2, 2:W + 3]
+            lo = np.minimum(np.minimum(c00, c10), np.minimum(c01, c11))
+            hi = np.maximum(np.maximum(c00, c10), np.maximum(c01, c11))
+        else:
+            # s[a][b] = A[i + a - 1, j + b - 1], a, b in 0..3
+            s = [[P[a:a + n, b:b + W + 1] for b in range(4)] for a in range(4)]
+
+            def bezier(p):  # p: list of 4 arrays along one direction -> 4 control points
+                return [p[1], p[1] + (p[2] - p[0]) / 6.0, p[2] - (p[3] - p[1]) / 6.0, p[2]]
+
+            rows_ctrl = [bezier(s[a]) for a in range(4)]          # along u, per row a
+            net = []
+            for b in range(4):
+                net.extend(bezier([rows_ctrl[a][b] for a in range(4)]))
+            lo = net[0].copy()
+            hi = net[0].copy()
+            for c in net[1:]:
+                np.minimum(lo, c, out=lo)
+                np.maximum(hi, c, out=hi)
+        if periodic_u:
+            # cell j = -1 is cell W - 1: keep j = 0..W-1
+            lo, hi = lo[:, 1:], hi[:, 1:]
+        yield r0, r1, lo, hi
 
 
 def cell_bounds(A, interpolation="bilinear", periodic_u=True):
@@ -173,38 +227,14 @@ def cell_bounds(A, interpolation="bilinear", periodic_u=True):
     corner min/max is exact.  Bicubic: each Catmull-Rom segment between p0 and
     p1 is the cubic Bezier with control points p0, p0 + (p1 - p[-1])/6,
     p1 - (p2 - p0)/6, p1; the tensor-product control net's min/max bounds the
-    patch (convex-hull property).
+    patch (convex-hull property).  Computed in blocks of rows (``cell_bound_blocks``).
     """
     A = np.asarray(A, dtype=np.float64)
     H, W = A.shape
-    if interpolation not in INTERPOLATIONS:
-        raise ValueError(f"interpolation: expected one of {INTERPOLATIONS}, got {interpolation!r}")
-    P = _padded_cells(A, periodic_u, 2)          # P[r, c] = A[r - 2, c - 2]
-    # cell (i, j), i in -1..H-1, j in -1..W-1: corners at A[i..i+1, j..j+1]
-    if interpolation in ("bilinear", "midpoint4"):
-        c00 = P[1:H + 2, 1:W + 2]
-        c10 = P[1:H + 2, 2:W + 3]
-        c01 = P[2:H + 3, 1:W + 2]
-        c11 = P[2:H + 3, 2:W + 3]
-        lo = np.minimum(np.minimum(c00, c10), np.minimum(c01, c11))
-        hi = np.maximum(np.maximum(c00, c10), np.maximum(c01, c11))
-    else:
-        # s[a][b] = A[i + a - 1, j + b - 1], a, b in 0..3
-        s = [[P[a:a + H + 1, b:b + W + 1] for b in range(4)] for a in range(4)]
-
-        def bezier(p):  # p: list of 4 arrays along one direction -> 4 control points
-            return [p[1], p[1] + (p[2] - p[0]) / 6.0, p[2] - (p[3] - p[1]) / 6.0, p[2]]
-
-        rows_ctrl = [bezier(s[a]) for a in range(4)]          # along u, per row a
-        net = []
-        for b in range(4):
-            net.extend(bezier([rows_ctrl[a][b] for a in range(4)]))
-        lo = net[0].copy()
-        hi = net[0].copy()
-        for c in net[1:]:
-            np.minimum(lo, c, out=lo)
-            np.maximum(hi, c, out=hi)
-    if periodic_u:
-        # cell j = -1 is cell W - 1: keep j = 0..W-1
-        lo, hi = lo[:, 1:], hi[:, 1:]
-    return np.ascontiguousarray(lo), np.ascontiguousarray(hi)
+    Wc = W if periodic_u else W + 1
+    lo = np.empty((H + 1, Wc))
+    hi = np.empty((H + 1, Wc))
+    for r0, r1, lb, hb in cell_bound_blocks(A, interpolation, periodic_u):
+        lo[r0:r1] = lb
+        hi[r0:r1] = hb
+    return lo, hi
