@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from idm.surfaces import Plane, Sphere
-from reference_mesh.refine import (finish_march, BRACKET_FLOOR_ULPS, BRACKET_STEPS, EPS, G_ROUNDING_ULPS,
+from reference_mesh.refine import (finish_march, EPS, G_ROUNDING_ULPS,
                                    MAX_STEPS, SPAN_AXIS_FRACTION)
 from reference_mesh.tolerances import cell_index
 
@@ -155,27 +155,22 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS):
     return finish_march(field, o, d, bracket, status, ta, tb, a, fa, fb, p_t, p_g, steps)
 
 
+class NumpyPoints:
+    """``field`` with its point terms (g, eps_g, in the domain) computed here in numpy
+    instead of by the kernel: what the production bracket search is run on below."""
+
+    def __init__(self, field):
+        self.field = field
+        self.length_scale = field.length_scale
+
+    def point_terms(self, o, d, t):
+        g, eps_g, _, _, _ = step_terms(self.field, o, d, np.linalg.norm(d, axis=1), t, np.zeros(len(o)))
+        _, inside = g_and_domain(self.field, o, d, t)
+        return g, eps_g, inside
+
+
 def bracket_end(field, o, d, lo, t_mesh, reach, hi):
-    """``reference_mesh.refine._bracket_end`` over arrays: (b, g(b))."""
-    dlen = np.linalg.norm(d, axis=1)
-    reach = np.maximum(reach, BRACKET_FLOOR_ULPS * EPS * (np.abs(t_mesh) * dlen + field.length_scale))
-    before = np.maximum(lo, t_mesh - np.where(np.isfinite(reach), reach, 0.0))
-    g0, eps0, _, _, _ = step_terms(field, o, d, dlen, before, np.zeros(len(o)))
-    _, in0 = g_and_domain(field, o, d, before)
-    gl, epsl, _, _, _ = step_terms(field, o, d, dlen, lo, np.zeros(len(o)))
-    use_lo = ~((np.abs(g0) > eps0) & in0)
-    g0 = np.where(use_lo, gl, g0)
-    b = np.full(len(o), np.nan)
-    gb = np.full(len(o), np.nan)
-    todo = np.abs(g0) > np.where(use_lo, epsl, eps0)
-    for factor in BRACKET_STEPS:
-        if not np.any(todo):
-            break
-        j = np.flatnonzero(todo)
-        t = np.minimum(t_mesh[j] + factor * reach[j], hi[j])
-        g, eps_g, _, _, _ = step_terms(field, o[j], d[j], dlen[j], t, np.zeros(len(j)))
-        _, inside = g_and_domain(field, o[j], d[j], t)
-        good = inside & (np.abs(g) > eps_g) & (np.sign(g) != np.sign(g0[j]))
-        b[j[good]], gb[j[good]] = t[good], g[good]
-        todo[j[good]] = False
-    return b, gb
+    """``reference_mesh.refine._bracket_end`` on the numpy point terms: (b, g(b))."""
+    from reference_mesh.refine import _bracket_end
+
+    return _bracket_end(NumpyPoints(field), o, d, lo, t_mesh, reach, hi)

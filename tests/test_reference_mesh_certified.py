@@ -206,7 +206,8 @@ def _assert_same_march(a, b, scale, rows_ok=0.99):
 @pytest.mark.parametrize("interpolation", INTERPOLATIONS)
 def test_numba_march_takes_the_steps_of_the_numpy_description(surface, interpolation):
     """The march kernel (one ray at a time) against the vectorised numpy description of the
-    proof (tests/refine_numpy.py, independent code): free marches, bracket ends and brackets."""
+    proof (tests/refine_numpy.py, independent code): free marches and brackets; the bracket
+    search itself runs on the kernel's point terms and on the numpy ones."""
     import refine_numpy
     from reference_mesh import refine
 
