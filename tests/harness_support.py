@@ -37,6 +37,17 @@ PLANE = {
 }
 
 
+def empty_frame(scene):
+    """A Frame of the scene's camera in which no pixel hit anything (a failed reference)."""
+    import numpy as np
+
+    from idm.hits import Frame, Hits
+
+    W, H = scene.camera.resolution
+    return Frame.from_hits(Hits.empty(W * H), (W, H), np.zeros((W * H, max(1, len(scene.lights))), bool),
+                           np.zeros((W * H, 3)))
+
+
 def tiny_scene(which="sphere", **overrides):
     import idm
 

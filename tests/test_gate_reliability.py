@@ -5,15 +5,12 @@ reference frame that fails its oracle check is a breach, never a pass."""
 import json
 import xml.etree.ElementTree as ET
 
-import numpy as np
-
 from harness import engines as harness_engines
 from harness.cli import main
 from harness.safe_text import printable, xml_text
-from idm.hits import Frame, Hits
 
-from harness_support import SPHERE
-from test_gate import write_scene
+from harness_support import SPHERE, empty_frame
+from test_gate import write_scene, write_suite
 
 CONTROL = "".join(chr(c) for c in range(0x20) if c not in (0x09, 0x0A, 0x0D)) + "\x7f\x85"
 
@@ -55,16 +52,9 @@ def test_gate_junit_is_well_formed_and_terminal_clean_with_control_characters(tm
 
 
 def test_gate_breaches_when_the_reference_fails(tmp_path, capsys, monkeypatch):
-    def empty_reference(scene, **kw):
-        W, H = scene.camera.resolution
-        return Frame.from_hits(Hits.empty(W * H), (W, H), np.zeros((W * H, max(1, len(scene.lights))), bool),
-                               np.zeros((W * H, 3)))
-
-    monkeypatch.setitem(harness_engines.RENDERERS, "reference", empty_reference)
-    write_scene(tmp_path / "sphere.toml", SPHERE)
-    suite = tmp_path / "s.toml"
-    suite.write_text('name = "s"\n[defaults]\nresolution = [16, 16]\n[thresholds]\ncoverage_mismatch = 1.0\n\n'
-                     '[[scenes]]\nscene = "sphere.toml"\n')
+    monkeypatch.setitem(harness_engines.RENDERERS, "reference", lambda scene, **kw: empty_frame(scene))
+    suite = write_suite(tmp_path, {"coverage_mismatch": 1.0}, name="s",
+                        scenes='[[scenes]]\nscene = "sphere.toml"\nresolution = [16, 16]\n')
     rc = main(["gate", str(suite), "--out", str(tmp_path / "g"), "--no-cache", "-q", "--no-annotated"])
     out = capsys.readouterr().out
     assert rc == 1 and "reference_valid" in out and "no hits" in out

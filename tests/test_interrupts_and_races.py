@@ -19,8 +19,7 @@ from harness import engines as harness_engines
 from harness.cli import main
 from harness.report.outdir import MARKER, is_report_folder, remove_stale_siblings, report_folder
 
-from harness_support import SPHERE
-from test_gate import write_scene
+from test_gate import write_suite
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,10 +59,8 @@ def test_sigint_swallowed_in_a_weakref_callback_does_not_pass_the_gate(tmp_path,
         return frame
 
     monkeypatch.setitem(harness_engines.RENDERERS, "idm", idm_that_is_interrupted)
-    write_scene(tmp_path / "sphere.toml", SPHERE)
-    suite = tmp_path / "s.toml"
-    suite.write_text('name = "s"\n[defaults]\nresolution = [12, 12]\n[thresholds]\ncoverage_mismatch = 1.0\n\n'
-                     '[[scenes]]\nscene = "sphere.toml"\n')
+    suite = write_suite(tmp_path, {"coverage_mismatch": 1.0}, name="s",
+                        scenes='[[scenes]]\nscene = "sphere.toml"\nresolution = [12, 12]\n')
     rc = main(["gate", str(suite), "--out", str(tmp_path / "g"), "--no-cache", "-q", "--no-annotated"])
     printed = capsys.readouterr()
     assert rc == 130

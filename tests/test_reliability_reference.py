@@ -9,7 +9,7 @@ import idm
 import reference_mesh
 from harness import brute_force
 from harness.runner import check_reference
-from idm.hits import Frame, Hits
+from harness_support import empty_frame
 
 
 def sphere_scene(size=(16, 8), radius=1.0, scale=0.1, resolution=(24, 24), texture="noise"):
@@ -65,10 +65,7 @@ def test_reference_with_huge_heights_is_not_empty():
 
 def test_empty_reference_frame_is_an_error_of_the_reference():
     scene = sphere_scene()
-    W, H = scene.camera.resolution
-    empty = Hits.empty(W * H)
-    frame = Frame.from_hits(empty, (W, H), np.zeros((W * H, 1), bool), np.zeros((W * H, 3)))
-    msg = check_reference(scene, frame)
+    msg = check_reference(scene, empty_frame(scene))
     assert "no hits" in msg and "oracle" in msg
     good = reference_mesh.render(scene)
     assert check_reference(scene, good) == ""
@@ -78,12 +75,7 @@ def test_run_reports_a_failed_reference_as_such(tmp_path, capsys, monkeypatch):
     from harness import engines
     from harness.cli import main
 
-    def empty_reference(scene, **kw):
-        W, H = scene.camera.resolution
-        return Frame.from_hits(Hits.empty(W * H), (W, H), np.zeros((W * H, max(1, len(scene.lights))), bool),
-                               np.zeros((W * H, 3)))
-
-    monkeypatch.setitem(engines.RENDERERS, "reference", empty_reference)
+    monkeypatch.setitem(engines.RENDERERS, "reference", lambda scene, **kw: empty_frame(scene))
     out = tmp_path / "r"
     code = main(["run", "default", "--resolution", "16x16", "--out", str(out), "-q", "--no-bump", "--no-annotated"])
     err = capsys.readouterr().err
