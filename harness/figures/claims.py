@@ -62,6 +62,17 @@ def _median_ray_time(engine):
     return float(np.median(times)), frame
 
 
+def _median_first_hits(engine, o, d, repeats):
+    """(median seconds of ``repeats`` calls of ``engine.first_hits`` on the rays, the last hits)."""
+    n = len(o)
+    times, hits = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        hits = engine.first_hits(o, d, np.zeros(n), np.full(n, np.inf))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), hits
+
+
 def _timings(ctx):
     """Ray times of minmax, paper and bump on the spike and the cube scenes (shared by two claims)."""
     if getattr(ctx, "_claim_timings", None) is None:
@@ -389,18 +400,8 @@ def measure_brute_force(ctx, result):
     idm_eng = get_engine("minmax")(scene, threads=TIMING_THREADS)     # one thread, like the numpy oracle
     oracle = get_engine("brute_force")(scene)
     ctx.step(f"claims: brute-force oracle on {n} rays")
-    t_o = []
-    for _ in range(ORACLE_REPEATS):
-        t0 = time.perf_counter()
-        h_o = oracle.first_hits(o, d, np.zeros(n), np.full(n, np.inf))
-        t_o.append(time.perf_counter() - t0)
-    t_oracle = float(np.median(t_o))
-    times = []
-    for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        h_i = idm_eng.first_hits(o, d, np.zeros(n), np.full(n, np.inf))
-        times.append(time.perf_counter() - t0)
-    t_idm = float(np.median(times))
+    t_oracle, h_o = _median_first_hits(oracle, o, d, ORACLE_REPEATS)
+    t_idm, h_i = _median_first_hits(idm_eng, o, d, REPEATS)
     both = h_o.hit & h_i.hit
     ratio = t_oracle / t_idm
     frame_rays = 512 * 512
