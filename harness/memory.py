@@ -12,7 +12,7 @@ mark as if it were the engine's.
 
 In a long-lived process (a Dask worker that has measured other points) memory
 that earlier work freed may still be resident in the allocator's heap; work that
-reuses it would not raise the mark.  ``measure(fn, trim=True)`` first hands such
+reuses it would not raise the mark.  ``trim()`` before ``measure(fn)`` hands such
 memory back to the system (glibc's ``malloc_trim``, where it exists), so that what
 ``fn`` touches is counted whether it is fresh or reused.
 """
@@ -40,7 +40,7 @@ def _reset_peak():
         return False
 
 
-def _trim():
+def trim():
     """Return the heap's free pages to the system (glibc); False where not available."""
     import ctypes
     import ctypes.util
@@ -57,12 +57,8 @@ def available():
     return _status_bytes("VmRSS") is not None and _reset_peak()
 
 
-def measure(fn, trim=False):
-    """Run ``fn()``; return (its result, {"peak_rss_bytes", "extra_rss_bytes"}) (None where unknown).
-
-    trim : first return the allocator's free memory to the system (see the module docstring)."""
-    if trim:
-        _trim()
+def measure(fn):
+    """Run ``fn()``; return (its result, {"peak_rss_bytes", "extra_rss_bytes"}) (None where unknown)."""
     start = _status_bytes("VmRSS")
     ok = start is not None and _reset_peak()
     result = fn()

@@ -177,14 +177,14 @@ def measure_point(point, ref):
     times, peaks, frame = [], [], None
     for _ in range(max(1, int(point["repeats"]))):
         if rss:
-            t0 = time.perf_counter()
-            frame, mem = memory.measure(lambda: render(scene), trim=True)
-            times.append(time.perf_counter() - t0)
+            memory.trim()                          # outside the timed frame
+        t0 = time.perf_counter()
+        if rss:
+            frame, mem = memory.measure(lambda: render(scene))
             peaks.append(mem["extra_rss_bytes"])
         else:
-            t0 = time.perf_counter()
             frame = render(scene)
-            times.append(time.perf_counter() - t0)
+        times.append(time.perf_counter() - t0)
         if sum(times) >= TIME_BUDGET_S:
             break
     st = frame.stats
