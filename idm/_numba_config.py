@@ -53,24 +53,31 @@ def parallel_kernel(fn):
     return numba.njit(**JIT_PARALLEL)(fn)
 
 
-# prange iterations handed out dynamically, this many at a time (``parallel_region``)
-DYNAMIC_CHUNK = 8
+def interleaved_workers(n_items):
+    """How many workers a parallel kernel deals its ``n_items`` work items to, round-robin
+    (its ``workers`` argument; worker w takes items w, w + nt, w + 2 nt, ...:
+    ``for w in prange(nt)``): numba's current thread count, at most ``n_items``, at
+    least 1.  (Passed in: ``numba.get_num_threads`` inside a kernel would stop numba
+    caching it.)
+
+    numba's OpenMP layer gives each thread one contiguous share of a ``prange`` whatever
+    ``numba.set_parallel_chunksize`` says (measured: a loop whose second half costs 10x
+    its first ran with the first half on one thread, the second on the other), so a
+    frame whose costly rays sit in one half of the image ran at the speed of that half.
+    Dealing the items keeps the shares alike for any layer."""
+    return max(1, min(numba.get_num_threads(), int(n_items)))
 
 
 @contextmanager
 def parallel_region(threads):
-    """For the parallel kernels run inside: ``set_threads(threads)`` and dynamic
-    scheduling of their ``prange`` loops (``DYNAMIC_CHUNK`` iterations per grab,
-    ``numba.set_parallel_chunksize``) instead of one equal share per thread, so that a
-    thread with the costly rays (a frame's lower half, a core shared with another
-    job) does not hold up the rest.  Which thread runs an iteration never changes
-    its result.  Both settings are restored on exit."""
+    """``set_threads(threads)`` for the parallel kernels run inside (restored on exit).
+
+    (The kernels deal their work round-robin, ``interleaved_workers``; which thread
+    runs an iteration never changes its result.)"""
     prev = set_threads(threads)
-    prev_chunk = numba.set_parallel_chunksize(DYNAMIC_CHUNK)
     try:
         yield
     finally:
-        numba.set_parallel_chunksize(prev_chunk)
         set_threads(prev)
 
 

@@ -674,23 +674,32 @@ def new_coeff_cache():
 
 @parallel_kernel
 def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-                O, D, t_lo, t_hi, sense, tol, max_steps, any_hit,
+                O, D, t_lo, t_hi, sense, tol, max_steps, any_hit, workers,
                 out_t, out_u, out_v, out_flags, out_steps):
-    """Trace every ray (rows of O, D) in parallel; results into the out_* arrays."""
+    """Trace every ray (rows of O, D) in parallel; results into the out_* arrays.
+
+    The rays go in chunks of ``CHUNK`` rows, dealt round-robin to the threads (thread w
+    takes chunks w, w + nt, w + 2 nt, ..., nt = ``workers``:
+    ``idm._numba_config.interleaved_workers``): the costly rays of
+    a frame sit together (an object in one half of the image), and numba's prange
+    hands each thread one contiguous share, so dealing the chunks keeps the threads'
+    shares alike.  Which thread traces a ray never changes its result."""
     n = O.shape[0]
     nchunks = (n + CHUNK - 1) // CHUNK
-    for c in prange(nchunks):
+    nt = max(1, min(workers, nchunks))
+    for w in prange(nt):
         S = np.empty((STACK, 12))
         ivl = np.empty((8, 10))
         Cc, ck = new_coeff_cache()
         Wk = np.empty((4, 4))
         E = np.empty((4, 4))
         ev = np.empty((0, N_EV))
-        for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
-            out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
-                kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-                O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2], t_lo[r], t_hi[r], sense[r], tol,
-                max_steps, any_hit, S, ivl, Cc, ck, Wk, E, ev)
+        for c in range(w, nchunks, nt):
+            for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+                out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
+                    kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
+                    O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2], t_lo[r], t_hi[r], sense[r], tol,
+                    max_steps, any_hit, S, ivl, Cc, ck, Wk, E, ev)
 
 
 @kernel(nrt=True)

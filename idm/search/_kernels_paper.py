@@ -845,14 +845,17 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
 
 @parallel_kernel
 def trace_batch(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, O, D, t_min, t_max, sense,
-                max_nodes, out_t, out_u, out_v, out_flags, out_steps):
-    """Every ray independently (prange): results do not depend on the thread count."""
+                max_nodes, workers, out_t, out_u, out_v, out_flags, out_steps):
+    """Every ray independently, dealt round-robin to ``workers`` threads
+    (``idm._numba_config.interleaved_workers``): results do not depend on the thread count."""
     n = O.shape[0]
     ev = np.empty((0, N_EV))
-    for k in prange(n):
-        out_t[k], out_u[k], out_v[k], out_flags[k], out_steps[k], _ = _search_ray(
-            kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, O[k, 0], O[k, 1], O[k, 2],
-            D[k, 0], D[k, 1], D[k, 2], t_min[k], t_max[k], sense[k], max_nodes, ev)
+    nt = max(1, min(workers, n))
+    for w in prange(nt):
+        for k in range(w, n, nt):
+            out_t[k], out_u[k], out_v[k], out_flags[k], out_steps[k], _ = _search_ray(
+                kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, O[k, 0], O[k, 1], O[k, 2],
+                D[k, 0], D[k, 1], D[k, 2], t_min[k], t_max[k], sense[k], max_nodes, ev)
 
 
 @kernel(nrt=True)

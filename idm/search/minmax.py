@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idm._numba_config import parallel_region
+from idm._numba_config import interleaved_workers, parallel_region
 
 from idm.surfaces import _kernels as geo
 from idm.texture._kernels import INTERP_CODES
@@ -186,7 +186,7 @@ def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads=None
     with parallel_region(threads):
         trace_batch(p.kind, p.sp, p.heights, p.interp, p.periodic, p.lo, p.hi, p.offsets, p.rows, p.cols,
                     p.pad_T, o, d, t_lo, t_hi, sense, float(tolerance), MAX_STEPS, bool(any_hit),
-                    out_t, out_u, out_v, out_flags, out_steps)
+                    interleaved_workers(n), out_t, out_u, out_v, out_flags, out_steps)
     return out_t, out_u, out_v, out_flags, out_steps
 
 

@@ -82,7 +82,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idm._numba_config import set_threads
+from idm._numba_config import interleaved_workers, set_threads
 
 from idm.surfaces._kernels import pack_surface
 from idm.texture._kernels import INTERP_CODES
@@ -177,7 +177,7 @@ def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance=None, threads
         try:
             K.trace_batch(P.kind, P.geometry, P.heights, P.cell_lo, P.cell_hi, P.interp, P.periodic,
                           P.t_lo, P.t_hi, O, D, t_min, t_max, sense, P.max_nodes,
-                          out_t, out_u, out_v, out_f, out_s)
+                          interleaved_workers(n), out_t, out_u, out_v, out_f, out_s)
         finally:
             set_threads(prev)
     return out_t, out_u, out_v, out_f, out_s
