@@ -131,33 +131,50 @@ def hit_attributes(kind, sp, A, interp, periodic, U, V, bump, out_T, out_n, out_
 
 
 @parallel_kernel
-def fill_hits(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, graze_cos, graze_bit,
+def fill_hits(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, graze_cos, graze_bit, workers,
               out_pos, out_n, out_s, out_T, out_uv, out_obj, out_flags):
     """The ``Hits`` fields of the rows of O, D that hit object ``k`` (``obj_id == k``,
     finite ``t``), in one pass: position O + t D, the world normals (``M``: the
     object's normal matrix; ``idm.scene.Transform.normal_to_world``), T, uv, the
     object id and (``graze_bit`` != 0) the grazing flag: |D / |D| . normal| below
-    ``graze_cos``, summed as numpy's ``norm`` and ``sum`` along a row do."""
+    ``graze_cos``, summed as numpy's ``norm`` and ``sum`` along a row do.  Chunks of
+    ``FILL_CHUNK`` rows are dealt round-robin to ``workers`` threads
+    (``idm._numba_config.interleaved_workers``): the hit rows sit together."""
     n = O.shape[0]
-    for r in prange(n):
-        if obj_id[r] != k or not math.isfinite(t[r]):
-            continue
-        tr = t[r]
-        dx, dy, dz = D[r, 0], D[r, 1], D[r, 2]
-        out_pos[r, 0], out_pos[r, 1], out_pos[r, 2] = O[r, 0] + tr * dx, O[r, 1] + tr * dy, O[r, 2] + tr * dz
-        u, v = uv[r, 0], uv[r, 1]
-        T, gx, gy, gz, bx, by, bz = _attributes_at(kind, sp, A, interp, periodic, u, v, bump)
-        nx, ny, nz = unit_map(M, gx, gy, gz)
-        out_n[r, 0], out_n[r, 1], out_n[r, 2] = nx, ny, nz
-        out_s[r, 0], out_s[r, 1], out_s[r, 2] = unit_map(M, bx, by, bz)
-        out_T[r] = T
-        out_uv[r, 0], out_uv[r, 1] = u, v
-        out_obj[r] = k
-        if graze_bit != 0:
-            dl = math.sqrt(dx * dx + dy * dy + dz * dz)
-            c = abs(dx / dl * nx + dy / dl * ny + dz / dl * nz)
-            if c < graze_cos:
-                out_flags[r] |= graze_bit
+    nchunks = (n + FILL_CHUNK - 1) // FILL_CHUNK
+    nt = max(1, min(workers, nchunks))
+    for w in prange(nt):
+        for c in range(w, nchunks, nt):
+            for r in range(c * FILL_CHUNK, min(n, (c + 1) * FILL_CHUNK)):
+                _fill_row(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, graze_cos, graze_bit,
+                          out_pos, out_n, out_s, out_T, out_uv, out_obj, out_flags, r)
+
+
+FILL_CHUNK = 64
+
+
+@kernel(inline="always")
+def _fill_row(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, graze_cos, graze_bit,
+              out_pos, out_n, out_s, out_T, out_uv, out_obj, out_flags, r):
+    """``fill_hits`` for row r."""
+    if obj_id[r] != k or not math.isfinite(t[r]):
+        return
+    tr = t[r]
+    dx, dy, dz = D[r, 0], D[r, 1], D[r, 2]
+    out_pos[r, 0], out_pos[r, 1], out_pos[r, 2] = O[r, 0] + tr * dx, O[r, 1] + tr * dy, O[r, 2] + tr * dz
+    u, v = uv[r, 0], uv[r, 1]
+    T, gx, gy, gz, bx, by, bz = _attributes_at(kind, sp, A, interp, periodic, u, v, bump)
+    nx, ny, nz = unit_map(M, gx, gy, gz)
+    out_n[r, 0], out_n[r, 1], out_n[r, 2] = nx, ny, nz
+    out_s[r, 0], out_s[r, 1], out_s[r, 2] = unit_map(M, bx, by, bz)
+    out_T[r] = T
+    out_uv[r, 0], out_uv[r, 1] = u, v
+    out_obj[r] = k
+    if graze_bit != 0:
+        dl = math.sqrt(dx * dx + dy * dy + dz * dz)
+        c = abs(dx / dl * nx + dy / dl * ny + dz / dl * nz)
+        if c < graze_cos:
+            out_flags[r] |= graze_bit
 
 
 @kernel(inline="always")

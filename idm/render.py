@@ -28,7 +28,7 @@ import numba
 import numpy as np
 
 from . import hits as _hits
-from ._numba_config import parallel_region, set_threads
+from ._numba_config import interleaved_workers, parallel_region, set_threads
 from .engine import Engine, Occlusion, get_engine, register_engine
 from .engine import render as render_engine
 from .hits import Hits
@@ -119,22 +119,32 @@ class IDMEngine(Engine):
             a ray blocked by one object is not searched on the next ones.
         """
         n = len(origins)
-        best_t = np.full(n, np.inf)
-        best_obj = np.full(n, -1, np.int64)
-        uv = np.full((n, 2), np.nan)
-        flags = np.zeros(n, np.uint32)
-        steps = np.zeros(n, np.int64)
         for k, obj in enumerate(self.scene.objects):
             tf = obj.transform
             o_l = np.ascontiguousarray(tf.to_local(origins))
             d_l = np.ascontiguousarray(tf.vector_to_local(directions))
-            sense = np.zeros(n, np.int8)
-            if own_object is not None:
-                mine = own_object == k
-                sense[mine] = own_sense[mine]
-            t_hi = np.where(np.isfinite(best_t), -np.inf, t_max) if any_hit else np.minimum(t_max, best_t)
+            if own_object is None:
+                sense = np.zeros(n, np.int8)
+            else:
+                sense = np.where(own_object == k, own_sense, 0).astype(np.int8)
+            if k == 0:
+                t_hi = t_max          # nothing found yet
+            else:
+                t_hi = np.where(np.isfinite(best_t), -np.inf, t_max) if any_hit else np.minimum(t_max, best_t)
             t, u, v, fl, st = self.module.trace(obj, self.prepared[k], o_l, d_l, t_min, t_hi, self.tolerance,
                                                 self.threads, sense, any_hit=any_hit)
+            if k == 0:
+                # the first object: its answers are the nearest so far (whole-array
+                # operations, the same values as the masked updates below would give)
+                closer = t < np.inf
+                best_t = np.where(closer, t, np.inf)
+                best_obj = np.where(closer, 0, -1).astype(np.int64)
+                uv = np.empty((n, 2))
+                uv[:, 0] = np.where(closer, u, np.nan)
+                uv[:, 1] = np.where(closer, v, np.nan)
+                flags = fl.astype(np.uint32)
+                steps = st.astype(np.int64)
+                continue
             closer = t < best_t
             best_t[closer] = t[closer]
             best_obj[closer] = k
@@ -142,6 +152,9 @@ class IDMEngine(Engine):
             uv[closer, 1] = v[closer]
             flags |= fl.astype(np.uint32)
             steps += st
+        if not self.scene.objects:
+            return (np.full(n, np.inf), np.full(n, -1, np.int64), np.full((n, 2), np.nan),
+                    np.zeros(n, np.uint32), np.zeros(n, np.int64))
         return best_t, best_obj, uv, flags, steps
 
     def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
@@ -205,7 +218,8 @@ def _fill_hits(scene, hits, origins, directions, t, obj_id, uv, bump=False, thre
             with np.errstate(invalid="ignore", divide="ignore"):
                 fill_hits(kind, sp, obj.texture.heights, INTERP_CODES[obj.texture.interpolation],
                           bool(obj.texture.periodic_u), bool(bump), np.ascontiguousarray(obj.transform.normal_matrix),
-                          k, O, D, t, obj_id, uv, GRAZING_COS, graze, hits.position, hits.normal,
+                          k, O, D, t, obj_id, uv, GRAZING_COS, graze, interleaved_workers(len(O)),
+                          hits.position, hits.normal,
                           hits.shading_normal, hits.height, hits.uv, hits.object_id, hits.flags)
 
 
