@@ -404,3 +404,65 @@ def test_kernels_without_reference_counting_return_no_arrays(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert "RETURNS AN ARRAY" not in out.stdout, out.stdout
     assert int(out.stdout.split("checked")[-1]) > 20, out.stdout
+
+
+def _plane_solve(oz, dz, level, a, b, tol):
+    """``_solve`` for a vertical ray over a flat texture at ``level`` on a unit plane:
+    g(t) = oz + t dz - level, a closed-form root."""
+    sp = np.zeros(geo.SP_SIZE)
+    sp[0] = sp[1] = 1.0
+    A = np.full((4, 4), level)
+    ga, gb = oz + a * dz - level, oz + b * dz - level
+    pad_g = 1e-12 * (abs(level) + 1.0)          # as minmax.prepare's pad_T
+    return km._solve(geo.PLANE, sp, A, rec.BILINEAR, False, 0.0, 0.0, oz, 0.0, 0.0, dz, a, b, ga, gb, tol, pad_g)
+
+
+def test_root_solve_closes_on_an_exact_zero_in_two_evaluations():
+    """g = 1/2 - t on [0, 1]: the first secant step lands exactly on the root, where g is
+    exactly 0.  The solve then tries tol / 4 before it (g > 0 there) and stops: two
+    evaluations, within tol / 8 of the root (bisecting from there took ~30 and ended
+    tol / 4 .. tol / 2 from it)."""
+    tol = 1e-9
+    t, evals = _plane_solve(1.0, -1.0, 0.5, 0.0, 1.0, tol)
+    assert evals == 2
+    assert abs(t - 0.5) <= tol / 8 * (1 + 1e-6)
+
+
+def test_root_solve_of_linear_g_is_within_half_the_tolerance():
+    """Random linear g (flat texture, vertical ray): the answer is within tol / 2 of the
+    closed-form root, whether or not a secant step hits an exact zero."""
+    rng = np.random.default_rng(5)
+    exact_zero = 0
+    for _ in range(2000):
+        level = rng.uniform(-1, 1)
+        dz = -rng.uniform(0.1, 10)
+        root = rng.uniform(-1, 1)
+        oz = level - root * dz
+        a, b = root - rng.uniform(1e-6, 1.0), root + rng.uniform(1e-6, 1.0)
+        ga, gb = oz + a * dz - level, oz + b * dz - level
+        if not (ga > 0.0 and gb < 0.0):
+            continue
+        tol = 10.0 ** rng.uniform(-12, -6)
+        t, evals = _plane_solve(oz, dz, level, a, b, tol)
+        r = (level - oz) / dz
+        assert abs(t - r) <= tol / 2 + 4 * np.spacing(max(abs(a), abs(b))), (t, r, tol)
+        exact_zero += evals <= 2
+    assert exact_zero > 100      # the exact-zero case does occur on such rays
+
+
+def test_root_solve_finds_the_start_of_a_zero_stretch():
+    """g reaches 0 and stays there (a ray lying on the flat top of a bilinear ramp): the
+    far end's exact zero is not isolated, the trial before it is dropped, and the solve
+    still finds where the stretch starts (closed form: the texel centre u = 5/8 where
+    the ramp ends)."""
+    sp = np.zeros(geo.SP_SIZE)
+    sp[0] = sp[1] = 1.0
+    A = np.array([[0.0, 0.0, 1.0, 1.0]] * 4)      # T = 0 .. ramp from u = 3/8 to 5/8 .. 1
+    ox, oz = -0.1, 1.0                             # u = 0.4 + t at height 1
+    tol = 1e-9
+    g = lambda t: oz - rec.value(A, rec.BILINEAR, False, ox + t + 0.5, 0.5)
+    a, b = 0.0, 0.5
+    assert g(a) > 0.0 and g(b) == 0.0 and g(b - tol / 4) == 0.0
+    t, evals = km._solve(geo.PLANE, sp, A, rec.BILINEAR, False, ox, 0.0, oz, 1.0, 0.0, 0.0, a, b, g(a), g(b),
+                         tol, 1e-12 * 2.0)
+    assert abs(t - 0.225) <= tol / 2 + 1e-15

@@ -306,20 +306,42 @@ def _crossing(ga, gb, sense):
 
 
 @kernel
-def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol):
+def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol, pad_g):
     """First root of g bracketed by [a, b] (g(a) = ga != 0, g(b) = gb of the other sign
     or 0), to |t - root| <= tol / 2: Illinois regula falsi, bisection when it stalls.
 
     A zero of g counts as the far side, so where g reaches 0 and stays there (a
     weakly monotone g, e.g. a ray lying in a flat part of the surface) the first
-    point of that stretch is found.  Returns (t, evaluations)."""
+    point of that stretch is found.
+
+    An exact zero at the far end (a secant step landed on the root of a g that is
+    linear there, such as a flat texel under a plane ray) would make every later
+    secant step land on it again, and the solve bisect down to the tolerance (~20
+    evaluations, ending tol / 4 .. tol / 2 from the zero).  So the point tol / 4
+    before it is tried once first: if g there has the sign of g(a) by more than
+    ``pad_g`` (the rounding bound of g: the T bounds' padding ``pad_T``), the zero is
+    isolated and the bracket closes to [b - tol / 4, b], whose middle is within tol / 8
+    of it; otherwise (g is 0 or rounding noise there: a zero stretch) the trial is
+    dropped and the solve goes on exactly as without it.  (tol is at least
+    ``T_FLOOR_ULPS`` = 8 ulps of t, so b - tol / 4 is a float below b.)
+    Returns (t, evaluations)."""
     evals = 0
     side = 0
     width = 2.0 * (b - a)      # the first step is a secant step
     positive = ga > 0.0
+    tried = False
     for _ in range(200):
         if b - a <= tol:
             break
+        if gb == 0.0 and not tried:
+            # the far end is an exact zero: is it isolated? (see above)
+            tried = True
+            m = b - 0.25 * tol
+            gm, _, _ = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m)
+            evals += 1
+            if (gm > pad_g) if positive else (gm < -pad_g):
+                a, ga = m, gm
+            continue
         m = a + (b - a) * (ga / (ga - gb))
         if not (a < m < b) or (b - a) > 0.5 * width:
             # bisect when the secant leaves the bracket or the last steps shrank it too little
@@ -631,7 +653,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                 not plane or (u_lo >= 0.0 and u_lo + u_len <= 1.0)))):
             # a root of g lies in [a, b] and every point of [a, b] is in the domain
             return tc + 0.5 * (a + b), np.nan, np.nan, flags, steps, nev
-        tr, n_eval = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol)
+        tr, n_eval = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol, pad_T)
         steps += n_eval
         u, v, _ = geo.to_uvh(kind, sp, ox + tr * dx, oy + tr * dy, oz + tr * dz)
         if not geo.in_domain(kind, u, v):
