@@ -466,3 +466,33 @@ def test_root_solve_finds_the_start_of_a_zero_stretch():
     t, evals = km._solve(geo.PLANE, sp, A, rec.BILINEAR, False, ox, 0.0, oz, 1.0, 0.0, 0.0, a, b, g(a), g(b),
                          tol, 1e-12 * 2.0)
     assert abs(t - 0.225) <= tol / 2 + 1e-15
+
+
+def test_trace_batch_deals_every_ray_once_whatever_the_worker_count():
+    """The search kernel deals chunks of rays round-robin to its workers: with 1, 2, 3 or
+    more workers than chunks every ray is traced exactly once (outputs start as a
+    sentinel) and the results are bit for bit the same."""
+    from idm.search._kernels_minmax import CHUNK, trace_batch
+    from idm.tolerances import MAX_STEPS
+
+    sc = idm.load_scene("fig13-cube").with_resolution(24, 23)      # 552 rays: 9 chunks, the last partial
+    obj = sc.objects[0]
+    p = minmax.prepare(obj)
+    O, D = sc.camera.rays()
+    o = np.ascontiguousarray(obj.transform.to_local(O))
+    d = np.ascontiguousarray(obj.transform.vector_to_local(D))
+    n = len(o)
+    assert n % CHUNK and n // CHUNK >= 3
+    runs = []
+    for workers in (1, 2, 3, 50):
+        out = [np.full(n, -7.0), np.full(n, -7.0), np.full(n, -7.0), np.full(n, 7, np.uint32),
+               np.full(n, -7, np.int64)]
+        trace_batch(p.kind, p.sp, p.heights, p.interp, p.periodic, p.lo, p.hi, p.offsets, p.rows, p.cols,
+                    p.pad_T, o, d, np.zeros(n), np.full(n, np.inf), np.zeros(n, np.int8), 1e-9, MAX_STEPS,
+                    False, workers, *out)
+        assert (out[4] >= 0).all() and not (out[0] == -7.0).any()
+        runs.append(out)
+    assert np.isfinite(runs[0][0]).sum() > 50
+    for other in runs[1:]:
+        for x, y in zip(runs[0], other):
+            assert np.array_equal(x, y, equal_nan=True)
