@@ -117,34 +117,3 @@ def test_domain_intervals_agree_with_the_model(name):
         assert np.array_equal(inside[far], claim[far]), (o, d, (a1, b1, a2, b2))
         checked += int(far.sum())
     assert checked > 100000
-
-
-
-def test_inlined_hypot_is_libms_bit_for_bit():
-    """``geo.hypot`` (the search's inlined hypot) returns numpy's / libm's bits: random
-    pairs over the whole exponent range, near-equal and very unequal pairs, and the
-    edge values (0, subnormals, the largest floats, inf, NaN)."""
-    import numba
-
-    @numba.njit
-    def both(x, y, out):
-        for i in range(len(x)):
-            out[i] = geo.hypot(x[i], y[i])
-
-    n = 200_000
-    x = RNG.uniform(-1.0, 1.0, n) * 10.0 ** RNG.uniform(-320, 308, n)
-    y = RNG.uniform(-1.0, 1.0, n) * 10.0 ** RNG.uniform(-320, 308, n)
-    near = RNG.standard_normal(n) * 10.0 ** RNG.uniform(-5, 5, n)
-    edge = np.array([0.0, -0.0, 5e-324, -5e-324, 2.0 ** -511, 2.0 ** -1022, 1.0, 2.0 ** 511,
-                     1.7976931348623157e308, -1.7976931348623157e308, np.inf, -np.inf, np.nan])
-    ex, ey = np.meshgrid(edge, edge)
-    xs = np.concatenate([x, near, near, near, ex.ravel()])
-    ys = np.concatenate([y, near * (1 + 1e-3 * RNG.standard_normal(n)), near * 1e-9 * RNG.standard_normal(n),
-                         near * RNG.uniform(0.4, 0.6, n), ey.ravel()])
-    out = np.empty(len(xs))
-    with np.errstate(over="ignore", invalid="ignore"):
-        both(xs, ys, out)
-        ref = np.hypot(xs, ys)
-    assert np.array_equal(out.view(np.int64), ref.view(np.int64)) or (
-        np.array_equal(out, ref, equal_nan=True)
-        and np.array_equal(out[~np.isnan(out)].view(np.int64), ref[~np.isnan(ref)].view(np.int64)))

@@ -131,53 +131,6 @@ def pack_surface(surface, t_min, t_max):
 
 # --------------------------------------------------------------------------- points
 
-_HYPOT_SCALE = 2.0 ** -600
-_HYPOT_LARGE = 2.0 ** 511
-_HYPOT_TINY = 2.0 ** -511
-_HYPOT_EPS = 2.0 ** -54
-
-
-@kernel(inline="always")
-def _hypot_kernel(ax, ay):
-    # ax >= ay > 0, neither square over- or underflows: the rounded sqrt(ax^2 + ay^2)
-    # corrected by one Newton step from the exact residual (Borges 2019, without fma)
-    h = math.sqrt(ax * ax + ay * ay)
-    if h <= 2.0 * ay:
-        delta = h - ay
-        t1 = ax * (2.0 * delta - ax)
-        t2 = (delta - 2.0 * (ax - ay)) * delta
-    else:
-        delta = h - ax
-        t1 = 2.0 * delta * (ax - 2.0 * ay)
-        t2 = (4.0 * delta - ay) * ay + delta * delta
-    return h - (t1 + t2) / (2.0 * h)
-
-
-@kernel(inline="always")
-def hypot(x, y):
-    """``math.hypot`` inlined: the algorithm of glibc's ``hypot`` (>= 2.35, x86-64 build
-    without fma), operation for operation, so the same numbers as numpy's and libm's
-    (``tests/test_shared_geometry.py`` checks it bit for bit on random and edge inputs);
-    inlined, the search's point records avoid a library call per coordinate."""
-    x = abs(x)
-    y = abs(y)
-    ax = y if x < y else x
-    ay = x if x < y else y
-    if not (ax <= 1.7976931348623157e308 and ay <= ax):     # inf or NaN: libm's rules
-        return math.hypot(x, y)
-    if ax > _HYPOT_LARGE:
-        if ay <= ax * _HYPOT_EPS:
-            return ax + ay
-        return _hypot_kernel(ax * _HYPOT_SCALE, ay * _HYPOT_SCALE) / _HYPOT_SCALE
-    if ay < _HYPOT_TINY:
-        if ax >= ay / _HYPOT_EPS:
-            return ax + ay
-        return _hypot_kernel(ax / _HYPOT_SCALE, ay / _HYPOT_SCALE) * _HYPOT_SCALE
-    if ay <= ax * _HYPOT_EPS:
-        return ax + ay
-    return _hypot_kernel(ax, ay)
-
-
 @kernel(inline="always")
 def wrap_u(a):
     """a in turns brought to [0, 1): numpy's ``mod(a, 1.0)`` followed by the u >= 1 -> 0 rule.
@@ -197,11 +150,11 @@ def to_uvh(kind, sp, x, y, z):
     """(u, v, h) of a local point, as ``Surface.to_uvh``."""
     if kind == PLANE:
         return x / sp[0] + 0.5, y / sp[1] + 0.5, z
-    rho = hypot(x, y)
+    rho = math.hypot(x, y)
     u = wrap_u(math.atan2(y, x) / TWO_PI)
     if kind == SPHERE:
         v = math.atan2(z, rho) / math.pi + 0.5
-        return u, v, hypot(rho, z) - sp[0]
+        return u, v, math.hypot(rho, z) - sp[0]
     if kind == CYLINDER:
         return u, (z - sp[1]) / sp[3], rho - sp[0]
     ca, sa = sp[4], sp[5]
@@ -216,8 +169,8 @@ def height(kind, sp, x, y, z):
     if kind == PLANE:
         return z
     if kind == SPHERE:
-        return hypot(hypot(x, y), z) - sp[0]
-    rho = hypot(x, y)
+        return math.hypot(math.hypot(x, y), z) - sp[0]
+    rho = math.hypot(x, y)
     if kind == CYLINDER:
         return rho - sp[0]
     return rho * sp[4] - z * sp[5]
@@ -578,10 +531,10 @@ def _convex_min(fa, fb, da, db, a, b):
 @kernel(inline="always")
 def _rho_rate(x, y, dx, dy, right):
     """d rho / dt at (x, y); at rho = 0 the one-sided value (right: +, left: -)."""
-    rho = hypot(x, y)
+    rho = math.hypot(x, y)
     if rho > 0.0:
         return (x * dx + y * dy) / rho
-    s = hypot(dx, dy)
+    s = math.hypot(dx, dy)
     return s if right else -s
 
 
@@ -595,10 +548,10 @@ def point_record(kind, sp, ox, oy, oz, dx, dy, dz, t):
     if kind == PLANE:
         return x / sp[0] + 0.5, y / sp[1] + 0.5, z, 0.0
     # the operations of to_uvh, with rho computed once
-    rho = hypot(x, y)
+    rho = math.hypot(x, y)
     u = wrap_u(math.atan2(y, x) / TWO_PI)
     if kind == SPHERE:
-        return u, math.atan2(z, rho) / math.pi + 0.5, hypot(rho, z) - sp[0], rho
+        return u, math.atan2(z, rho) / math.pi + 0.5, math.hypot(rho, z) - sp[0], rho
     if kind == CYLINDER:
         return u, (z - sp[1]) / sp[3], rho - sp[0], rho
     ca, sa = sp[4], sp[5]
