@@ -1,44 +1,84 @@
-"""Embree (embreex) ray casting of float64 meshes: recentring, float32 cast, threaded chunks.
+"""Embree ray casting of float64 meshes: recentring, float32 cast, rays cast from numba's threads.
 
 One Embree scene holds every object's mesh (geometry id = position in the list
 given), built in robust mode (``RTC_SCENE_FLAG_ROBUST``: measured here, 0 rays
 leak out of a closed 4M-triangle sphere in 1M random rays from inside, against
-4 without it).  Coordinates are recentred in float64 on the middle of the
-bounding box of all vertices before the cast to float32, so their rounding is
-set by the mesh's own size, not by where it sits in the world
-(see ``tolerances``).
+4 without it) and compact (``RTC_SCENE_FLAG_COMPACT``: Embree's leaves keep vertex
+indices instead of copies of the vertices, about half of its memory; the hits are
+those of the robust scene without it, bit for bit, on every built-in scene).
+Coordinates are recentred in float64 on the middle of the bounding box of all
+vertices before the cast to float32, so their rounding is set by the mesh's own
+size, not by where it sits in the world (see ``tolerances``).
 
-embreex's ``run`` is a serial loop over single rays that releases the GIL;
-rays are cut into chunks of fixed size (``CHUNK``) traced on a thread pool, so
-the results do not depend on the number of threads.
+Embree's C library is the one the embreex package ships; it is called through
+``ctypes`` to build the scene (Embree gets its own float32 vertices, and shares the
+mesh's int32 faces as its index buffer instead of copying them) and from numba
+kernels to cast the rays (``_kernels_embree``: ``rtcIntersect1`` / ``rtcOccluded1``
+per ray, set up as embreex's ``EmbreeScene.run`` does, in parallel over fixed spans of
+the rays), so the results do not depend on the number of threads.
 """
 
 from __future__ import annotations
 
+import ctypes
+import glob
 import math
 import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from .tolerances import float32_ulp, shadow_offset
 
-CHUNK = 1 << 14
-"""Rays per task of the thread pool (fixed: results are independent of the thread count)."""
+SLOTS = 64
+"""Spans of the rays cast in parallel (one ``RTCRayHit`` slot each; fixed, so which thread
+casts a ray never matters)."""
 
-OCCLUDED = 0
-"""embreex's OCCLUDED query returns 0 for a blocked ray and -1 for a free one."""
+SLOT_BYTES = 128
+"""Bytes of one ray's ``RTCRayHit`` slot (``_kernels_embree.SLOT_WORDS`` float32 words)."""
+
+_ROBUST, _COMPACT = 1 << 2, 1 << 1                     # RTCSceneFlags
+_TRIANGLE = 0                                           # RTC_GEOMETRY_TYPE_TRIANGLE
+_INDEX, _VERTEX = 0, 1                                  # RTCBufferType
+_UINT3, _FLOAT3 = 0x5003, 0x9003                        # RTCFormat
+_lib = None
 
 
-def _embreex():
+def _embree():
+    """Embree's C library (the one embreex ships), with the signatures used here."""
+    global _lib
+    if _lib is not None:
+        return _lib
     try:
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
+        import embreex
+        from embreex import rtcore_scene  # noqa: F401  (loads the library and its TBB)
     except ImportError as exc:  # pragma: no cover - the package is a declared dependency
         raise ImportError("reference_mesh needs the embreex package (pip install embreex) to ray-cast "
                           "its meshes") from exc
-    return rtcore_scene, TriangleMesh
+    here = os.path.dirname(os.path.abspath(embreex.__file__))
+    found = [p for pattern in (os.path.join(here, os.pardir, "embreex.libs", "libembree4*"),
+                               os.path.join(here, ".dylibs", "libembree4*"),
+                               os.path.join(here, os.pardir, "embreex.libs", "embree4*.dll"))
+             for p in sorted(glob.glob(pattern))]
+    if not found:  # pragma: no cover - depends on how the wheel was packaged
+        raise ImportError(f"reference_mesh: Embree's library (libembree4) was not found next to embreex "
+                          f"in {os.path.dirname(here)}")
+    lib = ctypes.CDLL(os.path.normpath(found[0]))
+    vp, uint, size, cint = ctypes.c_void_p, ctypes.c_uint, ctypes.c_size_t, ctypes.c_int
+    for name, res, args in (
+            ("rtcNewDevice", vp, [ctypes.c_char_p]), ("rtcReleaseDevice", None, [vp]),
+            ("rtcGetDeviceError", cint, [vp]), ("rtcNewScene", vp, [vp]), ("rtcReleaseScene", None, [vp]),
+            ("rtcSetSceneFlags", None, [vp, cint]), ("rtcCommitScene", None, [vp]),
+            ("rtcNewGeometry", vp, [vp, cint]), ("rtcCommitGeometry", None, [vp]),
+            ("rtcAttachGeometry", uint, [vp, vp]), ("rtcReleaseGeometry", None, [vp]),
+            ("rtcSetNewGeometryBuffer", vp, [vp, cint, uint, cint, size, size]),
+            ("rtcSetSharedGeometryBuffer", None, [vp, cint, uint, cint, vp, size, size, size])):
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = res, args
+    lib.intersect1 = ctypes.cast(lib.rtcIntersect1, vp).value
+    lib.occluded1 = ctypes.cast(lib.rtcOccluded1, vp).value
+    _lib = lib
+    return lib
 
 
 def _row_chunks(n, size=1 << 16):
@@ -91,7 +131,7 @@ class EmbreeTracer:
     """
 
     def __init__(self, meshes):
-        rtcore_scene, TriangleMesh = _embreex()
+        lib = _embree()
         start = time.perf_counter()
         rss_before = resident_bytes()
         lo = np.min([np.min(v, axis=0) for v, _ in meshes], axis=0)
@@ -107,38 +147,75 @@ class EmbreeTracer:
         self.ulp = float32_ulp(self.extent)
         self.offset = shadow_offset(self.extent)
         self.n_triangles = int(sum(len(f) for _, f in meshes))
-        self._scene = rtcore_scene.EmbreeScene(robust=True)
-        for vertices, faces in meshes:
-            v32 = np.empty(vertices.shape, np.float32)
-            for s in _row_chunks(len(vertices)):          # (no full-size float64 temporaries)
-                v32[s] = (vertices[s] - self.centre) * self.unit
-            TriangleMesh(self._scene, v32, np.ascontiguousarray(faces, dtype=np.int32))
+        self._lib = lib
+        self._device = lib.rtcNewDevice(None)
+        self._scene = None
+        self._faces = []                   # Embree reads these int32 faces as its index buffers
+        if not self._device:
+            raise RuntimeError("Embree: rtcNewDevice failed (unsupported CPU?)")
+        self._scene = lib.rtcNewScene(self._device)
+        lib.rtcSetSceneFlags(self._scene, _ROBUST | _COMPACT)
+        for g, (vertices, faces) in enumerate(meshes):
+            faces = np.ascontiguousarray(faces, dtype=np.int32)
+            geom = lib.rtcNewGeometry(self._device, _TRIANGLE)
+            nv = len(vertices)
+            # Embree's own vertex buffer: 16-byte float3 records (it may read the 4th float)
+            buf = lib.rtcSetNewGeometryBuffer(geom, _VERTEX, 0, _FLOAT3, 16, nv)
+            self._check("rtcSetNewGeometryBuffer")
+            v32 = np.ctypeslib.as_array(ctypes.cast(buf, ctypes.POINTER(ctypes.c_float)), shape=(nv, 4))
+            for s in _row_chunks(nv):                     # (no full-size float64 temporaries)
+                v32[s, :3] = (vertices[s] - self.centre) * self.unit
+                v32[s, 3] = 0.0
             del v32
-        # embreex commits the scene on its first query: do it now, on one thread, so the BVH
-        # build is timed here and concurrent queries never race to commit.
-        self._scene.run(np.zeros((1, 3), np.float32), np.array([[0.0, 0.0, 1.0]], np.float32))
+            if len(faces):
+                lib.rtcSetSharedGeometryBuffer(geom, _INDEX, 0, _UINT3, faces.ctypes.data, 0, 12, len(faces))
+            else:
+                lib.rtcSetNewGeometryBuffer(geom, _INDEX, 0, _UINT3, 12, 0)
+            lib.rtcCommitGeometry(geom)
+            gid = lib.rtcAttachGeometry(self._scene, geom)
+            lib.rtcReleaseGeometry(geom)
+            self._check("building the scene's geometry")
+            if gid != g:  # pragma: no cover - Embree numbers a new scene's geometries 0, 1, ...
+                raise RuntimeError(f"Embree: geometry {g} got id {gid}")
+            self._faces.append(faces)
+        lib.rtcCommitScene(self._scene)                   # the BVH build (ctypes releases the GIL)
+        self._check("rtcCommitScene")
         self.build_seconds = time.perf_counter() - start
         rss_after = resident_bytes()
         known = rss_before is not None and rss_after is not None
         self.embree_bytes = max(0, rss_after - rss_before) if known else None
 
-    def _recentre(self, origins):
-        """Ray origins in Embree's frame: recentred, scaled by ``unit``, float32 (far-away
-        origins saturate to float32's largest finite value rather than inf)."""
-        o = (np.asarray(origins, dtype=np.float64) - self.centre) * self.unit
-        big = float(np.finfo(np.float32).max)
-        return np.clip(o, -big, big).astype(np.float32)
+    def _check(self, what):
+        code = self._lib.rtcGetDeviceError(self._device)
+        if code:
+            names = {1: "unknown error", 2: "invalid argument", 3: "invalid operation", 4: "out of memory",
+                     5: "unsupported CPU", 6: "cancelled"}
+            raise RuntimeError(f"Embree: {what} failed: {names.get(code, f'error {code}')}")
 
-    def _map_chunks(self, n, work, threads):
-        chunks = [slice(s, min(n, s + CHUNK)) for s in range(0, n, CHUNK)]
-        threads = resolve_threads(threads)
-        if threads == 1 or len(chunks) <= 1:
-            for sl in chunks:
-                work(sl)
+    def __del__(self):
+        lib = getattr(self, "_lib", None)
+        if lib is None:
             return
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            for _ in pool.map(work, chunks):
-                pass
+        if getattr(self, "_scene", None):
+            lib.rtcReleaseScene(self._scene)
+            self._scene = None
+        if getattr(self, "_device", None):
+            lib.rtcReleaseDevice(self._device)
+            self._device = None
+
+    def _cast(self, kernel, fn, n, threads, *args):
+        """Run one of ``_kernels_embree``'s ray drivers on ``threads`` numba threads."""
+        from idm._numba_config import set_threads
+
+        slots = max(1, min(SLOTS, n))
+        raw = np.zeros(slots * SLOT_BYTES + 64, np.uint8)          # slots 64-byte aligned
+        skip = -raw.ctypes.data % 64
+        buf = raw[skip:skip + slots * SLOT_BYTES].view(np.float32).reshape(slots, -1)
+        prev = set_threads(resolve_threads(threads))
+        try:
+            kernel(fn, self._scene, buf, *args)
+        finally:
+            set_threads(prev)
 
     def intersect(self, origins, directions, threads=None):
         """Nearest hit of each ray (tnear = 0, tfar = inf).
@@ -153,24 +230,17 @@ class EmbreeTracer:
         -------
         geom_id, prim_id : (n,) int64, -1 on a miss
         u, v : (n,) float64
-            Embree's barycentrics: the hit is ``(1 - u - v) p0 + u p1 + v p2``.
+            Embree's barycentrics: the hit is ``(1 - u - v) p0 + u p1 + v p2`` (0 on a miss).
         """
+        from ._kernels_embree import intersect_rays
+
+        origins, directions = _rays(origins), _rays(directions)
         n = len(origins)
-        geom_id = np.full(n, -1, np.int64)
-        prim_id = np.full(n, -1, np.int64)
-        bu = np.zeros(n)
-        bv = np.zeros(n)
-        o32 = self._recentre(origins)
-        d32 = np.asarray(directions, dtype=np.float32)
-
-        def work(sl):
-            out = self._scene.run(o32[sl], d32[sl], query="INTERSECT", output=1)
-            geom_id[sl] = out["geomID"]
-            prim_id[sl] = out["primID"]
-            bu[sl] = out["u"]
-            bv[sl] = out["v"]
-
-        self._map_chunks(n, work, threads)
+        geom_id, prim_id = np.empty(n, np.int64), np.empty(n, np.int64)
+        bu, bv = np.empty(n), np.empty(n)
+        if n:
+            self._cast(intersect_rays, self._lib.intersect1, n, threads, origins, directions, self.centre, float(self.unit),
+                       geom_id, prim_id, bu, bv)
         return geom_id, prim_id, bu, bv
 
     def occluded(self, origins, directions, tfar, threads=None):
@@ -189,14 +259,18 @@ class EmbreeTracer:
         (n,) bool
             True where the segment is blocked.
         """
+        from ._kernels_embree import occluded_rays
+
+        origins, directions = _rays(origins), _rays(directions)
+        far = np.ascontiguousarray(tfar, dtype=np.float64)
         n = len(origins)
         blocked = np.zeros(n, bool)
-        o32 = self._recentre(origins)
-        d32 = np.asarray(directions, dtype=np.float32)
-        far = (np.asarray(tfar, dtype=np.float64) * self.unit).astype(np.float32)     # inf stays inf
-
-        def work(sl):
-            blocked[sl] = self._scene.run(o32[sl], d32[sl], dists=far[sl], query="OCCLUDED") == OCCLUDED
-
-        self._map_chunks(n, work, threads)
+        if n:
+            self._cast(occluded_rays, self._lib.occluded1, n, threads, origins, directions, far, self.centre, float(self.unit),
+                       blocked)
         return blocked
+
+
+def _rays(a):
+    """(n, 3) float64, C-contiguous (no copy when it already is)."""
+    return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1, 3))
