@@ -24,24 +24,26 @@ from idm.texture._kernels import reconstruct
 
 
 @parallel_kernel
-def rebuild(P, F, UV, HT, prim, bu, bv, O, D, kind, sp, A, interp, periodic, Mn, bound,
-            out_pos, out_t, out_uv, out_h, out_n, out_s, out_reach):
-    """Fill row r of the out_* arrays for the hit of ray (O[r], D[r]) on face F[prim[r]].
+def rebuild(P, F, UV, HT, src, dst, prim, bu, bv, O, D, kind, sp, A, interp, periodic, Mn, bound, object_id,
+            out_hit, out_pos, out_t, out_uv, out_h, out_n, out_s, out_id, out_reach):
+    """For each i, fill row r = dst[i] of the out_* arrays (the ``Hits`` fields themselves)
+    for the hit of ray (O[q], D[q]) on face F[prim[q]], q = src[i].
 
     P (nv, 3) world vertices, F (nf, 3) faces, UV (nv, 2), HT (nv,) per-vertex uv and
     T; bu, bv Embree's barycentrics; kind, sp the packed surface; A, interp,
-    periodic the texture; Mn (3, 3) the normal matrix (local -> world).  bound (nf,):
-    the faces' certified bounds, or empty; then out_reach[r] gets bound / |cos| of the
-    ray against the facet (how far beyond the hit it leaves the bound slab; inf for a
-    degenerate facet)."""
-    for r in prange(prim.shape[0]):
-        f = prim[r]
+    periodic the texture; Mn (3, 3) the normal matrix (local -> world); object_id goes to
+    out_id and True to out_hit.  bound (nf,): the faces' certified bounds, or empty; then
+    out_reach[r] gets bound / |cos| of the ray against the facet (how far beyond the hit it
+    leaves the bound slab; inf for a degenerate facet)."""
+    for i in prange(src.shape[0]):
+        q, r = src[i], dst[i]
+        f = prim[q]
         i0, i1, i2 = F[f, 0], F[f, 1], F[f, 2]
         p0x, p0y, p0z = P[i0, 0], P[i0, 1], P[i0, 2]
         e1x, e1y, e1z = P[i1, 0] - p0x, P[i1, 1] - p0y, P[i1, 2] - p0z
         e2x, e2y, e2z = P[i2, 0] - p0x, P[i2, 1] - p0y, P[i2, 2] - p0z
-        ox, oy, oz = O[r, 0], O[r, 1], O[r, 2]
-        dx, dy, dz = D[r, 0], D[r, 1], D[r, 2]
+        ox, oy, oz = O[q, 0], O[q, 1], O[q, 2]
+        dx, dy, dz = D[q, 0], D[q, 1], D[q, 2]
         # float64 Moller-Trumbore on the triangle Embree found
         px, py, pz = _cross(dx, dy, dz, e2x, e2y, e2z)
         det = e1x * px + e1y * py + e1z * pz
@@ -51,7 +53,7 @@ def rebuild(P, F, UV, HT, prim, bu, bv, O, D, kind, sp, A, interp, periodic, Mn,
             w1 = (tx * px + ty * py + tz * pz) / det
             w2 = (dx * qx + dy * qy + dz * qz) / det
         else:
-            w1, w2 = bu[r], bv[r]
+            w1, w2 = bu[q], bv[q]
         w0 = max(1.0 - w1 - w2, 0.0)
         w1 = max(w1, 0.0)
         w2 = max(w2, 0.0)
@@ -87,5 +89,7 @@ def rebuild(P, F, UV, HT, prim, bu, bv, O, D, kind, sp, A, interp, periodic, Mn,
         if fx * nx + fy * ny + fz * nz < 0.0:
             fx, fy, fz = -fx, -fy, -fz
         out_n[r, 0], out_n[r, 1], out_n[r, 2] = fx, fy, fz
+        out_hit[r] = True
+        out_id[r] = object_id
         if bound.shape[0] > 0:
             out_reach[r] = bound[f] / abs(fx * dx + fy * dy + fz * dz) if ok else math.inf

@@ -16,38 +16,33 @@ from idm.surfaces import _kernels as geo
 from idm.texture._kernels import INTERP_CODES
 
 
-def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None, threads=None):
+def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None, threads=None,
+                take=None):
     """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object;
     ``reach[rows]`` (when given and the mesh has certified bounds) gets how far beyond the hit
-    the ray leaves the triangle's bound slab."""
+    the ray leaves the triangle's bound slab.  The i-th row's ray and hit are element i of
+    ``prim, bu, bv, origins, directions``, or element ``take[i]`` when ``take`` is given (a
+    chunk's own arrays, read in place: no gathered copies).  The kernel writes the ``Hits``
+    fields directly."""
     from ._kernels_rebuild import rebuild
 
-    m = len(rows)
+    rows = np.ascontiguousarray(rows, np.int64)
+    take = np.arange(len(rows)) if take is None else np.ascontiguousarray(take, np.int64)
     kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
     tex = obj.texture
-    pos, n_geo, n_sh, uv = (np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 2)))
-    t, height, out_reach = np.empty(m), np.empty(m), np.empty(m)
     with_reach = reach is not None and obj_mesh.bound is not None
     bound = np.ascontiguousarray(obj_mesh.bound, np.float64) if with_reach else np.empty(0)
+    out_reach = reach if with_reach else np.empty(0)
     f64 = np.float64
     prev = set_threads(threads)
     try:
         rebuild(np.ascontiguousarray(obj_mesh.vertices, f64), np.ascontiguousarray(obj_mesh.faces),
-                np.ascontiguousarray(obj_mesh.uv, f64), np.ascontiguousarray(obj_mesh.height, f64),
+                np.ascontiguousarray(obj_mesh.uv, f64), np.ascontiguousarray(obj_mesh.height, f64), take, rows,
                 np.ascontiguousarray(prim, np.int64), np.ascontiguousarray(bu, f64), np.ascontiguousarray(bv, f64),
                 np.ascontiguousarray(origins, f64), np.ascontiguousarray(directions, f64),
                 kind, sp, np.ascontiguousarray(tex.heights, f64), INTERP_CODES[tex.interpolation],
                 bool(tex.periodic_u), np.ascontiguousarray(obj.transform.normal_matrix), bound,
-                pos, t, uv, height, n_geo, n_sh, out_reach)
+                int(obj_mesh.object_id), hits.hit, hits.position, hits.t, hits.uv, hits.height, hits.normal,
+                hits.shading_normal, hits.object_id, out_reach)
     finally:
         set_threads(prev)
-    hits.hit[rows] = True
-    hits.t[rows] = t
-    hits.position[rows] = pos
-    hits.normal[rows] = n_geo
-    hits.shading_normal[rows] = n_sh
-    hits.uv[rows] = uv
-    hits.height[rows] = height
-    hits.object_id[rows] = obj_mesh.object_id
-    if with_reach:
-        reach[rows] = out_reach

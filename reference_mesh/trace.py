@@ -52,6 +52,13 @@ def check_rays(origins, directions):
         Naming the shapes when they are not both (n, 3), or when a value is not finite or a
         direction is zero.
     """
+    o, d = _checked_rays(origins, directions)
+    return o, unit_rows(d)
+
+
+def _checked_rays(origins, directions):
+    """``check_rays`` without the normalisation: float64, C-contiguous (no copy when they already
+    are), validated."""
     o = np.asarray(origins, dtype=np.float64)
     d = np.asarray(directions, dtype=np.float64)
     if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
@@ -62,7 +69,12 @@ def check_rays(origins, directions):
     length = np.linalg.norm(d, axis=1)
     if np.any(length == 0):
         raise ValueError(f"directions: expected non-zero vectors, row {int(np.argmin(length))} is zero")
-    return np.ascontiguousarray(o), np.ascontiguousarray(d / length[:, None])
+    return np.ascontiguousarray(o), np.ascontiguousarray(d)
+
+
+def unit_rows(d):
+    """Each row of ``d`` divided by its length (the same numbers for any cut of the rows)."""
+    return d / np.linalg.norm(d, axis=1)[:, None]
 
 
 def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None, tolerance=None):
@@ -127,14 +139,18 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
     idm.Hits
         ``flags`` 0 for every ray; ``steps`` 1 plus the refinement's evaluations.
     """
-    origins, directions = check_rays(origins, directions)
+    if refine:
+        origins, directions = check_rays(origins, directions)
+    else:                                  # normalised a chunk at a time by ``_trace``
+        origins, directions = _checked_rays(origins, directions)
     mesh, _ = mesh_for(scene, subdivisions, mesh, dicing_rate, tolerance)
-    return _trace(scene, mesh, origins, directions, threads, refine=refine)
+    return _trace(scene, mesh, origins, directions, threads, refine=refine, normalise=not refine)
 
 
-def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None):
+def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None, normalise=False):
     """Hits of the rays on the mesh; ``refine`` as for ``intersect``.  ``facets``, a dict, gets
-    the facet hit points and normals (``position``, ``normal``) before any refinement."""
+    the facet hit points and normals (``position``, ``normal``) before any refinement.
+    ``normalise``: the directions are not unit yet (``unit_rows`` is applied a chunk at a time)."""
     tracer = mesh.tracer()
     n = len(origins)
     hits = Hits.empty(n)
@@ -143,13 +159,14 @@ def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None)
     chunk = TRACE_CHUNK * resolve_threads(threads)
     for start in range(0, n, chunk):
         sl = slice(start, min(n, start + chunk))
-        geom_id, prim_id, bu, bv = tracer.intersect(origins[sl], directions[sl], threads)
+        o, d = origins[sl], unit_rows(directions[sl]) if normalise else directions[sl]
+        geom_id, prim_id, bu, bv = tracer.intersect(o, d, threads)
         for g, obj_mesh in enumerate(mesh.objects):
             sel = np.flatnonzero(geom_id == g)
             if sel.size:
-                rows = start + sel
-                _fill_object(scene.objects[obj_mesh.object_id], obj_mesh, hits, rows, prim_id[sel],
-                             bu[sel], bv[sel], origins[rows], directions[rows], reach)
+                fill_object(scene.objects[obj_mesh.object_id], obj_mesh, hits, start + sel, prim_id, bu, bv,
+                            o, d, reach, threads, take=sel)
+        del geom_id, prim_id, bu, bv, o, d
     if facets is not None:
         facets["position"], facets["normal"] = hits.position.copy(), hits.normal.copy()
     if refine:
