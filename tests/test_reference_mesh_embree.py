@@ -1,0 +1,88 @@
+"""reference_mesh.embree: Embree called from numba kernels, on a compact robust scene.
+
+The independent truth is embreex's own ``EmbreeScene.run`` (its ray loop, on a robust
+scene without the compact flag, with its own copies of the vertices and indices): the
+hits must be the same, bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import idm
+import reference_mesh
+from harness import memory
+
+
+def _scene():
+    return idm.load_scene("fig1-spikes").with_resolution(64, 64)
+
+
+def _rays(scene, n, seed):
+    """Rays from around the object and from inside its shell: hits, misses and grazing rays."""
+    rng = np.random.default_rng(seed)
+    size = scene.length_scale()
+    o = rng.normal(size=(n, 3))
+    o *= (size * rng.uniform(0.2, 2.0, n) / np.linalg.norm(o, axis=1))[:, None]
+    d = rng.normal(size=(n, 3)) - o / size
+    return o, d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _embreex_hits(tracer, mesh, o, d, far=None):
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    scene = rtcore_scene.EmbreeScene(robust=True)
+    for m in mesh.objects:
+        TriangleMesh(scene, ((m.vertices - tracer.centre) * tracer.unit).astype(np.float32),
+                     m.faces.astype(np.int32))
+    o32 = np.clip((o - tracer.centre) * tracer.unit, -3.4e38, 3.4e38).astype(np.float32)
+    d32 = d.astype(np.float32)
+    out = scene.run(o32, d32, query="INTERSECT", output=1)
+    blocked = scene.run(o32, d32, dists=(far * tracer.unit).astype(np.float32), query="OCCLUDED") == 0
+    return out, blocked
+
+
+def test_hits_are_embreex_own_bit_for_bit_on_any_thread_count():
+    scene = _scene()
+    mesh = reference_mesh.build(scene, 2)
+    tracer = mesh.tracer()
+    o, d = _rays(scene, 20_000, seed=3)
+    far = np.random.default_rng(4).uniform(0.0, 3.0 * scene.length_scale(), len(o))
+    far[::7] = np.inf
+    out, blocked = _embreex_hits(tracer, mesh, o, d, far)
+    hit = out["geomID"] >= 0
+    assert 0.2 < hit.mean() < 0.9 and 0.1 < blocked.mean() < 0.9
+    for threads in (1, 2):
+        geom, prim, bu, bv = tracer.intersect(o, d, threads)
+        np.testing.assert_array_equal(geom, out["geomID"])
+        np.testing.assert_array_equal(prim, out["primID"])
+        np.testing.assert_array_equal(bu[hit], out["u"][hit])
+        np.testing.assert_array_equal(bv[hit], out["v"][hit])
+        assert geom.dtype == prim.dtype == np.int64 and bu.dtype == np.float64
+        np.testing.assert_array_equal(tracer.occluded(o, d, far, threads), blocked)
+
+
+def test_empty_and_single_ray_queries():
+    scene = _scene()
+    tracer = reference_mesh.build(scene, 1).tracer()
+    geom, prim, bu, bv = tracer.intersect(np.zeros((0, 3)), np.zeros((0, 3)))
+    assert geom.shape == prim.shape == bu.shape == bv.shape == (0,)
+    assert tracer.occluded(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)).shape == (0,)
+    o = np.array([[0.0, 0.0, 0.0]])                        # the sphere's centre: every ray hits
+    geom, _, _, _ = tracer.intersect(o, np.array([[0.0, 0.0, 1.0]]))
+    assert geom[0] == 0
+
+
+@pytest.mark.skipif(not memory.available(), reason="resident memory cannot be read here")
+def test_embree_scene_is_compact_and_shares_the_mesh_faces():
+    # Embree's robust default (Triangle4v leaves holding copies of the vertices, plus its own
+    # copies of the vertex and index buffers) took ~97 bytes a triangle here; the compact scene
+    # that reads the mesh's own int32 faces takes ~44
+    scene = idm.load_scene("fig13-cube").with_resolution(16, 16)
+    mesh = reference_mesh.build(scene, 1)
+    memory.trim()                                          # Embree's growth is then fresh pages
+    tracer = mesh.tracer()
+    assert tracer.embree_bytes / mesh.n_triangles < 65
+    assert all(np.shares_memory(f, m.faces) for f, m in zip(tracer._faces, mesh.objects))
