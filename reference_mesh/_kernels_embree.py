@@ -18,6 +18,8 @@ v 16, primID 17, geomID 18, instID 19 (instPrimID 20 where built with instance a
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from llvmlite import ir
 from numba import prange, types
@@ -55,12 +57,19 @@ def _rtc_call(typingctx, fn, scene, buf, slot):
 
 
 @kernel
-def _set_ray(buf, words, s, O, D, r, centre, unit, tfar):
+def direction(D, L, r, j):
+    """Component j of ray r's unit direction: D[r, j] / L[r] (numpy's ``d / length[:, None]``,
+    bit for bit), or D[r, j] itself when L is empty (D is unit already)."""
+    return D[r, j] / L[r] if L.shape[0] > 0 else D[r, j]
+
+
+@kernel
+def _set_ray(buf, words, s, O, D, L, r, centre, unit, tfar):
     """Slot ``s`` (``buf`` float32, ``words`` its uint32 view) gets ray r in Embree's frame."""
     for j in range(3):
         x = (O[r, j] - centre[j]) * unit
         buf[s, j] = np.float32(min(max(x, -F32_MAX), F32_MAX))
-        buf[s, 4 + j] = np.float32(D[r, j])
+        buf[s, 4 + j] = np.float32(direction(D, L, r, j))
     buf[s, 3] = 0.0
     buf[s, 7] = 0.0
     buf[s, 8] = tfar
@@ -74,12 +83,12 @@ def _set_ray(buf, words, s, O, D, r, centre, unit, tfar):
 
 
 @kernel
-def _intersect_span(fn, scene, buf, s, lo, hi, O, D, centre, unit, geom, prim, bu, bv):
+def _intersect_span(fn, scene, buf, s, lo, hi, O, D, L, centre, unit, geom, prim, bu, bv):
     # the uint32 view is made here, from the one buffer: two array arguments of a parallel
     # loop are taken not to alias, and the view must be seen to share the call's memory
     words = buf.view(np.uint32)
     for r in range(lo, hi):
-        _set_ray(buf, words, s, O, D, r, centre, unit, FAR)
+        _set_ray(buf, words, s, O, D, L, r, centre, unit, FAR)
         _rtc_call(fn, scene, buf, s)
         g = words[s, 18]
         if g == INVALID:
@@ -89,31 +98,43 @@ def _intersect_span(fn, scene, buf, s, lo, hi, O, D, centre, unit, geom, prim, b
 
 
 @kernel
-def _occluded_span(fn, scene, buf, s, lo, hi, O, D, far, centre, unit, blocked):
+def _occluded_span(fn, scene, buf, s, lo, hi, O, D, L, far, centre, unit, blocked):
     words = buf.view(np.uint32)
     for r in range(lo, hi):
-        _set_ray(buf, words, s, O, D, r, centre, unit, np.float32(far[r] * unit))
+        _set_ray(buf, words, s, O, D, L, r, centre, unit, np.float32(far[r] * unit))
         _rtc_call(fn, scene, buf, s)
         blocked[r] = buf[s, 8] < 0.0          # Embree 4 marks an occluded ray with tfar = -inf
 
 
 @parallel_kernel
-def intersect_rays(fn, scene, buf, O, D, centre, unit, geom, prim, bu, bv):
-    """Nearest hit of rays (O[r], D[r]) (world, unit D) on the scene: geom, prim (-1 on a miss)
-    and Embree's barycentrics bu, bv (0 on a miss).  ``buf``: (slots, SLOT_WORDS) float32,
-    16-byte aligned; slot s traces the s-th of ``slots`` equal spans of the rays."""
+def intersect_rays(fn, scene, buf, O, D, L, centre, unit, geom, prim, bu, bv):
+    """Nearest hit of rays (O[r], D[r] / L[r]) (world; L empty: D is unit) on the scene: geom,
+    prim (-1 on a miss) and Embree's barycentrics bu, bv (0 on a miss).  ``buf``: (slots,
+    SLOT_WORDS) float32, 16-byte aligned; slot s traces the s-th of ``slots`` equal spans of
+    the rays."""
     n = O.shape[0]
     slots = buf.shape[0]
     for s in prange(slots):
-        _intersect_span(fn, scene, buf, s, s * n // slots, (s + 1) * n // slots, O, D, centre, unit,
+        _intersect_span(fn, scene, buf, s, s * n // slots, (s + 1) * n // slots, O, D, L, centre, unit,
                         geom, prim, bu, bv)
 
 
 @parallel_kernel
-def occluded_rays(fn, scene, buf, O, D, far, centre, unit, blocked):
+def occluded_rays(fn, scene, buf, O, D, L, far, centre, unit, blocked):
     """Whether anything lies on each ray between 0 and far[r] (world units); as ``intersect_rays``."""
     n = O.shape[0]
     slots = buf.shape[0]
     for s in prange(slots):
-        _occluded_span(fn, scene, buf, s, s * n // slots, (s + 1) * n // slots, O, D, far, centre, unit,
+        _occluded_span(fn, scene, buf, s, s * n // slots, (s + 1) * n // slots, O, D, L, far, centre, unit,
                        blocked)
+
+
+@parallel_kernel
+def ray_lengths(O, D, L, finite):
+    """L[r] = |D[r]| (numpy's ``np.linalg.norm(D, axis=1)``, bit for bit: the squares summed in
+    order, then the square root); finite[r]: all six coordinates of ray r are finite."""
+    for r in prange(O.shape[0]):
+        x, y, z = D[r, 0], D[r, 1], D[r, 2]
+        L[r] = math.sqrt((x * x + y * y) + z * z)
+        finite[r] = (math.isfinite(O[r, 0]) and math.isfinite(O[r, 1]) and math.isfinite(O[r, 2])
+                     and math.isfinite(x) and math.isfinite(y) and math.isfinite(z))

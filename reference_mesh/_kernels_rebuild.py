@@ -22,12 +22,14 @@ from idm._kernels_transform import unit_map
 from idm._numba_config import parallel_kernel
 from idm.texture._kernels import reconstruct
 
+from ._kernels_embree import direction
+
 
 @parallel_kernel
-def rebuild(P, F, UV, HT, src, dst, prim, bu, bv, O, D, kind, sp, A, interp, periodic, Mn, bound, object_id,
+def rebuild(P, F, UV, HT, src, dst, prim, bu, bv, O, D, L, kind, sp, A, interp, periodic, Mn, bound, object_id,
             out_hit, out_pos, out_t, out_uv, out_h, out_n, out_s, out_id, out_reach):
     """For each i, fill row r = dst[i] of the out_* arrays (the ``Hits`` fields themselves)
-    for the hit of ray (O[q], D[q]) on face F[prim[q]], q = src[i].
+    for the hit of ray (O[q], D[q] / L[q]) (L empty: D is unit) on face F[prim[q]], q = src[i].
 
     P (nv, 3) world vertices, F (nf, 3) faces, UV (nv, 2), HT (nv,) per-vertex uv and
     T; bu, bv Embree's barycentrics; kind, sp the packed surface; A, interp,
@@ -43,7 +45,7 @@ def rebuild(P, F, UV, HT, src, dst, prim, bu, bv, O, D, kind, sp, A, interp, per
         e1x, e1y, e1z = P[i1, 0] - p0x, P[i1, 1] - p0y, P[i1, 2] - p0z
         e2x, e2y, e2z = P[i2, 0] - p0x, P[i2, 1] - p0y, P[i2, 2] - p0z
         ox, oy, oz = O[q, 0], O[q, 1], O[q, 2]
-        dx, dy, dz = D[q, 0], D[q, 1], D[q, 2]
+        dx, dy, dz = direction(D, L, q, 0), direction(D, L, q, 1), direction(D, L, q, 2)
         # float64 Moller-Trumbore on the triangle Embree found
         px, py, pz = _cross(dx, dy, dz, e2x, e2y, e2z)
         det = e1x * px + e1y * py + e1z * pz

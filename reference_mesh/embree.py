@@ -217,7 +217,7 @@ class EmbreeTracer:
         finally:
             set_threads(prev)
 
-    def intersect(self, origins, directions, threads=None):
+    def intersect(self, origins, directions, threads=None, lengths=None):
         """Nearest hit of each ray (tnear = 0, tfar = inf).
 
         Parameters
@@ -225,6 +225,9 @@ class EmbreeTracer:
         origins, directions : (n, 3) float64
             World space; directions unit length (Embree's t is then a distance).
         threads : int or None
+        lengths : (n,) float64, optional
+            The directions are not unit: these are their lengths, divided by first (the
+            numbers ``trace.check_rays`` would give).
 
         Returns
         -------
@@ -238,9 +241,10 @@ class EmbreeTracer:
         n = len(origins)
         geom_id, prim_id = np.empty(n, np.int64), np.empty(n, np.int64)
         bu, bv = np.empty(n), np.empty(n)
+        lengths = np.empty(0) if lengths is None else np.ascontiguousarray(lengths, dtype=np.float64)
         if n:
-            self._cast(intersect_rays, self._lib.intersect1, n, threads, origins, directions, self.centre, float(self.unit),
-                       geom_id, prim_id, bu, bv)
+            self._cast(intersect_rays, self._lib.intersect1, n, threads, origins, directions, lengths, self.centre,
+                       float(self.unit), geom_id, prim_id, bu, bv)
         return geom_id, prim_id, bu, bv
 
     def occluded(self, origins, directions, tfar, threads=None):
@@ -266,8 +270,8 @@ class EmbreeTracer:
         n = len(origins)
         blocked = np.zeros(n, bool)
         if n:
-            self._cast(occluded_rays, self._lib.occluded1, n, threads, origins, directions, far, self.centre, float(self.unit),
-                       blocked)
+            self._cast(occluded_rays, self._lib.occluded1, n, threads, origins, directions, np.empty(0), far,
+                       self.centre, float(self.unit), blocked)
         return blocked
 
 

@@ -17,13 +17,14 @@ from idm.texture._kernels import INTERP_CODES
 
 
 def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None, threads=None,
-                take=None):
+                take=None, lengths=None):
     """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object;
     ``reach[rows]`` (when given and the mesh has certified bounds) gets how far beyond the hit
     the ray leaves the triangle's bound slab.  The i-th row's ray and hit are element i of
     ``prim, bu, bv, origins, directions``, or element ``take[i]`` when ``take`` is given (a
-    chunk's own arrays, read in place: no gathered copies).  The kernel writes the ``Hits``
-    fields directly."""
+    chunk's own arrays, read in place: no gathered copies).  ``lengths``: the directions are not
+    unit, these are their lengths (divided by in the kernel, as ``trace.check_rays`` would).
+    The kernel writes the ``Hits`` fields directly."""
     from ._kernels_rebuild import rebuild
 
     rows = np.ascontiguousarray(rows, np.int64)
@@ -40,7 +41,7 @@ def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, re
                 np.ascontiguousarray(obj_mesh.uv, f64), np.ascontiguousarray(obj_mesh.height, f64), take, rows,
                 np.ascontiguousarray(prim, np.int64), np.ascontiguousarray(bu, f64), np.ascontiguousarray(bv, f64),
                 np.ascontiguousarray(origins, f64), np.ascontiguousarray(directions, f64),
-                kind, sp, np.ascontiguousarray(tex.heights, f64), INTERP_CODES[tex.interpolation],
+                np.empty(0) if lengths is None else np.ascontiguousarray(lengths, f64), kind, sp, np.ascontiguousarray(tex.heights, f64), INTERP_CODES[tex.interpolation],
                 bool(tex.periodic_u), np.ascontiguousarray(obj.transform.normal_matrix), bound,
                 int(obj_mesh.object_id), hits.hit, hits.position, hits.t, hits.uv, hits.height, hits.normal,
                 hits.shading_normal, hits.object_id, out_reach)

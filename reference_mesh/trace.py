@@ -52,13 +52,13 @@ def check_rays(origins, directions):
         Naming the shapes when they are not both (n, 3), or when a value is not finite or a
         direction is zero.
     """
-    o, d = _checked_rays(origins, directions)
-    return o, unit_rows(d)
+    o, d, length = _checked_rays(origins, directions)
+    return o, d / length[:, None]
 
 
 def _checked_rays(origins, directions):
-    """``check_rays`` without the normalisation: float64, C-contiguous (no copy when they already
-    are), validated."""
+    """``check_rays`` without the normalisation: (origins, directions) float64, C-contiguous (no
+    copy when they already are), validated, and the directions' lengths."""
     o = np.asarray(origins, dtype=np.float64)
     d = np.asarray(directions, dtype=np.float64)
     if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
@@ -69,12 +69,7 @@ def _checked_rays(origins, directions):
     length = np.linalg.norm(d, axis=1)
     if np.any(length == 0):
         raise ValueError(f"directions: expected non-zero vectors, row {int(np.argmin(length))} is zero")
-    return np.ascontiguousarray(o), np.ascontiguousarray(d)
-
-
-def unit_rows(d):
-    """Each row of ``d`` divided by its length (the same numbers for any cut of the rows)."""
-    return d / np.linalg.norm(d, axis=1)[:, None]
+    return np.ascontiguousarray(o), np.ascontiguousarray(d), length
 
 
 def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None, tolerance=None):
@@ -141,16 +136,18 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
     """
     if refine:
         origins, directions = check_rays(origins, directions)
+        lengths = None
     else:                                  # normalised a chunk at a time by ``_trace``
-        origins, directions = _checked_rays(origins, directions)
+        origins, directions, lengths = _checked_rays(origins, directions)
     mesh, _ = mesh_for(scene, subdivisions, mesh, dicing_rate, tolerance)
-    return _trace(scene, mesh, origins, directions, threads, refine=refine, normalise=not refine)
+    return _trace(scene, mesh, origins, directions, threads, refine=refine, lengths=lengths)
 
 
-def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None, normalise=False):
+def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None, lengths=None):
     """Hits of the rays on the mesh; ``refine`` as for ``intersect``.  ``facets``, a dict, gets
     the facet hit points and normals (``position``, ``normal``) before any refinement.
-    ``normalise``: the directions are not unit yet (``unit_rows`` is applied a chunk at a time)."""
+    ``lengths``: the directions are not unit yet, these are their lengths (each chunk is divided
+    by them: the numbers ``check_rays`` gives)."""
     tracer = mesh.tracer()
     n = len(origins)
     hits = Hits.empty(n)
@@ -159,7 +156,7 @@ def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None,
     chunk = TRACE_CHUNK * resolve_threads(threads)
     for start in range(0, n, chunk):
         sl = slice(start, min(n, start + chunk))
-        o, d = origins[sl], unit_rows(directions[sl]) if normalise else directions[sl]
+        o, d = origins[sl], directions[sl] if lengths is None else directions[sl] / lengths[sl, None]
         geom_id, prim_id, bu, bv = tracer.intersect(o, d, threads)
         for g, obj_mesh in enumerate(mesh.objects):
             sel = np.flatnonzero(geom_id == g)

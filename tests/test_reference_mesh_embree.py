@@ -86,3 +86,18 @@ def test_embree_scene_is_compact_and_shares_the_mesh_faces():
     tracer = mesh.tracer()
     assert tracer.embree_bytes / mesh.n_triangles < 65
     assert all(np.shares_memory(f, m.faces) for f, m in zip(tracer._faces, mesh.objects))
+
+
+def test_ray_lengths_are_numpy_norms_bit_for_bit():
+    # the kernels divide by these lengths in place of numpy's normalised copy (trace.check_rays)
+    from reference_mesh._kernels_embree import ray_lengths
+
+    rng = np.random.default_rng(8)
+    d = rng.standard_normal((200_000, 3)) * np.exp(rng.uniform(-300.0, 300.0, (200_000, 3)))
+    o = rng.standard_normal((200_000, 3))
+    o[5, 1] = np.nan
+    d[9, 2] = np.inf
+    length, finite = np.empty(len(d)), np.empty(len(d), bool)
+    ray_lengths(o, d, length, finite)
+    np.testing.assert_array_equal(length, np.linalg.norm(d, axis=1))
+    np.testing.assert_array_equal(finite, np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1))
