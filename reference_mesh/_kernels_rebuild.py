@@ -95,3 +95,24 @@ def rebuild(P, F, UV, HT, src, dst, prim, bu, bv, O, D, L, kind, sp, A, interp, 
         out_id[r] = object_id
         if bound.shape[0] > 0:
             out_reach[r] = bound[f] / abs(fx * dx + fy * dy + fz * dz) if ok else math.inf
+
+
+@parallel_kernel
+def blank_hits(hit, t, pos, normal, shading, uv, height, object_id, flags, steps, bound, uncertain):
+    """Every row a miss, as ``idm.hits.Hits.empty`` makes it, with steps 1 (one Embree query)."""
+    nan = math.nan
+    for r in prange(hit.shape[0]):
+        hit[r] = False
+        t[r] = math.inf
+        for j in range(3):
+            pos[r, j] = nan
+            normal[r, j] = nan
+            shading[r, j] = nan
+        uv[r, 0] = nan
+        uv[r, 1] = nan
+        height[r] = nan
+        object_id[r] = -1
+        flags[r] = 0
+        steps[r] = 1
+        bound[r] = nan
+        uncertain[r] = False

@@ -150,8 +150,7 @@ def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None,
     by them: the numbers ``check_rays`` gives)."""
     tracer = mesh.tracer()
     n = len(origins)
-    hits = Hits.empty(n)
-    hits.steps[:] = 1
+    hits = _blank_hits(n, threads)
     reach = np.full(n, np.nan) if refine else None        # only the refinement reads it
     chunk = TRACE_CHUNK * resolve_threads(threads)
     for start in range(0, n, chunk):
@@ -168,6 +167,25 @@ def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None,
         facets["position"], facets["normal"] = hits.position.copy(), hits.normal.copy()
     if refine:
         _refine(scene, mesh, hits, origins, directions, reach)
+    return hits
+
+
+def _blank_hits(n, threads):
+    """``Hits.empty(n)`` with steps 1, filled in parallel (``_kernels_rebuild.blank_hits``)."""
+    from idm._numba_config import set_threads
+
+    from ._kernels_rebuild import blank_hits
+
+    e = np.empty
+    hits = Hits(hit=e(n, bool), t=e(n), position=e((n, 3)), normal=e((n, 3)), shading_normal=e((n, 3)),
+                uv=e((n, 2)), height=e(n), object_id=e(n, np.int64), flags=e(n, np.uint32), steps=e(n, np.int64),
+                bound=e(n), uncertain=e(n, bool))
+    prev = set_threads(resolve_threads(threads))
+    try:
+        blank_hits(hits.hit, hits.t, hits.position, hits.normal, hits.shading_normal, hits.uv, hits.height,
+                   hits.object_id, hits.flags, hits.steps, hits.bound, hits.uncertain)
+    finally:
+        set_threads(prev)
     return hits
 
 

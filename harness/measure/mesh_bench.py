@@ -9,6 +9,13 @@
    k = 1, 2, 4: triangles, mesh bytes, tessellation and BVH build seconds, and
    primary-ray throughput of a 512x512 camera on 1 and 2 threads (best of 3),
    reusing the built mesh (Embree alone, and the whole ``intersect`` with the float64 rebuild).
+3. ``--rays``: only the primary-ray throughput of one scene's mesh (default ``fig13-cube``,
+   k = 1, 512x512), each thread count in a fresh process (1 thread with
+   ``NUMBA_NUM_THREADS=1``), medians of ``--repeats``: Embree alone
+   (``tracer().intersect``) and the whole ``reference_mesh.intersect`` (validation, Embree,
+   float64 rebuild), wall and process CPU seconds.  ``--against DIR`` runs the same
+   measurement in another checkout of the project too (e.g. a ``git worktree`` of an older
+   commit), alternating the two in fresh processes for ``--rounds`` rounds.
 
 Not a test: numbers depend on the machine.  ``--quick`` runs a smaller version.
 """
@@ -16,8 +23,11 @@ Not a test: numbers depend on the machine.  ``--quick`` runs a smaller version.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -104,12 +114,91 @@ def _best_seconds(fn, repeats=3):
     return best
 
 
+_RAYS_CHILD = r"""
+import json, sys, time
+import numpy as np
+import idm, reference_mesh
+name, res, k, threads, repeats = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
+scene = idm.load_scene(name).with_resolution(res, res)
+o, d = scene.camera.rays()
+mesh = reference_mesh.build(scene, k)
+tracer = mesh.tracer()
+unit = d / np.linalg.norm(d, axis=1)[:, None]
+reference_mesh.intersect(scene, o, d, mesh=mesh, threads=threads)           # warm: kernels loaded
+tracer.intersect(o, unit, threads)
+wall, cpu, embree = [], [], []
+for _ in range(repeats):
+    t0, c0 = time.perf_counter(), time.process_time()
+    reference_mesh.intersect(scene, o, d, mesh=mesh, threads=threads)
+    wall.append(time.perf_counter() - t0)
+    cpu.append(time.process_time() - c0)
+    t0 = time.perf_counter()
+    tracer.intersect(o, unit, threads)
+    embree.append(time.perf_counter() - t0)
+print(json.dumps({"rays": len(o), "triangles": mesh.n_triangles, "wall": float(np.median(wall)),
+                  "cpu": float(np.median(cpu)), "embree": float(np.median(embree))}))
+"""
+
+
+def _rays_child(tree, scene, res, k, threads, repeats):
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(tree))
+    if threads == 1:
+        env["NUMBA_NUM_THREADS"] = "1"
+    out = subprocess.run([sys.executable, "-c", _RAYS_CHILD, scene, str(res), str(k), str(threads), str(repeats)],
+                         capture_output=True, text=True, check=True, cwd=os.path.abspath(tree), env=env)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def rays_table(scene="fig13-cube", res=512, k=1, threads=(1, 2), repeats=7, against=None, rounds=1):
+    """The ``--rays`` lines: primary-ray throughput of the mesh, this checkout (and ``against``)."""
+    here = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    trees = [("this", here)] + ([("against", against)] if against else [])
+    runs = {}
+    for _ in range(rounds):
+        for label, tree in trees:
+            for t in threads:
+                runs.setdefault((label, t), []).append(_rays_child(tree, scene, res, k, t, repeats))
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    lines = [f"primary rays: scene {scene!r}, {res}x{res}, k = {k}; medians of {repeats} calls in a fresh process "
+             f"per row, {rounds} round(s) alternating; {os.cpu_count()} CPUs, load average {load} at the end",
+             f"{'checkout':<10}{'threads':>8}{'triangles':>11}{'Embree s':>10}{'Embree Mray/s':>15}"
+             f"{'intersect s':>13}{'CPU s':>8}{'intersect Mray/s':>18}"]
+    for label, tree in trees:
+        for t in threads:
+            rs = runs[(label, t)]
+            med = {key: float(np.median([r[key] for r in rs])) for key in ("wall", "cpu", "embree")}
+            n = rs[0]["rays"]
+            lines.append(f"{label:<10}{t:>8}{rs[0]['triangles']:>11,}{med['embree']:>10.4f}{n / med['embree'] / 1e6:>15.2f}"
+                         f"{med['wall']:>13.4f}{med['cpu']:>8.4f}{n / med['wall'] / 1e6:>18.2f}")
+    if against:
+        lines.append(f"against = {os.path.abspath(against)}")
+    return lines
+
+
 def main(argv=None):
     from harness.cli import OneLineErrors
 
     parser = OneLineErrors(prog="python -m harness.measure.mesh_bench", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer rays and smaller meshes")
+    parser.add_argument("--rays", action="store_true",
+                        help="only the primary-ray throughput of one scene's mesh (Embree alone and intersect)")
+    parser.add_argument("--scene", default="fig13-cube", help="scene of --rays (default fig13-cube)")
+    parser.add_argument("--k", type=int, default=1, help="subdivisions of --rays' mesh (default 1)")
+    parser.add_argument("--resolution", type=int, default=512, help="square camera of --rays (default 512)")
+    parser.add_argument("--repeats", type=int, default=7, help="calls per process of --rays (median; default 7)")
+    parser.add_argument("--rounds", type=int, default=1, help="rounds of fresh processes of --rays (default 1)")
+    parser.add_argument("--against", metavar="DIR",
+                        help="with --rays: also measure the checkout in DIR, alternating with this one")
     args = parser.parse_args(argv)
+    if args.against and not os.path.isfile(os.path.join(args.against, "reference_mesh", "__init__.py")):
+        parser.error(f"--against: {args.against} is not a checkout of this project (no reference_mesh/__init__.py)")
+    for name in ("k", "resolution", "repeats", "rounds"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name}: expected a positive integer, got {getattr(args, name)}")
+    if args.rays:
+        print("\n".join(rays_table(args.scene, args.resolution, args.k, repeats=args.repeats,
+                                   against=args.against, rounds=args.rounds)))
+        return
     if args.quick:
         lines = (convergence_table(ks=(1, 2, 4), n_rays=300, size=(16, 8)) + [""]
                  + cost_table(ks=(1,), resolution=(128, 128)))
