@@ -205,17 +205,14 @@ class EmbreeTracer:
 
     def _cast(self, kernel, fn, n, threads, *args):
         """Run one of ``_kernels_embree``'s ray drivers on ``threads`` numba threads."""
-        from idm._numba_config import set_threads
+        from idm._numba_config import parallel_region
 
         slots = max(1, min(SLOTS, n))
         raw = np.zeros(slots * SLOT_BYTES + 64, np.uint8)          # slots 64-byte aligned
         skip = -raw.ctypes.data % 64
         buf = raw[skip:skip + slots * SLOT_BYTES].view(np.float32).reshape(slots, -1)
-        prev = set_threads(resolve_threads(threads))
-        try:
+        with parallel_region(resolve_threads(threads)):
             kernel(fn, self._scene, buf, *args)
-        finally:
-            set_threads(prev)
 
     def intersect(self, origins, directions, threads=None, lengths=None):
         """Nearest hit of each ray (tnear = 0, tfar = inf).

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from idm._numba_config import set_threads
+from idm._numba_config import parallel_region
 from idm.surfaces import _kernels as geo
 from idm.texture._kernels import INTERP_CODES
 
@@ -35,8 +35,7 @@ def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, re
     bound = np.ascontiguousarray(obj_mesh.bound, np.float64) if with_reach else np.empty(0)
     out_reach = reach if with_reach else np.empty(0)
     f64 = np.float64
-    prev = set_threads(threads)
-    try:
+    with parallel_region(threads):
         rebuild(np.ascontiguousarray(obj_mesh.vertices, f64), np.ascontiguousarray(obj_mesh.faces),
                 np.ascontiguousarray(obj_mesh.uv, f64), np.ascontiguousarray(obj_mesh.height, f64), take, rows,
                 np.ascontiguousarray(prim, np.int64), np.ascontiguousarray(bu, f64), np.ascontiguousarray(bv, f64),
@@ -45,5 +44,3 @@ def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, re
                 bool(tex.periodic_u), np.ascontiguousarray(obj.transform.normal_matrix), bound,
                 int(obj_mesh.object_id), hits.hit, hits.position, hits.t, hits.uv, hits.height, hits.normal,
                 hits.shading_normal, hits.object_id, out_reach)
-    finally:
-        set_threads(prev)

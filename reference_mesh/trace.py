@@ -59,17 +59,22 @@ def check_rays(origins, directions):
 def _checked_rays(origins, directions):
     """``check_rays`` without the normalisation: (origins, directions) float64, C-contiguous (no
     copy when they already are), validated, and the directions' lengths."""
+    from ._kernels_embree import ray_lengths
+
     o = np.asarray(origins, dtype=np.float64)
     d = np.asarray(directions, dtype=np.float64)
     if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
         raise ValueError(f"origins and directions: expected two (n, 3) arrays of the same shape, "
                          f"got {o.shape} and {d.shape}")
-    if not (np.all(np.isfinite(o)) and np.all(np.isfinite(d))):
+    o, d = np.ascontiguousarray(o), np.ascontiguousarray(d)
+    length, finite = np.empty(len(o)), np.empty(len(o), bool)
+    if len(o):
+        ray_lengths(o, d, length, finite)        # one parallel pass (np.linalg.norm's numbers)
+    if not finite.all():
         raise ValueError("origins and directions: expected finite values (found NaN or inf)")
-    length = np.linalg.norm(d, axis=1)
     if np.any(length == 0):
         raise ValueError(f"directions: expected non-zero vectors, row {int(np.argmin(length))} is zero")
-    return np.ascontiguousarray(o), np.ascontiguousarray(d), length
+    return o, d, length
 
 
 def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None, tolerance=None):
@@ -146,7 +151,7 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
 def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None, lengths=None):
     """Hits of the rays on the mesh; ``refine`` as for ``intersect``.  ``facets``, a dict, gets
     the facet hit points and normals (``position``, ``normal``) before any refinement.
-    ``lengths``: the directions are not unit yet, these are their lengths (each chunk is divided
+    ``lengths``: the directions are not unit yet, these are their lengths (the kernels divide
     by them: the numbers ``check_rays`` gives)."""
     tracer = mesh.tracer()
     n = len(origins)
@@ -155,14 +160,14 @@ def _trace(scene, mesh, origins, directions, threads, refine=False, facets=None,
     chunk = TRACE_CHUNK * resolve_threads(threads)
     for start in range(0, n, chunk):
         sl = slice(start, min(n, start + chunk))
-        o, d = origins[sl], directions[sl] if lengths is None else directions[sl] / lengths[sl, None]
-        geom_id, prim_id, bu, bv = tracer.intersect(o, d, threads)
+        o, d, lg = origins[sl], directions[sl], None if lengths is None else lengths[sl]
+        geom_id, prim_id, bu, bv = tracer.intersect(o, d, threads, lengths=lg)
         for g, obj_mesh in enumerate(mesh.objects):
             sel = np.flatnonzero(geom_id == g)
             if sel.size:
                 fill_object(scene.objects[obj_mesh.object_id], obj_mesh, hits, start + sel, prim_id, bu, bv,
-                            o, d, reach, threads, take=sel)
-        del geom_id, prim_id, bu, bv, o, d
+                            o, d, reach, threads, take=sel, lengths=lg)
+        del geom_id, prim_id, bu, bv
     if facets is not None:
         facets["position"], facets["normal"] = hits.position.copy(), hits.normal.copy()
     if refine:
@@ -180,7 +185,7 @@ def _blank_hits(n, threads):
     hits = Hits(hit=e(n, bool), t=e(n), position=e((n, 3)), normal=e((n, 3)), shading_normal=e((n, 3)),
                 uv=e((n, 2)), height=e(n), object_id=e(n, np.int64), flags=e(n, np.uint32), steps=e(n, np.int64),
                 bound=e(n), uncertain=e(n, bool))
-    prev = set_threads(resolve_threads(threads))
+    prev = set_threads(resolve_threads(threads))          # (uniform rows: static shares)
     try:
         blank_hits(hits.hit, hits.t, hits.position, hits.normal, hits.shading_normal, hits.uv, hits.height,
                    hits.object_id, hits.flags, hits.steps, hits.bound, hits.uncertain)
