@@ -80,11 +80,15 @@ def test_embree_scene_is_compact_and_shares_the_mesh_faces():
     # Embree's robust default (Triangle4v leaves holding copies of the vertices, plus its own
     # copies of the vertex and index buffers) took ~97 bytes a triangle here; the compact scene
     # that reads the mesh's own int32 faces takes ~44
+    from reference_mesh.embree import resident_bytes
+
     scene = idm.load_scene("fig13-cube").with_resolution(16, 16)
     mesh = reference_mesh.build(scene, 1)
     memory.trim()                                          # Embree's growth is then fresh pages
+    before = resident_bytes()
     tracer = mesh.tracer()
-    assert tracer.embree_bytes / mesh.n_triangles < 65
+    memory.trim()                                          # (the BVH build's freed temporaries)
+    assert (resident_bytes() - before) / mesh.n_triangles < 65
     assert all(np.shares_memory(f, m.faces) for f, m in zip(tracer._faces, mesh.objects))
 
 
