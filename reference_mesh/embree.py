@@ -125,9 +125,10 @@ class EmbreeTracer:
     build_seconds : float
         Time to copy the meshes into Embree and build its BVH.
     embree_bytes : int or None
-        Growth of the process's resident memory over the build: Embree's copy of the
-        vertices and indices plus its BVH (about 80-90 bytes per triangle measured here);
-        None where ``/proc/self/statm`` cannot be read.
+        Growth of the process's resident memory over the build: Embree's float32 vertices
+        and its compact BVH (about 44 bytes a triangle measured here; the index buffers are
+        the meshes' own int32 faces, kept in ``_faces``), plus whatever the build's freed
+        temporaries leave resident; None where ``/proc/self/statm`` cannot be read.
     """
 
     def __init__(self, meshes):
