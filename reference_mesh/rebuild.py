@@ -40,7 +40,7 @@ def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, re
                 np.ascontiguousarray(obj_mesh.uv, f64), np.ascontiguousarray(obj_mesh.height, f64), take, rows,
                 np.ascontiguousarray(prim, np.int64), np.ascontiguousarray(bu, f64), np.ascontiguousarray(bv, f64),
                 np.ascontiguousarray(origins, f64), np.ascontiguousarray(directions, f64),
-                np.empty(0) if lengths is None else np.ascontiguousarray(lengths, f64), kind, sp, np.ascontiguousarray(tex.heights, f64), INTERP_CODES[tex.interpolation],
-                bool(tex.periodic_u), np.ascontiguousarray(obj.transform.normal_matrix), bound,
-                int(obj_mesh.object_id), hits.hit, hits.position, hits.t, hits.uv, hits.height, hits.normal,
+                np.empty(0) if lengths is None else np.ascontiguousarray(lengths, f64), kind, sp,
+                np.ascontiguousarray(tex.heights, f64), INTERP_CODES[tex.interpolation], bool(tex.periodic_u),
+                np.ascontiguousarray(obj.transform.normal_matrix), bound, int(obj_mesh.object_id), hits.hit, hits.position, hits.t, hits.uv, hits.height, hits.normal,
                 hits.shading_normal, hits.object_id, out_reach)

@@ -142,7 +142,7 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
     if refine:
         origins, directions = check_rays(origins, directions)
         lengths = None
-    else:                                  # normalised a chunk at a time by ``_trace``
+    else:                                  # the kernels divide by the lengths: no normalised copy
         origins, directions, lengths = _checked_rays(origins, directions)
     mesh, _ = mesh_for(scene, subdivisions, mesh, dicing_rate, tolerance)
     return _trace(scene, mesh, origins, directions, threads, refine=refine, lengths=lengths)

@@ -168,8 +168,9 @@ def rays_table(scene="fig13-cube", res=512, k=1, threads=(1, 2), repeats=7, agai
             rs = runs[(label, t)]
             med = {key: float(np.median([r[key] for r in rs])) for key in ("wall", "cpu", "embree")}
             n = rs[0]["rays"]
-            lines.append(f"{label:<10}{t:>8}{rs[0]['triangles']:>11,}{med['embree']:>10.4f}{n / med['embree'] / 1e6:>15.2f}"
-                         f"{med['wall']:>13.4f}{med['cpu']:>8.4f}{n / med['wall'] / 1e6:>18.2f}")
+            lines.append(f"{label:<10}{t:>8}{rs[0]['triangles']:>11,}{med['embree']:>10.4f}"
+                         f"{n / med['embree'] / 1e6:>15.2f}{med['wall']:>13.4f}{med['cpu']:>8.4f}"
+                         f"{n / med['wall'] / 1e6:>18.2f}")
     if against:
         lines.append(f"against = {os.path.abspath(against)}")
     return lines
