@@ -40,10 +40,11 @@ PIXEL_BYTES = 1024
 rays (48), the comparison's ~20 float64 maps and masks (~200), the report's PNG/EXR images and
 the inspector's packed arrays (~150), with room for the renderers' temporaries."""
 
-MESH_TRIANGLE_BYTES = 160
+MESH_TRIANGLE_BYTES = 120
 """Bytes per reference-mesh triangle: float64 vertices, uv and height (about 1/2 vertex per
-triangle: 24 + 16 + 8), int32 faces (12), Embree's float32 copy and BVH (~85-90 measured,
-``reference_mesh.embree``) and the face and hit temporaries."""
+triangle: 24 + 16 + 8), int32 faces (12, shared with Embree), Embree's float32 vertices and
+compact BVH (~44 measured, ``reference_mesh.embree``) and the bound and hit temporaries
+(whole-process peak less the runtime, rays and Hits: ~100 bytes a triangle on fig6-spikes)."""
 
 _UNITS = {"": 1, "b": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30, "t": 1 << 40}
 _limit = None
