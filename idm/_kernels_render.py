@@ -139,7 +139,10 @@ def fill_hits(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, gr
     object id and (``graze_bit`` != 0) the grazing flag: |D / |D| . normal| below
     ``graze_cos``, summed as numpy's ``norm`` and ``sum`` along a row do.  Chunks of
     ``FILL_CHUNK`` rows are dealt round-robin to ``workers`` threads
-    (``idm._numba_config.interleaved_workers``): the hit rows sit together."""
+    (``idm._numba_config.interleaved_workers``): the hit rows sit together.  The pass of
+    object 0 also gives every row it does not fill the miss values of ``Hits.empty`` (NaN
+    geometry, object id -1), so the outputs need no filling beforehand; the later objects'
+    passes overwrite their own rows."""
     n = O.shape[0]
     nchunks = (n + FILL_CHUNK - 1) // FILL_CHUNK
     nt = max(1, min(workers, nchunks))
@@ -158,6 +161,13 @@ def _fill_row(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, gr
               out_pos, out_n, out_s, out_T, out_uv, out_obj, out_flags, r):
     """``fill_hits`` for row r."""
     if obj_id[r] != k or not math.isfinite(t[r]):
+        if k == 0:                # the first pass writes every other row's miss values (see fill_hits)
+            out_pos[r, 0], out_pos[r, 1], out_pos[r, 2] = np.nan, np.nan, np.nan
+            out_n[r, 0], out_n[r, 1], out_n[r, 2] = np.nan, np.nan, np.nan
+            out_s[r, 0], out_s[r, 1], out_s[r, 2] = np.nan, np.nan, np.nan
+            out_T[r] = np.nan
+            out_uv[r, 0], out_uv[r, 1] = np.nan, np.nan
+            out_obj[r] = -1
         return
     tr = t[r]
     dx, dy, dz = D[r, 0], D[r, 1], D[r, 2]

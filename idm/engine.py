@@ -145,7 +145,7 @@ def render_frame(engine, start=None):
     rows = np.flatnonzero(hits.hit)
     shadow_rays = shadow_steps = 0
     if rows.size:
-        sub = hits.take(rows)
+        sub = hits.rows(rows)            # the fields the engine reads, gathered when it reads them
         for k, light in enumerate(scene.lights):
             occ = engine.occluded(sub, light)
             shadow[rows, k] = occ.blocked

@@ -86,6 +86,12 @@ class Hits:
     def take(self, index):
         return Hits(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
+    def rows(self, index):
+        """Rows ``index`` as a ``Hits`` whose fields are gathered when first read: ``take``
+        without copying the fields nobody reads (the render driver hands the rows that hit
+        to ``Engine.occluded``, which reads a few).  Valid while self is not modified."""
+        return _HitRows(self, index)
+
     def assign(self, index, other):
         """Rows ``index`` of self take the rows of ``other`` (in place)."""
         for f in fields(self):
@@ -98,6 +104,32 @@ class Hits:
         steps = self.steps + other.steps
         self.assign(closer, other.take(closer))
         self.flags, self.steps = flags, steps
+
+
+class _Gathered:
+    """A field of ``_HitRows``: ``base.<field>[index]``, gathered on first read and then kept
+    in the instance (a non-data descriptor, so the kept value shadows it)."""
+
+    def __init__(self, name):
+        self.name = name
+
+    def __get__(self, rows, owner=None):
+        if rows is None:
+            return self
+        value = getattr(rows._base, self.name)[rows._index]
+        rows.__dict__[self.name] = value
+        return value
+
+
+class _HitRows(Hits):
+    """``Hits.rows``: each field is ``base.<field>[index]``, gathered when first read."""
+
+    def __init__(self, base, index):      # no dataclass __init__: nothing is gathered yet
+        self._base, self._index = base, index
+
+
+for _f in fields(Hits):
+    setattr(_HitRows, _f.name, _Gathered(_f.name))
 
 
 @dataclass

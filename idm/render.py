@@ -223,14 +223,22 @@ def _fill_hits(scene, hits, origins, directions, t, obj_id, uv, bump=False, thre
                           hits.shading_normal, hits.height, hits.uv, hits.object_id, hits.flags)
 
 
-def _make_hits(scene, origins, directions, t, obj_id, uv, flags, steps, threads=None):
+def _make_hits(scene, origins, directions, t, obj_id, uv, flags, steps, threads=None, bump=False):
+    """``Hits`` of the rays from the search's answers (its fresh arrays t, flags and steps
+    are taken over, not copied)."""
     n = len(origins)
-    hits = Hits.empty(n)
-    hits.hit[:] = np.isfinite(t)
-    hits.t[:] = t
-    hits.flags[:] = flags
-    hits.steps[:] = steps
-    _fill_hits(scene, hits, origins, directions, t, obj_id, uv, threads=threads)
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    flags = np.ascontiguousarray(flags, dtype=np.uint32)
+    steps = np.ascontiguousarray(steps, dtype=np.int64)
+    if not scene.objects:
+        hits = Hits.empty(n)
+        hits.flags[:], hits.steps[:] = flags, steps
+        return hits
+    # fill_hits' first pass writes every row of these (the miss values where nothing was hit)
+    hits = Hits(hit=np.isfinite(t), t=t, position=np.empty((n, 3)), normal=np.empty((n, 3)),
+                shading_normal=np.empty((n, 3)), uv=np.empty((n, 2)), height=np.empty(n),
+                object_id=np.empty(n, np.int64), flags=flags, steps=steps)
+    _fill_hits(scene, hits, origins, directions, t, obj_id, uv, bump=bump, threads=threads)
     return hits
 
 
@@ -320,10 +328,8 @@ class BumpEngine(Engine):
         t, obj, uv = self.nearest(origins, directions, _per_ray(t_min, n, "t_min", 0.0),
                                   _per_ray(t_max, n, "t_max", np.inf))
         t0 = time.perf_counter()
-        hits = Hits.empty(n)
-        hits.hit[:] = np.isfinite(t)
-        hits.t[:] = t
-        _fill_hits(self.scene, hits, origins, directions, t, obj, uv, bump=True, threads=self.threads)
+        hits = _make_hits(self.scene, origins, directions, t, obj, uv, np.zeros(n, np.uint32), np.zeros(n, np.int64),
+                          self.threads, bump=True)
         self.last_phases["attributes"] = time.perf_counter() - t0
         return hits
 

@@ -146,20 +146,34 @@ class Camera:
 
     def pixel_directions(self, x, y):
         """Unit world directions through pixel coordinates (x from the left, y from the top;
-        pixel centres at integer + 1/2)."""
+        pixel centres at integer + 1/2): the pinhole direction forward + sx right + sy true_up,
+        normalised, with sx = (2 (x + 1/2) / W - 1) tan(fov_y / 2) W / H and
+        sy = (1 - 2 (y + 1/2) / H) tan(fov_y / 2) (``idm._kernels_frame``: one pass per ray)."""
+        from ._kernels_frame import pixel_directions
+
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        shape = x.shape
+        X, Y = np.ascontiguousarray(x).reshape(-1), np.ascontiguousarray(y).reshape(-1)
+        out = np.empty((X.size, 3))
         W, H = self.resolution
-        tan_half = math.tan(math.radians(self.fov_y_deg) / 2)
-        sx = (2 * (np.asarray(x, dtype=np.float64) + 0.5) / W - 1) * tan_half * W / H
-        sy = (1 - 2 * (np.asarray(y, dtype=np.float64) + 0.5) / H) * tan_half
-        d = self.forward + sx[..., None] * self.right + sy[..., None] * self.true_up
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            pixel_directions(X, Y, float(W), float(H), self._tan_half(), self.forward, self.right, self.true_up, out)
+        return out.reshape(shape + (3,))
+
+    def _tan_half(self):
+        return math.tan(math.radians(self.fov_y_deg) / 2)
 
     def rays(self):
-        """(origins, directions), (H*W, 3) each, row-major from the top-left pixel."""
+        """(origins, directions), (H*W, 3) each, row-major from the top-left pixel
+        (``pixel_directions`` of the pixel centres, in one pass)."""
+        from ._kernels_frame import camera_rays
+
         W, H = self.resolution
-        y, x = np.mgrid[0:H, 0:W]
-        d = self.pixel_directions(x.ravel(), y.ravel())
-        return np.broadcast_to(self.eye, d.shape).copy(), d
+        origins, directions = np.empty((W * H, 3)), np.empty((W * H, 3))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            camera_rays(self.eye, float(W), float(H), self._tan_half(), self.forward, self.right, self.true_up,
+                        origins, directions)
+        return origins, directions
 
 
 @dataclass
@@ -174,6 +188,15 @@ class Light:
     def towards(self, points):
         """(unit direction from each point towards the light, distance to it (inf if directional))."""
         points = np.asarray(points, dtype=np.float64)
+        if self.kind == "point" and points.ndim == 2 and points.shape[1] == 3:
+            from ._kernels_frame import towards_point
+            from ._numba_config import interleaved_workers
+
+            P = np.ascontiguousarray(points)
+            d, dist = np.empty_like(P), np.empty(len(P))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                towards_point(self.vector, P, interleaved_workers(len(P)), d, dist)   # the same numbers, one pass
+            return d, dist
         if self.kind == "point":
             d = self.vector - points
             dist = np.linalg.norm(d, axis=-1)

@@ -2,7 +2,8 @@
 
 ``surface_attributes`` turns (object, u, v) into the contract's normals and
 height in world space; ``shade`` applies
-albedo * (ambient + sum_L intensity_L * max(0, n . l) * visible_L).
+albedo * (ambient + sum_L intensity_L * max(0, n . l) * visible_L) (one numba pass,
+``idm._kernels_frame``).
 Shading is two-sided: the shading normal is turned towards the viewer first, so
 the inside of an open cylinder or cone is lit like its outside.
 """
@@ -57,24 +58,33 @@ def shade(scene, hits, directions, shadow, shading_normal=None):
     directions : (n, 3) primary ray directions (for two-sided shading)
     shadow : (n, n_lights) bool, True where the light is blocked
     shading_normal : optional (n, 3) override (bump mapping passes its own)
+
+    Per hit row: the shading normal n is turned towards the viewer (negated where
+    n . direction > 0); the colour is albedo * (ambient + sum_L intensity_L * max(0, n . l_L)
+    * visible_L), l_L the unit direction towards light L (``Light.towards``), a NaN
+    lambert term counting 0.  Rows that miss get the background.  One kernel pass
+    (``idm._kernels_frame.shade_rows``, the numbers of the numpy expressions of this
+    formula bit for bit).
     """
+    from ._kernels_frame import DIRECTIONAL_LIGHT, POINT_LIGHT, shade_rows
+    from ._numba_config import interleaved_workers
+
     n_rays = len(hits)
-    image = np.broadcast_to(scene.background, (n_rays, 3)).astype(np.float64).copy()
-    h = hits.hit
-    if not np.any(h):
-        return image
-    n = (hits.shading_normal if shading_normal is None else shading_normal)[h]
-    facing = np.sum(n * directions[h], axis=1) > 0
-    n = np.where(facing[:, None], -n, n)
-    p = hits.position[h]
-    light_sum = np.full(len(p), scene.ambient)
-    for k, light in enumerate(scene.lights):
-        l_dir, _ = light.towards(p)
-        lambert = np.maximum(0.0, np.sum(n * l_dir, axis=1))
-        lambert = np.nan_to_num(lambert, nan=0.0)
-        light_sum += light.intensity * lambert * (~shadow[h, k])
-    albedo = np.stack([o.albedo for o in scene.objects])[hits.object_id[h]]
-    image[h] = albedo * light_sum[:, None]
+    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)       # noqa: E731
+    kinds = np.array([POINT_LIGHT if light.kind == "point" else DIRECTIONAL_LIGHT for light in scene.lights],
+                     np.int64)
+    vectors = np.array([light.vector if light.kind == "point" else -light.vector / np.linalg.norm(light.vector)
+                        for light in scene.lights], np.float64).reshape(-1, 3)
+    intensity = np.array([light.intensity for light in scene.lights], np.float64)
+    albedo = np.array([o.albedo for o in scene.objects], np.float64).reshape(-1, 3)
+    image = np.empty((n_rays, 3))
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        shade_rows(np.ascontiguousarray(hits.hit, dtype=np.bool_),
+                   f64(hits.shading_normal if shading_normal is None else shading_normal), f64(directions),
+                   f64(hits.position), np.ascontiguousarray(hits.object_id, dtype=np.int64),
+                   np.ascontiguousarray(shadow, dtype=np.bool_).reshape(n_rays, len(scene.lights)),
+                   float(scene.ambient), f64(np.broadcast_to(scene.background, (3,))), albedo, kinds, vectors,
+                   intensity, interleaved_workers(n_rays), image)
     return image
 
 
