@@ -1,5 +1,6 @@
 """numba kernels of the render driver's per-pixel work (private): camera rays, the
-directions toward a point light, and the shading of ``idm.shading.shade``.
+directions toward a point light, the sense of a shadow ray leaving its surface
+(``idm.render._leaving_sense``) and the shading of ``idm.shading.shade``.
 
 Each kernel does, per row, exactly the IEEE operations of the numpy expressions it
 replaces (``idm.scene.Camera.pixel_directions``, ``idm.scene.Light.towards``,
@@ -80,6 +81,18 @@ def towards_point(V, P, workers, out_d, out_dist):
             for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
                 out_d[r, 0], out_d[r, 1], out_d[r, 2], out_dist[r] = _towards_point(vx, vy, vz, P[r, 0], P[r, 1],
                                                                                     P[r, 2])
+
+
+@parallel_kernel
+def leaving_sense(N, L, workers, out):
+    """out[r] = 1 where N[r] . L[r] >= 0, else -1 (NaN: -1)."""
+    n = N.shape[0]
+    nchunks = (n + CHUNK - 1) // CHUNK
+    nt = max(1, min(workers, nchunks))
+    for w in prange(nt):
+        for c in range(w, nchunks, nt):
+            for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+                out[r] = 1 if N[r, 0] * L[r, 0] + N[r, 1] * L[r, 1] + N[r, 2] * L[r, 2] >= 0 else -1
 
 
 @parallel_kernel

@@ -142,8 +142,8 @@ class IDMEngine(Engine):
                 uv = np.empty((n, 2))
                 uv[:, 0] = np.where(closer, u, np.nan)
                 uv[:, 1] = np.where(closer, v, np.nan)
-                flags = fl.astype(np.uint32)
-                steps = st.astype(np.int64)
+                flags = fl.astype(np.uint32, copy=False)     # fresh arrays of the search: no copy
+                steps = st.astype(np.int64, copy=False)
                 continue
             closer = t < best_t
             best_t[closer] = t[closer]
@@ -186,8 +186,14 @@ class IDMEngine(Engine):
 
 def _leaving_sense(normals, l_dir):
     """The sense of the crossing a shadow ray leaving its own surface may accept (see
-    ``idm.search``): +1 (only entering the solid) when it leaves along the normal."""
-    return np.where(np.sum(normals * l_dir, axis=1) >= 0, 1, -1).astype(np.int8)
+    ``idm.search``): +1 (only entering the solid) when it leaves along the normal,
+    normal . l_dir >= 0 (one kernel pass, ``idm._kernels_frame.leaving_sense``)."""
+    from ._kernels_frame import leaving_sense
+
+    N = np.ascontiguousarray(normals, dtype=np.float64)
+    out = np.empty(len(N), np.int8)
+    leaving_sense(N, np.ascontiguousarray(l_dir, dtype=np.float64), interleaved_workers(len(N)), out)
+    return out
 
 
 def _threads(threads):

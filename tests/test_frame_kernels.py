@@ -195,3 +195,26 @@ def test_hit_rows_gather_lazily():
     for f in fields(Hits):
         np.testing.assert_array_equal(getattr(lazy, f.name), getattr(full, f.name))
     assert "bound" not in vars(h.rows(rows)) and h.rows(rows).uncertain.shape == (4,)
+
+
+def test_leaving_sense_is_the_side_of_the_light():
+    """+1 where the light lies on the normal's side (n . l >= 0, a zero counting +1), else -1
+    (a NaN normal: -1), for 1 and 2 threads."""
+    from idm.render import _leaving_sense
+
+    rng = np.random.default_rng(5)
+    n, l_dir = rng.standard_normal((700, 3)), rng.standard_normal((700, 3))
+    l_dir[:50] = np.cross(n[:50], rng.standard_normal((50, 3)))      # near-perpendicular
+    n[50] = [1.0, 0.0, 0.0]
+    l_dir[50] = [0.0, 1.0, 0.0]                                       # exactly 0: +1
+    n[51] = np.nan
+    want = np.array([1 if a[0] * b[0] + a[1] * b[1] + a[2] * b[2] >= 0 else -1 for a, b in zip(n, l_dir)], np.int8)
+    assert want[50] == 1 and want[51] == -1 and set(want) == {-1, 1}
+    prev = numba.get_num_threads()
+    try:
+        for threads in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+            numba.set_num_threads(threads)
+            got = _leaving_sense(n, l_dir)
+            assert got.dtype == np.int8 and np.array_equal(got, want)
+    finally:
+        numba.set_num_threads(prev)
