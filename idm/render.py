@@ -305,7 +305,7 @@ class BumpEngine(Engine):
         n = len(origins)
         best_t = np.full(n, np.inf)
         best_obj = np.full(n, -1, np.int64)
-        uv = np.full((n, 2), np.nan)
+        uv = np.full((n, 2), np.nan) if len(scene.objects) != 1 else np.empty((n, 2))
         prev = set_threads(self.threads)
         try:
             for k, obj in enumerate(scene.objects):
@@ -319,8 +319,16 @@ class BumpEngine(Engine):
                 t = np.empty(n)
                 u = np.empty(n)
                 v = np.empty(n)
-                base_hits(kind, sp, o_l, d_l, t_lo, np.minimum(t_hi, best_t), sense, t, u, v)
+                base_hits(kind, sp, o_l, d_l, t_lo, np.minimum(t_hi, best_t) if k else t_hi, sense, t, u, v)
                 closer = t < best_t
+                if len(scene.objects) == 1:
+                    # one object: its answers are the nearest (whole-array operations, the
+                    # values the masked updates below give; min(t_hi, inf) = t_hi above)
+                    best_t = np.where(closer, t, np.inf)
+                    best_obj = np.where(closer, 0, -1).astype(np.int64)
+                    uv[:, 0] = np.where(closer, u, np.nan)
+                    uv[:, 1] = np.where(closer, v, np.nan)
+                    break
                 best_t[closer] = t[closer]
                 best_obj[closer] = k
                 uv[closer, 0] = u[closer]
