@@ -202,8 +202,12 @@ class Light:
             dist = np.linalg.norm(d, axis=-1)
             with np.errstate(invalid="ignore", divide="ignore"):
                 return d / dist[..., None], dist
-        d = -self.vector / np.linalg.norm(self.vector)
+        d = self.direction()
         return np.broadcast_to(d, points.shape).copy(), np.full(points.shape[:-1], np.inf)
+
+    def direction(self):
+        """A directional light's unit direction towards it, -vector / |vector| (the same at every point)."""
+        return -self.vector / np.linalg.norm(self.vector)
 
 
 @dataclass

@@ -73,7 +73,7 @@ def shade(scene, hits, directions, shadow, shading_normal=None):
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)       # noqa: E731
     kinds = np.array([POINT_LIGHT if light.kind == "point" else DIRECTIONAL_LIGHT for light in scene.lights],
                      np.int64)
-    vectors = np.array([light.vector if light.kind == "point" else -light.vector / np.linalg.norm(light.vector)
+    vectors = np.array([light.vector if light.kind == "point" else light.direction()
                         for light in scene.lights], np.float64).reshape(-1, 3)
     intensity = np.array([light.intensity for light in scene.lights], np.float64)
     albedo = np.array([o.albedo for o in scene.objects], np.float64).reshape(-1, 3)

@@ -127,7 +127,7 @@ def _direct_shade(scene, hit, normals, directions, points, obj, shadow):
                 length = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
                 l_dir = [c / length if length > 0 else math.nan for c in v]
             else:
-                l_dir = [float(c) for c in -light.vector / np.linalg.norm(light.vector)]   # as Light.towards
+                l_dir = [float(c) for c in -light.vector / np.linalg.norm(light.vector)]   # -normalize(direction)
             lam = n[0] * l_dir[0] + n[1] * l_dir[1] + n[2] * l_dir[2]
             lam = 0.0 if math.isnan(lam) else max(0.0, lam)
             total += light.intensity * lam * (0.0 if shadow[r, k] else 1.0)
