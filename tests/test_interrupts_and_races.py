@@ -106,7 +106,7 @@ def test_two_processes_writing_one_out_take_turns(tmp_path):
     out = tmp_path / "shared"
     ctx = multiprocessing.get_context("fork")
     errors = ctx.Queue()
-    procs = [ctx.Process(target=_writer, args=(out, t, 60, errors)) for t in ("a", "b")]
+    procs = [ctx.Process(target=_writer, args=(out, t, 400, errors)) for t in ("a", "b")]
     for p in procs:
         p.start()
     for p in procs:

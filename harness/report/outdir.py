@@ -62,8 +62,29 @@ def is_report_folder(path):
 
 
 def check_output_folder(out):
-    """Raise UsageError unless ``out`` may be (re)written; call before any long work."""
+    """Raise UsageError unless ``out`` may be (re)written; call before any long work.
+
+    The check holds the parent folder's lock (as the swap does), so it never sees another
+    process's swap half-way: ``out`` renamed away and a new report already renamed in
+    between reading its marker and listing it would look like a folder of the user's."""
+    import fcntl
+
     out = Path(out)
+    parent = out.absolute().parent
+    try:
+        fd = os.open(parent, os.O_RDONLY) if parent.is_dir() else None
+    except OSError:                     # an unreadable parent: the check below says what is wrong
+        fd = None
+    try:
+        if fd is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        _check_unlocked(out)
+    finally:
+        if fd is not None:
+            os.close(fd)                # releases the lock
+
+
+def _check_unlocked(out):
     if out.is_symlink():
         raise UsageError(f"{out}: output folder is a symbolic link; refusing to replace it")
     if out.exists():
@@ -177,7 +198,7 @@ def report_folder(out, meta=None):
 
 def _swap_in(tmp, out):
     """Replace ``out`` (missing, empty, or ours) by ``tmp`` with renames only."""
-    check_output_folder(out)                       # it may have changed while we worked
+    _check_unlocked(out)                           # it may have changed while we worked (lock held)
     if not out.exists():
         os.rename(tmp, out)
         return
