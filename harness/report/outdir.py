@@ -11,9 +11,10 @@ refused with a UsageError (exit 2) rather than overwritten.  Nothing outside
 ``out`` is touched except the hidden temporary siblings ``.<name>.tmp-<host>-<pid>-*`` /
 ``.<name>.old-<host>-<pid>-*``, which exist only while a run writes or swaps.  A run killed
 with SIGKILL cannot remove its own; the next run writing next to ``out`` removes every one
-whose process (same host, that pid) is gone.  The swap itself holds an exclusive ``flock`` on
-the parent folder, so two processes writing the same ``out`` take turns (the last one wins)
-instead of renaming into each other.
+whose process (same host, that pid) is gone.  The swap and the check of ``out`` hold an exclusive
+``flock`` on the parent folder, so two processes writing the same ``out`` take turns (the
+last one wins) instead of renaming into each other, and neither sees the other's swap
+half-way.
 """
 
 from __future__ import annotations
