@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import prange
 
-from idm._numba_config import kernel, parallel_kernel
+from idm._numba_config import chunk_rows, dealt_chunks, kernel, parallel_kernel
 
 CHUNK = 256
 POINT_LIGHT = 0
@@ -74,11 +74,11 @@ def towards_point(V, P, workers, out_d, out_dist):
     """``Light.towards`` of a point light at V for the rows of P."""
     vx, vy, vz = V[0], V[1], V[2]
     n = P.shape[0]
-    nchunks = (n + CHUNK - 1) // CHUNK
-    nt = max(1, min(workers, nchunks))
+    nchunks, nt = dealt_chunks(n, CHUNK, workers)
     for w in prange(nt):
         for c in range(w, nchunks, nt):
-            for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            lo, hi = chunk_rows(c, CHUNK, n)
+            for r in range(lo, hi):
                 out_d[r, 0], out_d[r, 1], out_d[r, 2], out_dist[r] = _towards_point(vx, vy, vz, P[r, 0], P[r, 1],
                                                                                     P[r, 2])
 
@@ -87,11 +87,11 @@ def towards_point(V, P, workers, out_d, out_dist):
 def leaving_sense(N, L, workers, out):
     """out[r] = 1 where N[r] . L[r] >= 0, else -1 (NaN: -1)."""
     n = N.shape[0]
-    nchunks = (n + CHUNK - 1) // CHUNK
-    nt = max(1, min(workers, nchunks))
+    nchunks, nt = dealt_chunks(n, CHUNK, workers)
     for w in prange(nt):
         for c in range(w, nchunks, nt):
-            for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            lo, hi = chunk_rows(c, CHUNK, n)
+            for r in range(lo, hi):
                 out[r] = 1 if N[r, 0] * L[r, 0] + N[r, 1] * L[r, 1] + N[r, 2] * L[r, 2] >= 0 else -1
 
 
@@ -104,11 +104,11 @@ def shade_rows(hit, N, D, P, obj, shadow, ambient, background, albedo, light_kin
     the largest float (numpy's ``nan_to_num``); l toward a point light at light_vec[k] from
     P, or light_vec[k] itself (a directional light's unit direction toward it)."""
     n = hit.shape[0]
-    nchunks = (n + CHUNK - 1) // CHUNK
-    nt = max(1, min(workers, nchunks))
+    nchunks, nt = dealt_chunks(n, CHUNK, workers)
     for w in prange(nt):
         for c in range(w, nchunks, nt):
-            for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            lo, hi = chunk_rows(c, CHUNK, n)
+            for r in range(lo, hi):
                 if not hit[r]:
                     out[r, 0], out[r, 1], out[r, 2] = background[0], background[1], background[2]
                     continue

@@ -22,7 +22,7 @@ import numpy as np
 from numba import prange
 
 from idm._kernels_transform import unit_map
-from idm._numba_config import kernel, parallel_kernel
+from idm._numba_config import chunk_rows, dealt_chunks, kernel, parallel_kernel
 from idm.surfaces import _kernels as geo
 from idm.texture._kernels import reconstruct
 
@@ -144,11 +144,11 @@ def fill_hits(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, gr
     geometry, object id -1), so the outputs need no filling beforehand; the later objects'
     passes overwrite their own rows."""
     n = O.shape[0]
-    nchunks = (n + FILL_CHUNK - 1) // FILL_CHUNK
-    nt = max(1, min(workers, nchunks))
+    nchunks, nt = dealt_chunks(n, FILL_CHUNK, workers)
     for w in prange(nt):
         for c in range(w, nchunks, nt):
-            for r in range(c * FILL_CHUNK, min(n, (c + 1) * FILL_CHUNK)):
+            lo, hi = chunk_rows(c, FILL_CHUNK, n)
+            for r in range(lo, hi):
                 _fill_row(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, graze_cos, graze_bit,
                           out_pos, out_n, out_s, out_T, out_uv, out_obj, out_flags, r)
 

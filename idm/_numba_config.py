@@ -53,6 +53,21 @@ def parallel_kernel(fn):
     return numba.njit(**JIT_PARALLEL)(fn)
 
 
+@kernel(inline="always")
+def dealt_chunks(n, chunk, workers):
+    """The round-robin deal of a parallel kernel: ``n`` rows in chunks of ``chunk``, to at
+    most ``workers`` threads (``interleaved_workers``).  Returns (chunks, threads); thread w
+    of ``prange(threads)`` takes chunks w, w + threads, ... (rows ``chunk_rows``)."""
+    nchunks = (n + chunk - 1) // chunk
+    return nchunks, max(1, min(workers, nchunks))
+
+
+@kernel(inline="always")
+def chunk_rows(c, chunk, n):
+    """Rows [lo, hi) of chunk c of ``dealt_chunks``."""
+    return c * chunk, min(n, (c + 1) * chunk)
+
+
 def interleaved_workers(n_items):
     """How many workers a parallel kernel deals its ``n_items`` work items to, round-robin
     (its ``workers`` argument; worker w takes items w, w + nt, w + 2 nt, ...:

@@ -41,7 +41,7 @@ import math
 import numpy as np
 from numba import prange
 
-from idm._numba_config import kernel, parallel_kernel
+from idm._numba_config import chunk_rows, dealt_chunks, kernel, parallel_kernel
 from idm.hits import BUDGET_EXHAUSTED
 
 from idm.surfaces import _kernels as geo
@@ -707,8 +707,7 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
     hands each thread one contiguous share, so dealing the chunks keeps the threads'
     shares alike.  Which thread traces a ray never changes its result."""
     n = O.shape[0]
-    nchunks = (n + CHUNK - 1) // CHUNK
-    nt = max(1, min(workers, nchunks))
+    nchunks, nt = dealt_chunks(n, CHUNK, workers)
     for w in prange(nt):
         S = np.empty((STACK, 12))
         ivl = np.empty((8, 10))
@@ -717,7 +716,8 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
         E = np.empty((4, 4))
         ev = np.empty((0, N_EV))
         for c in range(w, nchunks, nt):
-            for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            lo, hi = chunk_rows(c, CHUNK, n)
+            for r in range(lo, hi):
                 out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
                     kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
                     O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2], t_lo[r], t_hi[r], sense[r], tol,
