@@ -188,20 +188,14 @@ class Light:
     def towards(self, points):
         """(unit direction from each point towards the light, distance to it (inf if directional))."""
         points = np.asarray(points, dtype=np.float64)
-        if self.kind == "point" and points.ndim == 2 and points.shape[1] == 3:
+        if self.kind == "point":                # (vector - p) / |vector - p|, one pass (idm._kernels_frame)
             from ._kernels_frame import towards_point
             from ._numba_config import interleaved_workers
 
-            P = np.ascontiguousarray(points)
+            P = np.ascontiguousarray(points.reshape(-1, 3))
             d, dist = np.empty_like(P), np.empty(len(P))
-            with np.errstate(invalid="ignore", divide="ignore"):
-                towards_point(self.vector, P, interleaved_workers(len(P)), d, dist)   # the same numbers, one pass
-            return d, dist
-        if self.kind == "point":
-            d = self.vector - points
-            dist = np.linalg.norm(d, axis=-1)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                return d / dist[..., None], dist
+            towards_point(self.vector, P, interleaved_workers(len(P)), d, dist)
+            return d.reshape(points.shape), dist.reshape(points.shape[:-1])
         d = self.direction()
         return np.broadcast_to(d, points.shape).copy(), np.full(points.shape[:-1], np.inf)
 
