@@ -119,6 +119,7 @@ class IDMEngine(Engine):
             a ray blocked by one object is not searched on the next ones.
         """
         n = len(origins)
+        best = flags = steps = None
         for k, obj in enumerate(self.scene.objects):
             tf = obj.transform
             o_l = np.ascontiguousarray(tf.to_local(origins))
@@ -127,35 +128,22 @@ class IDMEngine(Engine):
                 sense = np.zeros(n, np.int8)
             else:
                 sense = np.where(own_object == k, own_sense, 0).astype(np.int8)
-            if k == 0:
+            if best is None:
                 t_hi = t_max          # nothing found yet
             else:
-                t_hi = np.where(np.isfinite(best_t), -np.inf, t_max) if any_hit else np.minimum(t_max, best_t)
+                t_hi = np.where(np.isfinite(best[0]), -np.inf, t_max) if any_hit else np.minimum(t_max, best[0])
             t, u, v, fl, st = self.module.trace(obj, self.prepared[k], o_l, d_l, t_min, t_hi, self.tolerance,
                                                 self.threads, sense, any_hit=any_hit)
-            if k == 0:
-                # the first object: its answers are the nearest so far (whole-array
-                # operations, the same values as the masked updates below would give)
-                closer = t < np.inf
-                best_t = np.where(closer, t, np.inf)
-                best_obj = np.where(closer, 0, -1).astype(np.int64)
-                uv = np.empty((n, 2))
-                uv[:, 0] = np.where(closer, u, np.nan)
-                uv[:, 1] = np.where(closer, v, np.nan)
+            best = _nearer(k, t, u, v, best)
+            if flags is None:
                 flags = fl.astype(np.uint32, copy=False)     # fresh arrays of the search: no copy
                 steps = st.astype(np.int64, copy=False)
-                continue
-            closer = t < best_t
-            best_t[closer] = t[closer]
-            best_obj[closer] = k
-            uv[closer, 0] = u[closer]
-            uv[closer, 1] = v[closer]
-            flags |= fl.astype(np.uint32)
-            steps += st
-        if not self.scene.objects:
-            return (np.full(n, np.inf), np.full(n, -1, np.int64), np.full((n, 2), np.nan),
-                    np.zeros(n, np.uint32), np.zeros(n, np.int64))
-        return best_t, best_obj, uv, flags, steps
+            else:
+                flags |= fl.astype(np.uint32)
+                steps += st
+        if best is None:
+            return (*_no_hits(n), np.zeros(n, np.uint32), np.zeros(n, np.int64))
+        return (*best, flags, steps)
 
     def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
         n = len(origins)
@@ -182,6 +170,31 @@ class IDMEngine(Engine):
         t, _, _, _, steps = self.nearest(hits.position, l_dir, np.zeros(len(hits)), dist, hits.object_id, sense,
                                          any_hit=True)
         return Occlusion(np.isfinite(t), len(hits), int(steps.sum()))
+
+
+def _nearer(k, t, u, v, best):
+    """Object k's answers (t, u, v per ray) merged into the nearest so far, ``best`` = (t,
+    object id, uv), or None before the first object; returns the merged triple.  The first
+    object's answers become it by whole-array operations (no masked updates of fresh inf /
+    -1 / NaN arrays: the same values); a later object's replace the rows where its t is nearer."""
+    if best is None:
+        found = t < np.inf
+        uv = np.empty((len(t), 2))
+        uv[:, 0] = np.where(found, u, np.nan)
+        uv[:, 1] = np.where(found, v, np.nan)
+        return np.where(found, t, np.inf), np.where(found, k, -1).astype(np.int64), uv
+    best_t, best_obj, uv = best
+    closer = t < best_t
+    best_t[closer] = t[closer]
+    best_obj[closer] = k
+    uv[closer, 0] = u[closer]
+    uv[closer, 1] = v[closer]
+    return best
+
+
+def _no_hits(n):
+    """(t, object id, uv) of rays that meet no object."""
+    return np.full(n, np.inf), np.full(n, -1, np.int64), np.full((n, 2), np.nan)
 
 
 def _leaving_sense(normals, l_dir):
@@ -303,9 +316,7 @@ class BumpEngine(Engine):
 
         scene = self.scene
         n = len(origins)
-        best_t = np.full(n, np.inf)
-        best_obj = np.full(n, -1, np.int64)
-        uv = np.full((n, 2), np.nan) if len(scene.objects) != 1 else np.empty((n, 2))
+        best = None
         prev = set_threads(self.threads)
         try:
             for k, obj in enumerate(scene.objects):
@@ -319,23 +330,12 @@ class BumpEngine(Engine):
                 t = np.empty(n)
                 u = np.empty(n)
                 v = np.empty(n)
-                base_hits(kind, sp, o_l, d_l, t_lo, np.minimum(t_hi, best_t) if k else t_hi, sense, t, u, v)
-                closer = t < best_t
-                if len(scene.objects) == 1:
-                    # one object: its answers are the nearest (whole-array operations, the
-                    # values the masked updates below give; min(t_hi, inf) = t_hi above)
-                    best_t = np.where(closer, t, np.inf)
-                    best_obj = np.where(closer, 0, -1).astype(np.int64)
-                    uv[:, 0] = np.where(closer, u, np.nan)
-                    uv[:, 1] = np.where(closer, v, np.nan)
-                    break
-                best_t[closer] = t[closer]
-                best_obj[closer] = k
-                uv[closer, 0] = u[closer]
-                uv[closer, 1] = v[closer]
+                base_hits(kind, sp, o_l, d_l, t_lo, t_hi if best is None else np.minimum(t_hi, best[0]), sense,
+                          t, u, v)
+                best = _nearer(k, t, u, v, best)
         finally:
             set_threads(prev)
-        return best_t, best_obj, uv
+        return _no_hits(n) if best is None else best
 
     def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
         n = len(origins)
