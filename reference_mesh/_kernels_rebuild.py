@@ -1,7 +1,7 @@
 """numba kernel of the reference mesh's float64 rebuild of Embree hits (private).
 
 ``rebuild`` does, per hit and in one parallel pass, what ``reference_mesh.trace``
-documents (``_fill_object``): the float64 re-solve of the ray against the
+documents (``rebuild.fill_object``): the float64 re-solve of the ray against the
 triangle Embree found (``barycentrics``: Moller-Trumbore, weights clipped to the
 triangle and renormalised, Embree's own where the determinant vanishes), the hit
 point, uv and T interpolated from the vertices, t along the unit direction, the

@@ -1,6 +1,6 @@
 """The float64 rebuild of Embree's hits on one object, in one numba pass.
 
-``reference_mesh.trace._fill_object`` calls ``fill_object``: the kernel
+``reference_mesh.trace._trace`` calls ``fill_object`` on each object's hits: the kernel
 (``_kernels_rebuild.rebuild``) re-solves each ray against its float64 triangle,
 interpolates the hit point, uv and T, orients the facet normal and evaluates the
 Blinn shading normal, so no per-hit numpy temporaries are made (the numpy
@@ -42,5 +42,6 @@ def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, re
                 np.ascontiguousarray(origins, f64), np.ascontiguousarray(directions, f64),
                 np.empty(0) if lengths is None else np.ascontiguousarray(lengths, f64), kind, sp,
                 np.ascontiguousarray(tex.heights, f64), INTERP_CODES[tex.interpolation], bool(tex.periodic_u),
-                np.ascontiguousarray(obj.transform.normal_matrix), bound, int(obj_mesh.object_id), hits.hit, hits.position, hits.t, hits.uv, hits.height, hits.normal,
-                hits.shading_normal, hits.object_id, out_reach)
+                np.ascontiguousarray(obj.transform.normal_matrix), bound, int(obj_mesh.object_id),
+                hits.hit, hits.position, hits.t, hits.uv, hits.height, hits.normal, hits.shading_normal,
+                hits.object_id, out_reach)

@@ -224,14 +224,6 @@ def _refine(scene, mesh, hits, origins, directions, reach):
     fill_attributes(scene, hits, hits.object_id, uv, rows=rows)
 
 
-def _fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None):
-    """Rows ``rows`` of ``hits`` from Embree's primitive ids and barycentrics on one object;
-    ``reach[rows]`` gets how far beyond the hit the ray leaves the triangle's bound slab.
-    (The float64 rebuild described in the module docstring, in one numba pass:
-    ``reference_mesh.rebuild``.)"""
-    fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach)
-
-
 def _certify_shadows(scene, mesh, hits, blocked, unsure, light, threads):
     """Shadow states toward light ``k`` from the certified exact hit points, proven by
     ``refine.shadow_proofs`` (the mesh's first hit along each segment is the hint); where no

@@ -171,7 +171,7 @@ def _local_rays(scene, n, seed):
     each hit triangle's bound slab (as ``trace._trace`` gives them to ``refine``)."""
     from idm.hits import Hits
     from reference_mesh.refine import scene_fields
-    from reference_mesh.trace import _fill_object
+    from reference_mesh.rebuild import fill_object
 
     rng = np.random.default_rng(seed)
     o, d = random_rays(scene, n, rng)
@@ -179,8 +179,8 @@ def _local_rays(scene, n, seed):
     geom, prim, bu, bv = mesh.tracer().intersect(o, d, 1)
     facets, reach = Hits.empty(n), np.full(n, np.nan)
     sel = np.flatnonzero(geom == 0)
-    _fill_object(scene.objects[0], mesh.objects[0], facets, sel, prim[sel], bu[sel], bv[sel],
-                 o[sel], d[sel], reach)
+    fill_object(scene.objects[0], mesh.objects[0], facets, sel, prim[sel], bu[sel], bv[sel],
+                o[sel], d[sel], reach)
     field = scene_fields(scene)[0]
     obj = scene.objects[0]
     lo_, hi = field.ball_interval(obj.transform.to_local(o), obj.transform.vector_to_local(d))

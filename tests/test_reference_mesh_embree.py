@@ -105,3 +105,20 @@ def test_ray_lengths_are_numpy_norms_bit_for_bit():
     ray_lengths(o, d, length, finite)
     np.testing.assert_array_equal(length, np.linalg.norm(d, axis=1))
     np.testing.assert_array_equal(finite, np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1))
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_blank_hits_are_hits_empty_with_one_step(threads):
+    """The traced ``Hits`` start from the parallel blank kernel: every field must be
+    ``Hits.empty``'s, bit for bit, with steps 1 (the one Embree query a ray costs)."""
+    from dataclasses import fields
+
+    from idm.hits import Hits
+    from reference_mesh.trace import _blank_hits
+
+    n = 1000
+    got, want = _blank_hits(n, threads), Hits.empty(n)
+    want.steps[:] = 1
+    for f in fields(Hits):
+        a, b = getattr(got, f.name), getattr(want, f.name)
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), f.name
