@@ -111,6 +111,9 @@ CLIP_PAD_REL = 1e-10                    # ~4.5e5 ulps
 RATE_PAD_REL = 1e-12                    # ~4.5e3 ulps
 PAD_T_REL = 1e-12                       # ~4.5e3 ulps
 T_FLOOR_ULPS = 8.0
+FAST_TURN_PAD = 2.0 ** -40               # ~9.1e-13 turns
+FAST_RANGE = 2.0 ** 500                  # squares of smaller coordinates do not overflow
+FAST_TINY = 2.0 ** -1000                 # a sum of squares above it is a normal number
 AXIS_PLANE_ULPS = 4.0
 
 # thresholds

@@ -496,3 +496,115 @@ def test_trace_batch_deals_every_ray_once_whatever_the_worker_count():
     for other in runs[1:]:
         for x, y in zip(runs[0], other):
             assert np.array_equal(x, y, equal_nan=True)
+
+
+# --------------------------------------------------------------------------- cheap bounds
+
+def test_fast_turns_is_libm_atan2_within_its_pad():
+    """The search's libm-free angle (segment bounds only) against libm's atan2 / 2 pi:
+    random directions at every scale, the octant edges, the tan 15 deg reduction edge,
+    and the special values (which go to libm: same numbers, signed zeros included)."""
+    from idm.tolerances import FAST_TURN_PAD
+
+    n = 200_000
+    a = RNG.uniform(-math.pi, math.pi, n)
+    ys, xs = [np.sin(a)], [np.cos(a)]
+    for scale in (1e-250, 1e-5, 1e5, 1e250):
+        ys.append(RNG.normal(size=n // 10) * scale)
+        xs.append(RNG.normal(size=n // 10) * scale)
+    t15 = math.tan(math.pi / 12) * (1 + RNG.uniform(-1e-9, 1e-9, 2000))
+    ys += [t15, -t15, np.ones(2000)]
+    xs += [np.ones(2000), -np.ones(2000), t15]
+    edge = np.array([0.0, -0.0, 1.0, -1.0, 5e-324, -5e-324, 1e-310, 1e308, -1e308, np.inf, -np.inf])
+    ye, xe = np.meshgrid(edge, edge)
+    ys.append(ye.ravel())
+    xs.append(xe.ravel())
+    y, x = np.concatenate(ys), np.concatenate(xs)
+    got = np.array([geo.fast_turns(p, q) for p, q in zip(y, x)])
+    ref = np.array([math.atan2(p, q) for p, q in zip(y, x)]) / geo.TWO_PI
+    err = np.abs(got - ref)
+    assert np.max(err) <= FAST_TURN_PAD, (np.max(err), np.argmax(err))
+    assert np.max(err) > 0.0                       # it is an approximation, not libm again
+    # where it defers to libm (zeros, subnormals, huge, infinite) it is libm's number
+    k = len(y) - len(edge) ** 2
+    np.testing.assert_array_equal(np.signbit(got[k:]), np.signbit(ref[k:]))
+
+
+@pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
+def test_segment_bounds_from_fast_records_contain_sampled_points(surface):
+    """The search splits with ``point_record_fast`` ends: ``segment_extent_line`` from
+    those records still holds every sampled point of the segment (to_uvh's numbers)."""
+    sc = _scene(surface)
+    s = sc.objects[0].surface
+    kind, sp = geo.pack_surface(s, *sc.objects[0].height_bounds)
+    o, d = _random_lines(160)
+    for k in range(len(o)):
+        tc, ox, oy, oz = geo.recentre(sp, *o[k], *d[k])
+        lc = geo.line_constants(kind, sp, ox, oy, oz, *d[k])
+        a, b = np.sort(RNG.uniform(-2, 2, 2))
+        ra = geo.point_record_fast(kind, sp, ox, oy, oz, *d[k], a)
+        rb = geo.point_record_fast(kind, sp, ox, oy, oz, *d[k], b)
+        ea, eb = (geo.point_record(kind, sp, ox, oy, oz, *d[k], t) for t in (a, b))
+        for f, e in zip(ra + rb, ea + eb):      # close to the exact records
+            assert abs(f - e) <= 1e-12 or abs(abs(f - e) - 1.0) <= 1e-12, k
+        h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent_line(kind, sp, ox, oy, oz, *d[k], lc, a, b, *ra, *rb)
+        ts = np.linspace(a, b, 401)
+        x = np.array([ox, oy, oz]) + ts[:, None] * d[k]
+        u, v, h = s.to_uvh(x)
+        assert np.all((h >= h_lo) & (h <= h_hi)), k
+        assert np.all((v >= v_lo) & (v <= v_hi)), k
+        if s.periodic_u:
+            rel = np.mod(u - u_lo, 1.0)
+            assert np.all((rel <= u_len) | (u_len >= 1.0) | (rel >= 1.0 - 1e-15)), k
+        else:
+            assert np.all((u >= u_lo) & (u <= u_lo + u_len)), k
+
+
+@pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
+def test_height_rate_is_the_derivative_of_the_height(surface):
+    sc = _scene(surface)
+    s = sc.objects[0].surface
+    kind, sp = geo.pack_surface(s, *sc.objects[0].height_bounds)
+    o, d = _random_lines(200)
+    e = 1e-6
+    for k in range(len(o)):
+        t = RNG.uniform(-1, 1)
+        x = o[k] + np.array([t - e, t + e])[:, None] * d[k]
+        if np.hypot(*o[k][:2] + t * d[k][:2]) < 1e-3:
+            continue                                   # next to the axis: no derivative
+        fd = np.diff(s.to_uvh(x)[2])[0] / (2 * e)
+        _, _, h, rho = geo.point_record(kind, sp, *o[k], *d[k], t)
+        rate = geo.height_rate(kind, sp, *o[k], *d[k], t, h, rho)
+        assert abs(rate - fd) <= 1e-5 * (1 + abs(fd)), k
+
+
+@pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
+def test_height_clip_cuts_only_where_the_ray_is_above_or_below_the_bounds(surface):
+    """``_clip_heights`` may only remove parts of a segment where h > c_hi or h < c_lo
+    (dense samples of to_uvh's h, an independent evaluation); and it does cut."""
+    sc = _scene(surface)
+    s = sc.objects[0].surface
+    kind, sp = geo.pack_surface(s, *sc.objects[0].height_bounds)
+    ell = float(sp[geo.SP_SCALE])
+    o, d = _random_lines(400, scale=1.2)
+    cuts = 0
+    for k in range(len(o)):
+        tc, ox, oy, oz = geo.recentre(sp, *o[k], *d[k])
+        lc = geo.line_constants(kind, sp, ox, oy, oz, *d[k])
+        a, b = np.sort(RNG.uniform(-1.5, 1.5, 2))
+        ra = geo.point_record_fast(kind, sp, ox, oy, oz, *d[k], a)
+        rb = geo.point_record_fast(kind, sp, ox, oy, oz, *d[k], b)
+        hs = s.to_uvh(np.array([ox, oy, oz]) + np.linspace(a, b, 9)[:, None] * d[k])[2]
+        c_lo, c_hi = np.sort(RNG.uniform(hs.min(), hs.max(), 2))
+        out = km._clip_heights(kind, sp, ox, oy, oz, *d[k], lc, a, *ra, np.nan, b, *rb, np.nan, c_lo, c_hi, ell)
+        a2, b2, clipped = out[0], out[6], out[12]
+        assert a <= a2 <= b2 <= b, k
+        if not clipped:
+            assert (a2, b2) == (a, b), k
+            continue
+        cuts += 1
+        for lo, hi in ((a, a2), (b2, b)):
+            if hi > lo:
+                h = s.to_uvh(np.array([ox, oy, oz]) + np.linspace(lo, hi, 2001)[:, None] * d[k])[2]
+                assert np.all(h > c_hi) or np.all(h < c_lo), k
+    assert cuts > 20

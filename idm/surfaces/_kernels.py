@@ -81,7 +81,7 @@ import numpy as np
 
 from idm import hits as _hits
 from idm._numba_config import kernel
-from idm.tolerances import AXIS_REL, GRAZING_BAND, HALF_TURN_MARGIN, POINT_PAD, RATE_PAD_REL
+from idm.tolerances import AXIS_REL, FAST_RANGE, FAST_TINY, FAST_TURN_PAD, GRAZING_BAND, HALF_TURN_MARGIN, POINT_PAD, RATE_PAD_REL
 
 SPHERE, CYLINDER, CONE, PLANE = 0, 1, 2, 3
 SURFACE_CODES = {"sphere": SPHERE, "cylinder": CYLINDER, "cone": CONE, "plane": PLANE}
@@ -559,6 +559,98 @@ def point_record(kind, sp, ox, oy, oz, dx, dy, dz, t):
 
 
 @kernel
+def height_rate(kind, sp, ox, oy, oz, dx, dy, dz, t, h, rho):
+    """dh/dt at X(t) (``h``, ``rho``: its height and distance to the axis, from a point
+    record: ``point_record`` or ``point_record_fast``); NaN where
+    h has no derivative there (on the axis of a cylinder or cone, at the sphere's
+    centre).  h is convex along a line, so its tangent line at t lies below it: the
+    search uses this rate only to propose a clip point, which it then verifies with
+    the padded height bounds of ``segment_extent_line``."""
+    if kind == PLANE:
+        return dz
+    x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
+    if kind == SPHERE:
+        r = h + sp[0]          # |X|
+        return (x * dx + y * dy + z * dz) / r if r > 0.0 else np.nan
+    if not (rho > 0.0):
+        return np.nan
+    p = (x * dx + y * dy) / rho
+    if kind == CYLINDER:
+        return p
+    return sp[4] * p - sp[5] * dz
+
+
+# atan on [0, 2 - sqrt 3] (tan 15 deg): the Taylor series to r^19; the first omitted term
+# is below 0.268^21 / 21 < 5e-14 rad (``FAST_TURN_PAD``)
+_ATAN_TAYLOR = tuple((-1.0) ** k / (2 * k + 1) for k in range(10))
+_TAN15 = 2.0 - math.sqrt(3.0)
+_SQRT3 = math.sqrt(3.0)
+_PI_6 = math.pi / 6.0
+_PI_2 = 0.5 * math.pi
+_ANGLE_TINY, _ANGLE_HUGE = 2.0 ** -900, 2.0 ** 1000    # the reductions stay normal and finite
+
+
+@kernel(inline="always")
+def fast_turns(y, x):
+    """``atan2(y, x) / (2 pi)`` (turns in [-1/2, 1/2]) to within ``FAST_TURN_PAD`` without
+    libm: the ratio of the smaller to the larger magnitude, brought below tan 15 deg by
+    atan r = pi / 6 + atan((r sqrt 3 - 1) / (r + sqrt 3)), a Taylor polynomial, and the
+    octant's symmetries.  For segment bounds only (padded by ``FAST_TURN_PAD``); every
+    g evaluation uses libm's ``atan2`` (``to_uvh``)."""
+    ax, ay = abs(x), abs(y)
+    mx, mn = max(ax, ay), min(ax, ay)
+    if not (_ANGLE_TINY < mx < _ANGLE_HUGE):
+        # zeros, subnormals, huge or non-finite values: libm (its conventions and accuracy)
+        return math.atan2(y, x) / TWO_PI
+    # selects rather than branches (the octant of a ray's points is unpredictable);
+    # both reductions formed from (mn, mx) directly, so their divisions overlap
+    big = mn > _TAN15 * mx
+    r_small = mn / mx
+    r_big = (mn * _SQRT3 - mx) / (mn + mx * _SQRT3)
+    r = r_big if big else r_small
+    x1 = r * r
+    x2 = x1 * x1
+    x4 = x2 * x2
+    x8 = x4 * x4
+    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = _ATAN_TAYLOR
+    # Estrin's scheme for sum c_k x1^k (short dependency chains)
+    p = ((c0 + c1 * x1) + (c2 + c3 * x1) * x2) + ((c4 + c5 * x1) + (c6 + c7 * x1) * x2) * x4 + (c8 + c9 * x1) * x8
+    a = (_PI_6 if big else 0.0) + r * p
+    a = (_PI_2 - a) if ay > ax else a
+    a = (math.pi - a) if x < 0.0 else a
+    a = math.copysign(a, y)
+    return a / TWO_PI
+
+
+@kernel
+def point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, t):
+    """``point_record`` for segment bounds only: the angles by ``fast_turns`` (within
+    ``FAST_TURN_PAD`` turns) and the lengths by ``sqrt`` of the sum of squares (within
+    ``POINT_PAD``, as libm's ``hypot``), about 3x cheaper; ``segment_extent_line``'s
+    pads cover both.  Not for g: its u, v, h are not ``to_uvh``'s bit for bit.  Lengths
+    beyond ``FAST_RANGE`` (whose squares could overflow) and axis distances whose
+    square is below ``FAST_TINY`` (subnormal squares lose their relative accuracy) go
+    to ``point_record``."""
+    x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
+    if kind == PLANE:
+        return x / sp[0] + 0.5, y / sp[1] + 0.5, z, 0.0
+    m = max(abs(x), abs(y), abs(z))
+    if not (m < FAST_RANGE):
+        return point_record(kind, sp, ox, oy, oz, dx, dy, dz, t)
+    rho2 = x * x + y * y
+    if rho2 < FAST_TINY:
+        return point_record(kind, sp, ox, oy, oz, dx, dy, dz, t)
+    rho = math.sqrt(rho2)
+    u = wrap_u(fast_turns(y, x))
+    if kind == SPHERE:
+        return u, 2.0 * fast_turns(z, rho) + 0.5, math.sqrt(rho2 + z * z) - sp[0], rho
+    if kind == CYLINDER:
+        return u, (z - sp[1]) / sp[3], rho - sp[0], rho
+    ca, sa = sp[4], sp[5]
+    return u, (ca * (rho * sa + z * ca) - sp[1]) / sp[3], rho * ca - z * sa, rho
+
+
+@kernel
 def line_constants(kind, sp, ox, oy, oz, dx, dy, dz):
     """What ``segment_extent_cached`` needs of the line alone (see ``segment_extent_line``):
     (|d|, |o|, |o_xy|, |d_xy|, A2, B2, cz, t_c, q_c, t_s, v_s) with t_c the parameter of
@@ -617,12 +709,15 @@ def segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, 
     if A2 == 0.0:
         # parallel to the axis: x and y are the same numbers at every t, so is u
         # (on the axis itself signed zeros may still flip it by 1/2)
+        # (the ends' u may come from ``point_record_fast``: within FAST_TURN_PAD of it)
         if ua == ub:
-            ulo, ulen = ua, 0.0
+            ulo, ulen = ua - FAST_TURN_PAD, 2.0 * FAST_TURN_PAD
+            if ulo < 0.0:
+                ulo += 1.0
         else:
             ulo, ulen = 0.0, 1.0
     elif ulen < 1.0:
-        du = perr_xy / (TWO_PI * rmin_end) + POINT_PAD if rmin_end > 0.0 else 1.0
+        du = perr_xy / (TWO_PI * rmin_end) + POINT_PAD + FAST_TURN_PAD if rmin_end > 0.0 else 1.0
         if ulen + 2.0 * du >= 1.0:
             ulo, ulen = 0.0, 1.0
         else:
@@ -643,7 +738,7 @@ def segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, 
         # latitude extremum: v' = N(t) / (pi rho |X|^2) with N linear in t
         if a < ts < b:
             v_lo, v_hi = min(v_lo, vs), max(v_hi, vs)
-        dv = perr / (math.pi * max(rmin, 1e-300)) + POINT_PAD
+        dv = perr / (math.pi * max(rmin, 1e-300)) + POINT_PAD + 2.0 * FAST_TURN_PAD
         h_err = POINT_PAD * (abs(ha) + abs(hb) + 2.0 * R)
         return h_lo - h_err, h_hi + h_err, ulo, ulen, v_lo - dv, v_hi + dv
     if kind == CYLINDER:
