@@ -45,7 +45,7 @@ from idm._numba_config import chunk_rows, dealt_chunks, kernel, parallel_kernel
 from idm.hits import BUDGET_EXHAUSTED
 
 from idm.surfaces import _kernels as geo
-from idm.tolerances import CLIP_PAD_REL, EPS, POINT_PAD, T_FLOOR_ULPS
+from idm.tolerances import CLIP_PAD_REL, EPS, T_FLOOR_ULPS
 from idm.texture._kernels import BICUBIC, BILINEAR, bicubic_columns, corners, row_index, value
 
 STACK = 256
@@ -390,61 +390,6 @@ def _slope_envelope_excludes(a, b, ga, gb, gp_lo, gp_hi):
 
 
 @kernel(inline="always")
-def _cut_point(kind, sp, ox, oy, oz, dx, dy, dz, a, b, t0, h0, r0, h1, c_lo, c_hi, margin, front):
-    """Where to cut the end t0 (height h0, axis distance r0; h1 the other end's height)
-    of [a, b] off, or NaN (see ``_clip_heights``); whether the cut is above c_hi."""
-    if h0 > c_hi + margin:
-        rate = geo.height_rate(kind, sp, ox, oy, oz, dx, dy, dz, t0, h0, r0)
-        if (rate < 0.0) if front else (rate > 0.0):
-            return t0 + (c_hi + margin - h0) / rate, True
-    elif h0 < c_lo - margin and h1 > c_lo:
-        f = (c_lo - margin - h0) / (h1 - h0)
-        return (a + f * (b - a)) if front else (b - f * (b - a)), False
-    return np.nan, False
-
-
-@kernel
-def _clip_heights(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb,
-                  c_lo, c_hi, ell):
-    """Cut off the ends of the segment [a, b] where the ray's height is above c_hi or
-    below c_lo (the texture's bounds over the segment's footprint, padded), when that
-    leaves at most half of it: g has one sign there, so no root of g lies there and
-    none is lost at the cut.
-
-    h is convex along the line.  Above: its tangent line at an end lies below it, so
-    from an end above c_hi whose height falls into the segment, the tangent reaches
-    ``c_hi + margin`` at t1 and h > c_hi between the end and t1.  Below: its chord
-    lies above it, so where the chord from an end below c_lo to the other end
-    reaches ``c_lo - margin`` at t1, h < c_lo between that end and t1.  Each claim
-    is then checked with the padded height bounds of ``segment_extent_line`` (the
-    ones every discard uses), so rounding can only cost a cut, never a root;
-    ``margin`` (a few times those bounds' padding) keeps the check from failing on
-    rounding.  Returns the new ends' records (g NaN where moved) and whether
-    anything was cut (False: [a, b] unchanged)."""
-    margin = 4.0 * POINT_PAD * (max(abs(c_lo), abs(c_hi)) + 2.0 * ell)
-    t_a, above_a = _cut_point(kind, sp, ox, oy, oz, dx, dy, dz, a, b, a, ha, ra, hb, c_lo, c_hi, margin, True)
-    t_b, above_b = _cut_point(kind, sp, ox, oy, oz, dx, dy, dz, a, b, b, hb, rb, ha, c_lo, c_hi, margin, False)
-    cut_a = a < t_a < b
-    cut_b = a < t_b < b
-    if not (cut_a or cut_b) or (min(t_b, b) if cut_b else b) - (max(t_a, a) if cut_a else a) > 0.5 * (b - a):
-        return a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb, False
-    clipped = False
-    if cut_a:
-        u1, v1, h1, r1 = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, t_a)
-        ext = geo.segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, t_a, ua, va, ha, ra, u1, v1, h1, r1)
-        if (ext[0] > c_hi) if above_a else (ext[1] < c_lo):
-            a, ua, va, ha, ra, ga = t_a, u1, v1, h1, r1, np.nan
-            clipped = True
-    if cut_b and a < t_b:
-        u1, v1, h1, r1 = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, t_b)
-        ext = geo.segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, t_b, b, u1, v1, h1, r1, ub, vb, hb, rb)
-        if (ext[0] > c_hi) if above_b else (ext[1] < c_lo):
-            b, ub, vb, hb, rb, gb = t_b, u1, v1, h1, r1, np.nan
-            clipped = True
-    return a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb, clipped
-
-
-@kernel(inline="always")
 def _push(S, top, a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb):
     S[top, 10] = ga
     S[top, 11] = gb
@@ -467,7 +412,7 @@ def _push(S, top, a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb):
 N_EV = 17
 EV_PIECE, EV_SEGMENT, EV_CELLS, EV_SOLVE, EV_HIT, EV_BUDGET = 0, 1, 2, 3, 4, 5
 (DEC_NONE, DEC_DOMAIN, DEC_BOUNDS, DEC_SPLIT, DEC_ENVELOPE, DEC_MONOTONE_NONE, DEC_TOL_NONE, DEC_CROSSING,
- DEC_OUTSIDE, DEC_CLIP) = range(10)
+ DEC_OUTSIDE) = range(9)
 
 
 @kernel(inline="always")
@@ -539,12 +484,15 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     span = max(abs(ivl[0, 0]), abs(ivl[n - 1, 1]))
     tol = max(tol, T_FLOOR_ULPS * EPS * span)
     lc = geo.line_constants(kind, sp, ox, oy, oz, dx, dy, dz)     # once per ray
+    a_origin = t_lo - tc      # the ray's origin (recentred): where a ray leaving its surface starts
     top = 0
     pushed = 0          # pieces pushed so far: piece k + 1 only once piece k is done
     steps = 0
     t_hit = INF
     u_hit = np.nan
     v_hit = np.nan
+    h_hit = np.nan
+    r_hit = np.nan
     xW = float(W)
     yH = float(H)
     plane = kind == geo.PLANE
@@ -683,18 +631,31 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                 continue
             split = not small
             if split:
-                # clip the ends where the ray runs above or below every texel it may touch
-                a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb, clipped = _clip_heights(
-                    kind, sp, ox, oy, oz, dx, dy, dz, lc, a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb,
-                    T_lo - pad_T, T_hi + pad_T, ell)
-                if clipped:
-                    # look at the clipped segment again (a smaller footprint)
-                    nev = _rec(ev, nev, EV_SEGMENT, DEC_CLIP, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
-                               i0, i1, j0, j1, 0.0, 0.0)
-                    top = _push(S, top, a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb)
-                    continue
                 nev = _rec(ev, nev, EV_SEGMENT, DEC_SPLIT, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
                            i0, i1, j0, j1, 0.0, 0.0)
+        if split and sense != 0 and a == a_origin and ev_kind == EV_SEGMENT:
+            # a ray leaving its own surface: the root at its origin keeps every [a, m]
+            # from being discarded until it is at the cell level, so push the whole
+            # spine of halves at once -- [m1, b], [m2, m1], ..., [a, mk] with
+            # m_j = 0.5 (a + m_(j-1)): the very segments the bisection would pop, without
+            # popping their parents -- down to about 2 cells (k from the footprint)
+            nc = max(i1 - i0, j1 - j0) + 1
+            k = 1
+            while (nc >> (k + 1)) >= 2 and top + k + 2 < STACK - 2:
+                k += 1
+            mb, umb, vmb, hmb, rmb, gmb = b, ub, vb, hb, rb, gb
+            for lev in range(k):
+                m = 0.5 * (a + mb)
+                if lev == k - 1:    # the cell-level end: the exact record and g
+                    um, vm, hm, rm = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, m)
+                    gm = hm - value(A, interp, periodic, um, vm)
+                else:
+                    um, vm, hm, rm = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, m)
+                    gm = np.nan
+                top = _push(S, top, m, um, vm, hm, rm, gm, mb, umb, vmb, hmb, rmb, gmb)
+                mb, umb, vmb, hmb, rmb, gmb = m, um, vm, hm, rm, gm
+            top = _push(S, top, a, ua, va, ha, ra, ga, mb, umb, vmb, hmb, rmb, gmb)
+            continue
         if split:
             m = 0.5 * (a + b)
             if i1 - i0 <= NEAR_CELLS and j1 - j0 <= NEAR_CELLS:
@@ -729,7 +690,8 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             return tc + 0.5 * (a + b), np.nan, np.nan, flags, steps, nev
         tr, n_eval = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol, pad_T)
         steps += n_eval
-        u, v, _ = geo.to_uvh(kind, sp, ox + tr * dx, oy + tr * dy, oz + tr * dz)
+        # to_uvh's (u, v) of the root, with rho for the flags below
+        u, v, h_hit, r_hit = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, tr)
         if not geo.in_domain(kind, u, v):
             nev = _rec(ev, nev, EV_SOLVE, DEC_OUTSIDE, top, tc + tr, tc + tr, 0.0, 0.0, 0.0, 0.0,
                        0, 0, 0, 0, u, v)
@@ -751,6 +713,8 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             ua, va, ha, ra = ivl[k, 2], ivl[k, 3], ivl[k, 4], ivl[k, 5]
             if b == ivl[k, 1]:
                 ub, vb, hb, rb = ivl[k, 6], ivl[k, 7], ivl[k, 8], ivl[k, 9]
+            elif b == t_hit:
+                ub, vb, hb, rb = u_hit, v_hit, h_hit, r_hit
             else:
                 ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
         flags |= geo.range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b,

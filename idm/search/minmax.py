@@ -196,8 +196,7 @@ EVENT_NAMES = {0: "piece", 1: "segment", 2: "cells", 3: "solve", 4: "hit", 5: "b
 DECISION_NAMES = {0: "", 1: "outside the domain", 2: "discarded: heights miss the texture's bounds",
                   3: "split", 4: "discarded: the slope envelope of g excludes a root",
                   5: "monotone, no sign change", 6: "at the tolerance, no sign change",
-                  7: "sign change: root solve", 8: "root outside the domain",
-                  9: "clipped to where the heights can meet the texture's"}
+                  7: "sign change: root solve", 8: "root outside the domain"}
 
 
 def _describe(e):

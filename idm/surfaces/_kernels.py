@@ -558,28 +558,6 @@ def point_record(kind, sp, ox, oy, oz, dx, dy, dz, t):
     return u, (ca * (rho * sa + z * ca) - sp[1]) / sp[3], rho * ca - z * sa, rho
 
 
-@kernel
-def height_rate(kind, sp, ox, oy, oz, dx, dy, dz, t, h, rho):
-    """dh/dt at X(t) (``h``, ``rho``: its height and distance to the axis, from a point
-    record: ``point_record`` or ``point_record_fast``); NaN where
-    h has no derivative there (on the axis of a cylinder or cone, at the sphere's
-    centre).  h is convex along a line, so its tangent line at t lies below it: the
-    search uses this rate only to propose a clip point, which it then verifies with
-    the padded height bounds of ``segment_extent_line``."""
-    if kind == PLANE:
-        return dz
-    x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
-    if kind == SPHERE:
-        r = h + sp[0]          # |X|
-        return (x * dx + y * dy + z * dz) / r if r > 0.0 else np.nan
-    if not (rho > 0.0):
-        return np.nan
-    p = (x * dx + y * dy) / rho
-    if kind == CYLINDER:
-        return p
-    return sp[4] * p - sp[5] * dz
-
-
 # atan on [0, 2 - sqrt 3] (tan 15 deg): the Taylor series to r^19; the first omitted term
 # is below 0.268^21 / 21 < 5e-14 rad (``FAST_TURN_PAD``)
 _ATAN_TAYLOR = tuple((-1.0) ** k / (2 * k + 1) for k in range(10))
