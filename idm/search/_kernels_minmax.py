@@ -406,75 +406,6 @@ def _push(S, top, a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb):
     return top + 1
 
 
-@kernel(inline="always")
-def _cell_window(u_lo, u_len, v_lo, v_hi, xW, yH, plane):
-    """A segment's (u, v) extent in texel coordinates x = u W - 1/2, y = v H - 1/2 (clamped
-    to the texture where it does not wrap) and the texel cells rows i0..i1, columns
-    j0..j1 it may touch (cell i lies between sample rows i and i + 1)."""
-    x_lo = u_lo * xW - 0.5
-    x_hi = (u_lo + u_len) * xW - 0.5
-    y_lo = max(v_lo * yH - 0.5, -0.5)
-    y_hi = min(v_hi * yH - 0.5, yH - 0.5)
-    if plane:
-        x_lo = max(x_lo, -0.5)
-        x_hi = min(x_hi, xW - 0.5)
-        if x_lo > x_hi:
-            x_lo = x_hi
-    if y_lo > y_hi:
-        y_lo = y_hi
-    return (x_lo, x_hi, y_lo, y_hi, int(math.floor(y_lo)), int(math.floor(y_hi)),
-            int(math.floor(x_lo)), int(math.floor(x_hi)))
-
-
-@kernel
-def _push_guided(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, lc, S, top, Lsib,
-                 a, ua, va, ha, ra, b, ub, vb, hb, rb, p, levels, tol):
-    """Push the piece [a, b] as the bisection's descent towards the point p would leave it,
-    without popping the segments on the way: at each of at most ``levels`` halvings
-    (m = 0.5 (lo + hi), the bisection's own points) the half away from p is pushed
-    (behind) or kept (in front, ``Lsib``), and the half holding p is halved again;
-    the descent stops at a segment over at most 2 x 2 cells or at the tolerance,
-    where the bisection would stop splitting.  The stack then holds, in the order the bisection would pop them,
-    the front halves, the segment holding p and the back halves: the same segments,
-    so the same decisions and the same root, only fewer steps (the path's segments
-    are never examined; had one of them been discarded whole, its halves are
-    discarded one by one).  p comes from the previous ray of the batch (coherent
-    camera rays hit close together).  Returns the new stack top."""
-    yH, xW = float(A.shape[0]), float(A.shape[1])
-    plane = kind == geo.PLANE
-    lo, ulo, vlo, hlo, rlo, glo = a, ua, va, ha, ra, np.nan
-    hi, uhi, vhi, hhi, rhi, ghi = b, ub, vb, hb, rb, np.nan
-    nl = 0
-    for _ in range(levels):
-        if top + nl + 3 >= STACK or nl >= Lsib.shape[0] or hi - lo <= tol:
-            break
-        ext = geo.segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, lo, hi,
-                                      ulo, vlo, hlo, rlo, uhi, vhi, hhi, rhi)
-        i0, i1, j0, j1 = _cell_window(ext[2], ext[3], ext[4], ext[5], xW, yH, plane)[4:]
-        if i1 - i0 <= 1 and j1 - j0 <= 1:
-            break
-        m = 0.5 * (lo + hi)
-        if i1 - i0 <= NEAR_CELLS and j1 - j0 <= NEAR_CELLS:
-            um, vm, hm, rm = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, m)
-            gm = hm - value(A, interp, periodic, um, vm)
-        else:
-            um, vm, hm, rm = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, m)
-            gm = np.nan
-        if p < m:
-            top = _push(S, top, m, um, vm, hm, rm, gm, hi, uhi, vhi, hhi, rhi, ghi)
-            hi, uhi, vhi, hhi, rhi, ghi = m, um, vm, hm, rm, gm
-        else:
-            _push(Lsib, nl, lo, ulo, vlo, hlo, rlo, glo, m, um, vm, hm, rm, gm)
-            nl += 1
-            lo, ulo, vlo, hlo, rlo, glo = m, um, vm, hm, rm, gm
-    top = _push(S, top, lo, ulo, vlo, hlo, rlo, glo, hi, uhi, vhi, hhi, rhi, ghi)
-    for k in range(nl - 1, -1, -1):
-        for c in range(12):
-            S[top, c] = Lsib[k, c]
-        top += 1
-    return top
-
-
 # event log of ``trace_one`` (rows of N_EV floats): type, decision, stack depth, t_a, t_b
 # (world t), h_lo, h_hi, T_lo, T_hi, cell rows i0..i1, columns j0..j1, and two extras
 # (g' bounds, g at the ends, or the hit's (u, v)); names in ``idm.search.minmax``.
@@ -509,19 +440,11 @@ def _rec(ev, nev, typ, dec, depth, ta, tb, h_lo, h_hi, T_lo, T_hi, i0, i1, j0, j
     return nev + 1
 
 
-@kernel(inline="always")
-def _trace_ray(kind, sp, A, interp, periodic, pyr, pad_T,
+@kernel
+def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
                ox0, oy0, oz0, dx, dy, dz, t_lo, t_hi, sense, tol, max_steps, any_hit,
-               S, ivl, Cc, ck, Wk, E, ev, hint, Lsib):
-    """(t, u, v, flags, steps, events, s, depth) of the first root of g on (t_lo, t_hi);
-    t = inf on a miss.
-
-    hint_s, hint_depth : where the previous ray of the batch found its root (the fraction
-        s of its first piece and the halvings ``depth`` of that piece down to the solved
-        segment; s NaN: no hint); a ray with sense 0 then enters its first piece by
-        ``_push_guided`` towards the same fraction (same root, fewer steps).  The
-        returned s, depth are this ray's (s NaN where the root is not in the first
-        piece or there is none).  Lsib : (64, 12) scratch of ``_push_guided``.
+               S, ivl, Cc, ck, Wk, E, ev):
+    """(t, u, v, flags, steps, events) of the first root of g on (t_lo, t_hi); t = inf on a miss.
 
     any_hit : only whether a root exists is wanted (shadow rays): the search stops at
         the first sign change of g that is proven to lie in the domain (the segment's
@@ -540,7 +463,6 @@ def _trace_ray(kind, sp, A, interp, periodic, pyr, pad_T,
     Cc, ck : (4, 4, 4) / (4, 2) cache of bicubic cell coefficients (``_cached_coeffs``;
         ``new_coeff_cache``), shared by the rays of one batch.
     """
-    plo, phi, loff, lrows, lcols = pyr      # the min-max pyramid (``MinMaxPrepared``)
     C = Cc[0]
     H, W = A.shape
     flags = 0
@@ -571,26 +493,10 @@ def _trace_ray(kind, sp, A, interp, periodic, pyr, pad_T,
     v_hit = np.nan
     h_hit = np.nan
     r_hit = np.nan
-    s_hit = np.nan
-    depth_hit = 0
     xW = float(W)
     yH = float(H)
     plane = kind == geo.PLANE
     wrap = periodic and not plane
-    # the first piece; with a hint, as the bisection's descent towards it leaves it
-    a, b = ivl[0, 0], ivl[0, 1]
-    ua, va, ha, ra = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
-    ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
-    ivl[0, 2], ivl[0, 3], ivl[0, 4], ivl[0, 5] = ua, va, ha, ra   # for the flags
-    ivl[0, 6], ivl[0, 7], ivl[0, 8], ivl[0, 9] = ub, vb, hb, rb
-    hint_s, hint_depth = hint[0], int(hint[1])
-    if sense == 0 and hint_depth > 1 and 0.0 <= hint_s <= 1.0:
-        top = _push_guided(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, lc, S, top, Lsib,
-                           a, ua, va, ha, ra, b, ub, vb, hb, rb, a + hint_s * (b - a),
-                           hint_depth - 1, tol)
-    else:
-        top = _push(S, top, a, ua, va, ha, ra, np.nan, b, ub, vb, hb, rb, np.nan)
-    pushed = 1
     while True:
         if top == 0:
             if pushed == n:
@@ -600,7 +506,10 @@ def _trace_ray(kind, sp, A, interp, periodic, pyr, pad_T,
             ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
             ivl[pushed, 2], ivl[pushed, 3], ivl[pushed, 4], ivl[pushed, 5] = ua, va, ha, ra   # for the flags
             ivl[pushed, 6], ivl[pushed, 7], ivl[pushed, 8], ivl[pushed, 9] = ub, vb, hb, rb
-            top = _push(S, top, a, ua, va, ha, ra, np.nan, b, ub, vb, hb, rb, np.nan)
+            # g at the piece's ends from their exact records (a ray leaving its surface
+            # needs g at its origin first)
+            top = _push(S, top, a, ua, va, ha, ra, ha - value(A, interp, periodic, ua, va),
+                        b, ub, vb, hb, rb, hb - value(A, interp, periodic, ub, vb))
             pushed += 1
         top -= 1
         a, ua, va, ha, ra = S[top, 0], S[top, 1], S[top, 2], S[top, 3], S[top, 4]
@@ -792,10 +701,6 @@ def _trace_ray(kind, sp, A, interp, periodic, pyr, pad_T,
             continue
         nev = _rec(ev, nev, EV_HIT, 0, top, tc + tr, tc + tr, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, u, v)
         t_hit, u_hit, v_hit = tr, u, v
-        if pushed == 1:      # in the first piece: the hint for the next ray
-            w0 = ivl[0, 1] - ivl[0, 0]
-            s_hit = (tr - ivl[0, 0]) / w0
-            depth_hit = int(round(math.log2(w0 / (b - a)))) if b > a else 0
         break
     # flags of the part of the ray that was searched (from the pieces' end records;
     # not for any_hit, whose callers want no flags)
@@ -818,8 +723,6 @@ def _trace_ray(kind, sp, A, interp, periodic, pyr, pad_T,
         flags |= geo.range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b,
                                       ua, va, ha, ra, ub, vb, hb, rb, H)
     if t_hit < INF:
-        hint[0] = s_hit
-        hint[1] = depth_hit
         return tc + t_hit, u_hit, v_hit, flags, steps, nev
     return INF, np.nan, np.nan, flags, steps, nev
 
@@ -846,7 +749,6 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
     shares alike.  Which thread traces a ray never changes its result."""
     n = O.shape[0]
     nchunks, nt = dealt_chunks(n, CHUNK, workers)
-    pyr = (plo, phi, loff, lrows, lcols)
     for w in prange(nt):
         S = np.empty((STACK, 12))
         ivl = np.empty((8, 10))
@@ -854,16 +756,13 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
         Wk = np.empty((4, 4))
         E = np.empty((4, 4))
         ev = np.empty((0, N_EV))
-        Lsib = np.empty((64, 12))
-        hint = np.empty(2)
         for c in range(w, nchunks, nt):
             lo, hi = chunk_rows(c, CHUNK, n)
-            hint[0], hint[1] = np.nan, 0.0      # each chunk starts afresh: the same for any thread count
             for r in range(lo, hi):
                 out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
-                    kind, sp, A, interp, periodic, pyr, pad_T,
+                    kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
                     O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2], t_lo[r], t_hi[r], sense[r], tol,
-                    max_steps, any_hit, S, ivl, Cc, ck, Wk, E, ev, hint, Lsib)
+                    max_steps, any_hit, S, ivl, Cc, ck, Wk, E, ev)
 
 
 @kernel(nrt=True)
@@ -875,6 +774,6 @@ def trace_one(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T
     Cc, ck = new_coeff_cache()
     Wk = np.empty((4, 4))
     E = np.empty((4, 4))
-    return _trace_ray(kind, sp, A, interp, periodic, (plo, phi, loff, lrows, lcols), pad_T,
+    return _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
                       o[0], o[1], o[2], d[0], d[1], d[2], t_lo, t_hi, sense, tol, max_steps, False,
-                      S, ivl, Cc, ck, Wk, E, ev, np.full(2, np.nan), np.empty((0, 12)))
+                      S, ivl, Cc, ck, Wk, E, ev)
