@@ -510,6 +510,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             # needs g at its origin first)
             top = _push(S, top, a, ua, va, ha, ra, ha - value(A, interp, periodic, ua, va),
                         b, ub, vb, hb, rb, hb - value(A, interp, periodic, ub, vb))
+            steps += 2          # (evaluations of g count as steps)
             pushed += 1
         top -= 1
         a, ua, va, ha, ra = S[top, 0], S[top, 1], S[top, 2], S[top, 3], S[top, 4]
@@ -652,6 +653,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                 if lev == k - 1:    # the cell-level end: the exact record and g
                     um, vm, hm, rm = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, m)
                     gm = hm - value(A, interp, periodic, um, vm)
+                    steps += 1
                 else:
                     um, vm, hm, rm = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, m)
                     gm = np.nan
@@ -666,6 +668,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                 # wanted: the exact record, and g from it (to_uvh's numbers)
                 um, vm, hm, rm = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, m)
                 gm = hm - value(A, interp, periodic, um, vm)
+                steps += 1
             else:
                 # bounds only: the cheap record; g, if ever wanted, from ``_g``
                 um, vm, hm, rm = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, m)
