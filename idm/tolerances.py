@@ -47,6 +47,18 @@ texture at rounding level, whose answer the rounding decides.)
 ``T_FLOOR_ULPS = 8``
     minmax's tolerance on t can be no finer than the float spacing of the
     recentred parameter ``s``: 8 ulps of ``max |s|`` over the ray's intervals.
+``FAST_TURN_PAD = 2**-40`` (~9.1e-13 turns), ``FAST_RANGE = 2**500``, ``FAST_TINY = 2**-1000``
+    minmax splits its segments at points whose (u, v, h) only bound the next
+    segments (``point_record_fast``): the angles come from a Taylor polynomial of
+    atan on [0, tan 15 deg] (its first omitted term is below 0.268^21 / 21 < 5e-14 rad
+    = 8e-15 turns; measured worst case 7.0e-15 turns on 10^6 random and edge
+    directions) and the lengths from ``sqrt`` of the sum of squares (within 1 ulp of
+    ``hypot``: covered by ``POINT_ULPS``).  The extents add ``FAST_TURN_PAD``, ~100x the
+    polynomial's error, to u (twice that to the sphere's v, in half-turns); coordinates
+    beyond ``FAST_RANGE`` (squares could overflow) or axis distances whose square is
+    below ``FAST_TINY`` (subnormal squares) take the exact record.  Every g is still
+    evaluated from ``to_uvh``'s numbers, so the pad moves no answer, only (rarely) a
+    segment's fate.
 ``AXIS_PLANE_ULPS = 4``
     The paper's case (i), a ray in a plane containing the axis, is taken where the
     sign of ``(o x d)_z = ox dy - oy dx`` is not determined by the arithmetic: the

@@ -16,7 +16,13 @@ Per ray, in the object's local frame:
    Bernstein net of the reparametrised sub-patch for bicubic, from cell
    coefficients cached per batch, ``_cached_coeffs``), which shrink with the
    segment.  Segments whose height interval misses the T
-   interval are discarded, the rest split at the middle;
+   interval are discarded, the rest split at the middle.  The middle's record is
+   ``point_record_fast``'s (no libm; bounds only, padded for) unless the segment
+   spans at most ``NEAR_CELLS + 1`` cells a side, where its halves will want g at
+   their ends: then the exact record and g from it.  g at an end with a fast record
+   is evaluated by ``_g`` (``to_uvh``'s numbers) when wanted.  A ray that starts on
+   the surface it leaves (``sense`` != 0: shadow rays) pushes the spine of halves
+   towards its origin in one go (the same segments, without popping their parents);
 3. in at most 2 x 2 cells, an interval bound of g'(t) = h' - T_u u' - T_v v'
    (``_subrect_slopes``, ``idm.surfaces._kernels.segment_rates``) that excludes 0 proves g
    monotone on the segment: its only possible root is then bracketed by a sign

@@ -58,6 +58,10 @@ Functions (all ``@njit``; scalars in, tuples out):
     meets the axis), v including the sphere's latitude extremum (where the
     linear function ``v_numerator`` vanishes) or the cone's v minimum; padded
     by the rounding of the endpoint evaluations.
+``fast_turns(y, x)``, ``point_record_fast(kind, sp, o, d, t)``
+    ``atan2(y, x) / 2 pi`` and ``point_record`` without libm (a polynomial and
+    ``sqrt``), within ``FAST_TURN_PAD`` / ``POINT_PAD``: for segment bounds only
+    (``segment_extent_line`` pads for them); never for g.
 ``point_record(kind, sp, o, d, t) -> (u, v, h, rho)`` and
 ``segment_extent_cached(kind, sp, o, d, a, b, *record_a, *record_b)``
     the same from the cached records of the two ends (one new point per split);
