@@ -80,8 +80,12 @@ def _random_lines(n, scale=1.5):
     return o, d
 
 
+@pytest.mark.parametrize("fast", [False, True], ids=["exact-records", "fast-records"])
 @pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
-def test_segment_extent_contains_sampled_points(surface):
+def test_segment_extent_contains_sampled_points(surface, fast):
+    """The extent from the ends' exact records, and from ``point_record_fast`` records
+    (the search's split points: close to the exact ones), holds every sampled point of
+    the segment (to_uvh of the numpy model)."""
     sc = _scene(surface)
     s = sc.objects[0].surface
     kind, sp = geo.pack_surface(s, *sc.objects[0].height_bounds)
@@ -89,17 +93,31 @@ def test_segment_extent_contains_sampled_points(surface):
     for k in range(len(o)):
         tc, ox, oy, oz = geo.recentre(sp, *o[k], *d[k])
         a, b = np.sort(RNG.uniform(-2, 2, 2))
-        h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent(kind, sp, ox, oy, oz, *d[k], a, b)
-        ts = np.linspace(a, b, 401)
-        x = np.array([ox, oy, oz]) + ts[:, None] * d[k]
-        u, v, h = s.to_uvh(x)
-        assert np.all((h >= h_lo) & (h <= h_hi)), k
-        assert np.all((v >= v_lo) & (v <= v_hi)), k
-        if s.periodic_u:
-            rel = np.mod(u - u_lo, 1.0)
-            assert np.all((rel <= u_len) | (u_len >= 1.0) | (rel >= 1.0 - 1e-15)), k
+        if not fast:
+            ext = geo.segment_extent(kind, sp, ox, oy, oz, *d[k], a, b)
         else:
-            assert np.all((u >= u_lo) & (u <= u_lo + u_len)), k
+            lc = geo.line_constants(kind, sp, ox, oy, oz, *d[k])
+            ra, rb = (geo.point_record_fast(kind, sp, ox, oy, oz, *d[k], t) for t in (a, b))
+            ea, eb = (geo.point_record(kind, sp, ox, oy, oz, *d[k], t) for t in (a, b))
+            for f, e in zip(ra + rb, ea + eb):
+                assert abs(f - e) <= 1e-12 or abs(abs(f - e) - 1.0) <= 1e-12, k
+            ext = geo.segment_extent_line(kind, sp, ox, oy, oz, *d[k], lc, a, b, *ra, *rb)
+        _assert_extent_holds(s, (ox, oy, oz), d[k], a, b, ext, k)
+
+
+def _assert_extent_holds(s, o, d, a, b, extent, k):
+    """Every one of 401 points of the segment [a, b] (to_uvh of the numpy model) lies in
+    ``extent`` = (h_lo, h_hi, u_lo, u_len, v_lo, v_hi)."""
+    h_lo, h_hi, u_lo, u_len, v_lo, v_hi = extent
+    x = np.array(o) + np.linspace(a, b, 401)[:, None] * d
+    u, v, h = s.to_uvh(x)
+    assert np.all((h >= h_lo) & (h <= h_hi)), k
+    assert np.all((v >= v_lo) & (v <= v_hi)), k
+    if s.periodic_u:
+        rel = np.mod(u - u_lo, 1.0)
+        assert np.all((rel <= u_len) | (u_len >= 1.0) | (rel >= 1.0 - 1e-15)), k
+    else:
+        assert np.all((u >= u_lo) & (u <= u_lo + u_len)), k
 
 
 @pytest.mark.parametrize("surface", ["sphere", "cylinder", "cone"])
@@ -528,33 +546,3 @@ def test_fast_turns_is_libm_atan2_within_its_pad():
     # where it defers to libm (zeros, subnormals, huge, infinite) it is libm's number
     k = len(y) - len(edge) ** 2
     np.testing.assert_array_equal(np.signbit(got[k:]), np.signbit(ref[k:]))
-
-
-@pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
-def test_segment_bounds_from_fast_records_contain_sampled_points(surface):
-    """The search splits with ``point_record_fast`` ends: ``segment_extent_line`` from
-    those records still holds every sampled point of the segment (to_uvh's numbers)."""
-    sc = _scene(surface)
-    s = sc.objects[0].surface
-    kind, sp = geo.pack_surface(s, *sc.objects[0].height_bounds)
-    o, d = _random_lines(160)
-    for k in range(len(o)):
-        tc, ox, oy, oz = geo.recentre(sp, *o[k], *d[k])
-        lc = geo.line_constants(kind, sp, ox, oy, oz, *d[k])
-        a, b = np.sort(RNG.uniform(-2, 2, 2))
-        ra = geo.point_record_fast(kind, sp, ox, oy, oz, *d[k], a)
-        rb = geo.point_record_fast(kind, sp, ox, oy, oz, *d[k], b)
-        ea, eb = (geo.point_record(kind, sp, ox, oy, oz, *d[k], t) for t in (a, b))
-        for f, e in zip(ra + rb, ea + eb):      # close to the exact records
-            assert abs(f - e) <= 1e-12 or abs(abs(f - e) - 1.0) <= 1e-12, k
-        h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent_line(kind, sp, ox, oy, oz, *d[k], lc, a, b, *ra, *rb)
-        ts = np.linspace(a, b, 401)
-        x = np.array([ox, oy, oz]) + ts[:, None] * d[k]
-        u, v, h = s.to_uvh(x)
-        assert np.all((h >= h_lo) & (h <= h_hi)), k
-        assert np.all((v >= v_lo) & (v <= v_hi)), k
-        if s.periodic_u:
-            rel = np.mod(u - u_lo, 1.0)
-            assert np.all((rel <= u_len) | (u_len >= 1.0) | (rel >= 1.0 - 1e-15)), k
-        else:
-            assert np.all((u >= u_lo) & (u <= u_lo + u_len)), k

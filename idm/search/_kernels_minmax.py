@@ -396,6 +396,18 @@ def _slope_envelope_excludes(a, b, ga, gb, gp_lo, gp_hi):
 
 
 @kernel(inline="always")
+def _split_record(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m, exact):
+    """The record (u, v, h, rho) and g of a split point m: with ``exact``, ``point_record``
+    (to_uvh's numbers) and g from it, for ends where g will be wanted; otherwise
+    ``point_record_fast`` (bounds only) and g NaN (``_g`` evaluates it if ever wanted)."""
+    if exact:
+        um, vm, hm, rm = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, m)
+        return um, vm, hm, rm, hm - value(A, interp, periodic, um, vm)
+    um, vm, hm, rm = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, m)
+    return um, vm, hm, rm, np.nan
+
+
+@kernel(inline="always")
 def _push(S, top, a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb):
     S[top, 10] = ga
     S[top, 11] = gb
@@ -656,29 +668,20 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             mb, umb, vmb, hmb, rmb, gmb = b, ub, vb, hb, rb, gb
             for lev in range(k):
                 m = 0.5 * (a + mb)
-                if lev == k - 1:    # the cell-level end: the exact record and g
-                    um, vm, hm, rm = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, m)
-                    gm = hm - value(A, interp, periodic, um, vm)
-                    steps += 1
-                else:
-                    um, vm, hm, rm = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, m)
-                    gm = np.nan
+                # the cell-level end (the last) gets the exact record and g
+                um, vm, hm, rm, gm = _split_record(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m,
+                                                   lev == k - 1)
+                steps += lev == k - 1
                 top = _push(S, top, m, um, vm, hm, rm, gm, mb, umb, vmb, hmb, rmb, gmb)
                 mb, umb, vmb, hmb, rmb, gmb = m, um, vm, hm, rm, gm
             top = _push(S, top, a, ua, va, ha, ra, ga, mb, umb, vmb, hmb, rmb, gmb)
             continue
         if split:
             m = 0.5 * (a + b)
-            if i1 - i0 <= NEAR_CELLS and j1 - j0 <= NEAR_CELLS:
-                # the halves are (nearly) at the cell level, where g at their ends is
-                # wanted: the exact record, and g from it (to_uvh's numbers)
-                um, vm, hm, rm = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, m)
-                gm = hm - value(A, interp, periodic, um, vm)
-                steps += 1
-            else:
-                # bounds only: the cheap record; g, if ever wanted, from ``_g``
-                um, vm, hm, rm = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, m)
-                gm = np.nan
+            # halves (nearly) at the cell level will want g at their ends
+            near = i1 - i0 <= NEAR_CELLS and j1 - j0 <= NEAR_CELLS
+            um, vm, hm, rm, gm = _split_record(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m, near)
+            steps += near
             top = _push(S, top, m, um, vm, hm, rm, gm, b, ub, vb, hb, rb, gb)
             top = _push(S, top, a, ua, va, ha, ra, ga, m, um, vm, hm, rm, gm)
             continue
