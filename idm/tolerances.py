@@ -51,7 +51,7 @@ texture at rounding level, whose answer the rounding decides.)
     minmax splits its segments at points whose (u, v, h) only bound the next
     segments (``point_record_fast``): the angles come from a Taylor polynomial of
     atan on [0, tan 15 deg] (its first omitted term is below 0.268^21 / 21 < 5e-14 rad
-    = 8e-15 turns; measured worst case 7.0e-15 turns on 10^6 random and edge
+    = 8e-15 turns; measured worst case 7.0e-15 turns on 2.1e7 random and edge
     directions) and the lengths from ``sqrt`` of the sum of squares (within 1 ulp of
     ``hypot``: covered by ``POINT_ULPS``).  The extents add ``FAST_TURN_PAD``, ~100x the
     polynomial's error, to u (twice that to the sphere's v, in half-turns); coordinates
