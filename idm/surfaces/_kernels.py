@@ -85,7 +85,8 @@ import numpy as np
 
 from idm import hits as _hits
 from idm._numba_config import kernel
-from idm.tolerances import AXIS_REL, FAST_RANGE, FAST_TINY, FAST_TURN_PAD, GRAZING_BAND, HALF_TURN_MARGIN, POINT_PAD, RATE_PAD_REL
+from idm.tolerances import (AXIS_REL, FAST_RANGE, FAST_TINY, FAST_TURN_PAD, GRAZING_BAND, HALF_TURN_MARGIN, POINT_PAD,
+                             RATE_PAD_REL)
 
 SPHERE, CYLINDER, CONE, PLANE = 0, 1, 2, 3
 SURFACE_CODES = {"sphere": SPHERE, "cylinder": CYLINDER, "cone": CONE, "plane": PLANE}
