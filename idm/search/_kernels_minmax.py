@@ -515,8 +515,12 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     yH = float(H)
     plane = kind == geo.PLANE
     wrap = periodic and not plane
+    held = False        # the segment to search next is in (a, ..., gb) rather than on the stack
+    a = ua = va = ha = ra = ga = b = ub = vb = hb = rb = gb = 0.0
     while True:
-        if top == 0:
+        if held:
+            held = False        # the near half of the last split, kept in registers
+        elif top == 0:
             if pushed == n:
                 break
             a, b = ivl[pushed, 0], ivl[pushed, 1]
@@ -526,14 +530,15 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             ivl[pushed, 6], ivl[pushed, 7], ivl[pushed, 8], ivl[pushed, 9] = ub, vb, hb, rb
             # g at the piece's ends from their exact records (a ray leaving its surface
             # needs g at its origin first)
-            top = _push(S, top, a, ua, va, ha, ra, ha - value(A, interp, periodic, ua, va),
-                        b, ub, vb, hb, rb, hb - value(A, interp, periodic, ub, vb))
+            ga = ha - value(A, interp, periodic, ua, va)
+            gb = hb - value(A, interp, periodic, ub, vb)
             steps += 2          # (evaluations of g count as steps)
             pushed += 1
-        top -= 1
-        a, ua, va, ha, ra = S[top, 0], S[top, 1], S[top, 2], S[top, 3], S[top, 4]
-        b, ub, vb, hb, rb = S[top, 5], S[top, 6], S[top, 7], S[top, 8], S[top, 9]
-        ga, gb = S[top, 10], S[top, 11]      # g at the ends, NaN until evaluated
+        else:
+            top -= 1
+            a, ua, va, ha, ra = S[top, 0], S[top, 1], S[top, 2], S[top, 3], S[top, 4]
+            b, ub, vb, hb, rb = S[top, 5], S[top, 6], S[top, 7], S[top, 8], S[top, 9]
+            ga, gb = S[top, 10], S[top, 11]      # g at the ends, NaN until evaluated
         steps += 1
         if steps > max_steps:
             flags |= BUDGET_EXHAUSTED
@@ -683,7 +688,8 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             um, vm, hm, rm, gm = _split_record(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m, near)
             steps += near
             top = _push(S, top, m, um, vm, hm, rm, gm, b, ub, vb, hb, rb, gb)
-            top = _push(S, top, a, ua, va, ha, ra, ga, m, um, vm, hm, rm, gm)
+            b, ub, vb, hb, rb, gb = m, um, vm, hm, rm, gm      # the near half is next: held
+            held = True
             continue
         # a monotone segment or one at the tolerance: a root iff g changes sign
         if math.isnan(ga):
