@@ -212,10 +212,12 @@ def test_multiple_objects_take_the_nearest_hit():
     assert set(np.unique(h.object_id[h.hit])) == {0, 1}
 
 
-@pytest.mark.parametrize("name", ["fig15-cube-int", "cone-noise", "plane-noise"])
+@pytest.mark.parametrize("name", ["fig15-cube-int", "cone-noise", "plane-noise", "cylinder-noise", "fig9-trace"])
 def test_any_hit_shadow_search_agrees_with_the_full_search(name):
-    """Shadow rays stop at the first proven crossing (``any_hit``): the same rays are
-    blocked as when the first root is solved for, and t stays inside the segment."""
+    """Shadow rays stop at the first proven crossing (``any_hit``; or at a sign change of
+    g between a segment's start and its piece's end where g is continuous): the same
+    rays are blocked as when the first root is solved for, and t stays inside the
+    segment."""
     from idm.engine import get_engine
     from idm.render import _leaving_sense
 
@@ -232,5 +234,31 @@ def test_any_hit_shadow_search_agrees_with_the_full_search(name):
     assert np.array_equal(np.isfinite(t_any), np.isfinite(t_full))
     blocked = np.isfinite(t_any)
     assert np.all((t_any[blocked] > 0) & (t_any[blocked] <= dist[blocked]))
-    if name == "fig15-cube-int":
+    if name != "plane-noise":
         assert blocked.any()        # the case exercises blocked rays
+
+
+@pytest.mark.parametrize("name", ["fig6-spikes", "cylinder-noise", "cone-noise", "plane-noise"])
+def test_any_hit_agrees_with_the_full_search_on_rays_through_the_shell(name):
+    """Rays from outside aimed near the object's centre (many pass the axis and the
+    poles) with a random far end: ``any_hit`` says blocked exactly where the full search
+    finds a first root before that end."""
+    from idm.engine import get_engine
+
+    sc = idm.load_scene(name)
+    eng = get_engine("minmax")(sc)
+    obj = sc.objects[0]
+    rng = np.random.default_rng(7)
+    n = 3000
+    centre = obj.transform.to_world(np.zeros((1, 3)))[0]
+    o = centre + rng.normal(size=(n, 3)) * 1e-3 + np.array([0.0, 0.0, 3.0])
+    o[: n // 2] = centre + rng.normal(size=(n // 2, 3)) * 2.5     # from all around too
+    d = centre + rng.normal(size=(n, 3)) * 0.3 - o
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t_max = rng.uniform(0.5, 8.0, n)
+    zeros = np.zeros(n)
+    t_full = eng.nearest(o, d, zeros, t_max)[0]
+    t_any = eng.nearest(o, d, zeros, t_max, any_hit=True)[0]
+    assert np.array_equal(np.isfinite(t_any), np.isfinite(t_full))
+    blocked = np.isfinite(t_any)
+    assert 0.05 < blocked.mean() < 0.95           # both answers are exercised

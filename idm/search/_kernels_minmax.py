@@ -23,6 +23,10 @@ Per ray, in the object's local frame:
    is evaluated by ``_g`` (``to_uvh``'s numbers) when wanted.  A ray that starts on
    the surface it leaves (``sense`` != 0: shadow rays) pushes the spine of halves
    towards its origin in one go (the same segments, without popping their parents);
+   Shadow rays (``any_hit``) stop as soon as g changes sign in the sense sought
+   between a segment's start and its end or its piece's end (g known at both) where
+   g is provably continuous (``_continuous_g``): a root lies there by intermediate
+   values, so the ray is blocked, with no need to find where;
 3. in at most 2 x 2 cells, an interval bound of g'(t) = h' - T_u u' - T_v v'
    (``_subrect_slopes``, ``idm.surfaces._kernels.segment_rates``) that excludes 0 proves g
    monotone on the segment: its only possible root is then bracketed by a sign
@@ -303,6 +307,22 @@ def _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, t):
 
 
 @kernel(inline="always")
+def _continuous_g(kind, periodic, u_lo, u_len, v_lo, v_hi):
+    """Is g continuous on a segment of extent (u_lo, u_len, v_lo, v_hi), and the segment
+    inside the domain?  The reconstructions are continuous in (u, v), so g is unless
+    the segment passes the axis (its longitudes then sweep a whole turn: u jumps by a
+    half, and T with it in the clamped rows of a sphere's poles), crosses the seam of a
+    texture that does not wrap, or leaves the domain."""
+    if not (u_len < 1.0) or not (periodic or u_lo + u_len <= 1.0):
+        return False
+    if kind == geo.SPHERE:
+        return True
+    if not (v_lo >= 0.0 and v_hi <= 1.0):
+        return False
+    return kind != geo.PLANE or (u_lo >= 0.0 and u_lo + u_len <= 1.0)
+
+
+@kernel(inline="always")
 def _crossing(ga, gb, sense):
     """Does g change sign from ga to gb in the requested sense (as the brute-force oracle)?"""
     if sense >= 0 and ga > 0.0 and gb <= 0.0:
@@ -465,11 +485,14 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     """(t, u, v, flags, steps, events) of the first root of g on (t_lo, t_hi); t = inf on a miss.
 
     any_hit : only whether a root exists is wanted (shadow rays): the search stops at
-        the first sign change of g that is proven to lie in the domain (the segment's
-        conservative (u, v) extent inside it), without solving for the root; t is
-        then the middle of that bracket (finite, inside (t_lo, t_hi)), u and v are
-        NaN and flags hold only the shell's (no per-segment or per-range flags, hit
-        or miss).
+        the first sign change of g (in the sense sought) that is proven to lie in the
+        domain (the segment's conservative (u, v) extent inside it), without solving
+        for the root -- at any level, between a segment's start and its end or its
+        piece's end where ``_continuous_g`` holds, since a root lies in between then
+        (and the search would find one at or before it: the same rays are blocked);
+        t is then the middle of that bracket (finite, inside (t_lo, t_hi)), u and v
+        are NaN and flags hold only the shell's (no per-segment or per-range flags,
+        hit or miss).
 
     ev : (m, N_EV) float64 event log (m = 0: none); ``events`` counts the events
         that happened (rows beyond m are not written).
@@ -516,6 +539,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     plane = kind == geo.PLANE
     wrap = periodic and not plane
     held = False        # the segment to search next is in (a, ..., gb) rather than on the stack
+    g_end = np.nan
     a = ua = va = ha = ra = ga = b = ub = vb = hb = rb = gb = 0.0
     while True:
         if held:
@@ -532,6 +556,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             # needs g at its origin first)
             ga = ha - value(A, interp, periodic, ua, va)
             gb = hb - value(A, interp, periodic, ub, vb)
+            g_end = gb          # (any_hit: g at the end of the piece being searched)
             steps += 2          # (evaluations of g count as steps)
             pushed += 1
         else:
@@ -551,6 +576,20 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                 nev = _rec(ev, nev, EV_SEGMENT, DEC_DOMAIN, top, tc + a, tc + b, h_lo, h_hi, 0.0, 0.0,
                            0, 0, 0, 0, v_lo, v_hi)
                 continue
+        if any_hit and (_crossing(ga, gb, sense) or _crossing(ga, g_end, sense)):
+            # g changes sign in the sense sought from a to b, or from a to the piece's end:
+            # where g is continuous there a root lies in it (intermediate values), which is
+            # all any_hit wants (the search would find one at or before it)
+            if _crossing(ga, gb, sense):
+                e_lo, e_len, f_lo, f_hi, e_b = u_lo, u_len, v_lo, v_hi, b
+            else:
+                k = pushed - 1
+                e_b = ivl[k, 1]
+                _, _, e_lo, e_len, f_lo, f_hi = geo.segment_extent_line(
+                    kind, sp, ox, oy, oz, dx, dy, dz, lc, a, e_b, ua, va, ha, ra, ivl[k, 6], ivl[k, 7], ivl[k, 8],
+                    ivl[k, 9])
+            if _continuous_g(kind, periodic, e_lo, e_len, f_lo, f_hi):
+                return tc + 0.5 * (a + e_b), np.nan, np.nan, flags, steps, nev
         x_lo = u_lo * xW - 0.5
         x_hi = (u_lo + u_len) * xW - 0.5
         y_lo = max(v_lo * yH - 0.5, -0.5)
