@@ -99,7 +99,8 @@ class IDMEngine(Engine):
         self.tolerance = _tolerance(self.scene, tolerance)
         self.threads = threads
         t0 = time.perf_counter()
-        self.prepared = [self.module.prepare(obj) for obj in self.scene.objects]
+        with parallel_region(threads):       # (the pyramid's level 0 is built in parallel)
+            self.prepared = [self.module.prepare(obj) for obj in self.scene.objects]
         self.prepare_timings = {"prepare": time.perf_counter() - t0}
 
     @property

@@ -120,3 +120,33 @@ def test_cell_bounds_in_blocks_are_the_bounds_of_one_block(interp, periodic):
     for a, b in zip((lo, hi, off, rows, cols), ref):
         assert a.dtype == b.dtype and np.array_equal(a, b)
     assert (t_min, t_max) == (float(one[0].min()), float(one[1].max()))
+
+
+def test_float32_outward_rounding_of_the_pyramid_kernel_is_outward_float32():
+    """The kernel's float32 rounding (``_down32`` / ``_up32``) gives ``outward_float32``'s
+    numbers, signed zeros included, on edge values: zeros, subnormals, powers of two and
+    their neighbours, float32's largest and beyond, infinities."""
+    import numba
+
+    from idm.search.minmax import outward_float32
+    from idm.texture import _kernels as K
+
+    @numba.njit
+    def both(x, lo, hi):
+        for i in range(x.size):
+            lo[i] = K._down32(x[i])
+            hi[i] = K._up32(x[i])
+
+    f32max = float(np.finfo(np.float32).max)
+    special = [0.0, -0.0, 2.0 ** -149, -2.0 ** -149, 2.0 ** -150, -2.0 ** -150, 2.0 ** -126, -2.0 ** -126,
+               f32max, -f32max, 3.5e38, -3.5e38, 1e39, -1e39, np.inf, -np.inf, 0.1, -0.1]
+    near = [s * 2.0 ** e * (1 + d) for e in range(-160, 130, 7) for s in (1, -1)
+            for d in (0, 1e-9, -1e-9, 2 ** -24, -2 ** -24, 2 ** -25, 3 * 2 ** -25)]
+    rng = np.random.default_rng(3)
+    x = np.concatenate([special, near, rng.normal(size=5000) * 10.0 ** rng.uniform(-45, 39, 5000)])
+    lo, hi = np.empty(x.size, np.float32), np.empty(x.size, np.float32)
+    both(x, lo, hi)
+    rlo, rhi = outward_float32(x, x)
+    assert np.array_equal(lo, rlo) and np.array_equal(hi, rhi)
+    assert np.array_equal(np.signbit(lo), np.signbit(rlo)) and np.array_equal(np.signbit(hi), np.signbit(rhi))
+    assert np.all(lo.astype(np.float64) <= x) and np.all(hi.astype(np.float64) >= x)

@@ -134,22 +134,20 @@ def build_pyramid(lo0, hi0):
 
 
 def _texture_pyramid(tex):
-    """``build_pyramid(*tex.cell_bounds())`` and the bounds' (min, max), the same numbers,
-    built a block of cell rows at a time (``cell_bound_blocks``): level 0 is written as
-    float32 as each block comes, so neither the float64 cell bounds nor their
-    temporaries are ever held for the whole texture."""
-    from idm.texture.reconstruction import cell_bound_blocks
+    """``build_pyramid(*tex.cell_bounds())`` and the bounds' (min, max), the same numbers:
+    level 0 straight from the samples in float32 (``cell_bounds_float32``: no float64
+    bounds or temporaries are ever held for the whole texture), then the coarse levels."""
+    from idm.texture._kernels import cell_bounds_float32
 
     H, W = tex.heights.shape
     shape = (H + 1, W if tex.periodic_u else W + 1)
     lo, hi, offsets, rows, cols = _pyramid_buffers(shape)
-    lo0, hi0 = lo[:shape[0] * shape[1]].reshape(shape), hi[:shape[0] * shape[1]].reshape(shape)
-    t_min, t_max = np.inf, -np.inf
-    for r0, r1, lb, hb in cell_bound_blocks(tex.heights, tex.interpolation, tex.periodic_u):
-        t_min, t_max = min(t_min, float(lb.min())), max(t_max, float(hb.max()))
-        lo0[r0:r1], hi0[r0:r1] = outward_float32(lb, hb)
+    n0 = shape[0] * shape[1]
+    A = np.ascontiguousarray(tex.heights, dtype=np.float64)
+    t_min, t_max = cell_bounds_float32(A, INTERP_CODES[tex.interpolation], bool(tex.periodic_u),
+                                       lo[:n0].reshape(shape), hi[:n0].reshape(shape))
     _fill_coarse_levels(lo, hi, offsets, rows, cols)
-    return (lo, hi, offsets, rows, cols), t_min, t_max
+    return (lo, hi, offsets, rows, cols), float(t_min), float(t_max)
 
 
 def prepare(obj):

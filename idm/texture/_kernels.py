@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import math
 
-from idm._numba_config import kernel
+import numpy as np
+
+from numba import prange
+
+from idm._numba_config import kernel, parallel_kernel
 
 BILINEAR, MIDPOINT4, BICUBIC = 0, 1, 2
 INTERP_CODES = {"bilinear": BILINEAR, "midpoint4": MIDPOINT4, "bicubic": BICUBIC}
@@ -183,3 +187,81 @@ def value(A, interp, periodic, u, v):
     """T at (u, v)."""
     i, j, f, g = cell_of(A, u, v)
     return cell_value_only(A, interp, periodic, i, j, f, g)
+
+
+@kernel(inline="always")
+def _bezier(p0, p1, p2, p3):
+    """The cubic Bezier control points of the Catmull-Rom segment from p1 to p2."""
+    return p1, p1 + (p2 - p0) / 6.0, p2 - (p3 - p1) / 6.0, p2
+
+
+@kernel(inline="always")
+def _down32(x):
+    """The largest float32 <= x (x float64; beyond float32's range: -inf or its largest),
+    as ``idm.search.minmax.outward_float32``."""
+    y = np.float32(x)
+    if np.float64(y) > x:
+        y = np.nextafter(y, np.float32(-np.inf))
+    return y
+
+
+@kernel(inline="always")
+def _up32(x):
+    """The smallest float32 >= x."""
+    y = np.float32(x)
+    if np.float64(y) < x:
+        y = np.nextafter(y, np.float32(np.inf))
+    return y
+
+
+@parallel_kernel
+def cell_bounds_float32(A, interp, periodic, lo32, hi32):
+    """``idm.texture.reconstruction.cell_bounds`` (the same numbers: its formulas in its
+    order of operations) rounded outward to float32 into lo32, hi32 ((H + 1, Wc):
+    row r is cell i = r - 1, column c is cell j = c (periodic) or c - 1 (clamped)),
+    with no float64 temporaries; returns the float64 bounds' (min, max)."""
+    H, W = A.shape
+    Wc = lo32.shape[1]
+    shift = 0 if periodic else 1
+    # the sample columns j - 1 .. j + 2 of every cell column (bilinear: 1 and 2)
+    K = np.empty((4, Wc), np.int64)
+    for c in range(Wc):
+        K[0, c], K[1, c], K[2, c], K[3, c] = bicubic_columns(c - shift, W, periodic)
+    row_min = np.empty(H + 1)
+    row_max = np.empty(H + 1)
+    for r in prange(H + 1):          # rows are independent: the same numbers on any thread count
+        i = r - 1
+        t_min, t_max = np.inf, -np.inf
+        r0, r1, r2, r3 = row_index(i - 1, H), row_index(i, H), row_index(i + 1, H), row_index(i + 2, H)
+        for c in range(Wc):
+            k0, k1, k2, k3 = K[0, c], K[1, c], K[2, c], K[3, c]
+            if interp == BICUBIC:
+                # along u per sample row, then along v per control column (the numpy order)
+                a00, a01, a02, a03 = _bezier(A[r0, k0], A[r0, k1], A[r0, k2], A[r0, k3])
+                a10, a11, a12, a13 = _bezier(A[r1, k0], A[r1, k1], A[r1, k2], A[r1, k3])
+                a20, a21, a22, a23 = _bezier(A[r2, k0], A[r2, k1], A[r2, k2], A[r2, k3])
+                a30, a31, a32, a33 = _bezier(A[r3, k0], A[r3, k1], A[r3, k2], A[r3, k3])
+                lo, hi = np.inf, -np.inf
+                for b in range(4):
+                    if b == 0:
+                        p0, p1, p2, p3 = a00, a10, a20, a30
+                    elif b == 1:
+                        p0, p1, p2, p3 = a01, a11, a21, a31
+                    elif b == 2:
+                        p0, p1, p2, p3 = a02, a12, a22, a32
+                    else:
+                        p0, p1, p2, p3 = a03, a13, a23, a33
+                    q0, q1, q2, q3 = _bezier(p0, p1, p2, p3)
+                    lo = min(lo, q0, q1, q2, q3)
+                    hi = max(hi, q0, q1, q2, q3)
+            else:
+                # bilinear and midpoint4: convex combinations of the corners (``corners``)
+                a00, a10, a01, a11 = A[r1, k1], A[r1, k2], A[r2, k1], A[r2, k2]
+                lo = min(min(a00, a10), min(a01, a11))
+                hi = max(max(a00, a10), max(a01, a11))
+            t_min = min(t_min, lo)
+            t_max = max(t_max, hi)
+            lo32[r, c] = _down32(lo)
+            hi32[r, c] = _up32(hi)
+        row_min[r], row_max[r] = t_min, t_max
+    return row_min.min(), row_max.max()
