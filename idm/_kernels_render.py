@@ -6,6 +6,8 @@ baseline's first hit of rays with the *undisplaced* base quadrics.
 Blinn shading normal, and T, at given (u, v): the same formulas as
 ``Surface.geometric_normal`` / ``Surface.blinn_normal`` (tested to agree).
 
+``nearer``: one object's answers merged into the nearest so far (``idm.render._nearer``).
+
 ``base_hits``:
 The base surface is the offset surface at height 0, so the ray's hits are the two
 ends of ``idm.surfaces._kernels.sublevel(..., 0)``: the first one enters (h goes from + to -,
@@ -201,3 +203,23 @@ def blinn(Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, T_u, T_v):
     if ln > 0.0 and math.isfinite(ln):
         return bnx / ln, bny / ln, bnz / ln
     return Nx, Ny, Nz
+
+
+@kernel
+def nearer(k, t, u, v, first, best_t, best_obj, uv):
+    """Object k's answers (t, u, v per ray; t = inf and u, v NaN on a miss) merged into
+    the nearest so far, in place: with ``first`` (nothing yet: best_t, best_obj, uv
+    are fresh) every row takes them (-1 and NaN where t is not below inf), else the
+    rows where t is nearer than best_t.  One pass, rows on their own."""
+    for r in range(t.shape[0]):
+        if first:
+            found = t[r] < np.inf
+            best_t[r] = t[r] if found else np.inf
+            best_obj[r] = k if found else -1
+            uv[r, 0] = u[r] if found else np.nan
+            uv[r, 1] = v[r] if found else np.nan
+        elif t[r] < best_t[r]:
+            best_t[r] = t[r]
+            best_obj[r] = k
+            uv[r, 0] = u[r]
+            uv[r, 1] = v[r]

@@ -175,21 +175,17 @@ class IDMEngine(Engine):
 
 def _nearer(k, t, u, v, best):
     """Object k's answers (t, u, v per ray) merged into the nearest so far, ``best`` = (t,
-    object id, uv), or None before the first object; returns the merged triple.  The first
-    object's answers become it by whole-array operations (no masked updates of fresh inf /
-    -1 / NaN arrays: the same values); a later object's replace the rows where its t is nearer."""
-    if best is None:
-        found = t < np.inf
-        uv = np.empty((len(t), 2))
-        uv[:, 0] = np.where(found, u, np.nan)
-        uv[:, 1] = np.where(found, v, np.nan)
-        return np.where(found, t, np.inf), np.where(found, k, -1).astype(np.int64), uv
-    best_t, best_obj, uv = best
-    closer = t < best_t
-    best_t[closer] = t[closer]
-    best_obj[closer] = k
-    uv[closer, 0] = u[closer]
-    uv[closer, 1] = v[closer]
+    object id, uv), or None before the first object; returns the merged triple (one
+    pass of ``_kernels_render.nearer``: the first object's answers with -1 / NaN where
+    it has no root, a later object's in the rows where its t is nearer)."""
+    from ._kernels_render import nearer
+
+    n = len(t)
+    first = best is None
+    if first:
+        best = np.empty(n), np.empty(n, np.int64), np.empty((n, 2))
+    nearer(int(k), np.ascontiguousarray(t, dtype=np.float64), np.ascontiguousarray(u, dtype=np.float64),
+           np.ascontiguousarray(v, dtype=np.float64), first, *best)
     return best
 
 
