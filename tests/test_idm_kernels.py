@@ -546,3 +546,62 @@ def test_fast_turns_is_libm_atan2_within_its_pad():
     # where it defers to libm (zeros, subnormals, huge, infinite) it is libm's number
     k = len(y) - len(edge) ** 2
     np.testing.assert_array_equal(np.signbit(got[k:]), np.signbit(ref[k:]))
+
+
+def test_solve_stops_within_half_the_tolerance_of_the_root_given_a_slope_bound():
+    """``_solve`` with a proven bound of |g'| returns a trial point once |g| there is below
+    slope * tol / 2.  On a sphere of constant height c, g = |X| - R - c has a closed-form
+    root and |g'| = |X . d| / |X| is monotone along the ray, so its least value on the
+    bracket is at an end: the answer is within tol / 2 of the closed form, in fewer
+    evaluations than without the bound; an overstated bound (10^6 x) is caught, landing
+    farther than tol / 2 from the root."""
+    import math
+
+    from idm.search import _kernels_minmax as km
+    from idm.surfaces import Sphere
+    from idm.surfaces import _kernels as geo
+    from idm.texture._kernels import BILINEAR
+
+    c = 0.1
+    A = np.full((32, 64), c)
+    kind, sp = geo.pack_surface(Sphere(1.0), c, c)
+    rng = np.random.default_rng(5)
+    worst, worst_over, ev_with, ev_without, n_cases = 0.0, 0.0, 0, 0, 0
+    while n_cases < 300:
+        o = rng.normal(size=3)
+        o *= 3.0 / np.linalg.norm(o)
+        d = rng.normal(size=3) * 0.3 - o / 3.0
+        d /= np.linalg.norm(d)
+        q1, q0 = float(o @ d), float(o @ o) - (1.0 + c) ** 2
+        disc = q1 * q1 - q0
+        if disc <= 0.01:
+            continue
+        root = -q1 - math.sqrt(disc)        # the entering root (q1 < 0 here: cancellation-free)
+        a = root - rng.uniform(1e-4, 0.05)
+        b = root + min(rng.uniform(1e-4, 0.05), 0.5 * math.sqrt(disc))
+
+        def slope_at(t):
+            X = o + t * d
+            return float(X @ d) / float(np.linalg.norm(X))
+
+        sa, sb = slope_at(a), slope_at(b)
+        if not (sa < 0 and sb < 0):
+            continue
+        n_cases += 1
+        slope = min(-sa, -sb) * (1 - 1e-9)
+        args = (kind, sp, A, BILINEAR, True, *o, *d)
+        ga = km._g(*args, a)[0]
+        gb = km._g(*args, b)[0]
+        tol = 10.0 ** rng.uniform(-12, -7)
+        t, n = km._solve(*args, a, b, ga, gb, tol, 1e-15, slope)
+        t0, n0 = km._solve(*args, a, b, ga, gb, tol, 1e-15, 0.0)
+        t_over, _ = km._solve(*args, a, b, ga, gb, tol, 1e-15, 1e6 * slope)
+        slack = 4e-16 * 3.0                 # the closed form's own rounding
+        worst = max(worst, (abs(t - root) - slack) / tol)
+        worst_over = max(worst_over, abs(t_over - root) / tol)
+        assert abs(t0 - root) <= 0.5 * tol + slack
+        ev_with += n
+        ev_without += n0
+    assert worst <= 0.5
+    assert ev_with < ev_without
+    assert worst_over > 0.5       # the bound matters: an overstated one breaks the guarantee

@@ -333,7 +333,7 @@ def _crossing(ga, gb, sense):
 
 
 @kernel
-def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol, pad_g):
+def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol, pad_g, slope):
     """First root of g bracketed by [a, b] (g(a) = ga != 0, g(b) = gb of the other sign
     or 0), to |t - root| <= tol / 2: Illinois regula falsi, bisection when it stalls.
 
@@ -351,10 +351,16 @@ def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, 
     of it; otherwise (g is 0 or rounding noise there: a zero stretch) the trial is
     dropped and the solve goes on exactly as without it.  (tol is at least
     ``T_FLOOR_ULPS`` = 8 ulps of t, so b - tol / 4 is a float below b.)
+    slope : a proven lower bound of |g'| on [a, b] (0: none).  Where it is positive, a
+    trial point m whose |g(m)| (with its rounding ``pad_g``) is at most slope tol / 2
+    lies within tol / 2 of the root (mean value theorem), and is returned at once:
+    regula falsi nears the root from one side, and the bracket's far end would
+    otherwise take more evaluations to come within the tolerance.
     Returns (t, evaluations)."""
     evals = 0
     side = 0
     width = 2.0 * (b - a)      # the first step is a secant step
+    close = 0.5 * tol * slope  # |g| below it: within tol / 2 of the root
     positive = ga > 0.0
     tried = False
     for _ in range(200):
@@ -378,6 +384,8 @@ def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, 
             side = 0
         gm, _, _ = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m)
         evals += 1
+        if abs(gm) + pad_g <= close:
+            return m, evals
         if (gm > 0.0) if positive else (gm < 0.0):
             a, ga = m, gm
             if side == -1:
@@ -748,7 +756,10 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                 not plane or (u_lo >= 0.0 and u_lo + u_len <= 1.0)))):
             # a root of g lies in [a, b] and every point of [a, b] is in the domain
             return tc + 0.5 * (a + b), np.nan, np.nan, flags, steps, nev
-        tr, n_eval = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol, pad_T)
+        # a proven bound of |g'| (monotone segments) lets the solve stop at a close trial
+        slope = gp_lo if gp_lo > 0.0 else (-gp_hi if gp_hi < 0.0 else 0.0)
+        tr, n_eval = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol, pad_T,
+                            slope)
         steps += n_eval
         # to_uvh's (u, v) of the root, with rho for the flags below
         u, v, h_hit, r_hit = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, tr)
