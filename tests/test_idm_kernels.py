@@ -424,15 +424,17 @@ def test_kernels_without_reference_counting_return_no_arrays(tmp_path):
     assert int(out.stdout.split("checked")[-1]) > 20, out.stdout
 
 
-def _plane_solve(oz, dz, level, a, b, tol):
+def _plane_solve(oz, dz, level, a, b, tol, slope=0.0):
     """``_solve`` for a vertical ray over a flat texture at ``level`` on a unit plane:
-    g(t) = oz + t dz - level, a closed-form root."""
+    g(t) = oz + t dz - level, a closed-form root (``slope``: the bound of |g'| given to
+    the solve, 0: none)."""
     sp = np.zeros(geo.SP_SIZE)
     sp[0] = sp[1] = 1.0
     A = np.full((4, 4), level)
     ga, gb = oz + a * dz - level, oz + b * dz - level
     pad_g = 1e-12 * (abs(level) + 1.0)          # as minmax.prepare's pad_T
-    return km._solve(geo.PLANE, sp, A, rec.BILINEAR, False, 0.0, 0.0, oz, 0.0, 0.0, dz, a, b, ga, gb, tol, pad_g)
+    return km._solve(geo.PLANE, sp, A, rec.BILINEAR, False, 0.0, 0.0, oz, 0.0, 0.0, dz, a, b, ga, gb, tol, pad_g,
+                     slope)
 
 
 def test_root_solve_closes_on_an_exact_zero_in_two_evaluations():
@@ -465,6 +467,9 @@ def test_root_solve_of_linear_g_is_within_half_the_tolerance():
         r = (level - oz) / dz
         assert abs(t - r) <= tol / 2 + 4 * np.spacing(max(abs(a), abs(b))), (t, r, tol)
         exact_zero += evals <= 2
+        # with the exact slope bound |g'| = |dz| as well
+        t, evals = _plane_solve(oz, dz, level, a, b, tol, abs(dz) * (1 - 1e-12))
+        assert abs(t - r) <= tol / 2 + 4 * np.spacing(max(abs(a), abs(b))), (t, r, tol)
     assert exact_zero > 100      # the exact-zero case does occur on such rays
 
 
@@ -482,7 +487,7 @@ def test_root_solve_finds_the_start_of_a_zero_stretch():
     a, b = 0.0, 0.5
     assert g(a) > 0.0 and g(b) == 0.0 and g(b - tol / 4) == 0.0
     t, evals = km._solve(geo.PLANE, sp, A, rec.BILINEAR, False, ox, 0.0, oz, 1.0, 0.0, 0.0, a, b, g(a), g(b),
-                         tol, 1e-12 * 2.0)
+                         tol, 1e-12 * 2.0, 0.0)     # (g' = 0 on the stretch: no positive slope bound)
     assert abs(t - 0.225) <= tol / 2 + 1e-15
 
 
