@@ -314,13 +314,15 @@ def _continuous_g(kind, periodic, u_lo, u_len, v_lo, v_hi):
     the segment passes the axis (its longitudes then sweep a whole turn: u jumps by a
     half, and T with it in the clamped rows of a sphere's poles), crosses the seam of a
     texture that does not wrap, or leaves the domain."""
-    if not (u_len < 1.0) or not (periodic or u_lo + u_len <= 1.0):
-        return False
+    return u_len < 1.0 and (periodic or u_lo + u_len <= 1.0) and _inside_domain(kind, u_lo, u_len, v_lo, v_hi)
+
+
+@kernel(inline="always")
+def _inside_domain(kind, u_lo, u_len, v_lo, v_hi):
+    """Is every point of a segment of extent (u_lo, u_len, v_lo, v_hi) in the domain?"""
     if kind == geo.SPHERE:
         return True
-    if not (v_lo >= 0.0 and v_hi <= 1.0):
-        return False
-    return kind != geo.PLANE or (u_lo >= 0.0 and u_lo + u_len <= 1.0)
+    return v_lo >= 0.0 and v_hi <= 1.0 and (kind != geo.PLANE or (u_lo >= 0.0 and u_lo + u_len <= 1.0))
 
 
 @kernel(inline="always")
@@ -757,8 +759,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             continue
         nev = _rec(ev, nev, ev_kind, DEC_CROSSING, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
                    i0, i1, j0, j1, ga, gb)
-        if any_hit and (kind == geo.SPHERE or (v_lo >= 0.0 and v_hi <= 1.0 and (
-                not plane or (u_lo >= 0.0 and u_lo + u_len <= 1.0)))):
+        if any_hit and _inside_domain(kind, u_lo, u_len, v_lo, v_hi):
             # a root of g lies in [a, b] and every point of [a, b] is in the domain
             return tc + 0.5 * (a + b), np.nan, np.nan, flags, steps, nev
         # a proven bound of |g'| (monotone segments) lets the solve stop at a close trial
