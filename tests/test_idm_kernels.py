@@ -610,3 +610,32 @@ def test_solve_stops_within_half_the_tolerance_of_the_root_given_a_slope_bound()
     assert worst <= 0.5
     assert ev_with < ev_without
     assert worst_over > 0.5       # the bound matters: an overstated one breaks the guarantee
+
+
+def test_continuous_g_accepts_only_segments_off_the_axis_seam_and_domain_edges():
+    """The any_hit shortcut's guard (``_continuous_g``): a segment whose longitudes sweep
+    a whole turn (it passes the axis), that crosses the seam of a texture that does not
+    wrap, or that leaves the domain (v outside [0, 1]; the plane's u too) is refused;
+    any other is accepted, on every surface."""
+    from idm.search._kernels_minmax import _continuous_g
+
+    S, C, K, P = geo.SPHERE, geo.CYLINDER, geo.CONE, geo.PLANE
+    # (kind, periodic, u_lo, u_len, v_lo, v_hi) -> expected
+    cases = [
+        ((S, True, 0.2, 0.1, 0.3, 0.4), True),
+        ((S, True, 0.95, 0.1, -0.01, 1.01), True),      # the sphere's v never leaves its domain
+        ((S, True, 0.0, 1.0, 0.9, 1.0), False),         # through the axis
+        ((S, False, 0.95, 0.1, 0.3, 0.4), False),       # across a seam that does not wrap
+        ((S, False, 0.5, 0.1, 0.3, 0.4), True),
+        ((C, True, 0.95, 0.1, 0.2, 0.3), True),         # across a wrapping seam
+        ((C, True, 0.2, 0.1, -1e-9, 0.3), False),       # past an open end
+        ((C, True, 0.2, 0.1, 0.2, 1.0 + 1e-9), False),
+        ((K, True, 0.2, 1.0, 0.2, 0.3), False),         # past the cone's axis
+        ((K, True, 0.2, 0.5, 0.0, 1.0), True),
+        ((P, False, 0.1, 0.5, 0.2, 0.3), True),
+        ((P, False, -1e-9, 0.5, 0.2, 0.3), False),      # past the plane's edges
+        ((P, False, 0.6, 0.5, 0.2, 0.3), False),
+        ((P, False, 0.1, 0.5, 0.2, 1.5), False),
+    ]
+    for args, want in cases:
+        assert bool(_continuous_g(*args)) is want, args

@@ -262,3 +262,28 @@ def test_any_hit_agrees_with_the_full_search_on_rays_through_the_shell(name):
     assert np.array_equal(np.isfinite(t_any), np.isfinite(t_full))
     blocked = np.isfinite(t_any)
     assert 0.05 < blocked.mean() < 0.95           # both answers are exercised
+
+
+@pytest.mark.parametrize("name", ["fig6-spikes", "cylinder-noise", "cone-noise", "plane-noise", "fig15-cube-int"])
+def test_any_hit_agrees_with_the_full_search_for_either_sense(name):
+    """Random rays in and around the shell, each searched with a random sense (as a
+    shadow ray leaving its surface outward or inward): ``any_hit`` says blocked exactly
+    where the full search, with the same sense, finds a first root."""
+    from idm.engine import get_engine
+
+    sc = idm.load_scene(name)
+    eng = get_engine("minmax")(sc)
+    rng = np.random.default_rng(12)
+    n = 5000
+    centre = sc.objects[0].transform.to_world(np.zeros((1, 3)))[0]
+    o = centre + rng.normal(size=(n, 3)) * 1.2
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t_max = rng.uniform(0.05, 4.0, n)
+    sense = rng.choice([-1, 1], n).astype(np.int8)
+    own = np.zeros(n, np.int64)
+    zeros = np.zeros(n)
+    t_full = eng.nearest(o, d, zeros, t_max, own, sense)[0]
+    t_any = eng.nearest(o, d, zeros, t_max, own, sense, any_hit=True)[0]
+    assert np.array_equal(np.isfinite(t_any), np.isfinite(t_full))
+    assert 0.02 < np.isfinite(t_any).mean() < 0.98

@@ -313,7 +313,10 @@ def _continuous_g(kind, periodic, u_lo, u_len, v_lo, v_hi):
     inside the domain?  The reconstructions are continuous in (u, v), so g is unless
     the segment passes the axis (its longitudes then sweep a whole turn: u jumps by a
     half, and T with it in the clamped rows of a sphere's poles), crosses the seam of a
-    texture that does not wrap, or leaves the domain."""
+    texture that does not wrap, or leaves the domain.  (The search itself counts a sign
+    change across such a jump, at the tolerance, as a crossing, so refusing jumps only
+    keeps the shortcut's claim -- a root lies in between -- literal; leaving the domain
+    is what must be refused: a root there does not count.)"""
     return u_len < 1.0 and (periodic or u_lo + u_len <= 1.0) and _inside_domain(kind, u_lo, u_len, v_lo, v_hi)
 
 
