@@ -594,20 +594,22 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                 nev = _rec(ev, nev, EV_SEGMENT, DEC_DOMAIN, top, tc + a, tc + b, h_lo, h_hi, 0.0, 0.0,
                            0, 0, 0, 0, v_lo, v_hi)
                 continue
-        if any_hit and (_crossing(ga, gb, sense) or _crossing(ga, g_end, sense)):
+        if any_hit:
             # g changes sign in the sense sought from a to b, or from a to the piece's end:
             # where g is continuous there a root lies in it (intermediate values), which is
             # all any_hit wants (the search would find one at or before it)
-            if _crossing(ga, gb, sense):
-                e_lo, e_len, f_lo, f_hi, e_b = u_lo, u_len, v_lo, v_hi, b
-            else:
-                k = pushed - 1
-                e_b = ivl[k, 1]
-                _, _, e_lo, e_len, f_lo, f_hi = geo.segment_extent_line(
-                    kind, sp, ox, oy, oz, dx, dy, dz, lc, a, e_b, ua, va, ha, ra, ivl[k, 6], ivl[k, 7], ivl[k, 8],
-                    ivl[k, 9])
-            if _continuous_g(kind, periodic, e_lo, e_len, f_lo, f_hi):
-                return tc + 0.5 * (a + e_b), np.nan, np.nan, flags, steps, nev
+            to_b = _crossing(ga, gb, sense)
+            if to_b or _crossing(ga, g_end, sense):
+                if to_b:
+                    e_lo, e_len, f_lo, f_hi, e_b = u_lo, u_len, v_lo, v_hi, b
+                else:
+                    k = pushed - 1
+                    e_b = ivl[k, 1]
+                    _, _, e_lo, e_len, f_lo, f_hi = geo.segment_extent_line(
+                        kind, sp, ox, oy, oz, dx, dy, dz, lc, a, e_b, ua, va, ha, ra, ivl[k, 6], ivl[k, 7],
+                        ivl[k, 8], ivl[k, 9])
+                if _continuous_g(kind, periodic, e_lo, e_len, f_lo, f_hi):
+                    return tc + 0.5 * (a + e_b), np.nan, np.nan, flags, steps, nev
         x_lo = u_lo * xW - 0.5
         x_hi = (u_lo + u_len) * xW - 0.5
         y_lo = max(v_lo * yH - 0.5, -0.5)

@@ -5,6 +5,11 @@ formulas, in the same order of operations, as ``idm.texture.reconstruction.recon
 (tested to agree to rounding in ``tests/test_idm_kernels.py``).  ``A`` is the
 (H, W) float64 array of heights (``HeightTexture.heights``), ``interp`` one of
 the codes below, ``periodic`` wraps columns (else clamps); rows always clamp.
+
+``cell_bounds_float32(A, interp, periodic, lo32, hi32)`` is ``reconstruction.cell_bounds``
+(its formulas in its order) rounded outward to float32 straight into the minmax
+pyramid's level 0 (the same numbers as ``minmax.outward_float32`` of the numpy bounds,
+tested in ``tests/test_reconstruction.py``).
 """
 
 from __future__ import annotations
