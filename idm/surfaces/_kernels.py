@@ -181,6 +181,55 @@ def height(kind, sp, x, y, z):
     return rho * sp[4] - z * sp[5]
 
 
+@kernel(inline="always")
+def _fast_norm_ok(s2):
+    """May a length be taken as ``sqrt`` of its sum of squares s2 (within ``POINT_PAD``
+    relative, as libm's ``hypot``)?  Not where a square overflowed (s2 >= FAST_RANGE^2,
+    inf or NaN) or where s2 < FAST_TINY (subnormal squares lose their relative accuracy)."""
+    return FAST_TINY <= s2 < FAST_RANGE * FAST_RANGE
+
+
+@kernel(inline="always")
+def norm2(x, y):
+    """``hypot(x, y)`` within ``POINT_PAD`` relative: ``sqrt`` of the sum of squares (the
+    rounding of two squares, a sum and a square root: ~2 units of 2^-53), libm's
+    ``hypot`` where ``_fast_norm_ok`` refuses.  For bounds and clips only, never for g."""
+    s2 = x * x + y * y
+    if _fast_norm_ok(s2):
+        return math.sqrt(s2)
+    return math.hypot(x, y)
+
+
+@kernel(inline="always")
+def norm3(x, y, z):
+    """|(x, y, z)| as ``norm2`` (within ``POINT_PAD`` relative; libm where refused)."""
+    s2 = x * x + y * y + z * z
+    if _fast_norm_ok(s2):
+        return math.sqrt(s2)
+    return math.hypot(math.hypot(x, y), z)
+
+
+@kernel
+def height_fast(kind, sp, x, y, z):
+    """``height`` by ``norm2`` / ``norm3``: within ``height_pad`` of it.  For the shell's
+    checks and flags only, never for g."""
+    if kind == PLANE:
+        return z
+    if kind == SPHERE:
+        return norm3(x, y, z) - sp[0]
+    if kind == CYLINDER:
+        return norm2(x, y) - sp[0]
+    return norm2(x, y) * sp[4] - z * sp[5]
+
+
+@kernel(inline="always")
+def height_pad(sp, x, y, z):
+    """A bound of |height_fast - h| at (x, y, z) (and of |h_fast - h| of the cone's z_s):
+    ``2 POINT_PAD`` times the magnitudes the length, its products and the sum are formed
+    from (the length within ``POINT_PAD`` of it, each further operation half a unit)."""
+    return 2.0 * POINT_PAD * (abs(x) + abs(y) + abs(z) + sp[SP_SCALE])
+
+
 @kernel
 def in_domain(kind, u, v):
     """Is (u, v) on the surface (v in [0, 1]; plane: u too)."""
@@ -213,7 +262,7 @@ def _radial_sublevel(r, ox, oy, dx, dy, oz, dz, use_z):
     if use_z:
         a += dz * dz
     if a == 0.0:
-        rr = math.hypot(math.hypot(ox, oy), oz) if use_z else math.hypot(ox, oy)
+        rr = norm3(ox, oy, oz) if use_z else norm2(ox, oy)
         if rr <= r:
             return -INF, INF
         return INF, -INF
@@ -222,7 +271,7 @@ def _radial_sublevel(r, ox, oy, dx, dy, oz, dz, use_z):
         b += oz * dz
     t0 = -b / a
     px, py, pz = ox + t0 * dx, oy + t0 * dy, oz + t0 * dz
-    rho0 = math.hypot(math.hypot(px, py), pz) if use_z else math.hypot(px, py)
+    rho0 = norm3(px, py, pz) if use_z else norm2(px, py)
     if rho0 > r:
         return INF, -INF
     half = math.sqrt((r - rho0) * (r + rho0) / a)
@@ -356,7 +405,7 @@ def grazes_bound(kind, sp, ox, oy, oz, dx, dy, dz):
     if not (ts == ts):
         return False
     t_lo, t_hi = sp[SP_TMIN], sp[SP_TMAX]
-    h = height(kind, sp, ox + ts * dx, oy + ts * dy, oz + ts * dz)
+    h = height_fast(kind, sp, ox + ts * dx, oy + ts * dy, oz + ts * dz)
     band = GRAZING_BAND * (t_hi - t_lo) + POINT_PAD * (sp[SP_SCALE] + max(abs(t_lo), abs(t_hi)))
     return abs(h - t_hi) <= band or abs(h - t_lo) <= band
 
@@ -397,7 +446,8 @@ def domain_intervals(kind, sp, ox, oy, oz, dx, dy, dz):
 @kernel
 def _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, lo, hi, pad, c, zs):
     """Shrink a hole {f < c} (f = h, or the cone's z_s when zs) by pad and keep it
-    only if f < c at both (finite) ends: f is convex along the line, so it is then
+    only if f < c at both (finite) ends, proven despite the rounding of f
+    (``height_fast`` and its ``height_pad``): f is convex along the line, so it is then
     below c on the whole hole.  Returns (lo, hi), empty as lo > hi."""
     lo, hi = lo + pad, hi - pad
     if not (lo < hi):
@@ -405,10 +455,10 @@ def _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, lo, hi, pad, c, zs):
     for t in (lo, hi):
         x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
         if zs:
-            f = sp[4] * (math.hypot(x, y) * sp[5] + z * sp[4])
+            f = sp[4] * (norm2(x, y) * sp[5] + z * sp[4])
         else:
-            f = height(kind, sp, x, y, z)
-        if not (f < c):
+            f = height_fast(kind, sp, x, y, z)
+        if not (f + height_pad(sp, x, y, z) < c):
             return INF, -INF
     return lo, hi
 
@@ -644,7 +694,7 @@ def line_constants(kind, sp, ox, oy, oz, dx, dy, dz):
     ol = math.sqrt(ox * ox + oy * oy + oz * oz)
     A2 = dx * dx + dy * dy
     B2 = ox * dx + oy * dy
-    oxy = math.hypot(ox, oy)
+    oxy = norm2(ox, oy)
     dxy = math.sqrt(A2)
     cz = ox * dy - oy * dx
     tc, qc, ts, vs = np.nan, np.nan, np.nan, np.nan
@@ -654,17 +704,17 @@ def line_constants(kind, sp, ox, oy, oz, dx, dy, dz):
             tc = -(B2 + oz * dz) / AA
             qc = ol                      # the origin is the closest approach
             if tc != 0.0:
-                qc = math.hypot(math.hypot(ox + tc * dx, oy + tc * dy), oz + tc * dz)
+                qc = norm3(ox + tc * dx, oy + tc * dy, oz + tc * dz)
         C2 = ox * ox + oy * oy
         n0 = dz * C2 - oz * B2
         n1 = dz * B2 - oz * A2
         if n1 != 0.0:
             ts = -n0 / n1
             xs, ys, zs = ox + ts * dx, oy + ts * dy, oz + ts * dz
-            vs = math.atan2(zs, math.hypot(xs, ys)) / math.pi + 0.5
+            vs = 2.0 * fast_turns(zs, norm2(xs, ys)) + 0.5      # as point_record_fast's v
     elif kind == CYLINDER and A2 > 0.0:
         tc = -B2 / A2
-        qc = math.hypot(ox + tc * dx, oy + tc * dy) - sp[0]
+        qc = norm2(ox + tc * dx, oy + tc * dy) - sp[0]
     return dl, ol, oxy, dxy, A2, B2, cz, tc, qc, ts, vs
 
 
@@ -799,8 +849,6 @@ def segment_rates(kind, sp, ox, oy, oz, dx, dy, dz, a, b):
     else:
         k = cz / TWO_PI
         du_lo, du_hi = _mul(k, k, i_lo, i_hi)
-    pa = _rho_rate(xa, ya, dx, dy, True)
-    pb = _rho_rate(xb, yb, dx, dy, False)
     w = 1.0 + RATE_PAD_REL
     if kind == SPHERE:
         ra = math.sqrt(rho2_a + za * za)
@@ -830,6 +878,8 @@ def segment_rates(kind, sp, ox, oy, oz, dx, dy, dz, a, b):
         n_hi += RATE_PAD_REL * (abs(na) + abs(nb))
         dv_lo, dv_hi = _mul(n_lo, n_hi, j_lo, j_hi)
         return min(ha, hb) * w - 1e-300, max(ha, hb) * w + 1e-300, du_lo * w, du_hi * w, dv_lo, dv_hi
+    pa = _rho_rate(xa, ya, dx, dy, True)      # (cylinder and cone only)
+    pb = _rho_rate(xb, yb, dx, dy, False)
     if kind == CYLINDER:
         L = sp[3]
         return pa - abs(pa) * RATE_PAD_REL, pb + abs(pb) * RATE_PAD_REL, du_lo * w, du_hi * w, dz / L, dz / L
