@@ -20,9 +20,10 @@ saves work (a clipped interval) errs generously, since its only cost is work.
 
 ``POINT_ULPS = 4``
     A point's coordinates ``o + t d`` carry at most 2 roundings (a product and a
-    sum: ``2 u`` of ``|o| + |t||d|``), and ``atan2``/``hypot`` and the one division
-    of ``to_uvh`` (u, v, h) add at most ~2 ulps of libm error; 4 ulps (``8 u``) of
-    the operands' magnitude covers both.  Used by ``segment_extent`` for the end
+    sum: ``2 u`` of ``|o| + |t||d|``), and ``atan2``, the lengths (``norm2`` /
+    ``norm3``: ``sqrt`` of the sum of squares, within ``2 u`` relative) and the one
+    division of ``to_uvh`` (u, v, h) add at most ~2 ulps; 4 ulps (``8 u``) of the
+    operands' magnitude covers both.  Used by ``segment_extent`` for the end
     points' u, v and h, with ``2 POINT_ULPS`` for the cone, whose v and h combine
     rho and z in one more product and sum.
 ``CLIP_PAD_REL = 1e-10`` (4.5e5 ulps at ``ell + |o|``)
@@ -52,13 +53,12 @@ texture at rounding level, whose answer the rounding decides.)
     segments (``point_record_fast``): the angles come from a Taylor polynomial of
     atan on [0, tan 15 deg] (its first omitted term is below 0.268^21 / 21 < 5e-14 rad
     = 8e-15 turns; measured worst case 7.0e-15 turns on 2.1e7 random and edge
-    directions) and the lengths from ``sqrt`` of the sum of squares (within 1 ulp of
-    ``hypot``: covered by ``POINT_ULPS``).  The extents add ``FAST_TURN_PAD``, ~100x the
-    polynomial's error, to u (twice that to the sphere's v, in half-turns); coordinates
-    beyond ``FAST_RANGE`` (squares could overflow) or axis distances whose square is
-    below ``FAST_TINY`` (subnormal squares) take the exact record.  Every g is still
-    evaluated from ``to_uvh``'s numbers, so the pad moves no answer, only (rarely) a
-    segment's fate.
+    directions); the lengths are ``to_uvh``'s.  The extents add ``FAST_TURN_PAD``, ~100x
+    the polynomial's error, to u (twice that to the sphere's v, in half-turns).  Every
+    g is still evaluated from ``to_uvh``'s numbers, so the pad moves no answer, only
+    (rarely) a segment's fate.  Every length (``norm2`` / ``norm3``) is ``sqrt`` of
+    the sum of squares unless that sum is not below ``FAST_RANGE^2`` (a square
+    overflowed) or is below ``FAST_TINY`` (subnormal squares): libm's ``hypot`` then.
 ``AXIS_PLANE_ULPS = 4``
     The paper's case (i), a ray in a plane containing the axis, is taken where the
     sign of ``(o x d)_z = ox dy - oy dx`` is not determined by the arithmetic: the

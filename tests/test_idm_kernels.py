@@ -52,6 +52,88 @@ def test_reconstruct_numba_matches_numpy(interpolation, periodic):
     np.testing.assert_array_equal(only, got[0])
 
 
+def _exact_norm(*xs):
+    """|xs| correctly rounded to float64 (exact rational sum of squares, a 60-digit root)."""
+    from decimal import Decimal, getcontext
+    from fractions import Fraction
+    getcontext().prec = 60
+    s = sum(Fraction(x) ** 2 for x in xs)
+    return float(Decimal(s.numerator).sqrt() / Decimal(s.denominator).sqrt()) if s else 0.0
+
+
+def _norm_cases(k):
+    """k-tuples over the whole exponent range: random mantissas and signs at exponents
+    from subnormal squares (2^-600) and tiny sums near FAST_TINY to squares near
+    overflow (2^600), with zeros and mixed magnitudes in one tuple."""
+    rng = np.random.default_rng(7)
+    out = []
+    for e in (-1070, -600, -530, -501, -500, -499, -300, -1, 0, 1, 60, 300, 499, 500, 501, 511, 600, 1000):
+        for _ in range(40):
+            xs = rng.uniform(-1, 1, k) * 2.0 ** (e + rng.integers(-3, 4, k))
+            xs[rng.uniform(size=k) < 0.15] = 0.0
+            out.append(tuple(float(x) for x in xs))
+    for _ in range(200):      # one large and one tiny coordinate
+        xs = rng.uniform(-1, 1, k) * 2.0 ** rng.integers(-1074, 1000, k).astype(float)
+        out.append(tuple(float(x) for x in xs))
+    return out
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_norms_within_two_units_of_the_exact_length(k):
+    """norm2 / norm3 (sqrt of the sum of squares, libm's hypot near over- and underflow)
+    against the correctly rounded length: within 2 units of 2^-53 relative (the
+    docstrings' 1.5 and 2 units; POINT_PAD allows 8; 2^-1073 absolute for subnormal
+    lengths), and exact on special values."""
+    f = geo.norm2 if k == 2 else geo.norm3
+    worst = 0.0
+    for xs in _norm_cases(k):
+        got, want = f(*xs), _exact_norm(*xs)
+        assert math.isfinite(got), xs
+        if want == 0.0:
+            assert got == 0.0, xs
+            continue
+        # (a subnormal length has only its absolute spacing: 2 of 2^-1074 allowed there)
+        err = abs(got - want) / (want * 2.0 ** -53 + 2.0 ** -1074)
+        assert err <= 2.0, (xs, got, want)
+        worst = max(worst, err)
+    assert worst > 0.0        # the sqrt path rounds somewhere: the cases reach it
+    assert f(*([3.0, 4.0] + [0.0] * (k - 2))) == 5.0
+    assert f(*([math.inf] + [1.0] * (k - 1))) == math.inf
+    assert f(*([-math.inf] + [math.nan] * (k - 1))) == math.inf     # as hypot
+    assert math.isnan(f(*([math.nan] + [1.0] * (k - 1))))
+    assert f(*([1e300] * k)) == pytest.approx(1e300 * math.sqrt(k), rel=1e-15)    # no overflow
+    assert f(*([1e-300] * k)) == pytest.approx(1e-300 * math.sqrt(k), rel=1e-15)  # no underflow
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_numpy_norm_is_the_kernels_norm_bit_for_bit(k):
+    """``idm.surfaces.norm`` (the numpy model's lengths) and the kernels' norm2 / norm3
+    give the same numbers on the whole exponent range, the fallbacks included."""
+    from idm.surfaces import norm
+    f = geo.norm2 if k == 2 else geo.norm3
+    xs = np.array(_norm_cases(k) + [(math.inf,) + (1.0,) * (k - 1), (math.nan,) + (1.0,) * (k - 1)])
+    want = np.array([f(*row) for row in xs])
+    np.testing.assert_array_equal(norm(*xs.T), want)
+
+
+@pytest.mark.parametrize("surface", ["sphere", "cylinder", "cone"])
+def test_height_within_its_pad_of_the_exact_height(surface):
+    """``height`` (norm-based) against the exact height of the surface at random points:
+    within ``height_pad``, which the shell's verified hole relies on."""
+    from fractions import Fraction
+    sc = _scene(surface)
+    kind, sp = geo.pack_surface(sc.objects[0].surface, *sc.objects[0].height_bounds)
+    rng = np.random.default_rng(11)
+    for x, y, z in rng.normal(size=(400, 3)) * np.array([[1.0], [1e-3], [10.0], [1e3]]).repeat(100, 0):
+        got = geo.height(kind, sp, x, y, z)
+        if kind == geo.SPHERE:
+            want = Fraction(_exact_norm(x, y, z)) - Fraction(sp[0])     # both exact to 1/2 unit
+        else:
+            rho = Fraction(_exact_norm(x, y))
+            want = rho - Fraction(sp[0]) if kind == geo.CYLINDER else rho * Fraction(sp[4]) - Fraction(z) * Fraction(sp[5])
+        assert abs(Fraction(got) - want) <= Fraction(geo.height_pad(sp, x, y, z)), (x, y, z)
+
+
 @pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
 def test_to_uvh_numba_matches_surface(surface):
     sc = _scene(surface)
@@ -62,13 +144,13 @@ def test_to_uvh_numba_matches_surface(surface):
     x[10:20, 1] = 0.0                       # on the seam's plane
     u, v, h = s.to_uvh(x)
     got = np.array([geo.to_uvh(kind, sp, *p) for p in x]).T
-    # numpy's vectorised arctan2 may differ from libm's by an ulp
+    # numpy's vectorised arctan2 may differ from libm's by an ulp; h is the same number
     du = np.abs(got[0] - u)
     assert np.all(np.minimum(du, 1.0 - du) <= 1e-15)
     if s.periodic_u:
         assert np.all((got[0] >= 0.0) & (got[0] < 1.0))
     np.testing.assert_allclose(got[1], v, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(got[2], h, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(got[2], h)
 
 
 def _random_lines(n, scale=1.5):

@@ -20,6 +20,28 @@ def _stack(x, y, z):
     return np.stack([x, y, z], axis=-1)
 
 
+def norm(*xs):
+    """|(x, y)| or |(x, y, z)| elementwise, as the kernels' ``norm2`` / ``norm3``
+    (``idm.surfaces._kernels``) bit for bit: ``sqrt`` of the sum of squares summed left
+    to right, ``hypot`` (nested for three) where that sum is below ``FAST_TINY`` or not
+    below ``FAST_RANGE^2`` (subnormal or overflowed squares).  Within 2 units of 2^-53
+    relative of the exact length."""
+    from idm.tolerances import FAST_RANGE, FAST_TINY
+
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        s2 = xs[0] * xs[0]
+        for x in xs[1:]:
+            s2 = s2 + x * x
+        root = np.sqrt(s2)
+        ok = (s2 >= FAST_TINY) & (s2 < FAST_RANGE * FAST_RANGE)
+        if np.all(ok):
+            return root
+        slow = np.hypot(xs[0], xs[1])
+        if len(xs) == 3:
+            slow = np.hypot(slow, xs[2])
+        return np.where(ok, root, slow)
+
+
 def _normalize(n):
     length = np.linalg.norm(n, axis=-1, keepdims=True)
     return n / length
@@ -160,11 +182,11 @@ class Sphere(Surface):
 
     def to_uvh(self, x):
         x = np.asarray(x, dtype=np.float64)
-        rho = np.hypot(x[..., 0], x[..., 1])
+        rho = norm(x[..., 0], x[..., 1])
         u = np.mod(np.arctan2(x[..., 1], x[..., 0]) / (2 * np.pi), 1.0)
         u = np.where(u >= 1.0, 0.0, u)
         v = np.arctan2(x[..., 2], rho) / np.pi + 0.5
-        h = np.hypot(rho, x[..., 2]) - self.radius
+        h = norm(x[..., 0], x[..., 1], x[..., 2]) - self.radius
         return u, v, h
 
     def in_domain(self, u, v):
@@ -223,7 +245,7 @@ class Cylinder(Surface):
 
     def to_uvh(self, x):
         x = np.asarray(x, dtype=np.float64)
-        rho = np.hypot(x[..., 0], x[..., 1])
+        rho = norm(x[..., 0], x[..., 1])
         u = np.mod(np.arctan2(x[..., 1], x[..., 0]) / (2 * np.pi), 1.0)
         u = np.where(u >= 1.0, 0.0, u)
         v = (x[..., 2] - self.z_min) / self.length
@@ -299,7 +321,7 @@ class Cone(Surface):
         # parallel, so (z_s, h) <-> (rho, z) is affine: h = rho cos a - z sin a,
         # z_s = cos a (rho sin a + z cos a).
         x = np.asarray(x, dtype=np.float64)
-        rho = np.hypot(x[..., 0], x[..., 1])
+        rho = norm(x[..., 0], x[..., 1])
         ca, sa = math.cos(self.alpha), math.sin(self.alpha)
         u = np.mod(np.arctan2(x[..., 1], x[..., 0]) / (2 * np.pi), 1.0)
         u = np.where(u >= 1.0, 0.0, u)

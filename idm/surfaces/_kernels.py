@@ -34,7 +34,10 @@ index  meaning
 Functions (all ``@njit``; scalars in, tuples out):
 
 ``to_uvh(kind, sp, x, y, z) -> (u, v, h)``
-    exactly the formulas of ``Surface.to_uvh`` (same operations, same rounding).
+    exactly the formulas of ``Surface.to_uvh`` (same operations, same rounding); its
+    lengths are ``norm2`` / ``norm3`` (``idm.surfaces.norm``): ``sqrt`` of the sum of
+    squares, within 2 units of 2^-53 relative, libm's ``hypot`` only where the squares
+    could over- or underflow.
 ``in_domain(kind, u, v)``
 ``domain_intervals(kind, sp, o, d) -> (a1, b1, a2, b2)``
     the ray's t intervals inside the (u, v) domain (the cone's z_min end cuts a hole).
@@ -155,11 +158,11 @@ def to_uvh(kind, sp, x, y, z):
     """(u, v, h) of a local point, as ``Surface.to_uvh``."""
     if kind == PLANE:
         return x / sp[0] + 0.5, y / sp[1] + 0.5, z
-    rho = math.hypot(x, y)
+    rho = norm2(x, y)
     u = wrap_u(math.atan2(y, x) / TWO_PI)
     if kind == SPHERE:
         v = math.atan2(z, rho) / math.pi + 0.5
-        return u, v, math.hypot(rho, z) - sp[0]
+        return u, v, norm3(x, y, z) - sp[0]
     if kind == CYLINDER:
         return u, (z - sp[1]) / sp[3], rho - sp[0]
     ca, sa = sp[4], sp[5]
@@ -170,12 +173,12 @@ def to_uvh(kind, sp, x, y, z):
 
 @kernel
 def height(kind, sp, x, y, z):
-    """h of a local point (see module docstring)."""
+    """h of a local point (see module docstring; ``to_uvh``'s h)."""
     if kind == PLANE:
         return z
     if kind == SPHERE:
-        return math.hypot(math.hypot(x, y), z) - sp[0]
-    rho = math.hypot(x, y)
+        return norm3(x, y, z) - sp[0]
+    rho = norm2(x, y)
     if kind == CYLINDER:
         return rho - sp[0]
     return rho * sp[4] - z * sp[5]
@@ -183,17 +186,20 @@ def height(kind, sp, x, y, z):
 
 @kernel(inline="always")
 def _fast_norm_ok(s2):
-    """May a length be taken as ``sqrt`` of its sum of squares s2 (within ``POINT_PAD``
-    relative, as libm's ``hypot``)?  Not where a square overflowed (s2 >= FAST_RANGE^2,
-    inf or NaN) or where s2 < FAST_TINY (subnormal squares lose their relative accuracy)."""
+    """May a length be taken as ``sqrt`` of its sum of squares s2?  Not where a square
+    overflowed (s2 >= FAST_RANGE^2, inf or NaN) or where s2 < FAST_TINY (subnormal
+    squares lose their relative accuracy); a subnormal square beside a sum >= FAST_TINY
+    errs by less than 2^-1074, far below the sum's own rounding."""
     return FAST_TINY <= s2 < FAST_RANGE * FAST_RANGE
 
 
 @kernel(inline="always")
 def norm2(x, y):
     """``hypot(x, y)`` within ``POINT_PAD`` relative: ``sqrt`` of the sum of squares (the
-    rounding of two squares, a sum and a square root: ~2 units of 2^-53), libm's
-    ``hypot`` where ``_fast_norm_ok`` refuses.  For bounds and clips only, never for g."""
+    radicand rounds by at most 2 units of 2^-53 relative, the root halves that and adds
+    half a unit: 1.5 units, against libm's < 1; ``POINT_PAD`` is 8 units), libm's
+    ``hypot`` where ``_fast_norm_ok`` refuses (a subnormal length: within 2^-1073
+    absolute).  About twice as fast as ``hypot``."""
     s2 = x * x + y * y
     if _fast_norm_ok(s2):
         return math.sqrt(s2)
@@ -202,30 +208,18 @@ def norm2(x, y):
 
 @kernel(inline="always")
 def norm3(x, y, z):
-    """|(x, y, z)| as ``norm2`` (within ``POINT_PAD`` relative; libm where refused)."""
+    """|(x, y, z)| as ``norm2`` (3 squares: within 2 units of 2^-53 relative; libm where
+    refused)."""
     s2 = x * x + y * y + z * z
     if _fast_norm_ok(s2):
         return math.sqrt(s2)
     return math.hypot(math.hypot(x, y), z)
 
 
-@kernel
-def height_fast(kind, sp, x, y, z):
-    """``height`` by ``norm2`` / ``norm3``: within ``height_pad`` of it.  For the shell's
-    checks and flags only, never for g."""
-    if kind == PLANE:
-        return z
-    if kind == SPHERE:
-        return norm3(x, y, z) - sp[0]
-    if kind == CYLINDER:
-        return norm2(x, y) - sp[0]
-    return norm2(x, y) * sp[4] - z * sp[5]
-
-
 @kernel(inline="always")
 def height_pad(sp, x, y, z):
-    """A bound of |height_fast - h| at (x, y, z) (and of |h_fast - h| of the cone's z_s):
-    ``2 POINT_PAD`` times the magnitudes the length, its products and the sum are formed
+    """A bound of the rounding of ``height`` at (x, y, z), and of the cone's z_s: ``2
+    POINT_PAD`` times the magnitudes the length, its products and the sum are formed
     from (the length within ``POINT_PAD`` of it, each further operation half a unit)."""
     return 2.0 * POINT_PAD * (abs(x) + abs(y) + abs(z) + sp[SP_SCALE])
 
@@ -405,7 +399,7 @@ def grazes_bound(kind, sp, ox, oy, oz, dx, dy, dz):
     if not (ts == ts):
         return False
     t_lo, t_hi = sp[SP_TMIN], sp[SP_TMAX]
-    h = height_fast(kind, sp, ox + ts * dx, oy + ts * dy, oz + ts * dz)
+    h = height(kind, sp, ox + ts * dx, oy + ts * dy, oz + ts * dz)
     band = GRAZING_BAND * (t_hi - t_lo) + POINT_PAD * (sp[SP_SCALE] + max(abs(t_lo), abs(t_hi)))
     return abs(h - t_hi) <= band or abs(h - t_lo) <= band
 
@@ -447,7 +441,7 @@ def domain_intervals(kind, sp, ox, oy, oz, dx, dy, dz):
 def _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, lo, hi, pad, c, zs):
     """Shrink a hole {f < c} (f = h, or the cone's z_s when zs) by pad and keep it
     only if f < c at both (finite) ends, proven despite the rounding of f
-    (``height_fast`` and its ``height_pad``): f is convex along the line, so it is then
+    (``height_pad``): f is convex along the line, so it is then
     below c on the whole hole.  Returns (lo, hi), empty as lo > hi."""
     lo, hi = lo + pad, hi - pad
     if not (lo < hi):
@@ -457,7 +451,7 @@ def _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, lo, hi, pad, c, zs):
         if zs:
             f = sp[4] * (norm2(x, y) * sp[5] + z * sp[4])
         else:
-            f = height_fast(kind, sp, x, y, z)
+            f = height(kind, sp, x, y, z)
         if not (f + height_pad(sp, x, y, z) < c):
             return INF, -INF
     return lo, hi
@@ -586,10 +580,10 @@ def _convex_min(fa, fb, da, db, a, b):
 @kernel(inline="always")
 def _rho_rate(x, y, dx, dy, right):
     """d rho / dt at (x, y); at rho = 0 the one-sided value (right: +, left: -)."""
-    rho = math.hypot(x, y)
+    rho = norm2(x, y)
     if rho > 0.0:
         return (x * dx + y * dy) / rho
-    s = math.hypot(dx, dy)
+    s = norm2(dx, dy)
     return s if right else -s
 
 
@@ -603,10 +597,10 @@ def point_record(kind, sp, ox, oy, oz, dx, dy, dz, t):
     if kind == PLANE:
         return x / sp[0] + 0.5, y / sp[1] + 0.5, z, 0.0
     # the operations of to_uvh, with rho computed once
-    rho = math.hypot(x, y)
+    rho = norm2(x, y)
     u = wrap_u(math.atan2(y, x) / TWO_PI)
     if kind == SPHERE:
-        return u, math.atan2(z, rho) / math.pi + 0.5, math.hypot(rho, z) - sp[0], rho
+        return u, math.atan2(z, rho) / math.pi + 0.5, norm3(x, y, z) - sp[0], rho
     if kind == CYLINDER:
         return u, (z - sp[1]) / sp[3], rho - sp[0], rho
     ca, sa = sp[4], sp[5]
@@ -658,25 +652,16 @@ def fast_turns(y, x):
 @kernel
 def point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, t):
     """``point_record`` for segment bounds only: the angles by ``fast_turns`` (within
-    ``FAST_TURN_PAD`` turns) and the lengths by ``sqrt`` of the sum of squares (within
-    ``POINT_PAD``, as libm's ``hypot``), about 3x cheaper; ``segment_extent_line``'s
-    pads cover both.  Not for g: its u, v, h are not ``to_uvh``'s bit for bit.  Lengths
-    beyond ``FAST_RANGE`` (whose squares could overflow) and axis distances whose
-    square is below ``FAST_TINY`` (subnormal squares lose their relative accuracy) go
-    to ``point_record``."""
+    ``FAST_TURN_PAD`` turns; ``segment_extent_line``'s pads cover them), the lengths,
+    h and rho ``point_record``'s numbers.  Not for g: its u and v are not ``to_uvh``'s
+    bit for bit."""
     x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
     if kind == PLANE:
         return x / sp[0] + 0.5, y / sp[1] + 0.5, z, 0.0
-    m = max(abs(x), abs(y), abs(z))
-    if not (m < FAST_RANGE):
-        return point_record(kind, sp, ox, oy, oz, dx, dy, dz, t)
-    rho2 = x * x + y * y
-    if rho2 < FAST_TINY:
-        return point_record(kind, sp, ox, oy, oz, dx, dy, dz, t)
-    rho = math.sqrt(rho2)
+    rho = norm2(x, y)
     u = wrap_u(fast_turns(y, x))
     if kind == SPHERE:
-        return u, 2.0 * fast_turns(z, rho) + 0.5, math.sqrt(rho2 + z * z) - sp[0], rho
+        return u, 2.0 * fast_turns(z, rho) + 0.5, norm3(x, y, z) - sp[0], rho
     if kind == CYLINDER:
         return u, (z - sp[1]) / sp[3], rho - sp[0], rho
     ca, sa = sp[4], sp[5]
