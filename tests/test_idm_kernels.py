@@ -52,13 +52,22 @@ def test_reconstruct_numba_matches_numpy(interpolation, periodic):
     np.testing.assert_array_equal(only, got[0])
 
 
-def _exact_norm(*xs):
-    """|xs| correctly rounded to float64 (exact rational sum of squares, a 60-digit root)."""
-    from decimal import Decimal, getcontext
+def _norm_60_digits(*xs):
+    """|xs| as a Fraction to 60 significant digits (the exact rational sum of squares, a
+    60-digit decimal root): an independent length, 1e-59 relative from the true one."""
+    from decimal import Decimal, localcontext
     from fractions import Fraction
-    getcontext().prec = 60
     s = sum(Fraction(x) ** 2 for x in xs)
-    return float(Decimal(s.numerator).sqrt() / Decimal(s.denominator).sqrt()) if s else 0.0
+    if not s:
+        return Fraction(0)
+    with localcontext() as ctx:
+        ctx.prec = 60
+        return Fraction(Decimal(s.numerator).sqrt() / Decimal(s.denominator).sqrt())
+
+
+def _exact_norm(*xs):
+    """|xs| correctly rounded to float64 (ties aside: 60 digits leave no doubt here)."""
+    return float(_norm_60_digits(*xs))
 
 
 def _norm_cases(k):
@@ -127,9 +136,9 @@ def test_height_within_its_pad_of_the_exact_height(surface):
     for x, y, z in rng.normal(size=(400, 3)) * np.array([[1.0], [1e-3], [10.0], [1e3]]).repeat(100, 0):
         got = geo.height(kind, sp, x, y, z)
         if kind == geo.SPHERE:
-            want = Fraction(_exact_norm(x, y, z)) - Fraction(sp[0])     # both exact to 1/2 unit
+            want = _norm_60_digits(x, y, z) - Fraction(sp[0])
         else:
-            rho = Fraction(_exact_norm(x, y))
+            rho = _norm_60_digits(x, y)
             want = rho - Fraction(sp[0]) if kind == geo.CYLINDER else rho * Fraction(sp[4]) - Fraction(z) * Fraction(sp[5])
         assert abs(Fraction(got) - want) <= Fraction(geo.height_pad(sp, x, y, z)), (x, y, z)
 
