@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from idm.tolerances import FAST_RANGE, FAST_TINY
+
 
 def _stack(x, y, z):
     x, y, z = np.broadcast_arrays(x, y, z)
@@ -26,8 +28,6 @@ def norm(*xs):
     to right, ``hypot`` (nested for three) where that sum is below ``FAST_TINY`` or not
     below ``FAST_RANGE^2`` (subnormal or overflowed squares).  Within 2 units of 2^-53
     relative of the exact length."""
-    from idm.tolerances import FAST_RANGE, FAST_TINY
-
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):
         s2 = xs[0] * xs[0]
         for x in xs[1:]:

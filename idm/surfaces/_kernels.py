@@ -5,7 +5,7 @@ Everything is in the object's local frame (z the axis).  A ray is
 height coordinate ``h`` of a point is the one of ``Surface.to_uvh`` (``docs/design.md``, Surfaces):
 
 * sphere   h = |X| - R
-* cylinder h = rho - R                       (rho = hypot(x, y))
+* cylinder h = rho - R                       (rho = |(x, y)|)
 * cone     h = rho cos a - z sin a,  v from z_s = cos a (rho sin a + z cos a)
 * plane    h = z
 
