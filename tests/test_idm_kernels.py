@@ -282,6 +282,34 @@ def test_subrect_bounds_contain_samples(interpolation):
         assert np.all(vals[:, 2] >= tg_lo - pad) and np.all(vals[:, 2] <= tg_hi + pad)
 
 
+@pytest.mark.parametrize("shape", [(1, 1), (1, 7), (6, 1), (13, 21), (64, 32), (33, 65)])
+def test_pyramid_levels_are_the_min_max_of_the_nodes_below(shape):
+    """Every coarse level of ``build_pyramid`` (the ``coarse_levels`` kernel) against an
+    independent numpy reduction: the level below padded by repeating its last row and
+    column, then the min / max of each 2 x 2 block; on 1 and 2 threads alike."""
+    from idm._numba_config import parallel_region
+
+    lo0 = RNG.normal(size=shape)
+    hi0 = lo0 + RNG.uniform(0.0, 1.0, size=shape)
+    hi0[0, 0] = np.inf                       # infinite bounds (beyond float32) pass through
+    for threads in (1, 2):
+        with parallel_region(threads):
+            lo, hi, off, rows, cols = minmax.build_pyramid(lo0, hi0)
+        assert rows[-1] == 1 and cols[-1] == 1 and len(rows) == max(1, int(np.ceil(np.log2(max(shape)))) + 1)
+        below = (lo[:lo0.size].reshape(shape), hi[:hi0.size].reshape(shape))
+        for L in range(1, len(rows)):
+            r, c = below[0].shape
+            want = []
+            for arr, fn in zip(below, (np.min, np.max)):
+                pad = np.pad(arr, ((0, r % 2), (0, c % 2)), mode="edge")
+                want.append(fn(pad.reshape(pad.shape[0] // 2, 2, pad.shape[1] // 2, 2), axis=(1, 3)))
+            o, n = int(off[L]), int(rows[L] * cols[L])
+            got = (lo[o:o + n].reshape(rows[L], cols[L]), hi[o:o + n].reshape(rows[L], cols[L]))
+            assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1]), (shape, L)
+            below = got
+        assert lo[-1] == lo[:lo0.size].min() and hi[-1] == np.inf
+
+
 @pytest.mark.parametrize("periodic", [True, False])
 def test_pyramid_range_equals_min_max_of_cells(periodic):
     A = RNG.normal(size=(13, 21))

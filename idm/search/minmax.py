@@ -19,7 +19,7 @@ import numpy as np
 from idm._numba_config import interleaved_workers, parallel_region
 
 from idm.surfaces import _kernels as geo
-from idm.texture._kernels import INTERP_CODES
+from idm.texture._kernels import INTERP_CODES, cell_bounds_float32, coarse_levels
 from idm.tolerances import MAX_STEPS, PAD_T_REL, TOLERANCE_REL   # budget, T-bound pad (derived there)
 
 
@@ -95,32 +95,6 @@ def _pyramid_buffers(shape):
     return np.empty(total, np.float32), np.empty(total, np.float32), offsets, rows, cols
 
 
-def _reduce_2x2(src, out, fn):
-    """out[i, j] = fn over src's nodes 2i..2i+1 x 2j..2j+1 that exist (odd edges: the last
-    row / column alone), without padded copies of ``src``."""
-    r, c = src.shape
-    r2, c2 = r // 2, c // 2
-    fn(fn(src[0:2 * r2:2, 0:2 * c2:2], src[1:2 * r2:2, 0:2 * c2:2]),
-       fn(src[0:2 * r2:2, 1:2 * c2:2], src[1:2 * r2:2, 1:2 * c2:2]), out=out[:r2, :c2])
-    if c % 2:
-        fn(src[0:2 * r2:2, c - 1], src[1:2 * r2:2, c - 1], out=out[:r2, c2])
-    if r % 2:
-        fn(src[r - 1, 0:2 * c2:2], src[r - 1, 1:2 * c2:2], out=out[r2, :c2])
-    if r % 2 and c % 2:
-        out[r2, c2] = src[r - 1, c - 1]
-
-
-def _fill_coarse_levels(lo_all, hi_all, offsets, rows, cols):
-    """Levels 1.. from level 0, in place: the min / max of 2 x 2 nodes (odd edges: the
-    last node alone; min / max of float32 values are exact, so every level stays
-    conservative)."""
-    for L in range(1, len(rows)):
-        o, r, c = int(offsets[L - 1]), int(rows[L - 1]), int(cols[L - 1])
-        o2, r2, c2 = int(offsets[L]), int(rows[L]), int(cols[L])
-        _reduce_2x2(lo_all[o:o + r * c].reshape(r, c), lo_all[o2:o2 + r2 * c2].reshape(r2, c2), np.minimum)
-        _reduce_2x2(hi_all[o:o + r * c].reshape(r, c), hi_all[o2:o2 + r2 * c2].reshape(r2, c2), np.maximum)
-
-
 def build_pyramid(lo0, hi0):
     """Min-max pyramid: level 0 is (lo0, hi0) rounded outward to float32; level L+1
     holds the min / max of 2 x 2 nodes of level L (odd edges: the last node alone).
@@ -129,7 +103,7 @@ def build_pyramid(lo0, hi0):
     lo, hi, offsets, rows, cols = _pyramid_buffers(lo32.shape)
     n0 = lo32.size
     lo[:n0], hi[:n0] = lo32.ravel(), hi32.ravel()
-    _fill_coarse_levels(lo, hi, offsets, rows, cols)
+    coarse_levels(lo, hi, offsets, rows, cols)
     return lo, hi, offsets, rows, cols
 
 
@@ -137,8 +111,6 @@ def _texture_pyramid(tex):
     """``build_pyramid(*tex.cell_bounds())`` and the bounds' (min, max), the same numbers:
     level 0 straight from the samples in float32 (``cell_bounds_float32``: no float64
     bounds or temporaries are ever held for the whole texture), then the coarse levels."""
-    from idm.texture._kernels import cell_bounds_float32
-
     H, W = tex.heights.shape
     shape = (H + 1, W if tex.periodic_u else W + 1)
     lo, hi, offsets, rows, cols = _pyramid_buffers(shape)
@@ -146,7 +118,7 @@ def _texture_pyramid(tex):
     A = np.ascontiguousarray(tex.heights, dtype=np.float64)
     t_min, t_max = cell_bounds_float32(A, INTERP_CODES[tex.interpolation], bool(tex.periodic_u),
                                        lo[:n0].reshape(shape), hi[:n0].reshape(shape))
-    _fill_coarse_levels(lo, hi, offsets, rows, cols)
+    coarse_levels(lo, hi, offsets, rows, cols)
     return (lo, hi, offsets, rows, cols), float(t_min), float(t_max)
 
 

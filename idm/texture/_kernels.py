@@ -9,7 +9,8 @@ the codes below, ``periodic`` wraps columns (else clamps); rows always clamp.
 ``cell_bounds_float32(A, interp, periodic, lo32, hi32)`` is ``reconstruction.cell_bounds``
 (its formulas in its order) rounded outward to float32 straight into the minmax
 pyramid's level 0 (the same numbers as ``minmax.outward_float32`` of the numpy bounds,
-tested in ``tests/test_reconstruction.py``).
+tested in ``tests/test_reconstruction.py``); ``coarse_levels(lo, hi, offsets, rows,
+cols)`` fills the pyramid's levels 1.. from it (min / max of 2 x 2 nodes).
 """
 
 from __future__ import annotations
@@ -270,3 +271,26 @@ def cell_bounds_float32(A, interp, periodic, lo32, hi32):
             hi32[r, c] = _up32(hi)
         row_min[r], row_max[r] = t_min, t_max
     return row_min.min(), row_max.max()
+
+
+@parallel_kernel
+def coarse_levels(lo, hi, offsets, rows, cols):
+    """Levels 1.. of the flat float32 min-max pyramid (lo, hi) from its level 0, in place:
+    node (i, j) of level L holds the min / max of nodes 2i..2i+1 x 2j..2j+1 of level L - 1
+    that exist (at an odd edge the last row / column alone).  Level L at ``offsets[L]``,
+    ``rows[L]`` x ``cols[L]``.  min / max of float32 values are exact, so every level stays
+    conservative; rows are independent, so the numbers do not depend on the thread count
+    (the bounds are finite or infinite, never NaN: ``cell_bounds_float32``)."""
+    for L in range(1, rows.shape[0]):
+        o, c = offsets[L - 1], cols[L - 1]
+        last_r, last_c = rows[L - 1] - 1, cols[L - 1] - 1
+        o2, c2 = offsets[L], cols[L]
+        for i in prange(rows[L]):
+            a = o + 2 * i * c
+            b = o + min(2 * i + 1, last_r) * c
+            for j in range(c2):
+                j0 = 2 * j
+                j1 = min(j0 + 1, last_c)
+                k = o2 + i * c2 + j
+                lo[k] = min(min(lo[a + j0], lo[a + j1]), min(lo[b + j0], lo[b + j1]))
+                hi[k] = max(max(hi[a + j0], hi[a + j1]), max(hi[b + j0], hi[b + j1]))
