@@ -566,16 +566,21 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             if pushed == n:
                 break
             a, b = ivl[pushed, 0], ivl[pushed, 1]
-            ua, va, ha, ra = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
-            ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
+            if sense != 0 or any_hit:
+                ua, va, ha, ra = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
+                ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
+                # g at the piece's ends from their exact records (a ray leaving its surface
+                # needs g at its origin first; any_hit wants g at the piece's end)
+                ga = ha - value(A, interp, periodic, ua, va)
+                gb = hb - value(A, interp, periodic, ub, vb)
+                steps += 2          # (evaluations of g count as steps)
+            else:
+                ua, va, ha, ra = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, a)
+                ub, vb, hb, rb = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, b)
+                ga = gb = np.nan    # evaluated (``_g``) if ever wanted
             ivl[pushed, 2], ivl[pushed, 3], ivl[pushed, 4], ivl[pushed, 5] = ua, va, ha, ra   # for the flags
             ivl[pushed, 6], ivl[pushed, 7], ivl[pushed, 8], ivl[pushed, 9] = ub, vb, hb, rb
-            # g at the piece's ends from their exact records (a ray leaving its surface
-            # needs g at its origin first)
-            ga = ha - value(A, interp, periodic, ua, va)
-            gb = hb - value(A, interp, periodic, ub, vb)
             g_end = gb          # (any_hit: g at the end of the piece being searched)
-            steps += 2          # (evaluations of g count as steps)
             pushed += 1
         else:
             top -= 1
