@@ -553,7 +553,7 @@ def _plane_solve(oz, dz, level, a, b, tol, slope=0.0):
     ga, gb = oz + a * dz - level, oz + b * dz - level
     pad_g = 1e-12 * (abs(level) + 1.0)          # as minmax.prepare's pad_T
     return km._solve(geo.PLANE, sp, A, rec.BILINEAR, False, 0.0, 0.0, oz, 0.0, 0.0, dz, a, b, ga, gb, tol, pad_g,
-                     slope)
+                     slope)[:2]
 
 
 def test_root_solve_closes_on_an_exact_zero_in_two_evaluations():
@@ -606,7 +606,7 @@ def test_root_solve_finds_the_start_of_a_zero_stretch():
     a, b = 0.0, 0.5
     assert g(a) > 0.0 and g(b) == 0.0 and g(b - tol / 4) == 0.0
     t, evals = km._solve(geo.PLANE, sp, A, rec.BILINEAR, False, ox, 0.0, oz, 1.0, 0.0, 0.0, a, b, g(a), g(b),
-                         tol, 1e-12 * 2.0, 0.0)     # (g' = 0 on the stretch: no positive slope bound)
+                         tol, 1e-12 * 2.0, 0.0)[:2]     # (g' = 0 on the stretch: no positive slope bound)
     assert abs(t - 0.225) <= tol / 2 + 1e-15
 
 
@@ -690,7 +690,7 @@ def test_solve_stops_within_half_the_tolerance_of_the_root_given_a_slope_bound()
     A = np.full((32, 64), c)
     kind, sp = geo.pack_surface(Sphere(1.0), c, c)
     rng = np.random.default_rng(5)
-    worst, worst_over, ev_with, ev_without, n_cases = 0.0, 0.0, 0, 0, 0
+    worst, worst_over, ev_with, ev_without, n_cases, n_records = 0.0, 0.0, 0, 0, 0, 0
     while n_cases < 300:
         o = rng.normal(size=3)
         o *= 3.0 / np.linalg.norm(o)
@@ -717,9 +717,12 @@ def test_solve_stops_within_half_the_tolerance_of_the_root_given_a_slope_bound()
         ga = km._g(*args, a)[0]
         gb = km._g(*args, b)[0]
         tol = 10.0 ** rng.uniform(-12, -7)
-        t, n = km._solve(*args, a, b, ga, gb, tol, 1e-15, slope)
-        t0, n0 = km._solve(*args, a, b, ga, gb, tol, 1e-15, 0.0)
-        t_over, _ = km._solve(*args, a, b, ga, gb, tol, 1e-15, 1e6 * slope)
+        t, n, *rec_t = km._solve(*args, a, b, ga, gb, tol, 1e-15, slope)
+        t0, n0 = km._solve(*args, a, b, ga, gb, tol, 1e-15, 0.0)[:2]
+        t_over = km._solve(*args, a, b, ga, gb, tol, 1e-15, 1e6 * slope)[0]
+        if not math.isnan(rec_t[0]):        # a trial point's record is point_record's, bit for bit
+            assert tuple(rec_t) == geo.point_record(kind, sp, *o, *d, t)
+            n_records += 1
         slack = 4e-16 * 3.0                 # the closed form's own rounding
         worst = max(worst, (abs(t - root) - slack) / tol)
         worst_over = max(worst_over, abs(t_over - root) / tol)
@@ -729,6 +732,7 @@ def test_solve_stops_within_half_the_tolerance_of_the_root_given_a_slope_bound()
     assert worst <= 0.5
     assert ev_with < ev_without
     assert worst_over > 0.5       # the bound matters: an overstated one breaks the guarantee
+    assert n_records > 100        # most solves end at a trial point, whose record comes back
 
 
 def test_continuous_g_accepts_only_segments_off_the_axis_seam_and_domain_edges():

@@ -302,9 +302,10 @@ def _subrect_slopes(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk, E):
 
 @kernel(inline="always")
 def _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, t):
-    """g(t) = h - T at X(t), with the point's (u, v)."""
-    u, v, h = geo.to_uvh(kind, sp, ox + t * dx, oy + t * dy, oz + t * dz)
-    return h - value(A, interp, periodic, u, v), u, v
+    """g(t) = h - T at X(t), with the point's record (u, v, h, rho): ``point_record``,
+    ``to_uvh``'s numbers."""
+    u, v, h, rho = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, t)
+    return h - value(A, interp, periodic, u, v), u, v, h, rho
 
 
 @kernel(inline="always")
@@ -366,7 +367,8 @@ def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, 
     the ray comes from: a shadow ray starting there is cheaper to search than one
     starting exactly on the root (fig3-spike-tile's flat texels: 3.87 -> 3.59 steps
     a shadow ray, 26 -> 22 ms).
-    Returns (t, evaluations)."""
+    Returns (t, evaluations, u, v, h, rho): the ``point_record`` of t where t is a trial
+    point (the slope's exit), NaN where t is the middle of the closed bracket."""
     evals = 0
     side = 0
     width = 2.0 * (b - a)      # the first step is a secant step
@@ -380,7 +382,7 @@ def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, 
             # the far end is an exact zero: is it isolated? (see above)
             tried = True
             m = b - 0.25 * tol
-            gm, _, _ = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m)
+            gm = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m)[0]
             evals += 1
             if (gm > pad_g) if positive else (gm < -pad_g):
                 a, ga = m, gm
@@ -392,10 +394,10 @@ def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, 
                 width = b - a
             m = 0.5 * (a + b)
             side = 0
-        gm, _, _ = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m)
+        gm, um, vm, hm, rm = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m)
         evals += 1
         if abs(gm) + pad_g <= close and gm != 0.0:
-            return m, evals
+            return m, evals, um, vm, hm, rm
         if (gm > 0.0) if positive else (gm < 0.0):
             a, ga = m, gm
             if side == -1:
@@ -406,7 +408,7 @@ def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, 
             if side == 1:
                 ga *= 0.5
             side = 1
-    return 0.5 * (a + b), evals
+    return 0.5 * (a + b), evals, np.nan, np.nan, np.nan, np.nan
 
 
 @kernel(inline="always")
@@ -774,11 +776,13 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             return tc + 0.5 * (a + b), np.nan, np.nan, flags, steps, nev
         # a proven bound of |g'| (monotone segments) lets the solve stop at a close trial
         slope = gp_lo if gp_lo > 0.0 else (-gp_hi if gp_hi < 0.0 else 0.0)
-        tr, n_eval = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol, pad_T,
-                            slope)
+        tr, n_eval, u, v, h_hit, r_hit = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b,
+                                                ga, gb, tol, pad_T, slope)
         steps += n_eval
-        # to_uvh's (u, v) of the root, with rho for the flags below
-        u, v, h_hit, r_hit = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, tr)
+        if math.isnan(h_hit):
+            # to_uvh's (u, v) of the root, with rho for the flags below (a trial point's
+            # record comes from the solve)
+            u, v, h_hit, r_hit = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, tr)
         if not geo.in_domain(kind, u, v):
             nev = _rec(ev, nev, EV_SOLVE, DEC_OUTSIDE, top, tc + tr, tc + tr, 0.0, 0.0, 0.0, 0.0,
                        0, 0, 0, 0, u, v)
