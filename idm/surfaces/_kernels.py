@@ -630,11 +630,11 @@ def fast_turns(y, x):
         # zeros, subnormals, huge or non-finite values: libm (its conventions and accuracy)
         return math.atan2(y, x) / TWO_PI
     # selects rather than branches (the octant of a ray's points is unpredictable);
-    # both reductions formed from (mn, mx) directly, so their divisions overlap
+    # the reduction's numerator and denominator are selected, so one division serves
     big = mn > _TAN15 * mx
-    r_small = mn / mx
-    r_big = (mn * _SQRT3 - mx) / (mn + mx * _SQRT3)
-    r = r_big if big else r_small
+    num = (mn * _SQRT3 - mx) if big else mn
+    den = (mn + mx * _SQRT3) if big else mx
+    r = num / den
     x1 = r * r
     x2 = x1 * x1
     x4 = x2 * x2
