@@ -156,19 +156,28 @@ def wrap_u(a):
 @kernel
 def to_uvh(kind, sp, x, y, z):
     """(u, v, h) of a local point, as ``Surface.to_uvh``."""
+    u, v, h, _ = _uvh_rho(kind, sp, x, y, z, False)
+    return u, v, h
+
+
+@kernel(inline="always")
+def _uvh_rho(kind, sp, x, y, z, fast):
+    """(u, v, h, rho) of a local point (plane: rho 0): the one copy of the inverse map,
+    ``Surface.to_uvh``'s operations; with ``fast`` the angles by ``fast_turns`` instead
+    of libm's ``atan2`` (bounds only: ``point_record_fast``)."""
     if kind == PLANE:
-        return x / sp[0] + 0.5, y / sp[1] + 0.5, z
+        return x / sp[0] + 0.5, y / sp[1] + 0.5, z, 0.0
     rho = norm2(x, y)
-    u = wrap_u(math.atan2(y, x) / TWO_PI)
+    u = wrap_u(fast_turns(y, x) if fast else math.atan2(y, x) / TWO_PI)
     if kind == SPHERE:
-        v = math.atan2(z, rho) / math.pi + 0.5
-        return u, v, norm3(x, y, z) - sp[0]
+        v = 2.0 * fast_turns(z, rho) + 0.5 if fast else math.atan2(z, rho) / math.pi + 0.5
+        return u, v, norm3(x, y, z) - sp[0], rho
     if kind == CYLINDER:
-        return u, (z - sp[1]) / sp[3], rho - sp[0]
+        return u, (z - sp[1]) / sp[3], rho - sp[0], rho
     ca, sa = sp[4], sp[5]
     h = rho * ca - z * sa
     z_s = ca * (rho * sa + z * ca)
-    return u, (z_s - sp[1]) / sp[3], h
+    return u, (z_s - sp[1]) / sp[3], h, rho
 
 
 @kernel
@@ -593,18 +602,7 @@ def point_record(kind, sp, ox, oy, oz, dx, dy, dz, t):
 
     The search caches these per segment end, so that splitting a segment costs
     one new point."""
-    x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
-    if kind == PLANE:
-        return x / sp[0] + 0.5, y / sp[1] + 0.5, z, 0.0
-    # the operations of to_uvh, with rho computed once
-    rho = norm2(x, y)
-    u = wrap_u(math.atan2(y, x) / TWO_PI)
-    if kind == SPHERE:
-        return u, math.atan2(z, rho) / math.pi + 0.5, norm3(x, y, z) - sp[0], rho
-    if kind == CYLINDER:
-        return u, (z - sp[1]) / sp[3], rho - sp[0], rho
-    ca, sa = sp[4], sp[5]
-    return u, (ca * (rho * sa + z * ca) - sp[1]) / sp[3], rho * ca - z * sa, rho
+    return _uvh_rho(kind, sp, ox + t * dx, oy + t * dy, oz + t * dz, False)
 
 
 # atan on [0, 2 - sqrt 3] (tan 15 deg): the Taylor series to r^19; the first omitted term
@@ -655,17 +653,7 @@ def point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, t):
     ``FAST_TURN_PAD`` turns; ``segment_extent_line``'s pads cover them), the lengths,
     h and rho ``point_record``'s numbers.  Not for g: its u and v are not ``to_uvh``'s
     bit for bit."""
-    x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
-    if kind == PLANE:
-        return x / sp[0] + 0.5, y / sp[1] + 0.5, z, 0.0
-    rho = norm2(x, y)
-    u = wrap_u(fast_turns(y, x))
-    if kind == SPHERE:
-        return u, 2.0 * fast_turns(z, rho) + 0.5, norm3(x, y, z) - sp[0], rho
-    if kind == CYLINDER:
-        return u, (z - sp[1]) / sp[3], rho - sp[0], rho
-    ca, sa = sp[4], sp[5]
-    return u, (ca * (rho * sa + z * ca) - sp[1]) / sp[3], rho * ca - z * sa, rho
+    return _uvh_rho(kind, sp, ox + t * dx, oy + t * dy, oz + t * dz, True)
 
 
 @kernel
@@ -675,8 +663,8 @@ def line_constants(kind, sp, ox, oy, oz, dx, dy, dz):
     the closest approach to the centre (sphere) or the axis (cylinder) and q_c the
     distance there (sphere) or the height there (cylinder), t_s / v_s the sphere's
     latitude extremum; NaN where a parameter does not exist (never inside a segment)."""
-    dl = math.sqrt(dx * dx + dy * dy + dz * dz)
-    ol = math.sqrt(ox * ox + oy * oy + oz * oz)
+    dl = norm3(dx, dy, dz)
+    ol = norm3(ox, oy, oz)
     A2 = dx * dx + dy * dy
     B2 = ox * dx + oy * dy
     oxy = norm2(ox, oy)
