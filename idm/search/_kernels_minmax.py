@@ -19,8 +19,10 @@ Per ray, in the object's local frame:
    interval are discarded, the rest split at the middle.  The middle's record is
    ``point_record_fast``'s (no libm; bounds only, padded for) unless the segment
    spans at most ``NEAR_CELLS + 1`` cells a side, where its halves will want g at
-   their ends: then the exact record and g from it.  g at an end with a fast record
-   is evaluated by ``_g`` (``to_uvh``'s numbers) when wanted.  A ray that starts on
+   their ends: then the exact record and g from it.  A camera ray's pieces start and
+   end with fast records too (shadow rays: exact ones and g, wanted at once).  g at
+   an end with a fast record is evaluated by ``_g`` (``to_uvh``'s numbers) when
+   wanted.  A ray that starts on
    the surface it leaves (``sense`` != 0: shadow rays) pushes the spine of halves
    towards its origin in one go (the same segments, without popping their parents);
    Shadow rays (``any_hit``) stop as soon as g changes sign in the sense sought
