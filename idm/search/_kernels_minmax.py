@@ -87,7 +87,7 @@ def _ceil_log2(n):
     return L
 
 
-@kernel
+@kernel(inline="always")
 def _pyramid_range(plo, phi, loff, lrows, lcols, r0, r1, c0, nc, periodic):
     """(min, max) of the level-0 cell bounds over rows r0..r1 and nc columns from c0
     (wrapping on periodic textures), from the coarsest level that keeps the query

@@ -647,7 +647,7 @@ def fast_turns(y, x):
     return a / TWO_PI
 
 
-@kernel
+@kernel(inline="always")
 def point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, t):
     """``point_record`` for segment bounds only: the angles by ``fast_turns`` (within
     ``FAST_TURN_PAD`` turns; ``segment_extent_line``'s pads cover them), the lengths,
@@ -698,7 +698,7 @@ def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rh
     return segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b)
 
 
-@kernel
+@kernel(inline="always")
 def segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b):
     """``segment_extent_cached`` given ``lc = line_constants(kind, sp, o, d)``."""
     if kind == PLANE:
