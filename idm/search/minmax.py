@@ -31,7 +31,8 @@ class MinMaxPrepared:
     kind, sp : the surface encoding of ``idm.surfaces._kernels``.
     heights : (H, W) float64 texture heights (shared with the texture, not copied).
     interp, periodic : reconstruction code, column wrap.
-    lo, hi : flat float32 min-max pyramid over the (H + 1) x Wc cells; level L at
+    lo, hi : flat float32 min-max pyramid over the (H + 1) x Wc cells (the two columns
+        of one (nodes, 2) array: a node's bounds share a cache line); level L at
         ``offsets[L]``, shaped ``(rows[L], cols[L])``; level 0 = ``cell_bounds``
         rounded outward to float32 (``outward_float32``), so every node still bounds
         its cells and the structure is about 4/3 of one float64 texture's bytes.
@@ -86,13 +87,16 @@ def _level_shapes(r, c):
 
 def _pyramid_buffers(shape):
     """Empty flat float32 (lo, hi) for every level over a level 0 of ``shape``, and the
-    level table (offsets, rows, cols)."""
+    level table (offsets, rows, cols).  lo and hi are the two columns of one (nodes, 2)
+    array, so a node's bounds share a cache line (the search reads both of every node
+    it visits)."""
     shapes = _level_shapes(*shape)
     rows = np.array([r for r, _ in shapes], dtype=np.int64)
     cols = np.array([c for _, c in shapes], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(rows * cols)[:-1]]).astype(np.int64)
     total = int(np.sum(rows * cols))
-    return np.empty(total, np.float32), np.empty(total, np.float32), offsets, rows, cols
+    nodes = np.empty((total, 2), np.float32)
+    return nodes[:, 0], nodes[:, 1], offsets, rows, cols
 
 
 def build_pyramid(lo0, hi0):
@@ -116,8 +120,9 @@ def _texture_pyramid(tex):
     lo, hi, offsets, rows, cols = _pyramid_buffers(shape)
     n0 = shape[0] * shape[1]
     A = np.ascontiguousarray(tex.heights, dtype=np.float64)
-    t_min, t_max = cell_bounds_float32(A, INTERP_CODES[tex.interpolation], bool(tex.periodic_u),
-                                       lo[:n0].reshape(shape), hi[:n0].reshape(shape))
+    lo0, hi0 = lo[:n0].reshape(shape), hi[:n0].reshape(shape)      # views (strided), never copies
+    assert np.shares_memory(lo0, lo) and np.shares_memory(hi0, hi)
+    t_min, t_max = cell_bounds_float32(A, INTERP_CODES[tex.interpolation], bool(tex.periodic_u), lo0, hi0)
     coarse_levels(lo, hi, offsets, rows, cols)
     return (lo, hi, offsets, rows, cols), float(t_min), float(t_max)
 
