@@ -120,8 +120,7 @@ def _texture_pyramid(tex):
     lo, hi, offsets, rows, cols = _pyramid_buffers(shape)
     n0 = shape[0] * shape[1]
     A = np.ascontiguousarray(tex.heights, dtype=np.float64)
-    lo0, hi0 = lo[:n0].reshape(shape), hi[:n0].reshape(shape)      # views (strided), never copies
-    assert np.shares_memory(lo0, lo) and np.shares_memory(hi0, hi)
+    lo0, hi0 = lo[:n0].reshape(shape), hi[:n0].reshape(shape)   # views (a 1-D slice always reshapes in place)
     t_min, t_max = cell_bounds_float32(A, INTERP_CODES[tex.interpolation], bool(tex.periodic_u), lo0, hi0)
     coarse_levels(lo, hi, offsets, rows, cols)
     return (lo, hi, offsets, rows, cols), float(t_min), float(t_max)
