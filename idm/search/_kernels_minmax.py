@@ -53,6 +53,7 @@ import math
 
 import numpy as np
 from numba import prange
+from numba.cpython.unsafe.numbers import leading_zeros
 
 from idm._numba_config import chunk_rows, dealt_chunks, kernel, parallel_kernel
 from idm.hits import BUDGET_EXHAUSTED
@@ -81,10 +82,9 @@ _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
 
 @kernel(inline="always")
 def _ceil_log2(n):
-    L = 0
-    while (1 << L) < n:
-        L += 1
-    return L
+    """The least L with 2^L >= n (n >= 1): the bit length of n - 1, by one count of
+    leading zeros (a loop of L steps here cost a mispredicted exit on most queries)."""
+    return 64 - np.int64(leading_zeros(np.uint64(n - 1)))
 
 
 @kernel(inline="always")
