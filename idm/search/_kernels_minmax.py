@@ -83,7 +83,7 @@ _BINOM = np.array([[1.0, 0.0, 0.0, 0.0],
 @kernel(inline="always")
 def _ceil_log2(n):
     """The least L with 2^L >= n (n >= 1): the bit length of n - 1, by one count of
-    leading zeros (a loop of L steps here cost a mispredicted exit on most queries)."""
+    leading zeros (not a loop of L steps, whose exit depends on the data)."""
     return 64 - np.int64(leading_zeros(np.uint64(n - 1)))
 
 
