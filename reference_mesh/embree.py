@@ -4,8 +4,9 @@ One Embree scene holds every object's mesh (geometry id = position in the list
 given), built in robust mode (``RTC_SCENE_FLAG_ROBUST``: measured here, 0 rays
 leak out of a closed 4M-triangle sphere in 1M random rays from inside, against
 4 without it) and compact (``RTC_SCENE_FLAG_COMPACT``: Embree's leaves keep vertex
-indices instead of copies of the vertices, about half of its memory; the hits are
-those of the robust scene without it, bit for bit, on every built-in scene).
+indices instead of copies of the vertices, about half of its memory; the hits'
+geometry and primitive ids are those of the robust scene without it, bit for bit; its
+float32 barycentrics may differ by CPU, see ``EmbreeTracer``).
 Coordinates are recentred in float64 on the middle of the bounding box of all
 vertices before the cast to float32, so their rounding is set by the mesh's own
 size, not by where it sits in the world (see ``tolerances``).
@@ -111,6 +112,16 @@ class EmbreeTracer:
     ----------
     meshes : list of ((n_i, 3) float64 vertices, (m_i, 3) int faces)
         World-space meshes; mesh ``g`` gets Embree geometry id ``g``.
+    compact : bool
+        ``RTC_SCENE_FLAG_COMPACT`` (the default): Triangle4i leaves that read the vertex
+        buffer, about half of Embree's memory.  ``False`` gives the leaves of embreex's
+        own robust scenes (Triangle4v, copies of the vertices).  The hits (geometry and
+        primitive ids) and the occlusion are the same either way; Embree's float32
+        barycentrics are too on some CPUs but not on others (an AMD EPYC with AVX2 and
+        no AVX-512: up to 3e-4 apart on fig1-spikes at k = 2, where the machines of
+        earlier sessions gave the same bits).  The reference does not depend on them: its
+        rebuild re-solves each hit's barycentrics in float64 on the triangle Embree found
+        (``_kernels_rebuild``; Embree's only where the determinant is zero).
 
     Attributes
     ----------
@@ -131,7 +142,7 @@ class EmbreeTracer:
         temporaries leave resident; None where ``/proc/self/statm`` cannot be read.
     """
 
-    def __init__(self, meshes):
+    def __init__(self, meshes, compact=True):
         lib = _embree()
         start = time.perf_counter()
         rss_before = resident_bytes()
@@ -155,7 +166,7 @@ class EmbreeTracer:
         if not self._device:
             raise RuntimeError("Embree: rtcNewDevice failed (unsupported CPU?)")
         self._scene = lib.rtcNewScene(self._device)
-        lib.rtcSetSceneFlags(self._scene, _ROBUST | _COMPACT)
+        lib.rtcSetSceneFlags(self._scene, _ROBUST | (_COMPACT if compact else 0))
         for g, (vertices, faces) in enumerate(meshes):
             faces = np.ascontiguousarray(faces, dtype=np.int32)
             geom = lib.rtcNewGeometry(self._device, _TRIANGLE)

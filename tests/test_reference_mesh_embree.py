@@ -2,7 +2,8 @@
 
 The independent truth is embreex's own ``EmbreeScene.run`` (its ray loop, on a robust
 scene without the compact flag, with its own copies of the vertices and indices): the
-hits must be the same, bit for bit.
+hits must be the same, bit for bit (on the compact scene: the triangles hit and the rays
+blocked; Embree's float32 barycentrics there depend on the CPU).
 """
 
 from __future__ import annotations
@@ -44,13 +45,22 @@ def _embreex_hits(tracer, mesh, o, d, far=None):
     return out, blocked
 
 
-def test_hits_are_embreex_own_bit_for_bit_on_any_thread_count():
+def _embreex_case():
     scene = _scene()
     mesh = reference_mesh.build(scene, 2)
-    tracer = mesh.tracer()
     o, d = _rays(scene, 20_000, seed=3)
     far = np.random.default_rng(4).uniform(0.0, 3.0 * scene.length_scale(), len(o))
     far[::7] = np.inf
+    return scene, mesh, o, d, far
+
+
+def test_hits_are_embreex_own_bit_for_bit_on_any_thread_count():
+    # with embreex's own leaves (compact=False, as embreex builds its robust scenes) every
+    # field of every hit is embreex's, which checks the kernels' ray slots end to end
+    from reference_mesh.embree import EmbreeTracer
+
+    scene, mesh, o, d, far = _embreex_case()
+    tracer = EmbreeTracer([(m.vertices, m.faces) for m in mesh.objects], compact=False)
     out, blocked = _embreex_hits(tracer, mesh, o, d, far)
     hit = out["geomID"] >= 0
     assert 0.2 < hit.mean() < 0.9 and 0.1 < blocked.mean() < 0.9
@@ -62,6 +72,40 @@ def test_hits_are_embreex_own_bit_for_bit_on_any_thread_count():
         np.testing.assert_array_equal(bv[hit], out["v"][hit])
         assert geom.dtype == prim.dtype == np.int64 and bu.dtype == np.float64
         np.testing.assert_array_equal(tracer.occluded(o, d, far, threads), blocked)
+
+
+def test_compact_scene_finds_embreex_own_hits_and_the_same_reference():
+    # the compact scene the reference uses: the same triangles hit and the same rays
+    # blocked as embreex's scene; its float32 barycentrics may differ by CPU (Embree's
+    # compact leaves take another code path on some), but they stay inside the triangle,
+    # do not depend on the thread count, and the reference's hits, which re-solve them in
+    # float64, are those of the non-compact scene bit for bit
+    from reference_mesh.embree import EmbreeTracer
+
+    scene, mesh, o, d, far = _embreex_case()
+    tracer = mesh.tracer()
+    out, blocked = _embreex_hits(tracer, mesh, o, d, far)
+    hit = out["geomID"] >= 0
+    first = None
+    for threads in (1, 2):
+        geom, prim, bu, bv = tracer.intersect(o, d, threads)
+        np.testing.assert_array_equal(geom, out["geomID"])
+        np.testing.assert_array_equal(prim, out["primID"])
+        np.testing.assert_array_equal(tracer.occluded(o, d, far, threads), blocked)
+        assert np.all(bu[hit] >= 0.0) and np.all(bv[hit] >= 0.0)
+        assert np.all(bu[hit] + bv[hit] <= 1.0 + 2.0 ** -22)           # float32 u + v, rounded
+        if first is None:
+            first = (bu, bv)
+        else:
+            np.testing.assert_array_equal(bu, first[0])
+            np.testing.assert_array_equal(bv, first[1])
+    compact = reference_mesh.intersect(scene, o, d, mesh=mesh)
+    loose = reference_mesh.build(scene, 2)
+    loose._tracer = EmbreeTracer([(m.vertices, m.faces) for m in loose.objects], compact=False)
+    plain = reference_mesh.intersect(scene, o, d, mesh=loose)
+    assert compact.hit.sum() == hit.sum()
+    for name in ("hit", "t", "position", "normal", "shading_normal", "uv", "height", "object_id"):
+        np.testing.assert_array_equal(getattr(compact, name), getattr(plain, name), err_msg=name)
 
 
 def test_empty_and_single_ray_queries():
