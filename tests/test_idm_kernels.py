@@ -285,7 +285,7 @@ def test_subrect_bounds_contain_samples(interpolation):
 def test_ceil_log2_is_the_bit_length_of_n_minus_1():
     """The pyramid query's level choice: the least L with 2^L >= n, against Python's
     integers (around every power of two a query can meet)."""
-    ns = sorted({1, 2, 3} | {max(1, 2 ** k + j) for k in range(1, 62) for j in (-1, 0, 1)} | set(range(1, 3000)))
+    ns = sorted({2 ** k + j for k in range(1, 62) for j in (-1, 0, 1)} | set(range(1, 3000)))
     for n in ns:
         assert km._ceil_log2(n) == (n - 1).bit_length(), n
         assert 2 ** km._ceil_log2(n) >= n and (n == 1 or 2 ** (km._ceil_log2(n) - 1) < n), n

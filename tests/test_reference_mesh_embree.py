@@ -8,6 +8,8 @@ blocked; Embree's float32 barycentrics there depend on the CPU).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -54,13 +56,18 @@ def _embreex_case():
     return scene, mesh, o, d, far
 
 
+def _embreex_leaves(mesh):
+    """The mesh's Embree scene with embreex's own (non-compact) leaves."""
+    from reference_mesh.embree import EmbreeTracer
+
+    return EmbreeTracer([(m.vertices, m.faces) for m in mesh.objects], compact=False)
+
+
 def test_hits_are_embreex_own_bit_for_bit_on_any_thread_count():
     # with embreex's own leaves (compact=False, as embreex builds its robust scenes) every
     # field of every hit is embreex's, which checks the kernels' ray slots end to end
-    from reference_mesh.embree import EmbreeTracer
-
     scene, mesh, o, d, far = _embreex_case()
-    tracer = EmbreeTracer([(m.vertices, m.faces) for m in mesh.objects], compact=False)
+    tracer = _embreex_leaves(mesh)
     out, blocked = _embreex_hits(tracer, mesh, o, d, far)
     hit = out["geomID"] >= 0
     assert 0.2 < hit.mean() < 0.9 and 0.1 < blocked.mean() < 0.9
@@ -80,8 +87,6 @@ def test_compact_scene_finds_embreex_own_hits_and_the_same_reference():
     # compact leaves take another code path on some), but they stay inside the triangle,
     # do not depend on the thread count, and the reference's hits, which re-solve them in
     # float64, are those of the non-compact scene bit for bit
-    from reference_mesh.embree import EmbreeTracer
-
     scene, mesh, o, d, far = _embreex_case()
     tracer = mesh.tracer()
     out, blocked = _embreex_hits(tracer, mesh, o, d, far)
@@ -100,9 +105,7 @@ def test_compact_scene_finds_embreex_own_hits_and_the_same_reference():
             np.testing.assert_array_equal(bu, first[0])
             np.testing.assert_array_equal(bv, first[1])
     compact = reference_mesh.intersect(scene, o, d, mesh=mesh)
-    loose = reference_mesh.build(scene, 2)
-    loose._tracer = EmbreeTracer([(m.vertices, m.faces) for m in loose.objects], compact=False)
-    plain = reference_mesh.intersect(scene, o, d, mesh=loose)
+    plain = reference_mesh.intersect(scene, o, d, mesh=dataclasses.replace(mesh, _tracer=_embreex_leaves(mesh)))
     assert compact.hit.sum() == hit.sum()
     for name in ("hit", "t", "position", "normal", "shading_normal", "uv", "height", "object_id"):
         np.testing.assert_array_equal(getattr(compact, name), getattr(plain, name), err_msg=name)
