@@ -3,14 +3,14 @@
 Public API (``docs/design.md``, Python API)::
 
     mesh  = reference_mesh.build(scene, subdivisions=k)        # or dicing_rate=px, or tolerance=eps
-    hits  = reference_mesh.intersect(scene, origins, directions, subdivisions=k, mesh=None, refine=False)
-    frame = reference_mesh.render(scene, subdivisions=k, refine=False)   # idm.Frame with stats
+    hits  = reference_mesh.intersect(scene, origins, directions, subdivisions=k, mesh=None, refine=True)
+    frame = reference_mesh.render(scene, subdivisions=k, refine=True)    # idm.Frame with stats
 
 Where things live: ``grid`` chooses the (u, v) grid lines, ``tessellate`` builds
 the meshes on them (``adaptive`` to a tolerance, crack-free), ``embree`` ray-casts
 them in float32, ``trace`` rebuilds hits in float64 and renders, ``refine``
 refines them on the exact surface with a proven per-ray bound (``refine=True``,
-the harness's default), ``tolerances`` holds every error bound and offset with
+the default; ``refine=False`` gives the facet hits), ``tolerances`` holds every error bound and offset with
 its derivation (measurements: ``python -m harness.measure.reference_accuracy``,
 ``harness.measure.dicing_bench``, ``harness.measure.mesh_bench``).
 Nothing here uses idm's intersection

@@ -107,7 +107,7 @@ def mesh_for(scene, subdivisions=None, mesh=None, dicing_rate=None, tolerance=No
 
 
 def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=None, dicing_rate=None,
-              *, refine=False, tolerance=None):
+              *, refine=True, tolerance=None):
     """First hit of each ray with the reference mesh of the scene.
 
     Parameters
@@ -129,10 +129,11 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
         Instead of ``subdivisions``: dice each patch until its certified bound is below this
         (world units) where rays can meet it (``reference_mesh.adaptive``).
     refine : bool
-        Refine every hit on the exact displaced surface and certify it
+        On (the default): refine every hit on the exact displaced surface and certify it
         (``reference_mesh.refine``): t, position, uv, height and both normals then come
         from the exact surface, ``bound`` is proven and ``uncertain`` marks the rays where
-        no proof was found (those keep the facet hit).  Off: facet hits, ``bound`` NaN.
+        no proof was found (those keep the facet hit).  ``refine=False``: facet hits,
+        ``bound`` NaN.
 
     Returns
     -------
@@ -425,7 +426,7 @@ class MeshEngine(Engine):
         }
 
 
-def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, *, refine=False, tolerance=None):
+def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, *, refine=True, tolerance=None):
     """Render the scene's camera view from its reference mesh.
 
     Parameters
@@ -439,9 +440,9 @@ def render(scene, subdivisions=None, mesh=None, threads=None, dicing_rate=None, 
     tolerance : float, optional
         As for ``intersect``: dicing to a certified triangle bound where rays can meet the surface.
     refine : bool
-        As for ``intersect``: certified hits on the exact surface with per-pixel ``bound`` and
+        As for ``intersect`` (on by default): certified hits on the exact surface with per-pixel ``bound`` and
         ``uncertain``; shadows proven from the exact points (``shadow_uncertain`` marks those
-        that are not, which keep the facet's Embree answer).
+        that are not, which keep the facet's Embree answer); ``refine=False``: the facet render.
 
     Returns
     -------

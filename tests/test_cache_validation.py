@@ -14,7 +14,7 @@ from harness_support import tiny_scene
 @pytest.fixture(scope="module")
 def frame_and_scene():
     scene = tiny_scene("sphere")
-    return reference_mesh.render(scene, subdivisions=1), scene
+    return reference_mesh.render(scene, subdivisions=1, refine=False), scene
 
 
 def rewrite(path, **changes):
@@ -72,8 +72,8 @@ def test_tampered_entries_are_rejected(tmp_path, frame_and_scene, tamper, why):
 def test_run_scene_recomputes_a_rejected_entry(tmp_path, frame_and_scene):
     _, scene = frame_and_scene
     cache = FrameCache(tmp_path)
-    engines = {"idm": lambda s, **kw: reference_mesh.render(s, subdivisions=1),
-               "bump": lambda s, **kw: reference_mesh.render(s, subdivisions=1)}
+    engines = {"idm": lambda s, **kw: reference_mesh.render(s, subdivisions=1, refine=False),
+               "bump": lambda s, **kw: reference_mesh.render(s, subdivisions=1, refine=False)}
     first = runner.run_scene(scene, cache=cache, engines=engines, subdivisions=1)
     (entry,) = tmp_path.glob("*.npz")
     t = first.frames["reference"].t.copy()

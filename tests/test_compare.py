@@ -28,7 +28,7 @@ def _frame(which="sphere"):
     import reference_mesh
 
     scene = tiny_scene(which)
-    return scene, reference_mesh.render(scene, subdivisions=1)
+    return scene, reference_mesh.render(scene, subdivisions=1, refine=False)
 
 
 def frame(which="sphere"):
@@ -242,7 +242,7 @@ def test_compare_attributes_only_differences_beyond_the_reference_bound():
     assert large["position_error_count"] == judged.sum()
     assert large["reference_uncertain_pixels"] == ref.uncertain.sum()
     # a facet reference certifies nothing, and the report says so
-    facet = reference_mesh.render(scene, subdivisions=1)
+    facet = reference_mesh.render(scene, subdivisions=1, refine=False)
     m = compare(ref, facet, scene).metrics
     assert m["reference_certified"] == 0 and math.isnan(m["position_error_attributable_share"])
     assert reference_limits(m, scene.length_scale()) and not reference_limits(large, scene.length_scale())

@@ -182,7 +182,7 @@ def test_intersect_errors_against_reference_mesh_fall_with_k(monkeypatch):
     h = idm.intersect(sc, o, d)
     errs = []
     for k in (1, 2, 4):
-        m = reference_mesh.intersect(sc, o, d, subdivisions=k)
+        m = reference_mesh.intersect(sc, o, d, subdivisions=k, refine=False)
         both = h.hit & m.hit
         errs.append(float(np.percentile(np.linalg.norm(h.position[both] - m.position[both], axis=1), 99)))
     assert errs[0] > errs[1] > errs[2]

@@ -65,7 +65,7 @@ def test_build_sphere_constant_height_within_sagitta(k):
     assert np.max(np.abs(np.linalg.norm(mesh.objects[0].vertices, axis=1) - r)) <= 4e-16 * r
     bound = tolerances.sphere_grid_depth_bound(r, mesh.objects[0].u_lines, mesh.objects[0].v_lines)
     o, d = sphere_rays(3000, seed=k, spread=1.0)
-    hits = reference_mesh.intersect(scene, o, d, mesh=mesh)
+    hits = reference_mesh.intersect(scene, o, d, mesh=mesh, refine=False)
     assert hits.hit.all()                                   # every ray aims inside the sphere
     err = r - np.linalg.norm(hits.position, axis=1)
     assert err.min() >= -1e-14                               # inscribed: never outside
@@ -110,7 +110,7 @@ def test_build_surface_of_revolution_is_inscribed_polyhedron(case, k):
     o = np.stack([3 * np.cos(a), 3 * np.sin(a), z], axis=1)
     d = np.stack([-np.cos(a), -np.sin(a), rng.uniform(-0.1, 0.1, n)], axis=1)
     d += rng.uniform(-0.2, 0.2, (n, 3)) * [1, 1, 0]
-    hits = reference_mesh.intersect(scene, o, d, mesh=mesh)
+    hits = reference_mesh.intersect(scene, o, d, mesh=mesh, refine=False)
     p = hits.position[hits.hit]
     assert hits.hit.mean() > 0.95
     phi = np.mod(np.arctan2(p[:, 1], p[:, 0]), 2 * np.pi)
@@ -142,7 +142,7 @@ def test_build_plane_linear_texture_is_exact_tilted_plane(k):
     target = obj.transform.to_world(obj.surface.S(uv[:, 0], uv[:, 1]))
     o = obj.transform.to_world(np.column_stack([rng.uniform(-1, 1, (n, 2)), np.full(n, 3.0)]))
     d = target - o
-    hits = reference_mesh.intersect(scene, o, d, subdivisions=k)
+    hits = reference_mesh.intersect(scene, o, d, subdivisions=k, refine=False)
     assert hits.hit.all()
     local = obj.transform.to_local(hits.position)
     u, v = local[:, 0] / size[0] + 0.5, local[:, 1] / size[1] + 0.5
@@ -165,7 +165,7 @@ def test_build_plane_bilinear_gap_is_quarter_twist(k):
     xy = rng.uniform(-1 + 1 / W, 1 - 1 / H, (n, 2))          # inside the sample centres: bilinear is exact
     o = np.column_stack([xy, np.full(n, 2.0)])
     d = np.tile([0.0, 0.0, -1.0], (n, 1))
-    hits = reference_mesh.intersect(scene, o, d, subdivisions=k)
+    hits = reference_mesh.intersect(scene, o, d, subdivisions=k, refine=False)
     assert hits.hit.all()
     np.testing.assert_allclose(hits.position[:, :2], xy, rtol=0, atol=1e-15)  # vertical rays: only z is off
     u, v = xy[:, 0] / 2 + 0.5, xy[:, 1] / 2 + 0.5
@@ -190,7 +190,7 @@ def test_intersect_converges_second_order_to_brute_force(surface):
     ks = np.array([1, 2, 4, 8])
     p95 = []
     for k in ks:
-        hits = reference_mesh.intersect(scene, o, d, subdivisions=int(k))
+        hits = reference_mesh.intersect(scene, o, d, subdivisions=int(k), refine=False)
         both = hits.hit & reference.hit
         assert both.mean() > 0.95
         p95.append(np.percentile(np.linalg.norm(hits.position[both] - reference.position[both], axis=1), 95))
@@ -309,7 +309,7 @@ def test_intersect_nearest_hit_across_objects():
     o = np.column_stack([x, y, np.full(400, 5.0)])
     d = np.tile([0.0, 0.0, -1.0], (400, 1))
     mesh = reference_mesh.build(scene, 2)
-    hits = reference_mesh.intersect(scene, o, d, mesh=mesh)
+    hits = reference_mesh.intersect(scene, o, d, mesh=mesh, refine=False)
     near = np.hypot(x, y) < 0.45
     assert np.all(hits.object_id[near] == 1) and np.all(hits.object_id[np.abs(x) > 0.8] == 0)
     o1 = mesh.objects[1]

@@ -85,7 +85,7 @@ def test_refined_hits_lie_on_the_exact_surface_with_its_normal(surface):
     scene = small_scene(surface, "bicubic")
     obj = scene.objects[0]
     o, d = interior_rays(surface, 200, seed=5)
-    facet = reference_mesh.intersect(scene, o, d, subdivisions=1)
+    facet = reference_mesh.intersect(scene, o, d, subdivisions=1, refine=False)
     hits = reference_mesh.intersect(scene, o, d, subdivisions=1, refine=True)
     ok = hits.hit & ~hits.uncertain
     assert ok.mean() > 0.95

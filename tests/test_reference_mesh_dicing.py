@@ -56,9 +56,9 @@ def test_dicing_rate_scales_with_resolution():
 
 def test_dicing_rate_render_matches_uniform_mesh_at_same_k():
     scene = _scene(32)
-    diced = reference_mesh.render(scene, dicing_rate=3.0)
+    diced = reference_mesh.render(scene, dicing_rate=3.0, refine=False)
     k = diced.stats["subdivisions_per_object"][0]
-    uniform = reference_mesh.render(scene, subdivisions=k)
+    uniform = reference_mesh.render(scene, subdivisions=k, refine=False)
     assert np.array_equal(diced.hit, uniform.hit)
     assert np.array_equal(diced.position[diced.hit], uniform.position[uniform.hit])
 

@@ -104,8 +104,8 @@ def test_compact_scene_finds_embreex_own_hits_and_the_same_reference():
         else:
             np.testing.assert_array_equal(bu, first[0])
             np.testing.assert_array_equal(bv, first[1])
-    compact = reference_mesh.intersect(scene, o, d, mesh=mesh)
-    plain = reference_mesh.intersect(scene, o, d, mesh=dataclasses.replace(mesh, _tracer=_embreex_leaves(mesh)))
+    compact = reference_mesh.intersect(scene, o, d, mesh=mesh, refine=False)
+    plain = reference_mesh.intersect(scene, o, d, mesh=dataclasses.replace(mesh, _tracer=_embreex_leaves(mesh)), refine=False)
     assert compact.hit.sum() == hit.sum()
     for name in ("hit", "t", "position", "normal", "shading_normal", "uv", "height", "object_id"):
         np.testing.assert_array_equal(getattr(compact, name), getattr(plain, name), err_msg=name)

@@ -218,7 +218,7 @@ def test_index_warns_when_the_reference_limits_a_comparison(tmp_path):
     from harness_support import tiny_scene
 
     scene = tiny_scene("sphere", camera={"resolution": [16, 16]})
-    facet = lambda s, **kw: reference_mesh.render(s, subdivisions=1)      # noqa: E731 - a facet reference
+    facet = lambda s, **kw: reference_mesh.render(s, subdivisions=1, refine=False)      # noqa: E731 - a facet reference
     res = runner.run_scene(scene, bump=False, engines={"reference": facet})
     index = build_report(tmp_path / "rep", [res])
     text = index.read_text()

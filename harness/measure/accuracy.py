@@ -250,7 +250,7 @@ def mesh_convergence(ks=(1, 2, 4, 8), n=2000, seed=0, interps=("bilinear", "bicu
             h = idm.intersect(sc, o, d)
             cells, prev = [], None
             for k in ks:
-                m = reference_mesh.intersect(sc, o, d, subdivisions=k)
+                m = reference_mesh.intersect(sc, o, d, subdivisions=k, refine=False)
                 both = h.hit & m.hit
                 e = np.linalg.norm(h.position[both] - m.position[both], axis=1) / sc.length_scale()
                 med, p99 = float(np.median(e)), float(np.percentile(e, 99))

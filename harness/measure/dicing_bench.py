@@ -54,7 +54,7 @@ for g, om in enumerate(mesh.objects):
         bound = max(bound, float(np.max(om.bound[prim[sel]])))
 del geom, prim, bu, bv, sel          # the bench's own arrays: not part of the reference's peak
 t0 = time.perf_counter()
-hits = reference_mesh.intersect(scene, o, d, mesh=mesh)
+hits = reference_mesh.intersect(scene, o, d, mesh=mesh, refine=False)
 trace += time.perf_counter() - t0
 print(json.dumps({"triangles": mesh.n_triangles, "build": build, "trace": trace, "bound": bound,
                   "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))

@@ -124,12 +124,12 @@ o, d = scene.camera.rays()
 mesh = reference_mesh.build(scene, k)
 tracer = mesh.tracer()
 unit = d / np.linalg.norm(d, axis=1)[:, None]
-reference_mesh.intersect(scene, o, d, mesh=mesh, threads=threads)           # warm: kernels loaded
+reference_mesh.intersect(scene, o, d, mesh=mesh, threads=threads, refine=False)           # warm: kernels loaded
 tracer.intersect(o, unit, threads)
 wall, cpu, embree = [], [], []
 for _ in range(repeats):
     t0, c0 = time.perf_counter(), time.process_time()
-    reference_mesh.intersect(scene, o, d, mesh=mesh, threads=threads)
+    reference_mesh.intersect(scene, o, d, mesh=mesh, threads=threads, refine=False)
     wall.append(time.perf_counter() - t0)
     cpu.append(time.process_time() - c0)
     t0 = time.perf_counter()
