@@ -29,12 +29,18 @@ import numpy as np
 from numba import prange
 
 from idm._numba_config import kernel, parallel_kernel
-from idm.surfaces._kernels import PLANE, SPHERE, TWO_PI, to_uvh
+from idm.surfaces._kernels import CYLINDER, PLANE, SPHERE, TWO_PI, to_uvh
 from idm.texture._kernels import MIDPOINT4, reconstruct, value
 
 NAN = np.nan
 INF = np.inf
 EPS = float(np.finfo(np.float64).eps)
+MAX_PROBES = 12
+"""Trials past a point within the rounding floor of g (doubling from that floor) before a
+march gives up there."""
+SLOPE_ROUNDING = 4.0
+"""The enclosure of g' is widened by this many times ``G_ROUNDING_ULPS`` ulps of the Lipschitz
+constant (its terms are each a few ulps of at most the constant)."""
 
 
 @kernel(inline="always")
@@ -77,33 +83,51 @@ def _cell(H, W, periodic, u, v):
     return i, j
 
 
+@kernel(inline="always")
+def _ivmul(a0, a1, b0, b1):
+    """The product of the intervals [a0, a1] and [b0, b1]: (low, high)."""
+    p, q, r, s = a0 * b0, a0 * b1, a1 * b0, a1 * b1
+    return min(min(p, q), min(r, s)), max(max(p, q), max(r, s))
+
+
 @kernel
-def terms(kind, sp, grad, A, interp, periodic, levels, radii, second, consts,
-          ox, oy, oz, dx, dy, dz, dlen, onorm, t, span):
-    """At o + t d: (g, eps_g, Lipschitz constant over [t, t + span'], span', t distance to the
-    domain and shell), as ``ObjectField.step_terms`` of the numpy description."""
-    t_abs, t_min, t_max, lscale, ulp_eps, axis_fraction = consts
+def terms(ob, ray, t, span):
+    """At o + t d: g, eps_g, the Lipschitz constant over [t, t + span'], span', the t distance
+    to the domain and shell, the enclosure (low, high) of g' over [t, t + span'], g'(t), and
+    whether the point is in the (u, v) domain (``refine``, module docstring).
+
+    ``ob`` is the object's tuple (``refine.ObjectField.kernel_args``), ``ray`` the tuple
+    (ox, oy, oz, dx, dy, dz, |d|, |o|) in its frame."""
+    kind, sp, grad, A, interp, periodic, levels, radii, second, consts = ob
+    ox, oy, oz, dx, dy, dz, dlen, onorm = ray
+    t_abs, t_min, t_max, lscale, ulp_eps, axis_fraction = (consts[0], consts[1], consts[2], consts[3],
+                                                            consts[4], consts[5])
     x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
     u, v, h = to_uvh(kind, sp, x, y, z)
     T, T_u, T_v = reconstruct(A, interp, periodic, u, v)
     g = h - T
+    rho, r3 = 0.0, 0.0
     if kind == PLANE:
         span_eff = span
         gu, gv = grad[0], grad[1]
         du = _nmax(0.0, _nmax(-u, u - 1.0)) * sp[0]
         dv = _nmax(0.0, _nmax(-v, v - 1.0)) * sp[1]
         dom = _nmax(du, dv) / dlen
+        inside = du == 0.0 and dv == 0.0
     else:
         rho = math.hypot(x, y)
         span_eff = _nmin(span, axis_fraction * rho / dlen)
         move = dlen * span_eff
         gu = 1.0 / (TWO_PI * (rho - move))
         if kind == SPHERE:
-            gv = 1.0 / (math.pi * (math.sqrt(x * x + y * y + z * z) - move))
+            r3 = math.sqrt(x * x + y * y + z * z)
+            gv = 1.0 / (math.pi * (r3 - move))
             dom = 0.0
+            inside = True
         else:
             gv = grad[1]
             dom = _nmax(0.0, _nmax(-v, v - 1.0)) / gv / dlen
+            inside = 0.0 <= v <= 1.0
     move = dlen * span_eff
     du, dv = gu * move, gv * move
     H, W = A.shape
@@ -115,86 +139,156 @@ def terms(kind, sp, grad, A, interp, periodic, levels, radii, second, consts,
     level = 0
     while level < len(radii) and radii[level] < need:
         level += 1
-    tu, tv = levels[level, 0, row, col], levels[level, 1, row, col]
+    tu_all, tv_all = levels[level, 0, row, col], levels[level, 1, row, col]
+    tu, tv = tu_all, tv_all
     # the Taylor bound inside one smooth piece
     xf, yf = u * W - 0.5, v * H - 0.5
     f, gg = xf - np.floor(xf), yf - np.floor(yf)
     df, dg = du * W, dv * H
-    inside = (f - df >= 0) and (f + df < 1) and (gg - dg >= 0) and (gg + dg < 1)
+    smooth = (f - df >= 0) and (f + df < 1) and (gg - dg >= 0) and (gg + dg < 1)
     if interp == MIDPOINT4:
-        inside = inside and (abs(gg - f) > df + dg) and (abs(gg + f - 1) > df + dg)
-    if inside:
+        smooth = smooth and (abs(gg - f) > df + dg) and (abs(gg + f - 1) > df + dg)
+    eu, ev = INF, INF
+    if smooth:
         tuu, tuv, tvv = second[0, row, col], second[1, row, col], second[2, row, col]
-        tu = _nmin(tu, abs(T_u) + tuu * du + tuv * dv)
-        tv = _nmin(tv, abs(T_v) + tuv * du + tvv * dv)
+        eu, ev = tuu * du + tuv * dv, tuv * du + tvv * dv
+        tu = _nmin(tu, abs(T_u) + eu)
+        tv = _nmin(tv, abs(T_v) + ev)
     a, b = tu * gu, tv * gv
     lip_rel = math.sqrt(1.0 + a * a + b * b)
     size = onorm + abs(t) * dlen + lscale
     eps_g = ulp_eps * (size * lip_rel + t_abs)
     shell = _nmax(h - t_max, t_min - h) - ulp_eps * size
     dom = _nmax(dom, shell / dlen)
-    return g, eps_g, dlen * lip_rel, span_eff, dom
+    lip = dlen * lip_rel
+    # g' = h' - T_u u' - T_v v' along the ray (d/dt of h, u, v: module docstring), at t and
+    # over [t, t + span']: h' is non-decreasing (h is convex along a line off the plane),
+    # u', v' move by at most span' times their second-derivative bounds
+    if kind == PLANE:
+        hp, up, vp = dz, dx / sp[0], dy / sp[1]
+        hl, hh, ul, uh, vl, vh = hp, hp, up, up, vp, vp
+    else:
+        dxy2 = dx * dx + dy * dy
+        rho_min = rho - move
+        rhop = (x * dx + y * dy) / rho
+        up = (x * dy - y * dx) / (TWO_PI * rho * rho)
+        uw = span_eff * dxy2 / (TWO_PI * rho_min * rho_min)
+        ul, uh = up - uw, up + uw
+        curv = span_eff * dxy2 / rho_min                 # the variation of rho' over the stretch
+        if kind == SPHERE:
+            r_min = r3 - move
+            hp = (x * dx + y * dy + z * dz) / r3
+            hl, hh = hp, hp + span_eff * dlen * dlen / r_min
+            vp = (rho * dz - z * rhop) / (math.pi * r3 * r3)
+            vw = span_eff * dlen * dlen * (1.0 / (r_min * r_min) + 1.0 / (r_min * rho_min)) / math.pi
+            vl, vh = vp - vw, vp + vw
+        elif kind == CYLINDER:
+            hp = rhop
+            hl, hh = hp, hp + curv
+            vp = dz * gv
+            vl, vh = vp, vp
+        else:                                            # cone: v = gv (rho sin a + z cos a) - const
+            ca, sa = sp[4], sp[5]
+            hp = ca * rhop - sa * dz
+            hl, hh = hp, hp + ca * curv
+            vp = gv * (sa * rhop + ca * dz)
+            vl, vh = vp, vp + gv * sa * curv
+    ul, uh = _nmax(ul, -gu * dlen), _nmin(uh, gu * dlen)
+    vl, vh = _nmax(vl, -gv * dlen), _nmin(vh, gv * dlen)
+    if smooth:
+        tul, tuh = _nmax(T_u - eu, -tu_all), _nmin(T_u + eu, tu_all)
+        tvl, tvh = _nmax(T_v - ev, -tv_all), _nmin(T_v + ev, tv_all)
+    else:
+        tul, tuh, tvl, tvh = -tu_all, tu_all, -tv_all, tv_all
+    pul, puh = _ivmul(tul, tuh, ul, uh)
+    pvl, pvh = _ivmul(tvl, tvh, vl, vh)
+    widen = SLOPE_ROUNDING * ulp_eps * lip
+    slo = hl - puh - pvh - widen
+    shi = hh - pul - pvl + widen
+    if not (slo >= -lip):
+        slo = -lip
+    if not (shi <= lip):
+        shi = lip
+    gd = hp - T_u * up - T_v * vp
+    return g, eps_g, lip, span_eff, dom, slo, shi, gd, inside
 
 
 @kernel(inline="always")
-def _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, t):
+def _ray(rays, r):
+    return (rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], rays[r, 4], rays[r, 5], rays[r, 6], rays[r, 7])
+
+
+@parallel_kernel
+def point_terms(ob, rays, t, out):
+    """g, eps_g and whether the point is in the (u, v) domain (1.0 / 0.0), at o + t d (span 0),
+    into the columns of ``out``.  ``rays`` (n, 8): o, d, |d|, |o|."""
+    for r in prange(len(t)):
+        g, eps_g, _, _, _, _, _, _, inside = terms(ob, _ray(rays, r), t[r], 0.0)
+        out[r, 0], out[r, 1], out[r, 2] = g, eps_g, 1.0 if inside else 0.0
+
+
+@kernel(inline="always")
+def _step(g, eps_g, lip, span_eff, dom, slo, shi):
+    """The certified step from a point (module docstring of ``refine``): (step, reach)."""
+    mag = abs(g) - eps_g
+    if mag > 0.0:
+        dec = -slo if g > 0.0 else shi                  # fastest decrease of |g| on the stretch
+        reach = mag / lip
+        if dec <= 0.0:
+            reach = INF
+        elif mag / dec > reach:
+            reach = mag / dec
+    elif mag == mag:
+        reach = 0.0
+    else:
+        reach = NAN
+    return _nmax(_nmin(reach, span_eff), dom), reach
+
+
+@kernel(inline="always")
+def _g(ob, ray, t):
+    """g at o + t d (no bounds)."""
+    kind, sp, _, A, interp, periodic = ob[0], ob[1], ob[2], ob[3], ob[4], ob[5]
+    ox, oy, oz, dx, dy, dz = ray[0], ray[1], ray[2], ray[3], ray[4], ray[5]
     u, v, h = to_uvh(kind, sp, ox + t * dx, oy + t * dy, oz + t * dz)
     return h - value(A, interp, periodic, u, v)
 
 
 @parallel_kernel
-def point_terms(kind, sp, grad, A, interp, periodic, levels, radii, second, consts,
-                o, d, dlen, onorm, t, g_out, eps_out, in_out):
-    """g, eps_g and whether the point is in the (u, v) domain, at o + t d (span 0)."""
-    for r in prange(len(t)):
-        g, eps_g, _, _, _ = terms(kind, sp, grad, A, interp, periodic, levels, radii, second,
-                                  consts, o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2],
-                                  dlen[r], onorm[r], t[r], 0.0)
-        x, y, z = o[r, 0] + t[r] * d[r, 0], o[r, 1] + t[r] * d[r, 1], o[r, 2] + t[r] * d[r, 2]
-        u, v, _ = to_uvh(kind, sp, x, y, z)
-        g_out[r], eps_out[r] = g, eps_g
-        if kind == SPHERE:
-            in_out[r] = True
-        elif kind == PLANE and not (0.0 <= u <= 1.0):
-            in_out[r] = False
-        else:
-            in_out[r] = 0.0 <= v <= 1.0
-
-
-@parallel_kernel
-def march_rows(kind, sp, grad, A, interp, periodic, levels, radii, second, consts,
-               o, d, dlen, onorm, lo, hi, b, gb, gap, max_steps, status, ta_out, tb_out, a_out,
-               fa_out, fb_out, pt_out, pg_out, steps_out):
+def march_rows(ob, rays, ends, cfg, res, ints):
     """The march of ``refine.march`` on each ray (its loop, one ray at a time).
 
-    Writes per ray: status (1 where the stretch was proven root-free, or was empty; the
-    bracket's sign-change check is the caller's), t_a, t_b, Illinois' a and g there, g(t_b),
-    the last march point with a reliable sign and g there, and the evaluations."""
-    for r in prange(len(lo)):
-        ox, oy, oz, dx, dy, dz = o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2]
-        dl, on, lo_r, hi_r = dlen[r], onorm[r], lo[r], hi[r]
-        tb, fb = b[r], gb[r]
+    ``ends`` (n, 4): lo, hi, bracket end b (NaN: none) and g there; ``cfg`` (gap, max_steps,
+    search).  Writes ``res`` (n, 7): t_a, t_b (NaN: no bracket), Illinois' a and g there,
+    g(t_b), the last march point with a reliable sign and g there; ``ints`` (n, 2): status (1
+    where the stretch was proven root-free, or was empty, or a bracket is held; the
+    bracket's sign-change check is the caller's) and the evaluations.  With ``search``, a
+    row without a bracket tries Newton's overshot prediction of the root ahead where its
+    step falls short of its stretch, and holds a bracket from there on when the sign there
+    is reliably the other one."""
+    gap, max_steps, search = cfg
+    for r in prange(rays.shape[0]):
+        ray = _ray(rays, r)
+        lo_r, hi_r, tb, fb = ends[r, 0], ends[r, 1], ends[r, 2], ends[r, 3]
         bracket = math.isfinite(tb)
         ta = lo_r
         stop = tb if bracket else hi_r
         span = _nmax(stop - lo_r, 0.0)
         a, fa = ta, NAN
-        side, unsure, steps, stat = 0, 0, 0, 0
+        side, steps, stat, probes = 0, 0, 0, 0
         trial, p_t, p_g = NAN, NAN, NAN
         if stop < lo_r:
             stat = 1
         if lo_r <= stop:
             while True:
-                g, eps_g, lip, span_eff, dom = terms(kind, sp, grad, A, interp, periodic, levels,
-                                                     radii, second, consts, ox, oy, oz, dx, dy,
-                                                     dz, dl, on, ta, span)
+                g, eps_g, lip, span_eff, dom, slo, shi, gd, _ = terms(ob, ray, ta, span)
                 if abs(g) > eps_g:
                     p_t, p_g = ta, g
                 if not math.isfinite(fa):
                     fa = g
                 # Illinois on [a, b]: the trial proposed last round, evaluated now
                 if bracket and math.isfinite(trial):
-                    gm = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, trial)
+                    gm = _g(ob, ray, trial)
                     if abs(gm) > eps_g:
                         if _sign(gm) == _sign(fb):
                             if side == 1:
@@ -204,35 +298,57 @@ def march_rows(kind, sp, grad, A, interp, periodic, levels, radii, second, const
                             if side == -1:
                                 fb *= 0.5
                             a, fa, side = trial, gm, -1
-                    else:
-                        unsure += 1
                 steps += 1
                 # the certified step
                 if ta >= a:
                     a, fa = ta, g
-                reach = _nmax(abs(g) - eps_g, 0.0) / lip
-                step = _nmax(_nmin(reach, span_eff), dom)
+                step, reach = _step(g, eps_g, lip, span_eff, dom, slo, shi)
                 span = 2.0 * span_eff if reach >= span_eff else 2.0 * reach
+                newton = NAN                     # Newton's distance to the root ahead
+                if abs(g) > eps_g and g * gd < 0.0:
+                    newton = abs(g) / abs(gd)
+                t_prev = ta
                 t_new = ta + step
                 ta = _nmin(t_new, tb) if bracket else t_new
+                # the float64 floor of the root: how far past a point within eps_g of zero g
+                # can be of reliable sign (2 eps_g over the slope there)
+                floor = _nmax(2.0 * eps_g / abs(gd), 4.0 * EPS * abs(ta)) if abs(gd) > 0.0 else INF
+                tt = NAN
+                if search and not bracket and ta < hi_r:
+                    if newton == newton and reach < span_eff:
+                        tt = _nmin(t_prev + 2.0 * newton, hi_r)
+                    elif abs(g) <= eps_g and p_g == p_g and probes < MAX_PROBES and floor < INF:
+                        tt = _nmin(ta + floor * 2.0 ** probes, hi_r)
+                        probes += 1
+                    if tt > ta:
+                        gt, et, _, _, _, _, _, _, inside = terms(ob, ray, tt, 0.0)
+                        steps += 1
+                        if inside and abs(gt) > et and _sign(gt) != _sign(p_g):
+                            bracket = True
+                            tb, fb, a, fa = tt, gt, t_prev, g
                 stalled = step <= 4 * EPS * abs(ta)
                 done_free = (not bracket) and ta >= hi_r
                 done_root = bracket and (tb - ta <= gap)
                 if done_free:
                     stat = 1
-                stuck = stalled and ((not bracket) or unsure >= 3)
+                stuck = stalled and probes >= MAX_PROBES
                 if done_free or done_root or stuck or steps >= max_steps:
                     break
                 if bracket:
-                    aa = _nmax(a, ta)
-                    m = tb - fb * (tb - aa) / (fb - fa)
-                    if not math.isfinite(m) or m <= aa or m >= tb:
-                        m = 0.5 * (aa + tb)
-                    # after a trial on rounding noise, try just above it (a sure inside sign
-                    # there closes the bracket to within the gap)
-                    if unsure > 0 and math.isfinite(trial):
-                        m = _nmin(trial + 0.5 * gap * unsure, 0.5 * (trial + tb))
+                    if abs(g) <= eps_g:
+                        # the lower end sits within the rounding floor of a root: try past it,
+                        # doubling from the floor, for a sure sign (it closes the bracket)
+                        first = floor if floor < INF else 0.5 * gap
+                        m = _nmin(ta + first * 2.0 ** probes, 0.5 * (ta + tb))
+                        probes += 1
+                    else:
+                        aa = _nmax(a, ta)
+                        m = tb - fb * (tb - aa) / (fb - fa)
+                        if not math.isfinite(m) or m <= aa or m >= tb:
+                            m = 0.5 * (aa + tb)
+                        if newton == newton and aa < t_prev + 2.0 * newton < tb:
+                            m = t_prev + 2.0 * newton
                     trial = m
-        status[r] = stat
-        ta_out[r], tb_out[r], a_out[r], fa_out[r], fb_out[r] = ta, tb, a, fa, fb
-        pt_out[r], pg_out[r], steps_out[r] = p_t, p_g, steps
+        ints[r, 0], ints[r, 1] = stat, steps
+        res[r, 0], res[r, 1], res[r, 2], res[r, 3] = ta, tb, a, fa
+        res[r, 4], res[r, 5], res[r, 6] = fb, p_t, p_g

@@ -205,31 +205,34 @@ class ObjectField:
         return ok
 
     def kernel_args(self):
-        """The object's arguments of the kernels in ``_kernels_refine`` (built once)."""
+        """The object's record for the kernels in ``_kernels_refine`` (one tuple, built once)."""
         if self._kernel_args is None:
             tex, tables = self.obj.texture, self.tables
             kind, sp = pack_surface(self.surface, self.t_min, self.t_max)
             grad = np.array([getattr(self, "grad_u", np.nan), getattr(self, "grad_v", np.nan)])
             consts = (tables.t_abs, self.t_min, self.t_max, self.length_scale,
                       G_ROUNDING_ULPS * EPS, SPAN_AXIS_FRACTION)
-            self._kernel_args = (kind, sp, grad, np.ascontiguousarray(tex.heights, np.float64),
-                                 INTERP_CODES[tex.interpolation], bool(tex.periodic_u),
-                                 np.ascontiguousarray(tables.levels), tables.radii,
-                                 np.ascontiguousarray(tables.second), consts)
+            self._kernel_args = (int(kind), sp, grad, np.ascontiguousarray(tex.heights, np.float64),
+                                 int(INTERP_CODES[tex.interpolation]), bool(tex.periodic_u),
+                                 np.ascontiguousarray(tables.levels), np.ascontiguousarray(tables.radii),
+                                 np.ascontiguousarray(tables.second), np.array(consts, np.float64))
         return self._kernel_args
 
     def point_terms(self, o, d, t):
         """At o + t d (local): g, eps_g (see ``march``) and whether the point is in the
         surface's (u, v) domain."""
-        n = len(t)
-        g, eps_g, inside = np.empty(n), np.empty(n), np.empty(n, bool)
-        o, d = np.ascontiguousarray(o, np.float64), np.ascontiguousarray(d, np.float64)
-        _k.point_terms(*self.kernel_args(), o, d, np.linalg.norm(d, axis=1),
-                       np.linalg.norm(o, axis=1), np.ascontiguousarray(t, np.float64), g, eps_g, inside)
-        return g, eps_g, inside
+        out = np.empty((len(t), 3))
+        _k.point_terms(self.kernel_args(), _ray_table(o, d), np.ascontiguousarray(t, np.float64), out)
+        return out[:, 0], out[:, 1], out[:, 2] != 0.0
 
 
-def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS):
+def _ray_table(o, d):
+    """(n, 8) float64 rows o, d, |d|, |o| of local rays: the kernels' ray records."""
+    o, d = np.asarray(o, np.float64), np.asarray(d, np.float64)
+    return np.ascontiguousarray(np.column_stack([o, d, np.linalg.norm(d, axis=1), np.linalg.norm(o, axis=1)]))
+
+
+def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, search=False):
     """Certified march (and, with a bracket end ``b``, root refinement) of g on [lo, hi].
 
     Parameters
@@ -240,38 +243,42 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS):
     b, gb : (n,) optional bracket ends (``b <= hi``, in the domain, ``|g(b)| > eps_g``) and g
         there; rows with NaN ``b`` have none
     gap : a bracketed row stops when ``b - t_a <= gap``
+    search : rows without a bracket look for a root ahead (Newton's overshot prediction,
+        where the certified step falls short): one found is bracketed and refined like a
+        given bracket
 
     Returns
     -------
     status : (n,) int8
-        1: proven (no surface root on [lo, hi]; with a bracket: the first root on [lo, hi]
-        lies in [t_a, t_b]); 0: no proof (the march stalled or ran out of steps, or the
-        bracket's sign change could not be confirmed).
+        1: proven (no bracket: no surface root on [lo, hi]; a bracket, given or found: the
+        first root on [lo, hi] lies in [t_a, t_b]); 0: no proof (the march stalled or ran out
+        of steps, or the bracket's sign change could not be confirmed).
     t_a, t_b, root : (n,) float64
         Certified lower end, bracket end (NaN without one) and the regula-falsi root.
     steps : (n,) int64
     """
     n = len(o)
     o, d = np.ascontiguousarray(o, np.float64), np.ascontiguousarray(d, np.float64)
-    lo, hi = np.ascontiguousarray(lo, np.float64), np.ascontiguousarray(hi, np.float64)
-    b = np.full(n, np.nan) if b is None else np.ascontiguousarray(b, np.float64)
-    gb = np.full(n, np.nan) if gb is None else np.ascontiguousarray(gb, np.float64)
-    bracket = np.isfinite(b)
-    status = np.zeros(n, np.int8)
-    steps = np.zeros(n, np.int64)
-    ta, tb, a, fa, fb, p_t, p_g = (np.empty(n) for _ in range(7))
+    ends = np.empty((n, 4))
+    ends[:, 0], ends[:, 1] = lo, hi
+    ends[:, 2] = np.nan if b is None else b
+    ends[:, 3] = np.nan if gb is None else gb
+    res, ints = np.empty((n, 7)), np.empty((n, 2), np.int64)
     # the loop of the module docstring, one ray at a time (``_kernels_refine.march_rows``)
-    _k.march_rows(*field.kernel_args(), o, d, np.linalg.norm(d, axis=1), np.linalg.norm(o, axis=1),
-                  lo, hi, b, gb, float(gap), int(max_steps), status, ta, tb, a, fa, fb, p_t, p_g, steps)
+    _k.march_rows(field.kernel_args(), _ray_table(o, d), ends, (float(gap), int(max_steps), bool(search)),
+                  res, ints)
+    status = ints[:, 0].astype(np.int8)
+    ta, tb, a, fa, fb, p_t, p_g = (np.ascontiguousarray(res[:, i]) for i in range(7))
     # bracketed rows: a root on [p, t_b] (sign change, [p, t_b] inside the domain) and none on
     # [lo, t_a) with p <= t_a put the first root in [t_a, t_b]
-    return finish_march(field, o, d, bracket, status, ta, tb, a, fa, fb, p_t, p_g, steps)
+    return finish_march(field, o, d, np.isfinite(tb), status, ta, tb, a, fa, fb, p_t, p_g, ints[:, 1].copy())
 
 
 def finish_march(field, o, d, bracket, status, ta, tb, a, fa, fb, p_t, p_g, steps):
-    """The march's last step, shared by every implementation of the loop: a bracketed row is
-    certified (status 1) when g changes sign on [p, t_b] inside the domain; the root estimate
-    is the secant of the final bracket, clipped to [t_a, t_b]."""
+    """The march's last step: a bracketed row is certified (status 1) when g changes sign on
+    [p, t_b] inside the domain, else not (0); the root estimate is the secant of the final
+    bracket, clipped to [t_a, t_b]."""
+    status[bracket] = 0
     rows = np.flatnonzero(bracket & np.isfinite(p_t))
     if rows.size:
         ok = (np.sign(p_g[rows]) != np.sign(fb[rows])) & field.segment_in_domain(
@@ -343,7 +350,10 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
     proven : (n,) bool
         Hits: the first root of the hit object's g lies in [t_a, t_b], no other object has
         a root before t_b, and ``t_b - t_a <= USEFUL_BOUND_RELATIVE`` x scene size; misses:
-        no object has a root along the ray.
+        no object has a root along the ray.  The mesh only says where to look first: a mesh
+        miss may be proven a hit and a mesh hit a miss or a hit on another object.
+    hit_object : (n,) int64, the object of the proven first hit (-1: a proven miss, or the
+        mesh's object where not proven)
     t : (n,) float64, the refined t (the mesh's where not proven; inf on misses)
     bound : (n,) float64, t_b - t_a on proven hits, 0 on proven misses, inf elsewhere
     steps : (n,) int64, evaluations of the march
@@ -351,48 +361,52 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
     n = len(origins)
     gap = GAP_RELATIVE * scene.length_scale()
     proven = np.ones(n, bool)
-    t_out = np.where(object_id >= 0, t_mesh, np.inf)
-    bound = np.where(object_id >= 0, np.inf, 0.0)
+    hit_object = np.full(n, -1, np.int64)
+    t_out = np.full(n, np.inf)
     steps = np.zeros(n, np.int64)
-    t_b_all = np.full(n, np.inf)
+    t_a_all, t_b_all = np.full(n, np.inf), np.full(n, np.inf)
     local = []
     for obj, field in zip(scene.objects, fields):
         o = obj.transform.to_local(origins)
         d = obj.transform.vector_to_local(directions)
         lo, hi = field.ball_interval(o, d)
         local.append((o, d, np.maximum(lo, 0.0), hi))
-    # the hit object: bracket and refine
+    # the object the mesh hit: bracket from the mesh hit and refine; where the mesh gives no
+    # bracket, the march searches the whole stretch for the first root
     for k, field in enumerate(fields):
         rows = np.flatnonzero(object_id == k)
         if rows.size == 0:
             continue
         o, d, lo, hi = (x[rows] for x in local[k])
         b, gb = _bracket_end(field, o, d, lo, t_mesh[rows], reach[rows], hi)
-        ok = np.isfinite(b)
-        proven[rows[~ok]] = False
-        r = rows[ok]
-        if r.size == 0:
-            continue
-        status, ta, tb, root, st = march(field, o[ok], d[ok], lo[ok], hi[ok], b[ok], gb[ok], gap)
-        steps[r] += st
-        good = status == 1
-        proven[r[~good]] = False
-        t_out[r[good]] = root[good]
-        bound[r[good]] = tb[good] - ta[good]
-        t_b_all[r[good]] = tb[good]
-    # every other object (and every object on a miss): no root before t_b
+        status, ta, tb, root, st = march(field, o, d, lo, hi, b, gb, gap, search=True)
+        steps[rows] += st
+        proven[rows[status != 1]] = False
+        found = (status == 1) & np.isfinite(tb)
+        r = rows[found]
+        hit_object[r], t_out[r], t_a_all[r], t_b_all[r] = k, root[found], ta[found], tb[found]
+    # every other object: no root before t_b, or a bracketed root wholly before t_a
     for k, field in enumerate(fields):
         o, d, lo, hi = local[k]
         end = np.minimum(hi, t_b_all)
         rows = np.flatnonzero(proven & (object_id != k) & (lo <= end))
         if rows.size == 0:
             continue
-        status, _, _, _, st = march(field, o[rows], d[rows], lo[rows], end[rows])
+        status, ta, tb, root, st = march(field, o[rows], d[rows], lo[rows], end[rows], gap=gap, search=True)
         steps[rows] += st
         proven[rows[status != 1]] = False
+        found = (status == 1) & np.isfinite(tb)
+        first = found & (tb <= t_a_all[rows])
+        proven[rows[found & ~first]] = False              # brackets overlap: which is first is open
+        r = rows[first]
+        hit_object[r], t_out[r], t_a_all[r], t_b_all[r] = k, root[first], ta[first], tb[first]
+    with np.errstate(invalid="ignore"):
+        bound = np.where(hit_object >= 0, t_b_all - t_a_all, 0.0)
     proven &= bound <= USEFUL_BOUND_RELATIVE * scene.length_scale()
     bound[~proven] = np.inf
-    return proven, t_out, bound, steps
+    hit_object[~proven] = object_id[~proven]
+    t_out[~proven] = np.where(object_id[~proven] >= 0, t_mesh[~proven], np.inf)
+    return proven, hit_object, t_out, bound, steps
 
 
 SHADOW_START_RELATIVE = 1e-9
@@ -451,14 +465,18 @@ def shadow_proofs(scene, fields, origins, directions, tfar, hint_object, hint_t,
             break
         beyond = hint_t[again] + np.where(np.isfinite(hint_reach[again]), hint_reach[again], 0.0)
         hint_object[again], hint_t[again], hint_reach[again] = next_hint(again, beyond)
-    # free: no object has a root on the segment
+    # free: no object has a root on the segment; a march that finds a bracketed root on its
+    # way proves the segment blocked instead
     free = ~proven
     for k, field in enumerate(fields):
         o, d, lo, hi = local[k]
         rows = np.flatnonzero(free & (lo <= hi))
         if rows.size == 0:
             continue
-        status, *_ = march(field, o[rows], d[rows], lo[rows], hi[rows])
-        free[rows[status != 1]] = False
+        status, _, tb, _, _ = march(field, o[rows], d[rows], lo[rows], hi[rows], gap=np.inf, search=True)
+        root = (status == 1) & np.isfinite(tb)
+        proven[rows[root]] = True
+        blocked[rows[root]] = True
+        free[rows[(status != 1) | root]] = False
     proven |= free
     return proven, blocked

@@ -196,7 +196,8 @@ def _blank_hits(n, threads):
 
 
 def _refine(scene, mesh, hits, origins, directions, reach):
-    """Replace the facet hits by certified exact ones where the proof succeeds (``refine``)."""
+    """Replace the facet hits by certified exact ones where the proof succeeds (``refine``);
+    a proven miss clears the facet hit, and a mesh miss proven a hit becomes one."""
     from idm.shading import fill_attributes
 
     from .refine import refine, scene_fields
@@ -204,23 +205,31 @@ def _refine(scene, mesh, hits, origins, directions, reach):
     if mesh._fields is None:
         mesh._fields = scene_fields(scene)
     n = len(hits)
-    proven, t, bound, steps = np.empty(n, bool), np.empty(n), np.empty(n), np.empty(n, np.int64)
+    proven, obj, t, bound = np.empty(n, bool), np.empty(n, np.int64), np.empty(n), np.empty(n)
+    steps = np.empty(n, np.int64)
     for sl in ray_chunks(n, REFINE_CHUNK):                # every ray is proven on its own
-        proven[sl], t[sl], bound[sl], steps[sl] = refine(scene, mesh._fields, origins[sl], directions[sl],
-                                                         hits.object_id[sl], hits.t[sl], reach[sl])
+        proven[sl], obj[sl], t[sl], bound[sl], steps[sl] = refine(
+            scene, mesh._fields, origins[sl], directions[sl], hits.object_id[sl], hits.t[sl], reach[sl])
     hits.steps += steps
     hits.bound[:] = bound
     hits.uncertain[:] = ~proven
-    rows = np.flatnonzero(proven & hits.hit)
+    gone = np.flatnonzero(proven & (obj < 0) & hits.hit)     # a facet hit the proof finds empty
+    if gone.size:
+        hits.hit[gone], hits.t[gone], hits.object_id[gone] = False, np.inf, -1
+        for field in (hits.position, hits.normal, hits.shading_normal, hits.uv, hits.height):
+            field[gone] = np.nan
+    rows = np.flatnonzero(proven & (obj >= 0))
     if rows.size == 0:
         return
+    hits.hit[rows] = True
+    hits.object_id[rows] = obj[rows]
     hits.t[rows] = t[rows]
     hits.position[rows] = origins[rows] + t[rows, None] * directions[rows]
     uv = np.full((len(hits), 2), np.nan)
-    for k, obj in enumerate(scene.objects):
-        sel = rows[hits.object_id[rows] == k]
+    for k, o in enumerate(scene.objects):
+        sel = rows[obj[rows] == k]
         if sel.size:
-            u, v, _ = obj.surface.to_uvh(obj.transform.to_local(hits.position[sel]))
+            u, v, _ = o.surface.to_uvh(o.transform.to_local(hits.position[sel]))
             uv[sel] = np.stack([u, v], axis=1)
     fill_attributes(scene, hits, hits.object_id, uv, rows=rows)
 
@@ -396,6 +405,9 @@ class MeshEngine(Engine):
         if self._last is not None and int(np.count_nonzero(self._last[0])) == len(hits):
             rows = np.flatnonzero(self._last[0])
             position, normal = self._last[1][rows], self._last[2][rows]
+            # a mesh miss the proof found a hit has no facet: its exact point and normal stand in
+            new = np.isnan(position[:, 0])
+            position[new], normal[new] = hits.position[new], hits.normal[new]
         blocked = np.zeros(len(hits), bool)
         o, d, tfar = shadow_rays(light, position, normal, self.tracer.offset)
         live = tfar > 0
