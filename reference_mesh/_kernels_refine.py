@@ -1,24 +1,25 @@
 """numba kernels of the certified refinement (``reference_mesh.refine``): the march per ray.
 
 The proof is the one derived in ``reference_mesh.refine`` (module docstring); these kernels
-evaluate the same formulas, in the same order of operations, one ray at a time, so a ray's
-march takes the same steps as the vectorised description there (results agree to the
-rounding of ``atan2``/``hypot`` between numpy and numba; the tests compare them with an
-independent numpy version).  They use only the scene model's point map and evaluation
-(``idm.surfaces._kernels.to_uvh``) and the reconstruction (``idm.texture._kernels``),
-never idm's search.
+evaluate its formulas one ray at a time (the slope enclosure is checked against divided
+differences of g in ``tests/test_reference_mesh_certified.py``).  They use only the scene
+model's point map and evaluation (``idm.surfaces._kernels.to_uvh``) and the reconstruction
+(``idm.texture._kernels``), never idm's search.
 
 Conventions: scalars in, tuples out; ``np.maximum``/``np.minimum`` semantics (NaN wins) are
 kept by ``_nmax``/``_nmin`` where a NaN can arise (a point on the axis: infinite
 ``|grad u|`` times a zero reach).  Rays are independent: ``march_rows`` and
 ``point_terms`` loop over them with ``prange``, so results do not depend on the thread count.
 
-Object encoding (``refine.ObjectField.kernel_args``): ``kind, sp`` from
-``idm.surfaces._kernels.pack_surface``; ``grad`` = (|grad u|, |grad v|) where they are
-constant (plane: both; cylinder, cone: v), ``A, interp, periodic`` the texture;
+Records: an object is one tuple ``ob`` (``refine.ObjectField.kernel_args``), a ray one
+tuple (ox, oy, oz, dx, dy, dz, |d|, |o|) (rows of ``refine._ray_table``).  The object's
+fields: ``kind, sp`` from ``idm.surfaces._kernels.pack_surface``; ``grad`` = (|grad u|,
+|grad v|) where they are constant (plane: both; cylinder, cone: v), ``A, interp, periodic``
+the texture;
 ``levels, radii, second`` the derivative tables (``refine._DerivativeTables``);
 ``consts`` = (max|T|, T_min, T_max, local length scale, G_ROUNDING_ULPS x eps,
-SPAN_AXIS_FRACTION).
+SPAN_AXIS_FRACTION) as an array; ``band`` (2, rows) the min and max of T over each row of
+cells (``refine._DerivativeTables.band``).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from numba import prange
 
 from idm._numba_config import kernel, parallel_kernel
 from idm.surfaces._kernels import CYLINDER, PLANE, SPHERE, TWO_PI, to_uvh
-from idm.texture._kernels import MIDPOINT4, reconstruct, value
+from idm.texture._kernels import MIDPOINT4, reconstruct
 
 NAN = np.nan
 INF = np.inf
@@ -98,7 +99,7 @@ def terms(ob, ray, t, span):
 
     ``ob`` is the object's tuple (``refine.ObjectField.kernel_args``), ``ray`` the tuple
     (ox, oy, oz, dx, dy, dz, |d|, |o|) in its frame."""
-    kind, sp, grad, A, interp, periodic, levels, radii, second, consts = ob
+    kind, sp, grad, A, interp, periodic, levels, radii, second, consts, band = ob
     ox, oy, oz, dx, dy, dz, dlen, onorm = ray
     t_abs, t_min, t_max, lscale, ulp_eps, axis_fraction = (consts[0], consts[1], consts[2], consts[3],
                                                             consts[4], consts[5])
@@ -160,6 +161,22 @@ def terms(ob, ray, t, span):
     eps_g = ulp_eps * (size * lip_rel + t_abs)
     shell = _nmax(h - t_max, t_min - h) - ulp_eps * size
     dom = _nmax(dom, shell / dlen)
+    if kind == SPHERE and span > 0.0:
+        # a band test, for the poles (where the stretch is capped at half the distance to
+        # the axis and |T_u| |grad u| is large): over the whole span, v moves by at most
+        # |d| span / (pi (r - |d| span)) and h by |d| span; if h's range clears the range of
+        # T over every cell of the rows reached (any u), no root
+        reach_v = dlen * span
+        if r3 - reach_v > 0.0:
+            dv_s = reach_v / (math.pi * (r3 - reach_v))
+            r0 = int(min(max(np.floor((v - dv_s) * H - 0.5), -1.0), H - 1.0)) + 1
+            r1 = int(min(max(np.floor((v + dv_s) * H - 0.5), -1.0), H - 1.0)) + 1
+            t_lo, t_hi = band[0, r0], band[1, r0]
+            for i in range(r0 + 1, r1 + 1):
+                t_lo, t_hi = min(t_lo, band[0, i]), max(t_hi, band[1, i])
+            margin = ulp_eps * (size + t_abs)
+            if h - reach_v - t_hi > margin or h + reach_v - t_lo < -margin:
+                dom = _nmax(dom, span)
     lip = dlen * lip_rel
     # g' = h' - T_u u' - T_v v' along the ray (d/dt of h, u, v: module docstring), at t and
     # over [t, t + span']: h' is non-decreasing (h is convex along a line off the plane),
@@ -245,15 +262,6 @@ def _step(g, eps_g, lip, span_eff, dom, slo, shi):
     return _nmax(_nmin(reach, span_eff), dom), reach
 
 
-@kernel(inline="always")
-def _g(ob, ray, t):
-    """g at o + t d (no bounds)."""
-    kind, sp, _, A, interp, periodic = ob[0], ob[1], ob[2], ob[3], ob[4], ob[5]
-    ox, oy, oz, dx, dy, dz = ray[0], ray[1], ray[2], ray[3], ray[4], ray[5]
-    u, v, h = to_uvh(kind, sp, ox + t * dx, oy + t * dy, oz + t * dz)
-    return h - value(A, interp, periodic, u, v)
-
-
 @parallel_kernel
 def march_rows(ob, rays, ends, cfg, res, ints):
     """The march of ``refine.march`` on each ray (its loop, one ray at a time).
@@ -281,15 +289,19 @@ def march_rows(ob, rays, ends, cfg, res, ints):
             stat = 1
         if lo_r <= stop:
             while True:
-                g, eps_g, lip, span_eff, dom, slo, shi, gd, _ = terms(ob, ray, ta, span)
-                if abs(g) > eps_g:
+                g, eps_g, lip, span_eff, dom, slo, shi, gd, inside_a = terms(ob, ray, ta, span)
+                # the last point in the domain with a reliable sign (a root is a sign change
+                # inside the domain: entering it, the sign there is the new reference)
+                if inside_a and abs(g) > eps_g:
                     p_t, p_g = ta, g
+                elif not inside_a:
+                    p_t, p_g = NAN, NAN
                 if not math.isfinite(fa):
                     fa = g
                 # Illinois on [a, b]: the trial proposed last round, evaluated now
                 if bracket and math.isfinite(trial):
-                    gm = _g(ob, ray, trial)
-                    if abs(gm) > eps_g:
+                    gm, em, _, _, _, _, _, _, inside_m = terms(ob, ray, trial, 0.0)
+                    if inside_m and abs(gm) > em:
                         if _sign(gm) == _sign(fb):
                             if side == 1:
                                 fa *= 0.5
@@ -304,6 +316,8 @@ def march_rows(ob, rays, ends, cfg, res, ints):
                     a, fa = ta, g
                 step, reach = _step(g, eps_g, lip, span_eff, dom, slo, shi)
                 span = 2.0 * span_eff if reach >= span_eff else 2.0 * reach
+                if dom >= span_eff and dom > 0.0:
+                    span = 2.0 * dom                   # a skip (domain, shell, polar band)
                 newton = NAN                     # Newton's distance to the root ahead
                 if abs(g) > eps_g and g * gd < 0.0:
                     newton = abs(g) / abs(gd)
@@ -314,19 +328,20 @@ def march_rows(ob, rays, ends, cfg, res, ints):
                 # can be of reliable sign (2 eps_g over the slope there)
                 floor = _nmax(2.0 * eps_g / abs(gd), 4.0 * EPS * abs(ta)) if abs(gd) > 0.0 else INF
                 tt = NAN
+                stalled = step <= 4 * EPS * abs(ta)
                 if search and not bracket and ta < hi_r:
-                    if newton == newton and reach < span_eff:
+                    if newton == newton and inside_a and reach < span_eff and not stalled:
                         tt = _nmin(t_prev + 2.0 * newton, hi_r)
-                    elif abs(g) <= eps_g and p_g == p_g and probes < MAX_PROBES and floor < INF:
+                    elif (inside_a and (abs(g) <= eps_g or stalled) and p_g == p_g
+                          and probes < MAX_PROBES and floor < INF):
                         tt = _nmin(ta + floor * 2.0 ** probes, hi_r)
                         probes += 1
                     if tt > ta:
                         gt, et, _, _, _, _, _, _, inside = terms(ob, ray, tt, 0.0)
                         steps += 1
-                        if inside and abs(gt) > et and _sign(gt) != _sign(p_g):
+                        if inside and p_g == p_g and abs(gt) > et and _sign(gt) != _sign(p_g):
                             bracket = True
                             tb, fb, a, fa = tt, gt, t_prev, g
-                stalled = step <= 4 * EPS * abs(ta)
                 done_free = (not bracket) and ta >= hi_r
                 done_root = bracket and (tb - ta <= gap)
                 if done_free:
@@ -335,19 +350,19 @@ def march_rows(ob, rays, ends, cfg, res, ints):
                 if done_free or done_root or stuck or steps >= max_steps:
                     break
                 if bracket:
-                    if abs(g) <= eps_g:
+                    if abs(g) <= eps_g or stalled:
                         # the lower end sits within the rounding floor of a root: try past it,
                         # doubling from the floor, for a sure sign (it closes the bracket)
                         first = floor if floor < INF else 0.5 * gap
                         m = _nmin(ta + first * 2.0 ** probes, 0.5 * (ta + tb))
                         probes += 1
+                    elif newton == newton and ta < t_prev + 2.0 * newton < tb:
+                        m = t_prev + 2.0 * newton          # Newton's step from t_a, overshot
                     else:
                         aa = _nmax(a, ta)
                         m = tb - fb * (tb - aa) / (fb - fa)
                         if not math.isfinite(m) or m <= aa or m >= tb:
                             m = 0.5 * (aa + tb)
-                        if newton == newton and aa < t_prev + 2.0 * newton < tb:
-                            m = t_prev + 2.0 * newton
                     trial = m
         ints[r, 0], ints[r, 1] = stat, steps
         res[r, 0], res[r, 1], res[r, 2], res[r, 3] = ta, tb, a, fa

@@ -31,39 +31,44 @@ cells within that many cells of the current one (per-cell bounds of
 ``_DerivativeTables``).  T is continuous across creases and across the seam,
 so one Lipschitz constant holds across them.
 
+*Slope enclosure.*  Along the ray ``g' = h' - T_u u' - T_v v'`` with ``h' = grad h . d``
+etc. in closed form at t (sphere: ``h' = X . d / r``, ``u' = (x d_y - y d_x) / (2 pi rho^2)``,
+``v' = (rho d_z - z rho') / (pi r^2)``; cylinder and cone through ``rho' = (x d_x + y d_y) /
+rho``; plane: constants).  Over ``[t, t + span]``: h is convex along any line off the
+plane (``r'' = (|d|^2 - r'^2) / r >= 0``, likewise rho), so h' only grows, by at most span
+times ``|d|^2 / r_min`` (``|d_xy|^2 / rho_min``); u' moves by at most span times
+``|d_xy|^2 / (2 pi rho_min^2)`` (the Hessian of the azimuth), the sphere's v' by span times
+``|d|^2 (1 / r_min^2 + 1 / (r_min rho_min)) / pi``, the cone's v' only grows (by
+``cos a sin a |d_xy|^2 / (L rho_min)`` times span); all clipped to the Lipschitz magnitudes
+above.  T_u, T_v lie in their value at t plus or minus the second-derivative bounds times the
+(u, v) reach inside one smooth piece, else in plus or minus the dilated tables.  Interval
+products give ``[g'_lo, g'_hi]`` over the stretch, widened by ``SLOPE_ROUNDING x
+G_ROUNDING_ULPS`` ulps of Lip and intersected with ``[-Lip, Lip]``
+(``tests/test_reference_mesh_certified.py`` checks it against divided differences of g).
+
 *March.*  If ``|g(t)| > eps_g`` (eps_g bounds the float64 error of evaluating g,
-below), g has no root in ``[t, t + (|g(t)| - eps_g) / Lip]``: the march steps by
-that much (never beyond ``span``) and so proves, step by step, that g has no
-root between the start of the object's bounding ball and the current point
-``t_a``.  Outside the surface's (u, v) domain (beyond a cylinder's or cone's
-open end, off a plane's edges) the step may also be the distance to the domain
-(``|grad v|`` is constant there, so the slab distance is exact), and outside
-the shell ``T_min <= h <= T_max`` it may be the distance to the shell
-(``|grad h| = 1``).
+below), g has no root in ``[t, t + (|g(t)| - eps_g) / dec]``, dec the fastest decrease of
+``|g|`` the enclosure allows (``-g'_lo`` where g > 0, ``g'_hi`` where g < 0; none: the whole
+stretch; never less than ``(|g| - eps_g) / Lip``): the march steps by that much (never
+beyond ``span``) and so proves, step by step, that g has no root between the start of the
+object's bounding ball and the current point ``t_a``.  Near a simple root the step is
+Newton's from below (quadratic convergence); past a near-tangency the signed enclosure lets
+the ray move away in a few steps.  Outside the surface's (u, v) domain (beyond a cylinder's
+or cone's open end, off a plane's edges) the step may also be the distance to the domain
+(``|grad v|`` is constant there, so the slab distance is exact), outside the shell
+``T_min <= h <= T_max`` the distance to the shell (``|grad h| = 1``), and on the sphere the
+whole span where h's range over it (``h(t) +- |d| span``) clears the range of T over every
+cell of the rows of cells v can reach (``|grad v| = 1 / (pi r)``; any u: the poles).  A
+root is a sign change inside the domain: entering it, the march takes the sign there as its
+reference.
 
-*Bracket.*  The mesh hit at ``t_m`` on a triangle with bound ``e`` and facet
-normal ``n`` puts the exact surface within ``e`` of the triangle; the ray
-leaves the triangle's e-slab at ``t_m + e / |n . d|``.  Points at
-``BRACKET_STEPS`` times that reach past ``t_m`` are tried for the sign opposite
-to g before the slab.  If g there has the sign opposite to g at the last
-march point where its sign was reliable, and the segment between them stays in
-the (u, v) domain (``ObjectField.segment_in_domain``), a root lies between them
-(g is continuous), and none lies before ``t_a``: the first root is in
-``[t_a, t_b]``.  Illinois (regula falsi) steps shrink ``t_b`` while the march
-raises ``t_a``, until ``t_b - t_a <= gap``; the hit is reported at the
-regula-falsi root and its bound is ``t_b - t_a`` (a world distance:
-directions are unit), which also bounds the hit point's distance along the ray.
-
-*Other objects, misses.*  For every other object whose ball the ray enters
-before ``t_b``, and for every ray the mesh misses, the march must cross the
-whole stretch without meeting a root.
-
-Where any part fails (no sign change at any bracket end, a march that stalls
-because the ray passes within ``eps_g`` of the surface or runs out of its
-``MAX_STEPS`` steps: grazing rays, silhouettes, spike tips the mesh cut off,
-rays near the axis; or a proven bound looser than ``USEFUL_BOUND_RELATIVE``),
-the pixel is *uncertain*: its hit stays as the mesh gave it (facet hit, facet
-normal) and its bound is inf.  Shadows: ``shadow_proofs``.
+*Search.*  Where no bracket is given (a mesh miss, a mesh hit without a bracket, another
+object, a shadow segment) and the step falls short of its stretch while g heads for zero,
+g is tried at Newton's prediction overshot twice, ``t + 2 |g| / |g'(t)|``; a reliable sign
+there opposite to the march's, in the domain, is a bracket (below).  Where the march stalls
+within the rounding floor of g (``|g| <= eps_g``, or a step below 4 ulps of t), g is
+tried past it at ``2 eps_g / |g'(t)|`` (the float64 floor of a simple root), doubling,
+``MAX_PROBES`` times.
 
 Rounding: eps_g
 ---------------
@@ -132,6 +137,9 @@ class _DerivativeTables:
         glob = self.levels[0].reshape(2, -1).max(axis=1)
         self.levels[-1] = glob[:, None, None]
         self.second = np.stack([tables["Tuu"], tables["Tuv"], tables["Tvv"]])
+        # min and max of T over each row of cells, every u (the sphere's polar test)
+        lo, hi = texture.cell_bounds()
+        self.band = np.ascontiguousarray(np.stack([lo.min(axis=1), hi.max(axis=1)]), np.float64)
 
     def _dilate(self, D, s):
         rows, cols = D.shape[1:]
@@ -215,7 +223,8 @@ class ObjectField:
             self._kernel_args = (int(kind), sp, grad, np.ascontiguousarray(tex.heights, np.float64),
                                  int(INTERP_CODES[tex.interpolation]), bool(tex.periodic_u),
                                  np.ascontiguousarray(tables.levels), np.ascontiguousarray(tables.radii),
-                                 np.ascontiguousarray(tables.second), np.array(consts, np.float64))
+                                 np.ascontiguousarray(tables.second), np.array(consts, np.float64),
+                                 tables.band)
         return self._kernel_args
 
     def point_terms(self, o, d, t):
@@ -380,6 +389,13 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
         o, d, lo, hi = (x[rows] for x in local[k])
         b, gb = _bracket_end(field, o, d, lo, t_mesh[rows], reach[rows], hi)
         status, ta, tb, root, st = march(field, o, d, lo, hi, b, gb, gap, search=True)
+        # a mesh bracket whose sign change the march could not confirm (its end on the sheet
+        # the ray entered the domain on, a root it had to cross first): search from the start
+        again = np.flatnonzero((status != 1) & np.isfinite(b))
+        if again.size:
+            redo = march(field, o[again], d[again], lo[again], hi[again], gap=gap, search=True)
+            status[again], ta[again], tb[again], root[again] = redo[:4]
+            st[again] += redo[4]
         steps[rows] += st
         proven[rows[status != 1]] = False
         found = (status == 1) & np.isfinite(tb)

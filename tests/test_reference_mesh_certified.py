@@ -188,51 +188,40 @@ def _local_rays(scene, n, seed):
             np.maximum(lo_, 0.0), hi, facets, reach)
 
 
-def _assert_same_march(a, b, scale, rows_ok=0.99):
-    """Two march results (status, t_a, t_b, root, steps) agree: the same status and steps on
-    (nearly) every ray (a different rounding may move a borderline ray), and the same t to
-    rounding where both proved."""
-    (sa, taa, tba, ra, na), (sb, tab, tbb, rb, nb) = a, b
-    same = (sa == sb) & (na == nb)
-    assert same.mean() >= rows_ok, f"{np.sum(~same)} of {len(sa)} rays marched differently"
-    both = same & (sa == 1)
-    for x, y in ((taa, tab), (tba, tbb), (ra, rb)):
-        fin = both & np.isfinite(x)
-        assert np.array_equal(np.isfinite(x[both]), np.isfinite(y[both]))
-        assert np.all(np.abs(x[fin] - y[fin]) <= 1e-12 * scale)
-
-
 @pytest.mark.parametrize("surface", SURFACES)
 @pytest.mark.parametrize("interpolation", INTERPOLATIONS)
-def test_numba_march_takes_the_steps_of_the_numpy_description(surface, interpolation):
-    """The march kernel (one ray at a time) against the vectorised numpy description of the
-    proof (tests/refine_numpy.py, independent code): free marches and brackets; the bracket
-    search itself runs on the kernel's point terms and on the numpy ones."""
-    import refine_numpy
-    from reference_mesh import refine
+def test_the_slope_enclosure_holds_the_divided_differences_of_g(surface, interpolation):
+    """The march's proof rests on an enclosure [low, high] of g' over each stretch
+    [t, t + span'] (``_kernels_refine.terms``).  Checked against g itself: every divided
+    difference of g over 64 sub-steps of the stretch lies in it, up to the rounding of g
+    over the sub-step (g is Lipschitz, so each difference is a mean of g' over its sub-step)."""
+    import reference_mesh._kernels_refine as k
+    from reference_mesh.refine import _ray_table
 
     scene = small_scene(surface, interpolation, transformed=True)
-    scale = scene.length_scale()
-    field, o, d, lo, hi, facets, reach = _local_rays(scene, 400, 5)
-    live = np.flatnonzero(lo <= hi)
-    free = (refine.march(field, o[live], d[live], lo[live], hi[live]),
-            refine_numpy.march(field, o[live], d[live], lo[live], hi[live]))
-    _assert_same_march(*free, scale)
-    assert np.any(free[0][0] == 1) and np.any(free[0][0] == 0)     # both outcomes exercised
-    rows = np.flatnonzero(facets.hit)
-    args = (o[rows], d[rows], lo[rows], facets.t[rows], reach[rows], hi[rows])
-    b1, g1 = refine._bracket_end(field, *args)
-    b2, g2 = refine_numpy.bracket_end(field, *args)
-    assert np.array_equal(np.isfinite(b1), np.isfinite(b2)) and np.isfinite(b1).mean() > 0.9
-    ok = np.isfinite(b1)
-    assert np.all(np.abs(b1[ok] - b2[ok]) <= 1e-14 * scale)
-    assert np.all(np.abs(g1[ok] - g2[ok]) <= 1e-12 * scale)
-    r = rows[ok]
-    gap = refine.GAP_RELATIVE * scale
-    bracketed = (refine.march(field, o[r], d[r], lo[r], hi[r], b1[ok], g1[ok], gap),
-                 refine_numpy.march(field, o[r], d[r], lo[r], hi[r], b1[ok], g1[ok], gap))
-    _assert_same_march(*bracketed, scale)
-    assert np.mean(bracketed[0][0] == 1) > 0.9
+    field, o, d, lo, hi, facets, reach = _local_rays(scene, 300, 11)
+    rng = np.random.default_rng(5)
+    ob, rays = field.kernel_args(), _ray_table(o, d)
+    checked = tight = 0
+    for r in np.flatnonzero(lo <= hi):
+        ray = tuple(rays[r])
+        t = lo[r] + rng.random() * (hi[r] - lo[r])
+        span = (hi[r] - lo[r]) * 10.0 ** rng.uniform(-4, -1)
+        _, eps_g, lip, span_eff, _, low, high, gd, _ = k.terms(ob, ray, t, span)
+        assert -lip <= low <= high <= lip
+        if not span_eff > 0:
+            continue
+        ts = t + np.linspace(0.0, span_eff, 65)
+        ge = np.array([k.terms(ob, ray, x, 0.0)[:2] for x in ts])
+        h = ts[1] - ts[0]
+        slope = np.diff(ge[:, 0]) / h
+        noise = (ge[1:, 1] + ge[:-1, 1]) / h
+        assert np.all(slope >= low - noise) and np.all(slope <= high + noise), (r, low, high, slope.min(),
+                                                                                slope.max())
+        checked += 1
+        tight += (high - low) < lip
+    assert checked > 100
+    assert tight > 0.3 * checked         # signed, and narrower than the Lipschitz [-Lip, Lip]
 
 
 def test_march_results_do_not_depend_on_the_thread_count():
