@@ -201,6 +201,8 @@ def compare(test, ref, scene=None, worst=10):
         "shadow_mismatch_near_boundary": int((shadow_mm & boundary).sum()) / n_sh if n_sh else 0.0,
         "shadow_mismatch_interior": int((shadow_mm & ~boundary).sum()) / n_pairs if n_pairs else 0.0,
         "reference_uncertain_shadows": float((sh_unsure & both[..., None]).sum()),
+        "reference_uncertain_shadow_share": (int((sh_unsure & both[..., None]).sum())
+                                             / int(both.sum() * n_lights) if both.any() and n_lights else 0.0),
     })
 
     # ---- image

@@ -103,6 +103,8 @@ SCALARS = {
     "reference_uncertain_shadows": ("reference shadows uncertain", "pairs",
                                     "(pixel, light) pairs hit in both whose reference shadow state is not "
                                     "proven (excluded from the shadow metrics)"),
+    "reference_uncertain_shadow_share": ("reference shadows uncertain", "fraction",
+                                         "unproven reference shadow states / (pixel, light) pairs hit in both"),
     "reference_certified": ("reference certified", "bool",
                             "1 when the reference frame carries proven per-pixel bounds, 0 when not"),
     "hit_pixels_test": ("pixels hit (test)", "pixels", ""),

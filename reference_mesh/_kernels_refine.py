@@ -290,12 +290,10 @@ def march_rows(ob, rays, ends, cfg, res, ints):
         if lo_r <= stop:
             while True:
                 g, eps_g, lip, span_eff, dom, slo, shi, gd, inside_a = terms(ob, ray, ta, span)
-                # the last point in the domain with a reliable sign (a root is a sign change
-                # inside the domain: entering it, the sign there is the new reference)
-                if inside_a and abs(g) > eps_g:
+                # the last point with a reliable sign since the last skip over the outside of
+                # the domain (certified steps cross no root of g extended beyond the domain)
+                if abs(g) > eps_g:
                     p_t, p_g = ta, g
-                elif not inside_a:
-                    p_t, p_g = NAN, NAN
                 if not math.isfinite(fa):
                     fa = g
                 # Illinois on [a, b]: the trial proposed last round, evaluated now
@@ -315,6 +313,12 @@ def march_rows(ob, rays, ends, cfg, res, ints):
                 if ta >= a:
                     a, fa = ta, g
                 step, reach = _step(g, eps_g, lip, span_eff, dom, slo, shi)
+                if not inside_a and not (step <= reach):
+                    # a skip to the domain: the sign is open, and a bracket held from before it
+                    # may close on a root outside the domain (the march goes on without it)
+                    p_t, p_g = NAN, NAN
+                    if bracket:
+                        bracket, tb, fb, trial = False, NAN, NAN, NAN
                 span = 2.0 * span_eff if reach >= span_eff else 2.0 * reach
                 if dom >= span_eff and dom > 0.0:
                     span = 2.0 * dom                   # a skip (domain, shell, polar band)
@@ -330,7 +334,7 @@ def march_rows(ob, rays, ends, cfg, res, ints):
                 tt = NAN
                 stalled = step <= 4 * EPS * abs(ta)
                 if search and not bracket and ta < hi_r:
-                    if newton == newton and inside_a and reach < span_eff and not stalled:
+                    if newton == newton and reach < span_eff and not stalled:
                         tt = _nmin(t_prev + 2.0 * newton, hi_r)
                     elif (inside_a and (abs(g) <= eps_g or stalled) and p_g == p_g
                           and probes < MAX_PROBES and floor < INF):

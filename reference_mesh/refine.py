@@ -284,14 +284,16 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, se
 
 
 def finish_march(field, o, d, bracket, status, ta, tb, a, fa, fb, p_t, p_g, steps):
-    """The march's last step: a bracketed row is certified (status 1) when g changes sign on
-    [p, t_b] inside the domain, else not (0); the root estimate is the secant of the final
-    bracket, clipped to [t_a, t_b]."""
+    """The march's last step: a bracketed row is certified (status 1) when g (extended beyond
+    the domain as the reconstruction clamps it) changes sign on [p, t_b] and [t_a, t_b] lies
+    inside the domain: the certified steps from p cross no root of it, so its first root after
+    p is in [t_a, t_b], a surface point.  Else not (0).  The root estimate is the secant of
+    the final bracket, clipped to [t_a, t_b]."""
     status[bracket] = 0
     rows = np.flatnonzero(bracket & np.isfinite(p_t))
     if rows.size:
         ok = (np.sign(p_g[rows]) != np.sign(fb[rows])) & field.segment_in_domain(
-            o[rows], d[rows], p_t[rows], tb[rows])
+            o[rows], d[rows], ta[rows], tb[rows])
         status[rows[ok]] = 1
     with np.errstate(divide="ignore", invalid="ignore"):
         est = tb - fb * (tb - a) / (fb - fa)
@@ -473,9 +475,10 @@ def shadow_proofs(scene, fields, origins, directions, tfar, hint_object, hint_t,
             ok = np.isfinite(b) & (lo <= b)
             r = rows[ok]
             if r.size:
-                status, *_ = march(field, o[ok], d[ok], lo[ok], hi[ok], b[ok], gb[ok], np.inf)
-                proven[r[status == 1]] = True
-                blocked[r[status == 1]] = True
+                status, _, tb, _, _ = march(field, o[ok], d[ok], lo[ok], hi[ok], b[ok], gb[ok], np.inf)
+                root = (status == 1) & np.isfinite(tb)       # (a bracket the march dropped: no proof)
+                proven[r[root]] = True
+                blocked[r[root]] = True
         again = np.flatnonzero(~proven & (hint_object >= 0) & (hint_t < tfar))
         if next_hint is None or attempt == retries or again.size == 0:
             break
