@@ -39,6 +39,9 @@ EPS = float(np.finfo(np.float64).eps)
 MAX_PROBES = 12
 """Trials past a point within the rounding floor of g (doubling from that floor) before a
 march gives up there."""
+BAND_ROWS = 16
+"""The sphere's band test looks at most this many rows of cells (beyond, the march's own
+steps are the better bound; it is there for the poles)."""
 SLOPE_ROUNDING = 4.0
 """The enclosure of g' is widened by this many times ``G_ROUNDING_ULPS`` ulps of the Lipschitz
 constant (its terms are each a few ulps of at most the constant)."""
@@ -171,12 +174,13 @@ def terms(ob, ray, t, span):
             dv_s = reach_v / (math.pi * (r3 - reach_v))
             r0 = int(min(max(np.floor((v - dv_s) * H - 0.5), -1.0), H - 1.0)) + 1
             r1 = int(min(max(np.floor((v + dv_s) * H - 0.5), -1.0), H - 1.0)) + 1
-            t_lo, t_hi = band[0, r0], band[1, r0]
-            for i in range(r0 + 1, r1 + 1):
-                t_lo, t_hi = min(t_lo, band[0, i]), max(t_hi, band[1, i])
-            margin = ulp_eps * (size + t_abs)
-            if h - reach_v - t_hi > margin or h + reach_v - t_lo < -margin:
-                dom = _nmax(dom, span)
+            if r1 - r0 <= BAND_ROWS:
+                t_lo, t_hi = band[0, r0], band[1, r0]
+                for i in range(r0 + 1, r1 + 1):
+                    t_lo, t_hi = min(t_lo, band[0, i]), max(t_hi, band[1, i])
+                margin = ulp_eps * (size + t_abs)
+                if h - reach_v - t_hi > margin or h + reach_v - t_lo < -margin:
+                    dom = _nmax(dom, span)
     lip = dlen * lip_rel
     # g' = h' - T_u u' - T_v v' along the ray (d/dt of h, u, v: module docstring), at t and
     # over [t, t + span']: h' is non-decreasing (h is convex along a line off the plane),
@@ -319,7 +323,14 @@ def march_rows(ob, rays, ends, cfg, res, ints):
                     p_t, p_g = NAN, NAN
                     if bracket:
                         bracket, tb, fb, trial = False, NAN, NAN, NAN
-                span = 2.0 * span_eff if reach >= span_eff else 2.0 * reach
+                # the next stretch: longer where this one was root-free as a whole (x4 where
+                # no decrease of |g| was possible on it, x2 else), else twice the reach
+                if reach == INF:
+                    span = 4.0 * span_eff
+                elif reach >= span_eff:
+                    span = 2.0 * span_eff
+                else:
+                    span = 2.0 * reach
                 if dom >= span_eff and dom > 0.0:
                     span = 2.0 * dom                   # a skip (domain, shell, polar band)
                 newton = NAN                     # Newton's distance to the root ahead

@@ -12,8 +12,8 @@ refine=True)``:
   hit/miss differs from the oracle's.  Every candidate is first re-traced by the
   oracle at 1/16 of its step (it cannot see crossing pairs closer than its step,
   nor crossings within a step of a domain edge), and a proven hit the oracle
-  still misses is checked by the sign of g at t -+ 1e-8 scale (in the domain):
-  a sign change counts as ``oracle-missed``, not as a defect.
+  still misses, or finds only further on, is checked by the sign of g at t -+ 1e-8
+  scale (in the domain): a sign change counts as ``oracle-missed``, not as a defect.
 
 The oracle shares no code with the reference beyond the scene model, surfaces
 and reconstruction.  Not a test: the numbers go to docs/reference-mesh.md.
@@ -50,18 +50,20 @@ def measure(scene, o, d, k=2, step=None, refine=16):
     both = proven & h.hit & ref.hit
     over = both & ~(dt <= h.bound)
     coverage = proven & (h.hit != ref.hit)
-    # a proven hit the finer oracle still misses: adjudicated by the sign of g across the hit
-    # (the oracle cannot see a crossing within a step of a domain edge)
+    # a proven hit the finer oracle still misses, or finds only later: adjudicated by the sign
+    # of g across the hit (the oracle cannot see a crossing within a step of a domain edge, nor
+    # a crossing pair closer than its step)
     oracle_missed = 0
-    for i in np.flatnonzero(coverage & h.hit):
+    judged = both.copy()                   # the dt statistics: not over a crossing the oracle missed
+    for i in np.flatnonzero((coverage & h.hit) | (over & (h.t < ref.t))):
         obj = scene.objects[int(h.object_id[i])]
         x = obj.transform.to_local(o[i] + (h.t[i] + np.array([-1.0, 1.0])[:, None] * 1e-8 * scale) * d[i])
         u, v, hh = obj.surface.to_uvh(x)
         g = hh - obj.texture(u, v)
         if np.all(obj.surface.in_domain(u, v)) and g[0] * g[1] < 0:
-            coverage[i] = False
+            coverage[i] = over[i] = judged[i] = False
             oracle_missed += 1
-    rel = dt[both] / scale
+    rel = dt[judged] / scale
     return {"n": len(o), "proven": int(proven.sum()), "uncertain": int((~proven).sum()),
             "both": int(both.sum()), "p99": float(np.percentile(rel, 99)) if rel.size else 0.0,
             "max": float(rel.max()) if rel.size else 0.0,
