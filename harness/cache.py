@@ -82,50 +82,13 @@ def frame_key(scene, engine, params, version):
     return hashlib.sha256(payload.encode()).hexdigest()[:32]
 
 
-_FRAME_DTYPES = {"hit": "b", "t": "f", "position": "f", "normal": "f", "shading_normal": "f", "uv": "f",
-                 "height": "f", "object_id": "iu", "flags": "iu", "steps": "iu", "shadow": "b", "image": "f"}
-_FRAME_TRAILING = {"position": (3,), "normal": (3,), "shading_normal": (3,), "uv": (2,), "image": (3,)}
-
-
 def validate_frame(arrays, scene=None):
-    """'' if ``arrays`` (Frame field -> array) can be a Frame of ``scene``, else what is wrong.
+    """'' if ``arrays`` (Frame field -> array) can be a Frame of ``scene``, else what is wrong
+    (``harness.engine_check.check_frame``: the one check of a frame, for cached frames as for
+    engines' and files')."""
+    from .engine_check import check_frame
 
-    Checks every field's dtype kind and shape (H, W[, k]) and, at hit pixels, finite t, position,
-    normals, uv and a valid object id; at every pixel a finite image.  Without a scene only the
-    consistency between the fields is checked.
-    """
-    hit = arrays.get("hit")
-    if hit is None or hit.ndim != 2:
-        return "hit is not a 2-D array"
-    H, W = hit.shape
-    if scene is not None and (W, H) != tuple(scene.camera.resolution):
-        return f"resolution {W} x {H} is not the scene's {scene.camera.resolution}"
-    for name, kinds in _FRAME_DTYPES.items():
-        a = arrays.get(name)
-        if a is None:
-            return f"{name} is missing"
-        if a.dtype.kind not in kinds:
-            return f"{name} has dtype {a.dtype}"
-        want = (H, W) + _FRAME_TRAILING.get(name, ())
-        if name == "shadow":
-            n_lights = len(scene.lights) if scene is not None else a.shape[-1] if a.ndim == 3 else -1
-            want = (H, W, n_lights)
-        if a.shape != want:
-            return f"{name} has shape {a.shape}, expected {want}"
-    with np.errstate(invalid="ignore"):
-        if not np.all(np.isfinite(arrays["image"])):
-            return "image holds NaN or inf"
-        h = hit.astype(bool)
-        for name in ("t", "position", "normal", "shading_normal", "uv", "height"):
-            if not np.all(np.isfinite(arrays[name][h])):
-                return f"{name} holds NaN or inf at a hit pixel"
-        if np.any(arrays["t"][h] < 0) or np.any(np.isfinite(arrays["t"][~h])):
-            return "t is negative at a hit or finite at a miss"
-        ids = arrays["object_id"]
-        n_objects = len(scene.objects) if scene is not None else np.inf
-        if np.any(ids[h] < 0) or np.any(ids[h] >= n_objects) or np.any(ids[~h] != -1):
-            return "object_id is out of range"
-    return ""
+    return check_frame(arrays, scene)
 
 
 class FrameCache:
