@@ -3,10 +3,9 @@
 A reference render depends on the scene's content, the reference parameters
 (subdivisions, dicing rate) and the code that made it.  The cache key is a
 digest of all three: ``Scene.content_hash()``, the parameters as JSON, and the
-*version* — ``reference_mesh.__version__`` plus a digest of the source files of
-``reference_mesh/`` and of the shared scene model in ``idm/`` it builds on, so
-editing the reference invalidates its cached frames without anyone bumping a
-number.
+*version* — a digest of every source file of every package the reference engine
+imports, the scene model and its kernels included (``harness.code_version``), so
+editing any of them invalidates its cached frames without anyone bumping a number.
 
 Frames are stored as ``<key>.npz`` (every Frame array, ``stats`` as JSON, and
 the key itself), written to a temporary file and renamed, so a crashed run never
@@ -34,10 +33,6 @@ import numpy as np
 from idm.hits import Frame
 
 CACHE_FORMAT = 2
-# the shared model the reference builds on (a missing file would silently drop out of the digest:
-# tests/test_gate.py checks that every one exists)
-_MODEL_FILES = ("hits.py", "scene.py", "toml_input.py", "engine.py", "shading.py", "surfaces/__init__.py",
-                "texture/textures.py", "texture/reconstruction.py")
 
 
 def default_cache_dir():
@@ -48,32 +43,14 @@ def default_cache_dir():
     return Path(base) / "idm-harness"
 
 
-def _digest_files(paths):
-    h = hashlib.sha256()
-    for p in sorted(paths):
-        try:
-            h.update(p.name.encode())
-            h.update(p.read_bytes())
-        except OSError:
-            h.update(b"?")
-    return h.hexdigest()[:16]
-
-
-def code_version(package):
-    """``<__version__>+<digest of the package's .py files>`` of an imported package."""
-    import importlib
-
-    mod = importlib.import_module(package)
-    root = Path(mod.__file__).parent
-    files = list(root.rglob("*.py"))
-    if package == "idm":
-        files = [root / f for f in _MODEL_FILES]
-    return f"{getattr(mod, '__version__', '0')}+{_digest_files(files)}"
-
-
 def reference_version():
-    """Version string of the reference engine and the scene model it uses."""
-    return f"reference_mesh {code_version('reference_mesh')}; idm-model {code_version('idm')}"
+    """Version of the reference engine's code: a digest of every source file of every package
+    it imports, the scene model included (``harness.code_version``)."""
+    import reference_mesh  # noqa: F401  (registers the engine)
+
+    from .code_version import engine_version
+
+    return f"reference_mesh {engine_version('reference_mesh')}"
 
 
 def frame_key(scene, engine, params, version):

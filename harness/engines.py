@@ -15,6 +15,7 @@ replace an entry to inject a perturbed frame and prove a gate catches it.
 
 from __future__ import annotations
 
+import idm.search.render  # noqa: F401  (registers "minmax", "paper", "bump")
 import reference_mesh  # noqa: F401  (registers "reference_mesh")
 from idm.engine import engine_names, get_engine, render
 from idm.search import DEFAULT_METHOD

@@ -107,7 +107,7 @@ def check_memory(scene, subdivisions=None, knob="a smaller --subdivisions"):
     limits.check(limits.pixel_bytes(W, H), f"{scene.name}: the frames at {W} x {H} pixels",
                  "a smaller --resolution")
     try:
-        from reference_mesh.tessellate import DEFAULT_SUBDIVISIONS, check_mesh_memory
+        from reference_mesh.meshset import DEFAULT_SUBDIVISIONS, check_mesh_memory
     except ImportError:
         return
     k = DEFAULT_SUBDIVISIONS if subdivisions is None else subdivisions

@@ -476,7 +476,7 @@ def _method_hits(case, method, threads=None):
     if not case.on_surface:
         return idm.intersect(sc, case.origins, case.directions, t_min=case.t_min, method=method, threads=threads)
     # rays leaving the surface: the method interface with the sense that excludes the
-    # originating root (as idm/render.py does for shadow rays)
+    # originating root (as idm/search/render.py does for shadow rays)
     eng = idm.get_engine(method)(sc, threads=threads)
     n = case.n
     return eng.leaving_hits(case.origins, case.directions, np.zeros(n, np.int64), np.ones(n, np.int8))

@@ -1,6 +1,6 @@
 """numba kernels of the render driver's per-pixel work (private): camera rays, the
 directions toward a point light, the sense of a shadow ray leaving its surface
-(``idm.render._leaving_sense``) and the shading of ``idm.shading.shade``.
+(``idm.search.render._leaving_sense``) and the shading of ``idm.shading.shade``.
 
 Each kernel does, per row, exactly the IEEE operations of the numpy expressions it
 replaces (``idm.scene.Camera.pixel_directions``, ``idm.scene.Light.towards``,

@@ -100,7 +100,7 @@ band independently, from samples.
     make one texel look like two.
 ``TOLERANCE_REL = 1e-9``
     The default accuracy on t, relative to the scene's length scale
-    (``idm.render.default_tolerance``; minmax's ``trace_ray`` uses the object's).
+    (``idm.default_tolerance``; minmax's ``trace_ray`` uses the object's).
 
 Budgets
 -------

@@ -18,7 +18,8 @@ code; only its scene model, surfaces, reconstruction and shading.
 """
 
 from .grid import axis_grid_lines, object_grid_lines
-from .tessellate import MeshSet, ObjectMesh, build, tessellate
+from .meshset import MeshSet, build
+from .tessellate import ObjectMesh, tessellate
 from .trace import DEFAULT_SUBDIVISIONS, intersect, render
 
 __version__ = "0.1.0"

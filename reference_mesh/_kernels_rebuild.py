@@ -7,7 +7,7 @@ triangle and renormalised, Embree's own where the determinant vanishes), the hit
 point, uv and T interpolated from the vertices, t along the unit direction, the
 facet normal oriented to the side of the surface normal N (N itself where the
 facet is degenerate), and the Blinn shading normal at the interpolated uv (the
-formulas of ``idm._kernels_render``), both mapped to world by the object's normal
+formulas of ``idm.search._kernels_render``), both mapped to world by the object's normal
 matrix.  Rays are independent, so results do not depend on the thread count.
 """
 
@@ -17,7 +17,7 @@ import math
 
 from numba import prange
 
-from idm._kernels_render import _cross, _frame, blinn
+from idm.search._kernels_render import _cross, _frame, blinn
 from idm._kernels_transform import unit_map
 from idm._numba_config import parallel_kernel
 from idm.texture._kernels import reconstruct

@@ -23,7 +23,7 @@ from idm.hits import Hits
 
 from .embree import resolve_threads
 from .rebuild import fill_object
-from .tessellate import DEFAULT_SUBDIVISIONS, MeshSet, build, check_subdivisions
+from .meshset import DEFAULT_SUBDIVISIONS, MeshSet, build, check_subdivisions
 
 TRACE_CHUNK = 1 << 15
 """Rays traced and rebuilt at once by ``intersect``, per thread (every ray is independent, so the

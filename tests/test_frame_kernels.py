@@ -200,7 +200,7 @@ def test_hit_rows_gather_lazily():
 def test_leaving_sense_is_the_side_of_the_light():
     """+1 where the light lies on the normal's side (n . l >= 0, a zero counting +1), else -1
     (a NaN normal: -1), for 1 and 2 threads."""
-    from idm.render import _leaving_sense
+    from idm.search.render import _leaving_sense
 
     rng = np.random.default_rng(5)
     n, l_dir = rng.standard_normal((700, 3)), rng.standard_normal((700, 3))

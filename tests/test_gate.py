@@ -303,18 +303,6 @@ def test_ci_suite_covers_surfaces_reconstructions_methods_and_shadows():
             assert t.note, f"{s.label}: {t.metric}: state the measured value and margin"
 
 
-def test_reference_version_digests_every_model_file_it_names():
-    """A renamed model file must not silently drop out of the cache key."""
-    from pathlib import Path
-
-    import idm
-    from harness import cache
-
-    root = Path(idm.__file__).parent
-    missing = [f for f in cache._MODEL_FILES if not (root / f).is_file()]
-    assert not missing
-
-
 def test_suite_keys_choose_the_reference_mesh_tolerance_and_refinement(tmp_path, capsys):
     suite = tmp_path / "ref.toml"
     suite.write_text('name = "ref"\n[defaults]\nresolution = [16, 16]\nmesh_tolerance = 2e-3\n'

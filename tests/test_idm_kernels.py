@@ -438,7 +438,7 @@ def test_cone_sublevel_is_the_offset_cone():
 @pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
 def test_hit_attributes_match_the_scene_model(surface, interpolation):
     """The numba attributes of idm.render equal shading.surface_attributes (poles included)."""
-    from idm._kernels_render import hit_attributes
+    from idm.search._kernels_render import hit_attributes
     from idm.shading import surface_attributes
 
     sc = _scene(surface, interpolation)
@@ -463,7 +463,7 @@ def test_hits_filled_in_one_pass_match_the_scene_model(bump):
     rotated, non-uniformly scaled object beside a second one, misses untouched, and
     the grazing flag exactly where |d . n| / |d| < GRAZING_COS (IDM; none for bump)."""
     from idm.hits import GRAZING, Hits
-    from idm.render import _fill_hits
+    from idm.search.render import _fill_hits
     from idm.shading import fill_attributes
     from idm.tolerances import GRAZING_COS
 

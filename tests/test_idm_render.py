@@ -219,7 +219,7 @@ def test_any_hit_shadow_search_agrees_with_the_full_search(name):
     rays are blocked as when the first root is solved for, and t stays inside the
     segment."""
     from idm.engine import get_engine
-    from idm.render import _leaving_sense
+    from idm.search.render import _leaving_sense
 
     sc = idm.load_scene(name).with_resolution(40, 40)
     eng = get_engine("minmax")(sc)

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from .scenes import HARD_KINDS, SURFACE_PARAMS, TEXTURE, hard_rays, noise_scene, random_rays  # noqa: F401
+from .scenes import HARD_KINDS, SURFACE_PARAMS, TEXTURE, _random_dirs, _unit, hard_rays, noise_scene, random_rays  # noqa: F401
 
 # A root is verified when g changes sign across t +- VERIFY_REL * scale (well above
 # the default tolerance of 1e-9 of the scale).

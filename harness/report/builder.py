@@ -104,7 +104,7 @@ def _tolerance_text(result):
     if p.get("tolerance") is not None:
         return f"{fmt(used)} world units (given)"
     try:
-        from idm.render import TOLERANCE_REL
+        from idm.search.render import TOLERANCE_REL
 
         rel = f"{TOLERANCE_REL:g} × scene size {fmt(result.scene.length_scale())}"
     except ImportError:

@@ -39,20 +39,11 @@ SWEEP_FORMAT = 1
 
 
 def code_version():
-    """Digest of every source file a sweep point's figures depend on."""
-    import harness
-    import idm
-    import reference_mesh
+    """Digest of every source file a sweep point's figures depend on: the measurement module and
+    everything it imports (``harness.code_version``)."""
+    from ..code_version import code_version as digest
 
-    roots = [Path(idm.__file__).parent, Path(reference_mesh.__file__).parent]
-    hroot = Path(harness.__file__).parent
-    files = [f for r in roots for f in r.rglob("*.py")]
-    files += list((hroot / "sweep").glob("*.py")) + [hroot / "brute_force.py", hroot / "metrics.py"]
-    h = hashlib.sha256()
-    for f in sorted(files):
-        h.update(str(f.relative_to(f.parents[1])).encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:16]
+    return digest("harness.sweep.measure")
 
 
 def point_key(point, scene_hash, version):

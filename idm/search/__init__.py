@@ -1,6 +1,8 @@
-"""Texture-space search methods of the renderer: the method registry.
+"""The IDM engine under test: its texture-space search methods and the driver that uses them.
 
-``idm.intersect`` / ``idm.render`` (``idm/render.py``) look a method up by name in
+``idm.search.render`` is the engine's front (``idm.intersect``, ``idm.render``, the
+``minmax``/``paper``/``bump`` engines of the registry); ``idm.search._kernels_render`` its own
+hit-attribute kernels.  This module is the method registry: the front looks a method up by name in
 ``METHODS`` and drive it object by object, in each object's **local frame**.  A
 method is a module (imported lazily) that provides exactly two functions:
 
@@ -25,7 +27,7 @@ method is a module (imported lazily) that provides exactly two functions:
     sense : (n,) int8.  0: any sign change of g counts (primary rays).
         +1: only a crossing from g > 0 to g < 0 counts (the ray enters the solid
         from outside); -1: only g < 0 to g > 0.  Shadow rays start *on* the surface
-        they leave: ``idm/render.py`` passes the sense opposite to the leaving one
+        they leave: ``idm/search/render.py`` passes the sense opposite to the leaving one
         (from the geometric normal), so the originating root is excluded without
         any epsilon.  Other objects get 0.
 

@@ -27,15 +27,15 @@ import time
 import numba
 import numpy as np
 
-from . import hits as _hits
-from ._numba_config import interleaved_workers, parallel_region, set_threads
-from .engine import Engine, Occlusion, get_engine, register_engine
-from .engine import render as render_engine
-from .hits import Hits
-from .scene import Scene, SceneError, load_scene
-from .search import DEFAULT_METHOD, METHODS, get_method
-from .surfaces import _kernels as geo
-from .tolerances import GRAZING_COS, TOLERANCE_REL   # grazing hits; default accuracy on t
+from idm import hits as _hits
+from idm._numba_config import interleaved_workers, parallel_region, set_threads
+from idm.engine import Engine, Occlusion, get_engine, register_engine
+from idm.engine import render as render_engine
+from idm.hits import Hits
+from idm.scene import Scene, SceneError, load_scene
+from . import DEFAULT_METHOD, METHODS, get_method
+from idm.surfaces import _kernels as geo
+from idm.tolerances import GRAZING_COS, TOLERANCE_REL   # grazing hits; default accuracy on t
 
 SHADINGS = ("idm", "bump")
 
@@ -198,7 +198,7 @@ def _leaving_sense(normals, l_dir):
     """The sense of the crossing a shadow ray leaving its own surface may accept (see
     ``idm.search``): +1 (only entering the solid) when it leaves along the normal,
     normal . l_dir >= 0 (one kernel pass, ``idm._kernels_frame.leaving_sense``)."""
-    from ._kernels_frame import leaving_sense
+    from idm._kernels_frame import leaving_sense
 
     N = np.ascontiguousarray(normals, dtype=np.float64)
     out = np.empty(len(N), np.int8)
@@ -220,7 +220,7 @@ def _fill_hits(scene, hits, origins, directions, t, obj_id, uv, bump=False, thre
     (``_kernels_render.fill_hits``; the numba twin of ``shading.fill_attributes``, same
     contract formulas; ``bump``: the geometric normal is the base surface's N)."""
     from ._kernels_render import fill_hits
-    from .texture._kernels import INTERP_CODES
+    from idm.texture._kernels import INTERP_CODES
 
     O = np.ascontiguousarray(origins, dtype=np.float64)
     D = np.ascontiguousarray(directions, dtype=np.float64)

@@ -6,7 +6,7 @@ baseline's first hit of rays with the *undisplaced* base quadrics.
 Blinn shading normal, and T, at given (u, v): the same formulas as
 ``Surface.geometric_normal`` / ``Surface.blinn_normal`` (tested to agree).
 
-``nearer``: one object's answers merged into the nearest so far (``idm.render._nearer``).
+``nearer``: one object's answers merged into the nearest so far (``idm.search.render._nearer``).
 
 ``base_hits``:
 The base surface is the offset surface at height 0, so the ray's hits are the two
