@@ -22,10 +22,12 @@ COMMANDS = {
     "stress": "the hard-case suite (poles, axis, seam, grazing, scale extremes)",
     "figures": "the paper's figures reproduced side by side, and its claims measured",
     "trace": "every step of the search for one ray",
+    "rays": "write the scene's exact camera rays to a file, for renderers outside this project",
+    "compare": "judge an outside renderer's frame file against the reference (the report of run)",
 }
 
 
-RENDERING = ("run", "gate", "bench", "sweep", "stress", "figures", "trace")
+RENDERING = ("run", "gate", "bench", "sweep", "stress", "figures", "trace", "rays", "compare")
 """Commands that render, and so take ``--memory-limit`` (``idm.limits``)."""
 
 

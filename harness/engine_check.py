@@ -264,6 +264,18 @@ def render_under_test(scene, engine=None, engine_options=None, method=None, tole
     return render_checked(engine, scene, **options)
 
 
+def empty_frame(scene):
+    """A Frame of ``scene`` with no hit (the background everywhere): what a page shows in place
+    of an engine that failed (with the failure beside it)."""
+    from idm.hits import Frame, Hits
+
+    W, H = scene.camera.resolution
+    n = W * H
+    image = np.broadcast_to(np.asarray(scene.background, np.float64), (n, 3)).copy()
+    return Frame.from_hits(Hits.empty(n), (W, H), np.zeros((n, len(scene.lights)), bool), image,
+                           {"engine": "failed", "engine_name": "failed"})
+
+
 def parse_engine_options(items, what="--engine-option"):
     """``["KEY=VALUE", ...]`` as a dict, each VALUE a TOML scalar (a number, true/false, a quoted
     string; a bare word is taken as a string).  ValueError naming the bad item."""
@@ -289,5 +301,5 @@ def parse_engine_options(items, what="--engine-option"):
     return out
 
 
-__all__ = ["CheckedEngine", "EngineError", "FRAME_FIELDS", "HITS_FIELDS", "UNIT_ULPS", "check_fields",
+__all__ = ["CheckedEngine", "EngineError", "empty_frame", "FRAME_FIELDS", "HITS_FIELDS", "UNIT_ULPS", "check_fields",
            "check_frame", "check_hits", "parse_engine_options", "render_checked", "render_under_test"]

@@ -14,7 +14,8 @@ import time
 from dataclasses import dataclass, field
 
 from .compare import compare
-from .engines import DEFAULT_METHOD, RENDERERS
+from .engine_check import EngineError, empty_frame
+from .engines import DEFAULT_METHOD, REFERENCE, RENDERERS
 from .memory import measure
 from .report.outdir import slugify
 
@@ -43,6 +44,7 @@ class SceneResult:
     cached: dict = field(default_factory=dict)
     memory: dict = field(default_factory=dict)         # engine -> harness.memory.measure figures
     reference_error: str = ""         # the reference frame failed its oracle check (check_reference)
+    engine_error: str = ""            # the engine under test failed (harness.engine_check.EngineError)
     checks: list = field(default_factory=list)          # gate checks (harness.gate.Check)
     extra_sections: list = field(default_factory=list)  # harness.report.Section, appended to the page
 
@@ -125,8 +127,43 @@ def reference_params(subdivisions=None, dicing_rate=None, refine=True, tolerance
     return out
 
 
+def _under_test(scene, eng, engines, method, tolerance, engine, engine_options, frame, refine, ref_params):
+    """How run_scene gets the frame under test (role "idm") and, for a frame file with its own
+    rays, the reference along them: {"idm": fn, "reference": fn, "title", "method", "params",
+    "sections": fn(engine_error) -> [Section]}."""
+    from .engine_check import render_under_test
+    from .report import Section
+    from .report.html import esc
+
+    def sections(engine_error):
+        out = []
+        if engine_error:
+            out.append(Section("The engine under test failed",
+                               f'<p class="bad"><b>{esc(engine_error)}</b>. No frame of it is compared: the '
+                               f'frame shown as IDM\'s is empty.</p>'))
+        if frame is not None:
+            out.append(Section("Frame file", f"<p>{esc(frame[1].describe())}.</p>"))
+        return out
+
+    if frame is not None:
+        from idm.engine import make_engine, render_frame
+
+        options = dict(ref_params, refine=refine)
+        return {"idm": lambda: frame[0], "title": f"the frame file {frame[1].path}", "method": "frame",
+                "params": {"frame_file": frame[1].to_dict()}, "sections": sections,
+                "reference": lambda: render_frame(make_engine(REFERENCE, scene, **options), rays=frame[2])}
+    if engine is None or "idm" in (engines or {}):
+        return {"idm": lambda: eng["idm"](scene, method=method, tolerance=tolerance), "title": f"IDM ({method})",
+                "method": method, "params": {}, "sections": sections}
+    options = dict(engine_options or {})
+    return {"idm": lambda: render_under_test(scene, engine, options, method, tolerance),
+            "title": f"the engine {engine}", "method": engine,
+            "params": {"engine": engine, "engine_options": options}, "sections": sections}
+
+
 def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdivisions=None, dicing_rate=None,
-              bump=True, cache=None, progress=None, engines=None, mesh_tolerance=None, refine=True):
+              bump=True, cache=None, progress=None, engines=None, mesh_tolerance=None, refine=True,
+              engine=None, engine_options=None, frame=None):
     """Render ``scene`` with IDM, the reference and (``bump``) bump mapping; compare.
 
     Parameters
@@ -139,6 +176,10 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
     cache : harness.cache.FrameCache for reference frames, or None
     progress : harness.progress.Progress, or None
     engines : mapping overriding ``harness.engines.RENDERERS`` entries (tests)
+    engine, engine_options : the engine under test by name (an outside engine: entry point or
+        MODULE:ATTR, checked by ``harness.engine_check``) and its options; default IDM's ``method``
+    frame : (Frame, FrameInfo, rays) of ``harness.frame_files.read_frame``: a frame from a file
+        as the frame under test; with rays, the reference is traced along them (not cached)
     """
     eng = dict(RENDERERS, **(engines or {}))
     label = label or scene.name
@@ -151,7 +192,13 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
             progress.step(f"{label}: {text}")
 
     key = None
-    if cache is not None and cache.enabled and "reference" not in (engines or {}):
+    under_test = _under_test(scene, eng, engines, method, tolerance, engine, engine_options, frame, refine, ref_params)
+    if frame is not None and frame[2] is not None:          # the renderer's own rays: the reference along them
+        step("rendering the reference mesh along the frame's rays")
+        t0 = time.perf_counter()
+        frames["reference"], memory["reference"] = measure(under_test["reference"])
+        wall["reference"], cached["reference"] = time.perf_counter() - t0, False
+    elif cache is not None and cache.enabled and "reference" not in (engines or {}):
         from .cache import frame_key, reference_version
 
         key = frame_key(scene, "reference_mesh", ref_params, reference_version())
@@ -169,9 +216,14 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
         if key is not None:
             cache.store(key, frames["reference"])
 
-    step(f"rendering IDM ({method})")
+    step(f"rendering {under_test['title']}")
     t0 = time.perf_counter()
-    frames["idm"], memory["idm"] = measure(lambda: eng["idm"](scene, method=method, tolerance=tolerance))
+    engine_error = ""
+    try:
+        frames["idm"], memory["idm"] = measure(under_test["idm"])
+    except EngineError as exc:               # shown on the page and as a breach, never hidden
+        engine_error = str(exc)
+        frames["idm"], memory["idm"] = empty_frame(scene), {}
     wall["idm"] = time.perf_counter() - t0
     if bump:
         step("rendering bump mapping")
@@ -187,7 +239,7 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
     bcmp = compare(frames["bump"], frames["reference"], scene) if bump else None
     idm_stats = getattr(frames["idm"], "stats", None) or {}
     ref_stats = getattr(frames["reference"], "stats", None) or {}
-    params = {"method": method, "tolerance": tolerance,
+    params = {"method": under_test["method"], "tolerance": tolerance, **under_test["params"],
               **{("mesh_tolerance" if k == "tolerance" else k): v for k, v in ref_params.items()},
               # the values the engines used (the defaults filled in): what the report shows
               "tolerance_used": idm_stats.get("tolerance"),
@@ -197,4 +249,5 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
               "surfaces": [o.surface.name for o in scene.objects]}
     return SceneResult(label=label, scene=scene, params=params, frames=frames, wall=wall,
                        comparison=cmp, bump_comparison=bcmp, cached=cached, memory=memory,
-                       reference_error=reference_error)
+                       reference_error=reference_error, engine_error=engine_error,
+                       extra_sections=under_test["sections"](engine_error))

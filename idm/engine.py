@@ -21,7 +21,7 @@ same keys for every engine (see ``render_frame``).  ``render(name, scene, ...)``
 makes an engine from the registry and renders with it.
 
 The registry maps a name to an engine class.  Packages register their engines when
-they are imported: ``idm.render`` registers one engine per search method of
+they are imported: ``idm.search.render`` registers one engine per search method of
 ``idm.search.METHODS`` and ``bump``; ``reference_mesh`` registers
 ``reference_mesh``; ``harness.brute_force`` registers ``brute_force``.  Those
 built-in packages are imported on the first lookup of a name not yet registered,
@@ -61,7 +61,7 @@ would have to follow."""
 ENTRY_POINT_GROUP = "idm_harness.engines"
 """The entry-point group of outside engines (``[project.entry-points."idm_harness.engines"]``)."""
 
-_BUILTIN_MODULES = ("idm.render", "reference_mesh", "harness.brute_force")
+_BUILTIN_MODULES = ("idm.search.render", "reference_mesh", "harness.brute_force")
 """The project's packages that register engines when imported (in this order)."""
 
 _REGISTRY = {}

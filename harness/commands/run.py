@@ -29,6 +29,7 @@ def add_arguments(parser):
     parser.add_argument("--out", metavar="DIR", help="report folder (default reports/<scene>/)")
     parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
                         help=f"IDM method (default {DEFAULT_METHOD})")
+    add_engine_arguments(parser)
     parser.add_argument("--tolerance", type=float, default=None,
                         help="IDM tolerance on t, world units (default: 1e-9 x the scene's size)")
     parser.add_argument("--subdivisions", "-k", type=int, default=None, metavar="K",
@@ -54,6 +55,55 @@ def add_arguments(parser):
                         help="add the 'special cases' page: per-case error tables of paper vs minmax vs "
                              "the reference and the brute-force oracle (renders the other method too)")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+
+
+def add_engine_arguments(parser):
+    """``--engine NAME`` and ``--engine-option KEY=VALUE`` (the engine under test, docs/engines.md)."""
+    parser.add_argument("--engine", metavar="NAME",
+                        help="the engine under test instead of IDM's --method: a built-in engine, an installed "
+                             "one (entry point group idm_harness.engines) or MODULE:ATTR (docs/engines.md)")
+    parser.add_argument("--engine-option", action="append", default=[], metavar="KEY=VALUE",
+                        help="an option of --engine, VALUE a TOML scalar (1e-6, 42, true, \"text\"); repeatable")
+
+
+def engine_choice(args):
+    """(engine name or None, its options) from ``--engine`` / ``--engine-option``, checked before
+    any rendering (UsageError: an unknown engine lists the known ones)."""
+    from idm.engine import get_engine
+
+    from ..engine_check import parse_engine_options
+
+    try:
+        options = parse_engine_options(args.engine_option)
+        if args.engine_option and not args.engine:
+            raise ValueError("--engine-option: expected --engine NAME with it")
+        if args.engine:
+            get_engine(args.engine)
+    except ValueError as exc:
+        raise UsageError(f"--engine: {exc}" if not str(exc).startswith("--engine") else str(exc)) from None
+    return args.engine, options
+
+
+def summary_line(result):
+    """The one line of metrics ``run`` (and ``compare``) print per scene."""
+    m = result.comparison.metrics
+    return (f"{printable(result.label, False)}: coverage mismatch {m['coverage_mismatch']:.4%} "
+            f"({m['coverage_mismatch_interior']:.4%} away from silhouettes), "
+            f"position error p99 {m['position_error_texels_p99']:.3g} texels, "
+            f"normal p99 {m['normal_angle_deg_p99']:.3g} deg, shadow mismatch {m['shadow_mismatch']:.4%}, "
+            f"PSNR {m['image_psnr']:.2f} dB, SSIM {m['image_ssim']:.4f}, ꟻLIP mean {m['image_flip_mean']:.4f}")
+
+
+def report_failures(command, results):
+    """Print each scene's engine or reference failure as one line on stderr; 1 if any, else 0."""
+    failed = 0
+    for r in results:
+        for error in (r.engine_error, r.reference_error):
+            if error:
+                print(f"idm-harness {command}: error: {printable(r.label, False)}: {printable(error, False)}",
+                      file=sys.stderr)
+                failed = 1
+    return failed
 
 
 def parse_resolution(text):
@@ -99,6 +149,7 @@ def main(args):
         raise UsageError(f"--mesh-tolerance: expected a positive finite number, got {args.mesh_tolerance}")
     if args.tolerance is not None and not 0 < args.tolerance < math.inf:
         raise UsageError(f"--tolerance: expected a positive finite number, got {args.tolerance}")
+    engine, engine_options = engine_choice(args)
     res = parse_resolution(args.resolution) if args.resolution else None
     over = scene_overrides(res, args.interpolation)
     scenes = [idm.load_scene(n, overrides=over or None) for n in names]      # SceneError -> exit 2
@@ -117,7 +168,8 @@ def main(args):
             results.append(run_scene(scene, method=args.method, tolerance=args.tolerance,
                                      subdivisions=args.subdivisions, dicing_rate=args.dicing_rate,
                                      mesh_tolerance=args.mesh_tolerance, refine=not args.facet_reference,
-                                     bump=not args.no_bump, cache=cache, progress=progress))
+                                     bump=not args.no_bump, cache=cache, progress=progress,
+                                     engine=engine, engine_options=engine_options))
             progress.advance()
         command = command_line("run", names)
         pages = []
@@ -128,14 +180,7 @@ def main(args):
         index = build_report(out, results, title="idm-harness run: " + ", ".join(r.label for r in results),
                              command=command, progress=progress, annotated=not args.no_annotated, pages=pages)
     for r in results:
-        m = r.comparison.metrics
-        print(f"{printable(r.label, False)}: coverage mismatch {m['coverage_mismatch']:.4%} "
-              f"({m['coverage_mismatch_interior']:.4%} away from silhouettes), "
-              f"position error p99 {m['position_error_texels_p99']:.3g} texels, "
-              f"normal p99 {m['normal_angle_deg_p99']:.3g} deg, shadow mismatch {m['shadow_mismatch']:.4%}, "
-              f"PSNR {m['image_psnr']:.2f} dB, SSIM {m['image_ssim']:.4f}, ꟻLIP mean {m['image_flip_mean']:.4f}")
+        if not r.engine_error:
+            print(summary_line(r))
     print(f"report: {index}")
-    failed = [r for r in results if r.reference_error]
-    for r in failed:
-        print(f"idm-harness run: error: {printable(r.label, False)}: {r.reference_error}", file=sys.stderr)
-    return 1 if failed else 0
+    return report_failures("run", results)
