@@ -24,13 +24,14 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
 from idm.hits import Frame
+
+from .atomic import atomic_file
 
 CACHE_FORMAT = 2
 
@@ -157,17 +158,10 @@ class FrameCache:
         if not self.enabled:
             return False
         try:
-            self.root.mkdir(parents=True, exist_ok=True)
             arrays = {f.name: getattr(frame, f.name) for f in fields(Frame) if f.name != "stats"}
             stats = json.dumps(frame.stats, default=str)
-            fd, tmp = tempfile.mkstemp(prefix=f".{key}.", suffix=".npz.tmp", dir=self.root)
-            try:
-                with os.fdopen(fd, "wb") as fh:
-                    np.savez_compressed(fh, stats=np.array(stats), key=np.array(key), **arrays)
-                os.replace(tmp, self.path(key))
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
+            with atomic_file(self.path(key)) as fh:
+                np.savez_compressed(fh, stats=np.array(stats), key=np.array(key), **arrays)
         except OSError:
             return False
         return True

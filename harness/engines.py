@@ -1,30 +1,26 @@
-"""Every engine of the project in one registry (``idm.engine``), and the roles the
-harness gives them.
+"""Every engine of the project in one registry (``idm.engine``), and the renderer of each role.
 
-Importing this module imports every package that registers engines: ``idm`` (one
-engine per search method, ``minmax`` and ``paper``, and ``bump``),
-``reference_mesh`` (``reference_mesh``) and ``harness.brute_force``
-(``brute_force``).  Command-line choices, suites, stress cases and special-case
-tables take their engine and method names from here.
+Importing this module imports every package that registers engines: ``idm.search.render`` (one
+engine per search method, ``minmax`` and ``paper``, and ``bump``), ``reference_mesh``
+(``reference_mesh``) and ``harness.brute_force`` (``brute_force``).  Command-line choices,
+suites, stress cases and special-case tables take their engine and method names from here.
 
-Roles: a ``run`` or ``gate`` compares the engine under test (role "idm", one of
-``method_names()``) and the baseline ("bump") against the reference ("reference").
-``RENDERERS`` maps each role to a callable ``(scene, **options) -> Frame``; tests
-replace an entry to inject a perturbed frame and prove a gate catches it.
+``RENDERERS`` maps each role (``harness.roles``) to the callable ``(scene, engine=NAME,
+**options) -> Frame`` that ``harness.service.render`` calls for it; tests replace an entry to
+inject a perturbed frame and prove a gate catches it.
 """
 
 from __future__ import annotations
 
+import time
+
 import idm.search.render  # noqa: F401  (registers "minmax", "paper", "bump")
 import reference_mesh  # noqa: F401  (registers "reference_mesh")
-from idm.engine import engine_names, get_engine, render
+from idm.engine import engine_names, get_engine, render, render_frame
 from idm.search import DEFAULT_METHOD
 
 from . import brute_force  # noqa: F401  (registers "brute_force")
-
-REFERENCE = "reference_mesh"
-BASELINE = "bump"
-ORACLE = "brute_force"
+from .roles import BASELINE, ORACLE, REFERENCE, ROLE_ENGINES, ROLE_TITLES
 
 
 def method_names():
@@ -32,26 +28,14 @@ def method_names():
     return engine_names("idm")
 
 
-def _render_idm(scene, method=DEFAULT_METHOD, tolerance=None):
-    return render(method, scene, tolerance=tolerance)
+def render_engine(scene, engine, **options):
+    """Make the engine registered as ``engine`` for ``scene`` and render its camera view."""
+    start = time.perf_counter()
+    return render_frame(get_engine(engine)(scene, **options), start)
 
 
-def _render_reference(scene, subdivisions=None, dicing_rate=None, refine=True, tolerance=None):
-    """The reference as the harness uses it: hits refined on the exact surface and certified
-    (per-pixel ``bound``/``uncertain``, proven shadows) unless ``refine=False``."""
-    return render(REFERENCE, scene, subdivisions=subdivisions, dicing_rate=dicing_rate, refine=refine,
-                  tolerance=tolerance)
+RENDERERS = {role: render_engine for role in ROLE_ENGINES}
+"""role -> callable(scene, engine=NAME, **options) -> Frame (what ``harness.service.render`` calls)."""
 
-
-def _render_bump(scene):
-    return render(BASELINE, scene)
-
-
-RENDERERS = {"idm": _render_idm, "reference": _render_reference, "bump": _render_bump}
-"""role -> callable(scene, **options) -> Frame."""
-
-ROLE_TITLES = {"idm": "IDM (inverse displacement mapping)", "reference": "Reference (Embree mesh)",
-               "bump": "Bump mapping (baseline)"}
-
-__all__ = ["BASELINE", "DEFAULT_METHOD", "ORACLE", "REFERENCE", "RENDERERS", "ROLE_TITLES", "engine_names",
-           "get_engine", "method_names", "render"]
+__all__ = ["BASELINE", "DEFAULT_METHOD", "ORACLE", "REFERENCE", "RENDERERS", "ROLE_ENGINES", "ROLE_TITLES",
+           "engine_names", "get_engine", "method_names", "render", "render_engine"]

@@ -1,22 +1,18 @@
 """Render one scene with every role's engine and compare: the work shared by ``run`` and ``gate``.
 
 ``run_scene`` renders IDM (the system under test), the reference mesh (the
-truth) and, optionally, bump mapping (the baseline), compares IDM and bump
-mapping against the reference and returns a ``SceneResult`` that the report
-builder turns into a page.  Engines come from ``harness.engines`` (its
-``RENDERERS`` map a role to a renderer; a test may override one with
-``engines=``).
+truth) and, optionally, bump mapping (the baseline) through the render service
+(``harness.service``), compares IDM and bump mapping against the reference and
+returns a ``SceneResult`` that the report builder turns into a page.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 from .compare import compare
-from .engines import DEFAULT_METHOD, RENDERERS
-from .memory import measure
 from .report.outdir import slugify
+from .roles import DEFAULT_ENGINE as DEFAULT_METHOD
 
 
 def command_line(command, operands):
@@ -45,6 +41,7 @@ class SceneResult:
     reference_error: str = ""         # the reference frame failed its oracle check (check_reference)
     checks: list = field(default_factory=list)          # gate checks (harness.gate.Check)
     extra_sections: list = field(default_factory=list)  # harness.report.Section, appended to the page
+    view3d: object = None             # harness.view3d.View3D, made after the renders (run_scene)
 
     @property
     def slug(self):
@@ -96,97 +93,58 @@ def check_reference(scene, frame, sample=REFERENCE_SAMPLE):
     return ""
 
 
-def check_memory(scene, subdivisions=None, knob="a smaller --subdivisions"):
-    """Raise ``idm.limits.MemoryLimitError`` (exit 2) when a run of ``scene`` would not fit the
-    memory budget: its per-pixel arrays, and the reference mesh at ``subdivisions`` (a dicing
-    rate's k is known only after measuring the view; ``reference_mesh.build`` checks it then,
-    before tessellating)."""
-    from idm import limits
-
-    W, H = scene.camera.resolution
-    limits.check(limits.pixel_bytes(W, H), f"{scene.name}: the frames at {W} x {H} pixels",
-                 "a smaller --resolution")
-    try:
-        from reference_mesh.meshset import DEFAULT_SUBDIVISIONS, check_mesh_memory
-    except ImportError:
-        return
-    k = DEFAULT_SUBDIVISIONS if subdivisions is None else subdivisions
-    check_mesh_memory(scene, [k] * len(scene.objects), knob)
-
-
-def reference_params(subdivisions=None, dicing_rate=None, refine=True, tolerance=None):
-    """The reference's options as passed to its renderer (and keyed in the cache).  Hits are
-    refined on the exact surface and certified by default; ``refine=False`` (facet hits) is
-    passed on only when asked for, so renderers without the option still work."""
-    out = {k: v for k, v in (("subdivisions", subdivisions), ("dicing_rate", dicing_rate),
-                             ("tolerance", tolerance)) if v is not None}
-    if not refine:
-        out["refine"] = False
-    return out
-
-
 def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdivisions=None, dicing_rate=None,
-              bump=True, cache=None, progress=None, engines=None, mesh_tolerance=None, refine=True):
+              bump=True, cache=None, progress=None, engines=None, mesh_tolerance=None, refine=True, view=True):
     """Render ``scene`` with IDM, the reference and (``bump``) bump mapping; compare.
+
+    Every frame comes from ``harness.service.render``.  The caller checks the scene against the
+    memory budget first (``harness.service.check_memory``: the commands do, for every scene,
+    before any heavy work).
 
     Parameters
     ----------
     scene : idm.Scene
     label : the page's name (default the scene's name)
-    method, tolerance : passed to idm.render
-    subdivisions, dicing_rate, mesh_tolerance : passed to reference_mesh.render (``tolerance``)
+    method, tolerance : the engine under test (an IDM method by default) and its tolerance
+    subdivisions, dicing_rate, mesh_tolerance : the reference mesh's (``tolerance``)
     refine : the reference's certified refinement (default on)
     cache : harness.cache.FrameCache for reference frames, or None
     progress : harness.progress.Progress, or None
-    engines : mapping overriding ``harness.engines.RENDERERS`` entries (tests)
+    engines : role -> callable(scene, **options) -> Frame standing in for that role's engine (tests)
+    view : make the 3D view of the reference mesh coloured by the error (``harness.view3d``)
     """
-    eng = dict(RENDERERS, **(engines or {}))
+    from . import service
+
+    overrides = engines or {}
     label = label or scene.name
-    check_memory(scene, subdivisions if dicing_rate is None and mesh_tolerance is None else 1)
-    ref_params = reference_params(subdivisions, dicing_rate, refine, mesh_tolerance)
-    frames, wall, cached, memory = {}, {}, {}, {}
+    ref_params = service.reference_options(subdivisions, dicing_rate, refine, mesh_tolerance)
+    done = {}
 
     def step(text):
         if progress is not None:
             progress.step(f"{label}: {text}")
 
-    key = None
-    if cache is not None and cache.enabled and "reference" not in (engines or {}):
-        from .cache import frame_key, reference_version
-
-        key = frame_key(scene, "reference_mesh", ref_params, reference_version())
-        step("reference (cache lookup)")
-        t0 = time.perf_counter()
-        frame = cache.load(key, scene)
-        if frame is not None:
-            frames["reference"], wall["reference"], cached["reference"] = frame, time.perf_counter() - t0, True
-    if "reference" not in frames:
-        step("rendering the reference mesh")
-        t0 = time.perf_counter()
-        frames["reference"], memory["reference"] = measure(lambda: eng["reference"](scene, **ref_params))
-        wall["reference"] = time.perf_counter() - t0
-        cached["reference"] = False
-        if key is not None:
-            cache.store(key, frames["reference"])
-
+    step("reference (cache lookup)" if cache is not None and cache.enabled else "rendering the reference mesh")
+    done["reference"] = service.render("reference", scene, options=ref_params, cache=cache,
+                                       renderer=overrides.get("reference"))
     step(f"rendering IDM ({method})")
-    t0 = time.perf_counter()
-    frames["idm"], memory["idm"] = measure(lambda: eng["idm"](scene, method=method, tolerance=tolerance))
-    wall["idm"] = time.perf_counter() - t0
+    idm_options = {"tolerance": tolerance}
+    if "idm" in overrides:
+        idm_options["method"] = method
+    done["idm"] = service.render("idm", scene, engine=method, options=idm_options, renderer=overrides.get("idm"))
     if bump:
         step("rendering bump mapping")
-        t0 = time.perf_counter()
-        frames["bump"], memory["bump"] = measure(lambda: eng["bump"](scene))
-        wall["bump"] = time.perf_counter() - t0
+        done["bump"] = service.render("bump", scene, renderer=overrides.get("bump"))
+    frames = {role: r.frame for role, r in done.items()}
 
     step("checking the reference against the oracle")
-    reference_error = "" if "reference" in (engines or {}) else check_reference(scene, frames["reference"])
+    reference_error = "" if "reference" in overrides else check_reference(scene, frames["reference"])
 
     step("comparing")
     cmp = compare(frames["idm"], frames["reference"], scene)
     bcmp = compare(frames["bump"], frames["reference"], scene) if bump else None
-    idm_stats = getattr(frames["idm"], "stats", None) or {}
-    ref_stats = getattr(frames["reference"], "stats", None) or {}
+    idm_stats = done["idm"].stats
+    ref_stats = done["reference"].stats
     params = {"method": method, "tolerance": tolerance,
               **{("mesh_tolerance" if k == "tolerance" else k): v for k, v in ref_params.items()},
               # the values the engines used (the defaults filled in): what the report shows
@@ -195,6 +153,15 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
               "resolution": list(scene.camera.resolution),
               "interpolation": sorted({o.texture.interpolation for o in scene.objects}),
               "surfaces": [o.surface.name for o in scene.objects]}
-    return SceneResult(label=label, scene=scene, params=params, frames=frames, wall=wall,
-                       comparison=cmp, bump_comparison=bcmp, cached=cached, memory=memory,
-                       reference_error=reference_error)
+    result = SceneResult(label=label, scene=scene, params=params, frames=frames,
+                         wall={role: r.wall for role, r in done.items()},
+                         comparison=cmp, bump_comparison=bcmp,
+                         cached={role: r.cached for role, r in done.items() if role == "reference"},
+                         memory={role: r.memory for role, r in done.items() if not r.cached},
+                         reference_error=reference_error)
+    if view:
+        from .view3d import make_view
+
+        step("drawing the 3D view")
+        result.view3d = make_view(result)
+    return result

@@ -295,22 +295,41 @@ class CaseTable:
                 "timings": self.timings, "notes": self.notes}
 
 
-def _cmp(t_m, t_o, sel, dt_tol, texel, verified=None):
-    """miss / extra / off counts of t_m against t_o on rows ``sel``; rows in ``verified``
-    (the method's hit is a crossing the oracle skipped) count as ``oracle_missed``."""
-    ok = np.zeros(len(t_m), bool) if verified is None else np.asarray(verified, bool)
-    keep = sel & ~ok
+def _cmp(t_m, t_o, sel, dt_tol, texel, verified=None, unjudged=None, backed=None):
+    """miss / extra / off counts of t_m against t_o on rows ``sel``.
+
+    verified : rows whose method hit is a crossing the oracle's step skipped (``oracle_missed``)
+    unjudged : rows the judge ``t_o`` abstains on (the reference's uncertain pixels): not counted,
+        reported as ``unjudged``
+    backed : rows where the certified reference agrees with the method (the oracle, a march, is
+        believed wrong there): not counted, reported as ``reference_backed``
+    """
+    n = len(t_m)
+    none = np.zeros(n, bool)
+    ok = none if verified is None else np.asarray(verified, bool)
+    skip = none if unjudged is None else np.asarray(unjudged, bool)
+    back = none if backed is None else np.asarray(backed, bool)
+    keep = sel & ~ok & ~skip & ~back
     hm, ho = np.isfinite(t_m[keep]), np.isfinite(t_o[keep])
     both = hm & ho
     dt = np.abs(t_m[keep][both] - t_o[keep][both])
     return {"miss": int((ho & ~hm).sum()), "extra": int((hm & ~ho).sum()), "off": int((dt > dt_tol).sum()),
-            "oracle_missed": int((sel & ok).sum()),
+            "oracle_missed": int((sel & ok & ~skip).sum()), "unjudged": int((sel & skip).sum()),
+            "reference_backed": int((sel & back & ~ok & ~skip).sum()),
             "dt_p99_texels": float(np.percentile(dt, 99) / texel) if dt.size else 0.0,
             "dt_max_texels": float(dt.max() / texel) if dt.size else 0.0}
 
 
+def _agree(t_a, t_b, tol):
+    """Rows where both miss, or both hit within ``tol`` (a number or a per-row array)."""
+    ha, hb = np.isfinite(t_a), np.isfinite(t_b)
+    with np.errstate(invalid="ignore"):
+        return (~ha & ~hb) | (ha & hb & (np.abs(np.where(ha & hb, t_a - t_b, 0.0)) <= tol))
+
+
 def case_table(case_flags, method_t, ref_t=None, bf_t=None, method_flags=None, method_steps=None,
-               dt_tol=None, texel=1.0, timings=None, notes=None, verified=None):
+               dt_tol=None, texel=1.0, timings=None, notes=None, verified=None, ref_uncertain=None,
+               ref_bound=None, ref_verified=None):
     """Build a ``CaseTable``.
 
     case_flags : (n,) geometric flags (``classify``).
@@ -319,6 +338,15 @@ def case_table(case_flags, method_t, ref_t=None, bf_t=None, method_flags=None, m
     dt_tol : |dt| above which a hit counts as off (default 0.01 texel).
     verified : {method: (n,) bool} hits that are crossings the oracle skipped (not counted
         against the method in the brute-force columns).
+    ref_uncertain : (n,) bool, the rays the reference does not certify.  The reference judges
+        the others, as in the main report; on these the brute-force oracle judges alone.
+    ref_bound : (n,) the reference's proven bound on t (added to ``dt_tol`` where the reference
+        backs a method against the oracle).
+    ref_verified : (n,) bool, reference hits on crossings the oracle skipped ('ref vs bf').
+
+    Which engine is believed right: against the reference, the reference wherever it certifies
+    its answer; against the oracle, the oracle only where the reference does not back the method
+    (``reference_backed``) and the method's hit is not a crossing the oracle's step skipped.
     """
     verified = verified or {}
     dt_tol = 0.01 * texel if dt_tol is None else float(dt_tol)
@@ -335,9 +363,15 @@ def case_table(case_flags, method_t, ref_t=None, bf_t=None, method_flags=None, m
         for m, t in method_t.items():
             entry = {}
             if ref_t is not None:
-                entry["ref"] = _cmp(t, ref_t, sel, dt_tol, texel)
+                entry["ref"] = _cmp(t, ref_t, sel, dt_tol, texel, unjudged=ref_uncertain)
             if bf_t is not None:
-                entry["bf"] = _cmp(t, bf_t, sel, dt_tol, texel, verified.get(m))
+                backed = None
+                if ref_t is not None:
+                    tol = dt_tol + (0.0 if ref_bound is None else np.nan_to_num(ref_bound))
+                    backed = _agree(t, ref_t, tol)
+                    if ref_uncertain is not None:
+                        backed &= ~np.asarray(ref_uncertain, bool)
+                entry["bf"] = _cmp(t, bf_t, sel, dt_tol, texel, verified.get(m), backed=backed)
             if method_steps is not None and m in method_steps:
                 st = method_steps[m][sel]
                 entry["steps_mean"] = float(st.mean()) if st.size else 0.0
@@ -345,43 +379,73 @@ def case_table(case_flags, method_t, ref_t=None, bf_t=None, method_flags=None, m
                 entry["budget"] = int(((method_flags[m][sel] & H.BUDGET_EXHAUSTED) != 0).sum())
             row[m] = entry
         if ref_t is not None and bf_t is not None:
-            row["ref_vs_bf"] = _cmp(ref_t, bf_t, sel, dt_tol, texel)
+            row["ref_vs_bf"] = _cmp(ref_t, bf_t, sel, dt_tol, texel, ref_verified, unjudged=ref_uncertain)
         rows.append(row)
     return CaseTable(rows=rows, methods=list(method_t), dt_tol=dt_tol, texel=texel,
                      timings=dict(timings or {}), notes=list(notes or []))
 
 
+def cell_verdict(c, against):
+    """(counts text, notes, bad, verdict) of one comparison cell (``_cmp``'s dict) against ``against``:
+    "ref" (the reference judges where it certifies), "bf" (the oracle judges where the reference does
+    not back the method) or "ref-bf" (the reference against the oracle)."""
+    bad = c["miss"] + c["extra"] + c["off"]
+    notes = []
+    if c.get("oracle_missed"):
+        notes.append(f"+{c['oracle_missed']} the oracle's step skipped")
+    if c.get("reference_backed"):
+        notes.append(f"{c['reference_backed']} backed by the certified reference")
+    if c.get("unjudged"):
+        notes.append(f"{c['unjudged']} not judged (reference uncertain)")
+    if against == "ref":
+        verdict = (f"the reference is believed: it certifies its answer on these {bad} rays" if bad
+                   else "agrees wherever the reference certifies")
+    elif against == "bf":
+        verdict = (f"the oracle is believed on these {bad} rays (the reference does not back the method there)"
+                   if bad else "agrees with the oracle, or the reference backs it")
+    else:
+        verdict = (f"{bad} rays where the oracle contradicts the certified reference and no skipped crossing "
+                   "explains it: replay them with idm-harness trace" if bad
+                   else "the oracle agrees with the certified reference")
+    return f"{c['miss']}/{c['extra']}/{c['off']}", notes, bad, verdict
+
+
 def format_table(table, against=("ref", "bf")):
-    """Plain-text rendering: one line per case, per method 'miss/extra/off' against each oracle."""
+    """Plain-text rendering: one line per case, per method 'miss/extra/off' against each judge."""
     head = f"{'case':20s} {'rays':>6s}"
     with_ref_bf = all("ref_vs_bf" in r for r in table.rows)
     if with_ref_bf:
-        head += f" {'ref vs bf':>12s}"
+        head += f" {'ref vs bf':>16s}"
     for m in table.methods:
         for a in against:
-            head += f" {m + ' vs ' + a:>18s}"
+            head += f" {m + ' vs ' + a:>22s}"
         head += f" {m + ' steps':>12s}"
     lines = [head, "-" * len(head)]
+
+    def short(c, kind):
+        text, _, _, _ = cell_verdict(c, kind)
+        extra = "".join(f" {k}{c[key]}" for k, key in (("+", "oracle_missed"), ("r", "reference_backed"),
+                                                          ("u", "unjudged")) if c.get(key))
+        return text + extra
+
     for r in table.rows:
         if r["rays"] == 0 and r["case"] != "all rays":
             continue
         line = f"{r['case']:20s} {r['rays']:6d}"
         if with_ref_bf:
-            c = r["ref_vs_bf"]
-            line += f" {'%d/%d/%d' % (c['miss'], c['extra'], c['off']):>12s}"
+            line += f" {short(r['ref_vs_bf'], 'ref-bf'):>16s}"
         for m in table.methods:
             for a in against:
                 c = r[m].get(a)
-                txt = ('%d/%d/%d' % (c['miss'], c['extra'], c['off'])) if c else '-'
-                if c and c.get("oracle_missed"):
-                    txt += f" +{c['oracle_missed']}"
-                line += f" {txt:>18s}"
+                line += f" {short(c, a) if c else '-':>22s}"
             line += f" {r[m].get('steps_mean', float('nan')):12.0f}"
         lines.append(line)
-    lines.append(f"(miss/extra/off: rays the oracle hits and the method misses / the method hits and the "
-                 f"oracle misses / both hit but |dt| > {table.dt_tol:.3g} = {table.dt_tol / table.texel:.3g} texel; "
-                 f"+k: k hits on crossings the brute-force oracle's step skipped, verified by a fine local march; "
-                 f"'ref vs bf': the reference mesh's own disagreement with the oracle)")
+    lines.append(f"(miss/extra/off: rays the judge hits and the method misses / the method hits and the judge "
+                 f"misses / both hit but |dt| > {table.dt_tol:.3g} = {table.dt_tol / table.texel:.3g} texel. "
+                 "Against the reference only the rays it certifies count (uK: K not judged, the reference is "
+                 "uncertain there, as in the main report); against the brute-force oracle, +K: hits on "
+                 "crossings the oracle's step skipped, verified by a fine local march, rK: rays where the "
+                 "certified reference backs the method; neither counts against it)")
     if table.timings:
         lines.append("time: " + ", ".join(f"{k} {v:.3f}s" for k, v in table.timings.items()))
     lines.extend(table.notes)
@@ -395,35 +459,40 @@ def table_html(table, against=("ref", "bf")):
     th = ("<th rowspan=2>ref vs bf</th>" if with_ref_bf else "") + "".join(
         f"<th colspan={len(against) + 1}>{esc(m)}</th>" for m in table.methods)
     sub = "".join("".join(f"<th>vs {esc(a)}</th>" for a in against) + "<th>steps</th>" for _ in table.methods)
+
+    def cell(c, kind):
+        if c is None:
+            return "<td>-</td>"
+        text, notes, bad, verdict = cell_verdict(c, kind)
+        cls = ' class="bad"' if bad else ""
+        title = f"{verdict}; p99 |dt| {c['dt_p99_texels']:.3g} texel, max {c['dt_max_texels']:.3g} texel"
+        small = "".join(f"<br><small>{esc(n)}</small>" for n in notes)
+        return (f"<td{cls} title='{esc(title)}'>{esc(text.replace('/', ' / '))}{small}"
+                f"<br><small class='verdict'>{esc(verdict)}</small></td>")
+
     body = []
     for r in table.rows:
         if r["rays"] == 0 and r["case"] != "all rays":
             continue
         cells = [f"<td>{esc(r['case'])}</td><td>{r['rays']}</td>"]
         if with_ref_bf:
-            c = r["ref_vs_bf"]
-            cells.append(f"<td>{c['miss']} / {c['extra']} / {c['off']}</td>")
+            cells.append(cell(r["ref_vs_bf"], "ref-bf"))
         for m in table.methods:
             for a in against:
-                c = r[m].get(a)
-                if c is None:
-                    cells.append("<td>-</td>")
-                    continue
-                bad = c["miss"] + c["extra"] + c["off"]
-                cls = ' class="bad"' if bad else ""
-                more = f" (+{c['oracle_missed']})" if c.get("oracle_missed") else ""
-                cells.append(f"<td{cls} title='p99 |dt| {c['dt_p99_texels']:.3g} texel, max "
-                             f"{c['dt_max_texels']:.3g} texel'>{c['miss']} / {c['extra']} / {c['off']}{more}</td>")
+                cells.append(cell(r[m].get(a), a))
             cells.append(f"<td>{r[m].get('steps_mean', float('nan')):.0f}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     return (f"<table><tr><th rowspan=2>case</th><th rowspan=2>rays</th>{th}</tr><tr>{sub}</tr>"
             + "".join(body) + "</table>"
-            + f"<p>miss / extra / off: rays the oracle hits and the method misses / the method hits and "
-              f"the oracle misses / both hit with |dt| &gt; {table.dt_tol:.3g} "
-              f"({table.dt_tol / table.texel:.3g} texel); (+k): hits on crossings the brute-force "
-              f"oracle's step skipped (verified by a fine local march), not counted against the method; "
-              f"'ref vs bf' is the reference mesh's own disagreement with the oracle. Hover a cell for p99 "
-              f"and max |dt|.</p>")
+            + f"<p>miss / extra / off: rays the judge hits and the method misses / the method hits and the "
+              f"judge misses / both hit with |dt| &gt; {table.dt_tol:.3g} ({table.dt_tol / table.texel:.3g} "
+              f"texel). Each cell says which engine is believed and why. <b>vs ref</b>: the certified "
+              f"reference judges, exactly as the main report does: the pixels it does not certify are not "
+              f"judged (counted apart). <b>vs bf</b>: the brute-force oracle judges, except on hits that are "
+              f"crossings its step skipped (verified by a fine local march) and on rays where the certified "
+              f"reference backs the method. <b>ref vs bf</b>: the reference's own disagreement with the "
+              f"oracle under the same rules. Red: a disagreement no rule explains. Hover a cell for p99 and "
+              f"max |dt|.</p>")
 
 
 # --------------------------------------------------------------------------- frames and the report page
@@ -450,6 +519,11 @@ def frame_case_table(scene, frames, reference=None, brute=True, max_brute_rays=2
         notes.append(f"brute-force oracle and the table on every {stride}th pixel ({len(idx)} of {n})")
     ref_t = reference.t.reshape(-1)[idx] if reference is not None else None
     ref_n = reference.normal.reshape(-1, 3)[idx] if reference is not None else None
+    ref_unc = ref_bound = None
+    if reference is not None and getattr(reference, "uncertain", None) is not None:
+        ref_unc = np.asarray(reference.uncertain, bool).reshape(-1)[idx]
+    if reference is not None and getattr(reference, "bound", None) is not None:
+        ref_bound = np.asarray(reference.bound, np.float64).reshape(-1)[idx]
     bf_t = None
     if brute:
         bf_t = intersect(scene, origins[idx], dirs[idx], step=bf_step).t
@@ -460,10 +534,12 @@ def frame_case_table(scene, frames, reference=None, brute=True, max_brute_rays=2
     texel = texel_length(scene)
     dt_tol = 0.01 * texel
     method_t = {m: f.t.reshape(-1)[idx] for m, f in frames.items()}
-    verified = {}
+    verified, ref_verified = {}, None
     if bf_t is not None:
         step = (bf_step if bf_step is not None else texel / 4.0)
-        for m, tm in method_t.items():
+
+        def skipped_by_oracle(tm):
+            """Rows whose hit ``tm`` is a crossing the oracle's step skipped (a fine local march)."""
             ok = np.zeros(len(idx), bool)
             hm, hb = np.isfinite(tm), np.isfinite(bf_t)
             suspect = np.flatnonzero((hm & ~hb) | (hm & hb & (tm < bf_t - dt_tol)))
@@ -471,11 +547,16 @@ def frame_case_table(scene, frames, reference=None, brute=True, max_brute_rays=2
                 tv = verify_crossing(scene, origins[idx[i]], dirs[idx[i]], tm[i], max(2 * step, 0.5 * texel),
                                      t_before=bf_t[i] - dt_tol)
                 ok[i] = np.isfinite(tv)
-            verified[m] = ok
+            return ok
+
+        verified = {m: skipped_by_oracle(tm) for m, tm in method_t.items()}
+        if ref_t is not None:
+            ref_verified = skipped_by_oracle(ref_t)
     table = case_table(cf_sub, method_t, ref_t, bf_t,
                        {m: f.flags.reshape(-1)[idx] for m, f in frames.items()},
                        {m: f.steps.reshape(-1)[idx] for m, f in frames.items()},
-                       dt_tol=dt_tol, texel=texel, timings=timings, notes=notes, verified=verified)
+                       dt_tol=dt_tol, texel=texel, timings=timings, notes=notes, verified=verified,
+                       ref_uncertain=ref_unc, ref_bound=ref_bound, ref_verified=ref_verified)
     return table, cf.reshape(Hh, W)
 
 
@@ -541,41 +622,44 @@ def _png_bytes(rgb):
 # --------------------------------------------------------------------------- reports of other commands
 
 def scene_entry(scene, frames=None, reference=None, methods=tuple(METHODS), label=None, brute=True,
-                max_brute_rays=20000):
+                max_brute_rays=20000, timings=None):
     """Everything the special-cases page shows for one scene: renders the methods (and the
-    reference) that ``frames`` / ``reference`` do not already hold, times them, and builds the
-    per-case table.  Returns the entry dict of ``special_cases_page``."""
-    import time
-
-    import idm
+    reference) that ``frames`` / ``reference`` do not already hold through the render service
+    (warmed up, timed), and builds the per-case table with the brute-force oracle.  Returns the
+    entry dict of ``special_cases_page``.  ``timings`` : seconds of the frames handed in."""
+    from . import service
 
     frames = dict(frames or {})
-    timings = {}
+    timings = dict(timings or {})
     for m in methods:
         if m not in frames:
-            idm.render(scene.with_resolution(4, 4), method=m)          # compile outside the timing
-            t0 = time.perf_counter()
-            frames[m] = idm.render(scene, method=m)
-            timings[m] = time.perf_counter() - t0
+            r = service.render("idm", scene, engine=m, warm_up=True, measure_memory=False)
+            frames[m], timings[m] = r.frame, r.wall
     if reference is None:
-        import reference_mesh
-
-        t0 = time.perf_counter()
-        reference = reference_mesh.render(scene)
-        timings["reference"] = time.perf_counter() - t0
+        r = service.render("reference", scene, measure_memory=False)
+        reference, timings["reference"] = r.frame, r.wall
     table, gf = frame_case_table(scene, {m: frames[m] for m in methods}, reference, brute=brute,
                                  max_brute_rays=max_brute_rays, timings=timings)
     return {"label": label or scene.name, "table": table, "geometric_flags": gf,
             "frames": {m: frames[m] for m in methods}}
 
 
-def report_pages(results):
-    """The special-cases page for the scenes of a ``run`` report (``run --special-cases``).  The method ``run`` rendered is reused, the
-    other one and the brute-force oracle are computed here."""
+def run_entries(results):
+    """The special-cases entries for the scenes of a ``run`` (``run --special-cases``), made before the
+    report: the method ``run`` rendered is reused, the other one and the brute-force oracle are
+    computed here."""
     entries = []
     for r in results:
         method = r.params.get("method", DEFAULT_METHOD)
         frames = {method: r.frames["idm"]}
         frames.update({k: v for k, v in r.frames.items() if k in METHODS})
-        entries.append(scene_entry(r.scene, frames, r.frames.get("reference"), label=r.label))
+        timings = {method: r.wall["idm"]}
+        if "reference" in r.wall and not r.cached.get("reference"):
+            timings["reference"] = r.wall["reference"]
+        entries.append(scene_entry(r.scene, frames, r.frames.get("reference"), label=r.label, timings=timings))
+    return entries
+
+
+def report_pages(entries):
+    """The special-cases page of ``run_entries``'s entries (builds pages only; renders nothing)."""
     return [special_cases_page(entries)] if entries else []

@@ -471,15 +471,14 @@ def _finite_problems(h):
 
 
 def _method_hits(case, method, threads=None):
-    """World Hits of the case's rays with ``method`` (sense for on-surface rays)."""
-    sc = case.scene
-    if not case.on_surface:
-        return idm.intersect(sc, case.origins, case.directions, t_min=case.t_min, method=method, threads=threads)
-    # rays leaving the surface: the method interface with the sense that excludes the
-    # originating root (as idm/search/render.py does for shadow rays)
-    eng = idm.get_engine(method)(sc, threads=threads)
-    n = case.n
-    return eng.leaving_hits(case.origins, case.directions, np.zeros(n, np.int64), np.ones(n, np.int8))
+    """(World Hits of the case's rays with ``method``, seconds), through the render service; rays that
+    start on the surface take the engine's leaving-ray search, whose sense excludes the originating
+    root (as the engine does for shadow rays)."""
+    from . import service
+
+    leaving = (np.zeros(case.n, np.int64), np.ones(case.n, np.int8)) if case.on_surface else None
+    return service.cast("idm", case.scene, case.origins, case.directions, engine=method,
+                        options={"threads": threads}, t_min=case.t_min, leaving=leaving)
 
 
 def _oracle(case):
@@ -539,11 +538,9 @@ def run_case(case, methods=tuple(METHODS), repeat_threads=1):
     results = {}
     for m in methods:
         _method_hits(case, m)            # compile / warm up outside the timing
-        t1 = time.perf_counter()
-        h1 = _method_hits(case, m)
-        secs = time.perf_counter() - t1
-        h2 = _method_hits(case, m)
-        h3 = _method_hits(case, m, threads=repeat_threads)
+        h1, secs = _method_hits(case, m)
+        h2, _ = _method_hits(case, m)
+        h3, _ = _method_hits(case, m, threads=repeat_threads)
         problems = _finite_problems(h1)
         rep = _hits_equal(h1, h2) and _hits_equal(h1, h3)
         if not rep:

@@ -1,7 +1,7 @@
 """harness.compare: each metric measures what its definition says (harness/metrics.py).
 
 Frames come from the reference mesh of tiny scenes and from controlled
-perturbations of them (harness.synthetic.perturb), so every expected value is
+perturbations of them (perturbed_frames.perturb), so every expected value is
 known in closed form.
 """
 
@@ -18,7 +18,7 @@ import harness
 import reference_mesh
 from harness import metrics as M
 from harness.compare import compare
-from harness.synthetic import perturb
+from perturbed_frames import perturb
 
 from harness_support import tiny_scene
 
@@ -226,7 +226,7 @@ def test_compare_counts_hits_with_non_finite_values():
 
 def test_compare_attributes_only_differences_beyond_the_reference_bound():
     from harness.compare import reference_limits
-    from harness.synthetic import perturb
+    from perturbed_frames import perturb
 
     scene = tiny_scene("sphere", camera={"resolution": [20, 20]})
     ref = reference_mesh.render(scene, subdivisions=1, refine=True)

@@ -13,7 +13,7 @@ from harness import engines as harness_engines, runner
 from harness.cache import FrameCache, frame_key, reference_version
 from harness.cli import UsageError, main
 from harness.gate import Check, load_suite, suggest
-from harness.synthetic import perturb
+from perturbed_frames import perturb
 
 from harness_support import PLANE, SPHERE, tiny_scene
 

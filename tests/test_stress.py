@@ -72,11 +72,11 @@ def test_stress_repeat_check_catches_nondeterminism(monkeypatch):
     calls = {"n": 0}
 
     def flaky(case, method, threads=None):
-        h = real(case, method, threads)
+        h, seconds = real(case, method, threads)
         calls["n"] += 1
         if calls["n"] % 3 == 0:
             h.t = np.where(h.hit, np.nextafter(h.t, np.inf), h.t)
-        return h
+        return h, seconds
 
     monkeypatch.setattr(S, "_method_hits", flaky)
     r = S.run_case(c, methods=("minmax",))

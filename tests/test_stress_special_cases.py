@@ -76,10 +76,63 @@ def test_special_cases_page_for_a_run_report(tmp_path):
 
     sc = idm.load_scene("fig6-spikes").with_resolution(16, 16)
     result = run_scene(sc, method="paper", bump=False)
-    pages = SC.report_pages([result])
+    pages = SC.report_pages(SC.run_entries([result]))
     assert len(pages) == 1 and pages[0].slug == "special-cases"
     html = "".join(sec.html for sec in pages[0].sections)
     assert "paper" in html and "minmax" in html and "all rays" in html
     index = build_report(tmp_path / "rep", [result], pages=pages)
     assert (index.parent / "special-cases.html").is_file()
     assert (index.parent / "special-cases" / "0-minmax-flags.png").is_file()
+
+
+def test_case_table_judges_like_the_main_report_and_says_who_is_believed():
+    """The reference judges only where it certifies; the oracle judges where the reference does not
+    back the method; each cell names the engine believed."""
+    flags = np.zeros(5, np.uint32)
+    ref = np.array([1.0, 2.0, np.inf, 4.0, 5.0])
+    unc = np.array([False, True, True, False, False])          # the reference abstains on rays 1 and 2
+    bf = np.array([1.0, np.inf, 3.0, 4.0, np.inf])             # the oracle skipped ray 4's thin crossing
+    m = np.array([1.0, np.inf, 3.0, 4.0, 5.0])                 # the method: right everywhere
+    tab = SC.case_table(flags, {"m": m}, ref_t=ref, bf_t=bf, texel=1.0, dt_tol=0.1, ref_uncertain=unc,
+                        ref_bound=np.zeros(5), ref_verified=np.array([False, False, False, False, True]))
+    row = {r["case"]: r for r in tab.rows}["all rays"]
+    vs_ref, vs_bf, ref_bf = row["m"]["ref"], row["m"]["bf"], row["ref_vs_bf"]
+    # against the reference: rays 1, 2 are not judged (the main report leaves them out too)
+    assert (vs_ref["miss"], vs_ref["extra"], vs_ref["off"], vs_ref["unjudged"]) == (0, 0, 0, 2)
+    # against the oracle: ray 4 is backed by the certified reference, rays 1, 2 agree with the oracle
+    assert (vs_bf["miss"], vs_bf["extra"], vs_bf["off"], vs_bf["reference_backed"]) == (0, 0, 0, 1)
+    # the reference against the oracle: ray 4 is a crossing the oracle skipped
+    assert (ref_bf["miss"], ref_bf["extra"], ref_bf["off"], ref_bf["oracle_missed"]) == (0, 0, 0, 1)
+    html = SC.table_html(tab)
+    assert 'class="bad"' not in html
+    assert "not judged (reference uncertain)" in html and "backed by the certified reference" in html
+    # a method wrong where the reference certifies: the reference is believed, in red
+    wrong = np.array([1.5, np.inf, 3.0, 4.0, 5.0])
+    tab = SC.case_table(flags, {"m": wrong}, ref_t=ref, bf_t=bf, texel=1.0, dt_tol=0.1, ref_uncertain=unc,
+                        ref_bound=np.zeros(5))
+    row = {r["case"]: r for r in tab.rows}["all rays"]
+    assert row["m"]["ref"]["off"] == 1 and row["m"]["bf"]["off"] == 1
+    html = SC.table_html(tab)
+    assert html.count('class="bad"') == 2 and "the reference is believed" in html
+    # wrong only where the reference abstains: judged by the oracle alone
+    wrong = np.array([1.0, 2.5, 3.0, 4.0, 5.0])
+    tab = SC.case_table(flags, {"m": wrong}, ref_t=ref, bf_t=bf, texel=1.0, dt_tol=0.1, ref_uncertain=unc,
+                        ref_bound=np.zeros(5))
+    row = {r["case"]: r for r in tab.rows}["all rays"]
+    assert row["m"]["ref"]["extra"] == 0 and row["m"]["bf"]["extra"] == 1
+    assert "the oracle is believed" in SC.table_html(tab)
+
+
+def test_the_special_cases_page_agrees_with_the_main_report(tmp_path):
+    """Where the main report finds no coverage mismatch, no cell against the reference is red."""
+    from harness.runner import run_scene
+
+    sc = idm.load_scene("fig6-spikes").with_resolution(24, 24)
+    result = run_scene(sc, bump=False, view=False)
+    entry = SC.run_entries([result])[0]
+    row = {r["case"]: r for r in entry["table"].rows}["all rays"]
+    m = result.comparison.metrics
+    vs_ref = row["minmax"]["ref"]
+    assert vs_ref["miss"] + vs_ref["extra"] == m["coverage_mismatch_pixels"]
+    assert vs_ref["unjudged"] == int(np.count_nonzero(result.frames["reference"].uncertain))
+    assert set(entry["table"].timings) >= {"minmax", "paper"}

@@ -9,7 +9,7 @@ it measures, in one run, end-to-end render times (median of ``--repeats``):
   BVH build + primary and shadow rays + shading (a new mesh every repeat);
 * bump mapping (``idm.render(shading="bump")``).
 
-Each engine runs in its own worker process (``--worker``), so that its peak
+Each engine runs in a fresh process (``harness.measure.fresh``), so that its peak
 resident memory can be told apart: "extra RSS" is the worker's high-water mark
 minus its mark after imports and a warm-up render at 16x16 (numba kernels
 loaded); "traced" is the peak of an additional run under tracemalloc (numpy
@@ -39,7 +39,6 @@ import json
 import os
 import resource
 import statistics
-import subprocess
 import sys
 import time
 import tracemalloc
@@ -68,13 +67,6 @@ def add_arguments(parser):
     parser.add_argument("--all", action="store_true", dest="all_scenes",
                         help="IDM vs the default reference mesh end to end on every built-in scene "
                              "(512x512 unless --resolution; the scene argument is then not used)")
-    parser.add_argument("--worker", help=argparse_suppress())
-
-
-def argparse_suppress():
-    import argparse
-
-    return argparse.SUPPRESS
 
 
 def available_threads():
@@ -102,67 +94,68 @@ def _rss():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def _load(args):
+def _load(scene_name, resolution):
     import idm
 
     from .run import parse_resolution
 
-    scene = idm.load_scene(args.scene)
-    if args.resolution:
-        scene = scene.with_resolution(*parse_resolution(args.resolution))
+    scene = idm.load_scene(scene_name)
+    if resolution:
+        scene = scene.with_resolution(*parse_resolution(resolution))
     return scene
 
 
-def _render_fn(engine, args):
-    import idm
+def _render_fn(engine, method, threads):
+    """A function scene -> harness.service.Rendered for one bench engine (facet meshes for the
+    reference: the bench times the mesh route itself)."""
+    from .. import service
 
+    threads = {"threads": threads}
     if engine == "idm":
-        return lambda sc: idm.render(sc, method=args.method, threads=args.threads)
-    if engine == "bump":
-        return lambda sc: idm.render(sc, shading="bump", threads=args.threads)
-    import reference_mesh
+        role, name, options = "idm", method, threads
+    elif engine == "bump":
+        role, name, options = "bump", None, threads
+    elif engine == "mesh-default":
+        role, name, options = "reference", None, {**threads, "refine": False}
+    else:
+        role, name, options = "reference", None, {**threads, "refine": False,
+                                                  "subdivisions": int(engine.split("-k")[1])}
+    return lambda sc: service.render(role, sc, engine=name, options=options, measure_memory=False)
 
-    if engine == "mesh-default":
-        return lambda sc: reference_mesh.render(sc, threads=args.threads)
-    k = int(engine.split("-k")[1])
-    return lambda sc: reference_mesh.render(sc, subdivisions=k, threads=args.threads)
 
-
-def _worker(args):
-    """Run one engine; print one JSON line."""
-    engine = args.worker
-    scene = _load(args)
-    render = _render_fn(engine, args)
+def worker(engine, scene_name, resolution, repeats, method, threads):
+    """Run one engine ``repeats`` times (in a fresh process: ``harness.measure.fresh``); its figures."""
+    scene = _load(scene_name, resolution)
+    render = _render_fn(engine, method, threads)
     # warm-up at a tiny resolution: imports, numba cache loads / compiles, Embree start-up
     small = scene.with_resolution(16, 16)
     if engine.startswith("mesh"):
         # a different, tiny scene: the mesh of this one would already be the whole cost
         import idm
-        import reference_mesh
 
         tiny = idm.load_scene({"camera": {"eye": [0, -3, 2], "look_at": [0, 0, 0], "up": [0, 0, 1],
                                           "resolution": [16, 16]},
                                "objects": [{"surface": "plane", "size": [2, 2], "displacement": {
                                    "texture": "noise", "params": {"size": [8, 8], "seed": 1}, "scale": 0.1}}],
                                "lights": [{"kind": "point", "position": [2, -2, 3]}]})
-        reference_mesh.render(tiny, subdivisions=1, threads=args.threads)
+        render(tiny)
     else:
         render(small)
     print("PROGRESS warm-up done (imports, kernels, start-up)", flush=True)
     base = _rss()
     totals, phases, stats = [], [], None
-    n = max(1, args.repeats)
+    n = max(1, repeats)
     for i in range(n):
-        t0 = time.perf_counter()
-        fr = render(scene)
-        totals.append(time.perf_counter() - t0)
+        r = render(scene)
+        fr = r.frame
+        totals.append(r.wall)
         stats = fr.stats
         phases.append(dict(stats.get("timings", {})))
         del fr
         print(f"PROGRESS repeat {i + 1}/{n}: {totals[-1]:.2f} s", flush=True)
     peak = _rss()
     tracemalloc.start()
-    fr = render(scene)
+    fr = render(scene).frame
     traced = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     del fr
@@ -172,8 +165,7 @@ def _worker(args):
            "triangles": stats.get("triangles"), "mesh_bytes": stats.get("bytes"),
            "embree_bytes": stats.get("embree_bytes"), "threads": stats.get("threads"),
            "steps_mean": stats.get("steps_mean")}
-    print("BENCH " + json.dumps(out, default=float))
-    return 0
+    return out
 
 
 # --------------------------------------------------------------------------- driver
@@ -183,33 +175,20 @@ class WorkerFailed(RuntimeError):
 
 
 def _run_worker(engine, args, quiet=False):
-    cmd = [sys.executable, "-m", "harness.commands.bench", args.scene, "--worker", engine,
-           "--repeats", str(args.repeats), "--method", args.method]
-    if args.threads:
-        cmd += ["--threads", str(args.threads)]
-    if args.resolution:
-        cmd += ["--resolution", args.resolution]
-    env = dict(os.environ)
-    if getattr(args, "memory_limit", None):
-        env["IDM_MEMORY_LIMIT"] = str(args.memory_limit)                 # the workers' budget too
+    from ..measure.fresh import FreshProcessFailed, run
+
+    env = {"IDM_MEMORY_LIMIT": str(args.memory_limit)} if getattr(args, "memory_limit", None) else {}
     t0 = time.perf_counter()
-    result = None
-    other = []                          # the worker's other output (stderr too): the last line explains a failure
-    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                          env=env) as proc:
-        for line in proc.stdout:
-            if line.startswith("BENCH "):
-                result = json.loads(line[6:])
-            elif line.startswith("PROGRESS "):
-                if not quiet:
-                    print(f"  {engine:8s} {line[9:].strip()}  ({time.perf_counter() - t0:.0f} s so far)",
-                          flush=True)
-            elif line.strip():
-                other = (other + [line.strip()])[-20:]
-    if result is None:
-        raise WorkerFailed(f"bench worker {engine} failed (exit {proc.returncode}): "
-                           f"{other[-1] if other else 'no output'}")
-    return result
+
+    def progress(text):
+        if not quiet:
+            print(f"  {engine:8s} {text}  ({time.perf_counter() - t0:.0f} s so far)", flush=True)
+
+    try:
+        return run(worker, engine, args.scene, args.resolution, args.repeats, args.method, args.threads,
+                   env=env, on_progress=progress)                   # the workers' memory budget too
+    except FreshProcessFailed as exc:
+        raise WorkerFailed(f"bench worker {engine}: {exc}") from None
 
 
 def _mb(x):
@@ -260,8 +239,6 @@ def _main_all(args):
 
 
 def main(args):
-    if args.worker:
-        return _worker(args)
     from harness.errors import UsageError
 
     from .run import parse_resolution
@@ -284,7 +261,7 @@ def main(args):
             raise UsageError(f"--engines: expected a subset of idm,bump,mesh, got {e!r}")
     if args.all_scenes:
         return _main_all(args)
-    scene = _load(args)                                    # SceneError -> exit 2
+    scene = _load(args.scene, args.resolution)             # SceneError -> exit 2
     cores = available_threads()
     asked = args.threads
     if asked is not None and asked > cores:
@@ -293,7 +270,7 @@ def main(args):
                                                   if asked is not None and asked > cores else
                                                   "" if asked is not None else " (all cores)"))
     engines = [e for e in ("idm", "bump") if e in wanted] + ([f"mesh-k{k}" for k in ks] if "mesh" in wanted else [])
-    from harness.runner import check_memory
+    from harness.service import check_memory
 
     check_memory(scene, max(ks) if "mesh" in wanted else 1, "a smaller --k")            # before any worker starts
     W, H = scene.camera.resolution
@@ -379,12 +356,6 @@ def main(args):
 
 
 if __name__ == "__main__":
-    import argparse
-
     from harness.cli import main as cli_main
 
-    if "--worker" in sys.argv:
-        p = argparse.ArgumentParser(prog="idm-harness bench")
-        add_arguments(p)
-        sys.exit(main(p.parse_args()))
     sys.exit(cli_main(["bench", *sys.argv[1:]]))

@@ -32,7 +32,8 @@ def main(args):
     from ..figures import Context, build_gallery, select
     from ..progress import Progress
     from ..report import check_output_folder
-    from ..runner import check_memory, command_line
+    from ..runner import command_line
+    from ..service import check_memory
     from .run import parse_resolution
 
     try:

@@ -67,7 +67,7 @@ def main(args):
         suite.scenes = [s for s in suite.scenes if s.label in args.only]
     out = Path(args.out) if args.out else Path("reports") / f"gate-{slugify(suite.name)}"
     check_output_folder(out)
-    from ..runner import check_memory
+    from ..service import check_memory
 
     for entry in suite.scenes:                              # every scene's size before the first render
         check_memory(entry.scene, entry.subdivisions if entry.dicing_rate is None else 1)

@@ -83,7 +83,7 @@ def main(args):
     from ..progress import Progress
     from ..report import build_report, check_output_folder
     from ..report.outdir import slugify
-    from .. import runner
+    from .. import service
     from ..runner import command_line, run_scene
 
     names = args.scenes or ["default"]
@@ -105,7 +105,7 @@ def main(args):
     out = Path(args.out) if args.out else Path("reports") / (slugify(scenes[0].name) if len(scenes) == 1 else "run")
     check_output_folder(out)                                                 # before any long work
     for scene in scenes:                                # every scene's size before the first render
-        runner.check_memory(scene, args.subdivisions if args.dicing_rate is None and args.mesh_tolerance is None else 1)
+        service.check_memory(scene, args.subdivisions if args.dicing_rate is None and args.mesh_tolerance is None else 1)
     cache = None
     if args.cache or args.cache_dir:
         cache = FrameCache(args.cache_dir)
@@ -124,7 +124,8 @@ def main(args):
         if args.special_cases:
             from .. import special_cases
 
-            pages = special_cases.report_pages(results)
+            progress.step("special cases: rendering the other method and the brute-force oracle")
+            pages = special_cases.report_pages(special_cases.run_entries(results))
         index = build_report(out, results, title="idm-harness run: " + ", ".join(r.label for r in results),
                              command=command, progress=progress, annotated=not args.no_annotated, pages=pages)
     for r in results:

@@ -50,16 +50,14 @@ def _res(ctx, default):
     return (min(default[0], ctx.resolution[0]), min(default[1], ctx.resolution[1]))
 
 
-def _median_ray_time(engine):
-    """Median over REPEATS renders of the ray time (primary + attributes + shadow), seconds."""
-    from idm.engine import render_frame
+def _median_ray_time(role, engine, scene):
+    """(Median over REPEATS renders of the ray time (primary + attributes + shadow), seconds; the frame)."""
+    from .. import service
 
-    times, frame = [], None
-    for _ in range(REPEATS):
-        frame = render_frame(engine)
-        t = frame.stats["timings"]
-        times.append(t["trace"] + t.get("attributes", 0.0) + t["shadow"])
-    return float(np.median(times)), frame
+    r = service.render(role, scene, engine=engine, options={"threads": TIMING_THREADS}, repeats=REPEATS,
+                       warm_up=True, measure_memory=False)
+    times = [t["trace"] + t.get("attributes", 0.0) + t["shadow"] for t in r.phases]
+    return float(np.median(times)), r.frame
 
 
 def _median_first_hits(engine, o, d, repeats):
@@ -76,8 +74,6 @@ def _median_first_hits(engine, o, d, repeats):
 def _timings(ctx):
     """Ray times of minmax, paper and bump on the spike and the cube scenes (shared by two claims)."""
     if getattr(ctx, "_claim_timings", None) is None:
-        from ..engines import get_engine
-
         res = _res(ctx, TIMING_RESOLUTION)
         out = {}
         for name in ("fig6-spikes", "fig13-cube"):
@@ -85,8 +81,7 @@ def _timings(ctx):
             out[name] = {}
             for eng in ("minmax", "paper", "bump"):
                 ctx.step(f"claims: timing {eng} on {name}")
-                engine = get_engine(eng)(scene, threads=TIMING_THREADS)
-                t, frame = _median_ray_time(engine)
+                t, frame = _median_ray_time("bump" if eng == "bump" else "idm", eng, scene)
                 out[name][eng] = {"ray_seconds": t, "rays": int(frame.stats["rays_cast"]),
                                   "us_per_ray": 1e6 * t / max(frame.stats["rays_cast"], 1),
                                   "steps_mean": float(frame.stats["steps_mean"])}

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -92,26 +91,23 @@ class Context:
     def frame(self, name, engine, interpolation=None):
         """The frame of engine ``engine`` (a registry name) on scene ``name``, rendered once.
 
-        The reference mesh, the IDM methods and bump mapping are rendered through their roles'
-        renderers (``harness.engines.RENDERERS``) as ``run`` renders them: the reference refined
-        and certified (per-pixel proven bound), IDM at its default tolerance."""
-        from ..engines import BASELINE, REFERENCE, RENDERERS, method_names, render
+        Every frame comes from the render service (``harness.service.render``) in its role, as
+        ``run`` renders it: the reference refined and certified (per-pixel proven bound), IDM at
+        its default tolerance."""
+        from .. import service
+        from ..engines import method_names
+        from ..roles import BASELINE, ORACLE, REFERENCE
 
         key = (name, engine, interpolation)
         if key not in self._frames:
             self.step(f"{name}: rendering {engine}" + (f" ({interpolation})" if interpolation else ""))
-            scene = self.scene(name, interpolation)
-            t0 = time.perf_counter()
-            if engine == REFERENCE:
-                frame = RENDERERS["reference"](scene)
-            elif engine == BASELINE:
-                frame = RENDERERS["bump"](scene)
-            elif engine in method_names():
-                frame = RENDERERS["idm"](scene, method=engine)
-            else:
-                frame = render(engine, scene)
-            self._frames[key] = frame
-            self.wall[key] = time.perf_counter() - t0
+            roles = {REFERENCE: "reference", BASELINE: "bump", ORACLE: "oracle"}
+            role = roles.get(engine, "idm")
+            if role == "idm" and engine not in method_names():
+                raise ValueError(f"engine: expected one of {', '.join([*method_names(), *roles])}, got {engine!r}")
+            r = service.render(role, self.scene(name, interpolation), engine=engine, measure_memory=False)
+            self._frames[key] = r.frame
+            self.wall[key] = r.wall
         return self._frames[key]
 
     def compare(self, name, engine, label, interpolation=None, baseline="bump", baseline_label=None):

@@ -30,16 +30,12 @@ def duration(seconds):
 def _run_on_cluster(suite, options, cache, scheduler, progress):
     """Each scene as one task on the Dask cluster at ``scheduler`` (its workers need this
     package and the scene files; the reference cache folder is theirs, if they share it)."""
-    from distributed import Client, as_completed
+    from distributed import as_completed
 
-    from ..errors import UsageError
+    from ..cluster import connect
     from ..runner import run_scene
 
-    try:
-        client = Client(scheduler, timeout="20s")
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise UsageError(f"--scheduler: expected a reachable Dask scheduler at {scheduler!r} "
-                         f"({type(exc).__name__}: {exc})") from None
+    client, _ = connect(scheduler)
     try:
         futures = {client.submit(run_scene, s.scene, s.label, cache=cache, pure=False, retries=2, **opts): i
                    for i, (s, opts) in enumerate(zip(suite.scenes, options))}

@@ -21,50 +21,52 @@ and the largest certified triangle bound over the pixels hit.  Not a test.
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import subprocess
+import resource
 import sys
+import time
 
 MAX_BUILD = 12_000_000
 
-_CHILD = r"""
-import json, resource, sys, time
-import numpy as np
-import idm, reference_mesh
-name, res, mode, value = sys.argv[1], int(sys.argv[2]), sys.argv[3], float(sys.argv[4])
-scene = idm.load_scene(name).with_resolution(res, res)
-t0 = time.perf_counter()
-if mode == "tolerance":
-    mesh = reference_mesh.build(scene, tolerance=value)
-elif mode == "uniform":
-    mesh = reference_mesh.build(scene, int(value))
-else:
-    mesh = reference_mesh.build(scene, dicing_rate=value)
-tracer = mesh.tracer()
-build = time.perf_counter() - t0
-o, d = scene.camera.rays()
-t0 = time.perf_counter()
-geom, prim, bu, bv = tracer.intersect(o, d)
-trace = time.perf_counter() - t0
-bound = 0.0
-for g, om in enumerate(mesh.objects):
-    sel = geom == g
-    if sel.any():
-        bound = max(bound, float(np.max(om.bound[prim[sel]])))
-del geom, prim, bu, bv, sel          # the bench's own arrays: not part of the reference's peak
-t0 = time.perf_counter()
-hits = reference_mesh.intersect(scene, o, d, mesh=mesh)
-trace += time.perf_counter() - t0
-print(json.dumps({"triangles": mesh.n_triangles, "build": build, "trace": trace, "bound": bound,
-                  "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
-"""
+def build_and_trace(name, res, mode, value):
+    """Build the mesh of ``name`` (``mode``: tolerance, uniform or dicing_rate = ``value``) and trace its
+    camera rays, in the process it runs in (``_run`` runs it in a fresh one: its own peak memory)."""
+    import numpy as np
+
+    import idm
+    import reference_mesh
+
+    scene = idm.load_scene(name).with_resolution(res, res)
+    t0 = time.perf_counter()
+    if mode == "tolerance":
+        mesh = reference_mesh.build(scene, tolerance=value)
+    elif mode == "uniform":
+        mesh = reference_mesh.build(scene, int(value))
+    else:
+        mesh = reference_mesh.build(scene, dicing_rate=value)
+    tracer = mesh.tracer()
+    build = time.perf_counter() - t0
+    o, d = scene.camera.rays()
+    t0 = time.perf_counter()
+    geom, prim, bu, bv = tracer.intersect(o, d)
+    trace = time.perf_counter() - t0
+    bound = 0.0
+    for g, om in enumerate(mesh.objects):
+        sel = geom == g
+        if sel.any():
+            bound = max(bound, float(np.max(om.bound[prim[sel]])))
+    del geom, prim, bu, bv, sel          # the bench's own arrays: not part of the reference's peak
+    t0 = time.perf_counter()
+    reference_mesh.intersect(scene, o, d, mesh=mesh)
+    trace += time.perf_counter() - t0
+    return {"triangles": mesh.n_triangles, "build": build, "trace": trace, "bound": bound,
+            "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}
 
 
 def _run(name, res, mode, value):
-    out = subprocess.run([sys.executable, "-c", _CHILD, name, str(res), mode, repr(value)],
-                         capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    from .fresh import run
+
+    return run(build_and_trace, name, res, mode, value)
 
 
 def uniform_k_for(scene, eps):

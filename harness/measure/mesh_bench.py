@@ -22,12 +22,8 @@ Not a test: numbers depend on the machine.  ``--quick`` runs a smaller version.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import resource
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -114,39 +110,37 @@ def _best_seconds(fn, repeats=3):
     return best
 
 
-_RAYS_CHILD = r"""
-import json, sys, time
-import numpy as np
-import idm, reference_mesh
-name, res, k, threads, repeats = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
-scene = idm.load_scene(name).with_resolution(res, res)
-o, d = scene.camera.rays()
-mesh = reference_mesh.build(scene, k)
-tracer = mesh.tracer()
-unit = d / np.linalg.norm(d, axis=1)[:, None]
-reference_mesh.intersect(scene, o, d, mesh=mesh, threads=threads)           # warm: kernels loaded
-tracer.intersect(o, unit, threads)
-wall, cpu, embree = [], [], []
-for _ in range(repeats):
-    t0, c0 = time.perf_counter(), time.process_time()
-    reference_mesh.intersect(scene, o, d, mesh=mesh, threads=threads)
-    wall.append(time.perf_counter() - t0)
-    cpu.append(time.process_time() - c0)
-    t0 = time.perf_counter()
+def rays_in_this_process(name, res, k, threads, repeats):
+    """Primary-ray throughput of the mesh of ``name`` (medians of ``repeats`` calls), measured in the
+    process it runs in (``rays_table`` runs it in a fresh one, ``harness.measure.fresh``)."""
+    import reference_mesh
+
+    scene = idm.load_scene(name).with_resolution(res, res)
+    o, d = scene.camera.rays()
+    mesh = reference_mesh.build(scene, k)
+    tracer = mesh.tracer()
+    unit = d / np.linalg.norm(d, axis=1)[:, None]
+    reference_mesh.intersect(scene, o, d, mesh=mesh, threads=threads)           # warm: kernels loaded
     tracer.intersect(o, unit, threads)
-    embree.append(time.perf_counter() - t0)
-print(json.dumps({"rays": len(o), "triangles": mesh.n_triangles, "wall": float(np.median(wall)),
-                  "cpu": float(np.median(cpu)), "embree": float(np.median(embree))}))
-"""
+    wall, cpu, embree = [], [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        reference_mesh.intersect(scene, o, d, mesh=mesh, threads=threads)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+        t0 = time.perf_counter()
+        tracer.intersect(o, unit, threads)
+        embree.append(time.perf_counter() - t0)
+    return {"rays": len(o), "triangles": mesh.n_triangles, "wall": float(np.median(wall)),
+            "cpu": float(np.median(cpu)), "embree": float(np.median(embree))}
 
 
 def _rays_child(tree, scene, res, k, threads, repeats):
-    env = dict(os.environ, PYTHONPATH=os.path.abspath(tree))
-    if threads == 1:
-        env["NUMBA_NUM_THREADS"] = "1"
-    out = subprocess.run([sys.executable, "-c", _RAYS_CHILD, scene, str(res), str(k), str(threads), str(repeats)],
-                         capture_output=True, text=True, check=True, cwd=os.path.abspath(tree), env=env)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    from .fresh import run
+
+    env = {"NUMBA_NUM_THREADS": "1"} if threads == 1 else {}
+    return run(rays_in_this_process, scene, res, k, threads, repeats, pythonpath=tree, cwd=os.path.abspath(tree),
+               env=env)
 
 
 def rays_table(scene="fig13-cube", res=512, k=1, threads=(1, 2), repeats=7, against=None, rounds=1):

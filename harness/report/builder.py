@@ -37,7 +37,7 @@ from idm.shading import srgb_preview
 
 from .. import metrics as M
 from ..compare import jsonable, reference_limits
-from ..engines import ROLE_TITLES as ENGINE_TITLES
+from ..roles import ROLE_TITLES as ENGINE_TITLES
 from . import images as I
 from .html import esc, fmt, gradient_legend, page, svg_histogram, swatch_legend, table
 from .inspector import pack, script_tags
@@ -104,7 +104,7 @@ def _tolerance_text(result):
     if p.get("tolerance") is not None:
         return f"{fmt(used)} world units (given)"
     try:
-        from idm.search.render import TOLERANCE_REL
+        from idm.tolerances import TOLERANCE_REL
 
         rel = f"{TOLERANCE_REL:g} × scene size {fmt(result.scene.length_scale())}"
     except ImportError:
@@ -233,15 +233,14 @@ def _reference_section(result, folder, slug):
                 'on its own error per pixel (docs/reference-mesh.md); a difference larger than that bound is '
                 'IDM\'s (attributable error).</p>')
     figs = [_figure(f"{slug}/reference_uncertain.png", "unproven reference pixels", cap)]
-    from .view3d import write_view
-
-    write_view(result, folder / "view3d")
-    vtp = _links([("reference.vtp (ParaView)", f"{slug}/view3d/reference.vtp")])
-    figs.append(_figure(f"{slug}/view3d/view_error.png", "3D view: attributable error",
-                        "<b>3D: the reference mesh coloured by IDM's attributable error</b> (texels, log scale; "
-                        "grey: no pixel)" + vtp))
-    figs.append(_figure(f"{slug}/view3d/view_bound.png", "3D view: reference bound",
-                        "<b>3D: coloured by the reference's proven bound</b> (world units, log scale)" + vtp))
+    if result.view3d is not None:
+        result.view3d.write(folder / "view3d")
+        vtp = _links([("reference.vtp (ParaView)", f"{slug}/view3d/reference.vtp")])
+        figs.append(_figure(f"{slug}/view3d/view_error.png", "3D view: attributable error",
+                            "<b>3D: the reference mesh coloured by IDM's attributable error</b> (texels, log scale; "
+                            "grey: no pixel)" + vtp))
+        figs.append(_figure(f"{slug}/view3d/view_bound.png", "3D view: reference bound",
+                            "<b>3D: coloured by the reference's proven bound</b> (world units, log scale)" + vtp))
     html.append('<div class="figs">' + "".join(figs) + f"<div>{table(['', 'value'], rows)}</div></div>")
     return "".join(html)
 

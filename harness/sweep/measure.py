@@ -157,18 +157,15 @@ def warm_up_scene(scene, texels=8, pixels=16):
 
 def measure_point(point, ref):
     """Time, memory and errors of one point (a dict of figures, JSON-able)."""
-    from idm.engine import render_frame
-
-    from .. import memory
-    from ..engines import get_engine
+    from .. import memory, service
+    from ..roles import ROLE_ENGINES
 
     scene = build_scene(point)
-    cls = get_engine(point["engine"])
-    opts = point["options"]
+    name, opts = point["engine"], point["options"]
+    role = next((r for r, e in ROLE_ENGINES.items() if e == name and r != "idm"), "idm")
 
     def render(sc):
-        start = time.perf_counter()
-        return render_frame(cls(sc, **opts), start)
+        return service.render(role, sc, engine=name, options=opts, measure_memory=False).frame
 
     t0 = time.perf_counter()
     render(warm_up_scene(scene))

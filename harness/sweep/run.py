@@ -28,11 +28,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
 
+from ..atomic import atomic_file
+from ..cluster import connect
 from .grid import truth_spec
 
 SWEEP_FORMAT = 1
@@ -74,34 +74,11 @@ class PointCache:
         if not self.enabled:
             return False
         try:
-            self.root.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{key}.", suffix=".tmp", dir=self.root)
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            with atomic_file(self.root / f"{key}.json", "w", encoding="utf-8") as fh:
                 json.dump({"key": key, "point": point, "result": result}, fh, default=float)
-            os.replace(tmp, self.root / f"{key}.json")
         except OSError:
             return False
         return True
-
-
-def _client(scheduler, workers):
-    """(Client, LocalCluster or None); an unreachable scheduler is a UsageError (exit 2)."""
-    import logging
-
-    from distributed import Client, LocalCluster
-
-    from ..errors import UsageError
-
-    if scheduler:
-        try:
-            return Client(scheduler, timeout="20s"), None
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise UsageError(f"--scheduler: expected a reachable Dask scheduler at {scheduler!r} "
-                             f"({type(exc).__name__}: {exc})") from None
-    cluster = LocalCluster(n_workers=workers or min(2, os.cpu_count() or 1), threads_per_worker=1,
-                           processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                           silence_logs=logging.ERROR)
-    return Client(cluster), cluster
 
 
 def timing_slots(client):
@@ -139,7 +116,7 @@ def run_points(points, *, scheduler=None, workers=None, cache=None, progress=Non
     if todo:
         from distributed import as_completed, wait
 
-        client, cluster = _client(scheduler, workers)
+        client, cluster = connect(scheduler, workers)
         try:
             info["workers"] = len(client.scheduler_info().get("workers", {}))
             truths = {}

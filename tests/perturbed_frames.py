@@ -1,5 +1,5 @@
 """Deliberately perturbed copies of a frame, to prove that a comparison or a gate
-catches a regression (used by the tests; never by ``run`` or ``gate`` themselves)."""
+catches a regression (the tests' own helper)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,9 @@
 """The 3D view of a scene page: the reference mesh coloured by IDM's error and by the bound.
 
-``write_view(result, folder)`` writes
+``make_view(result)`` builds it once, after the renders and before the report (which only
+writes it: ``View3D.write``).
+
+``View3D.write(folder)`` writes
 
 * ``reference.vtp`` — the reference mesh of every object (ParaView / pyvista can
   open it) with point data ``attributable_error_texels`` (max over the pixels
@@ -21,6 +24,7 @@ coarser display grid of the exact surface (same data, no triangle bound).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -105,7 +109,7 @@ def build_polydata(result):
     return poly
 
 
-def _render(poly, field, title, camera, path):
+def _render(poly, field, title, camera):
     import pyvista as pv
     from vtkmodules.vtkCommonCore import vtkLogger
 
@@ -128,17 +132,33 @@ def _render(poly, field, title, camera, path):
                      scalar_bar_args={"title": f"log10 {title}"}, clim=(lo, max(hi, lo + 1e-6)))
     plotter.camera_position = [tuple(camera.eye), tuple(camera.look_at), tuple(camera.up)]
     plotter.camera.view_angle = camera.fov_y_deg
-    plotter.screenshot(str(path))
+    image = plotter.screenshot(return_img=True)
     plotter.close()
+    return image
 
 
-def write_view(result, folder):
-    """Write reference.vtp, view_error.png and view_bound.png into ``folder``; returns their names."""
+@dataclass
+class View3D:
+    """The view of one scene: the mesh with its fields, and the two renders of it."""
+
+    polydata: object
+    images: dict                      # file name -> (H, W, 3) uint8
+
+    def write(self, folder):
+        """Write reference.vtp and the PNGs into ``folder``; returns their names."""
+        from .report.images import write_png
+
+        folder.mkdir(parents=True, exist_ok=True)
+        self.polydata.save(str(folder / "reference.vtp"))
+        for name, image in self.images.items():
+            write_png(folder / name, image)
+        return ["reference.vtp", *self.images]
+
+
+def make_view(result):
+    """The 3D view of a ``harness.runner.SceneResult`` (see the module docstring)."""
     poly = build_polydata(result)
-    folder.mkdir(parents=True, exist_ok=True)
-    poly.save(str(folder / "reference.vtp"))
     cam = result.scene.camera
-    _render(poly, "attributable_error_texels", "attributable error (texels)", cam, folder / "view_error.png")
-    _render(poly, "reference_bound", "reference bound (world)", cam, folder / "view_bound.png")
-    return ["reference.vtp", "view_error.png", "view_bound.png"]
-
+    return View3D(poly, {
+        "view_error.png": _render(poly, "attributable_error_texels", "attributable error (texels)", cam),
+        "view_bound.png": _render(poly, "reference_bound", "reference bound (world)", cam)})
