@@ -64,7 +64,8 @@ def main(args):
     from ..progress import Progress
     from ..report import build_report, check_output_folder
     from ..report.outdir import slugify
-    from ..runner import check_memory, command_line
+    from ..runner import command_line
+    from ..service import check_memory
     from .run import parse_resolution, report_failures, scene_overrides, summary_line
 
     for name in ("dicing_rate", "mesh_tolerance"):
