@@ -8,6 +8,7 @@ returns a ``SceneResult`` that the report builder turns into a page.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from .compare import compare
@@ -54,6 +55,10 @@ class SceneResult:
     def breaches(self):
         return [c for c in self.checks if not c.ok]
 
+
+SHADOW_METRICS = ("shadow_mismatch", "shadow_mismatch_pixels", "shadow_mismatch_near_boundary",
+                  "shadow_mismatch_interior")
+"""The metrics a frame file without a ``shadow`` field cannot be judged on (NaN)."""
 
 REFERENCE_SAMPLE = 16
 """The oracle check of a reference frame casts rays through a REFERENCE_SAMPLE^2 grid of pixels."""
@@ -196,6 +201,9 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
 
     step("comparing")
     cmp = compare(frames["idm"], frames["reference"], scene)
+    if frame is not None and not frame[1].shadow_given:      # a frame file without shadows: not measured
+        for name in SHADOW_METRICS:
+            cmp.metrics[name] = math.nan
     bcmp = compare(frames["bump"], frames["reference"], scene) if bump else None
     idm_stats = done["idm"].stats
     ref_stats = done["reference"].stats

@@ -40,20 +40,12 @@ def add_arguments(parser):
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
 
 
-SHADOW_METRICS = ("shadow_mismatch", "shadow_mismatch_pixels", "shadow_mismatch_near_boundary",
-                  "shadow_mismatch_interior")
-
-
 def compare_frame(scene, frame_file, **options):
-    """``runner.run_scene`` of a frame read by ``frame_files.read_frame`` ((frame, info, rays)):
-    its shadow metrics are NaN (not measured) where the file has no shadow."""
+    """``runner.run_scene`` of a frame read by ``frame_files.read_frame`` ((frame, info, rays)): its
+    shadow metrics are NaN (not measured) where the file has no shadow."""
     from ..runner import run_scene
 
-    result = run_scene(scene, frame=frame_file, **options)
-    if not frame_file[1].shadow_given:
-        for name in SHADOW_METRICS:
-            result.comparison.metrics[name] = math.nan
-    return result
+    return run_scene(scene, frame=frame_file, **options)
 
 
 def main(args):

@@ -20,6 +20,7 @@ from .. import interrupts
 from ..errors import UsageError
 from ..gate.judge import fmt_number
 from ..safe_text import printable
+from .run import add_engine_arguments, engine_choice
 
 
 def add_arguments(parser):
@@ -31,6 +32,7 @@ def add_arguments(parser):
                         "or ~/.cache/idm-harness)")
     parser.add_argument("--method", choices=tuple(METHODS), help="override every scene's IDM method")
     parser.add_argument("--tolerance", type=float, help="override every scene's IDM tolerance")
+    add_engine_arguments(parser)
     parser.add_argument("--only", metavar="LABEL", action="append",
                         help="run only the scenes with this label (repeatable)")
     parser.add_argument("--calibrate", action="store_true",
@@ -53,6 +55,7 @@ def main(args):
     from ..report.outdir import slugify
     from ..runner import command_line
 
+    engine, engine_options = engine_choice(args)
     suite = load_suite(args.suite)
     if args.tolerance is not None and not 0 < args.tolerance < float("inf"):
         raise UsageError(f"--tolerance: expected a positive number, got {args.tolerance}")
@@ -76,6 +79,7 @@ def main(args):
     with progress:
         results, breaches, wall, index = run_suite(
             suite, out=out, cache=cache, progress=progress, method=args.method, tolerance=args.tolerance,
+            engine=engine, engine_options=engine_options,
             annotated=not args.no_annotated, calibrate=args.calibrate, margin=args.margin,
             scheduler=args.scheduler,
             command=command_line("gate", [args.suite]))

@@ -54,11 +54,14 @@ def _run_on_cluster(suite, options, cache, scheduler, progress):
 
 
 def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, tolerance=None,
-              annotated=True, calibrate=False, margin=3.0, command=None, scheduler=None):
+              annotated=True, calibrate=False, margin=3.0, command=None, scheduler=None, engine=None,
+              engine_options=None):
     """Run every scene of ``suite``, judge the thresholds and write the report.
 
     scheduler : a Dask scheduler address: each scene runs as a task on that cluster
         (``engines`` overrides are local only and are not sent).
+    engine, engine_options : the engine under test for every scene (instead of each scene's own
+        ``engine`` or ``method``; a scene with a ``frame`` keeps its frame)
 
     Returns (results, breaches, wall seconds, index path).
     """
@@ -68,7 +71,9 @@ def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, to
     t0 = time.perf_counter()
     options = [dict(method=method or s.method, tolerance=tolerance if tolerance is not None else s.tolerance,
                     subdivisions=s.subdivisions, dicing_rate=s.dicing_rate, mesh_tolerance=s.mesh_tolerance,
-                    refine=s.refine, bump=s.bump) for s in suite.scenes]
+                    refine=s.refine, bump=s.bump, engine=engine or s.engine,
+                    engine_options=dict(s.engine_options if engine is None else engine_options or {}),
+                    frame=s.frame) for s in suite.scenes]
     if scheduler:
         results = _run_on_cluster(suite, options, cache, scheduler, progress)
     else:
@@ -79,6 +84,8 @@ def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, to
                 progress.advance()
     for s, r in zip(suite.scenes, results):
         r.checks = judge(s.label, r.comparison.metrics, s.thresholds)
+        if r.engine_error:                  # a failed engine is judged on nothing else: one breach
+            r.checks = [Check(s.label, "engine_valid", 0.0, 1.0, "min", r.engine_error)]
         if r.reference_error:               # a failed reference judges nothing: one breach of its own
             r.checks.append(Check(s.label, "reference_valid", 0.0, 1.0, "min", r.reference_error))
     wall = time.perf_counter() - t0

@@ -25,6 +25,9 @@ default ``ci``)::
     interpolation = "bicubic"  # shortcut for overrides.objects.displacement.interpolation
     tolerance = 1e-6           # passed to idm.render
     overrides = { camera = { fov_y_deg = 30.0 } }   # deep-merged into the scene
+    # engine = "numpy_idm"     # the engine under test by name instead of method (docs/engines.md) ...
+    # engine_options = { step_texels = 0.25 }        # ... and its options
+    # frame = "frames/a.npz"   # or: an outside renderer's frame file (relative to the suite)
 
 ``load_suite`` validates everything (scenes included) with the project's one TOML
 reader (``idm.toml_input``), so every input error surfaces as one line
@@ -48,8 +51,9 @@ from ..metrics import HIGHER_IS_BETTER, all_metric_names
 
 _SUITE_KEYS = {"name", "description", "defaults", "thresholds", "scenes"}
 _SCENE_KEYS = {"scene", "label", "resolution", "method", "tolerance", "subdivisions", "dicing_rate",
-               "mesh_tolerance", "refine", "interpolation", "overrides", "bump", "thresholds"}
-_DEFAULT_KEYS = _SCENE_KEYS - {"scene", "label", "thresholds"}
+               "mesh_tolerance", "refine", "interpolation", "overrides", "bump", "thresholds", "engine",
+               "engine_options", "frame"}
+_DEFAULT_KEYS = _SCENE_KEYS - {"scene", "label", "thresholds", "frame"}
 
 
 @dataclass
@@ -72,6 +76,9 @@ class SuiteScene:
     refine: bool = True
     bump: bool = False
     thresholds: dict = field(default_factory=dict)   # metric -> Threshold
+    engine: str | None = None                        # the engine under test by name (default: method)
+    engine_options: dict = field(default_factory=dict)
+    frame: tuple | None = None                       # harness.frame_files.read_frame's (Frame, FrameInfo, rays)
 
 
 @dataclass
@@ -135,6 +142,21 @@ def _scene_options(rd, d, key, base):
         out["refine"] = rd.boolean(d, "refine", f"{key}.refine")
     if "overrides" in d:
         out["overrides"] = rd.table(d["overrides"], f"{key}.overrides", None)
+    if "engine" in d:
+        from idm.engine import get_engine
+
+        out["engine"] = rd.string(d, "engine", f"{key}.engine")
+        try:
+            get_engine(out["engine"])
+        except ValueError as exc:
+            rd.fail(f"{key}.engine", f"an engine ({exc})")
+    if "engine_options" in d:
+        opts = rd.table(d["engine_options"], f"{key}.engine_options", None)
+        for k, v in opts.items():
+            if isinstance(v, (dict, list)) or not k.isidentifier():
+                rd.fail(f"{key}.engine_options.{k}", "a scalar (number, boolean, string) under an identifier", v,
+                        True)
+        out["engine_options"] = dict(opts)
     return out
 
 
@@ -190,6 +212,17 @@ def load_suite(text):
         if label in labels:
             rd.fail(f"{key}.label", f"a label not used by another scene ({label!r} is; set label = ...)")
         labels.add(label)
+        frame = None
+        if "frame" in sd:
+            from ..frame_files import read_frame
+
+            ref_frame = rd.string(sd, "frame", f"{key}.frame")
+            if "engine" in sd:
+                rd.fail(f"{key}.frame", "a frame file or an engine, not both")
+            try:
+                frame = read_frame(path.parent / ref_frame, scene)
+            except UsageError as exc:
+                raise UsageError(f"{source}: {key}.frame: {exc}") from None
         thr = dict(common)
         for metric, value in rd.table(sd.get("thresholds", {}), f"{key}.thresholds", None).items():
             thr[metric] = _threshold(rd, f"{key}.thresholds.{metric}", metric, value)
@@ -197,7 +230,8 @@ def load_suite(text):
                                  tolerance=opts.get("tolerance"), subdivisions=opts.get("subdivisions"),
                                  dicing_rate=opts.get("dicing_rate"), mesh_tolerance=opts.get("mesh_tolerance"),
                                  refine=opts.get("refine", True), bump=opts.get("bump", False),
-                                 thresholds=thr))
+                                 thresholds=thr, engine=opts.get("engine"),
+                                 engine_options=opts.get("engine_options", {}), frame=frame))
     return Suite(name=name, description=desc, source=str(path), scenes=scenes)
 
 
