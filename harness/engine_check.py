@@ -212,6 +212,23 @@ class CheckedEngine:
             raise self._error(f"occluded: uncertain is not a ({m},) bool array")
         return Occlusion(blocked.copy(), int(rays), int(steps), None if uncertain is None else uncertain.copy())
 
+    def leaving_hits(self, origins, directions, object_id, sense):
+        """Rays that start on object ``object_id``'s surface and leave it (the stress suite's
+        on-surface cases): the engine's own ``leaving_hits`` where it has one, else its
+        ``first_hits`` over t > 0."""
+        n = len(origins)
+        own = getattr(self.inner, "leaving_hits", None)
+        if not callable(own):
+            return self.first_hits(origins, directions, np.zeros(n), np.full(n, np.inf))
+        try:
+            hits = own(origins.copy(), directions.copy(), np.copy(object_id), np.copy(sense))
+        except Exception as exc:
+            raise self._error("leaving_hits raised", exc) from None
+        problem = check_hits(hits, n, self.scene)
+        if problem:
+            raise self._error(f"leaving_hits: {problem}")
+        return _canonical_hits(hits, n)
+
     def stats(self):
         stats = getattr(self.inner, "stats", None)
         if not callable(stats):
@@ -224,6 +241,25 @@ class CheckedEngine:
             raise self._error(f"stats: returned a {type(out).__name__}, expected a dict with str keys")
         reserved = {"engine", "engine_name", "timings", "rays_cast", "primary_rays", "shadow_rays"}
         return {k: v for k, v in out.items() if k not in reserved}
+
+
+def outside_code_digest(name):
+    """A digest of the source of the outside engine ``name``: every .py file of the package its
+    factory's module belongs to (or that module's file), so results cached under it are those of
+    this code."""
+    import hashlib
+    import sys
+    from pathlib import Path
+
+    from idm.engine import get_engine
+
+    module = sys.modules.get(getattr(get_engine(name), "__module__", ""), None)
+    path = Path(getattr(module, "__file__", "") or "")
+    files = sorted(path.parent.rglob("*.py")) if path.name == "__init__.py" else [path] if path.is_file() else []
+    h = hashlib.sha256(name.encode())
+    for f in files:
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:20]
 
 
 def render_checked(name, scene, rays=None, **options):
@@ -301,5 +337,5 @@ def parse_engine_options(items, what="--engine-option"):
     return out
 
 
-__all__ = ["CheckedEngine", "EngineError", "empty_frame", "FRAME_FIELDS", "HITS_FIELDS", "UNIT_ULPS", "check_fields",
+__all__ = ["CheckedEngine", "EngineError", "empty_frame", "outside_code_digest", "FRAME_FIELDS", "HITS_FIELDS", "UNIT_ULPS", "check_fields",
            "check_frame", "check_hits", "parse_engine_options", "render_checked", "render_under_test"]

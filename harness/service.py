@@ -182,7 +182,14 @@ def cast(role, scene, origins, directions, *, engine=None, options=None, t_min=0
     directions = np.ascontiguousarray(directions, np.float64)
     n = len(origins)
     t0 = time.perf_counter()
-    eng = get_engine(name)(scene, **options)
+    from idm.engine import is_builtin
+
+    if is_builtin(name):
+        eng = get_engine(name)(scene, **options)
+    else:                                    # an outside engine: every answer checked (harness.engine_check)
+        from .engine_check import CheckedEngine
+
+        eng = CheckedEngine(name, scene, **options)
     if leaving is not None:
         hits = eng.leaving_hits(origins, directions, *leaving)
     else:

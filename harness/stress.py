@@ -470,15 +470,16 @@ def _finite_problems(h):
     return out
 
 
-def _method_hits(case, method, threads=None):
+def _method_hits(case, method, threads=None, options=None):
     """(World Hits of the case's rays with ``method``, seconds), through the render service; rays that
     start on the surface take the engine's leaving-ray search, whose sense excludes the originating
     root (as the engine does for shadow rays)."""
     from . import service
 
     leaving = (np.zeros(case.n, np.int64), np.ones(case.n, np.int8)) if case.on_surface else None
+    opts = {"threads": threads} if options is None else dict(options)    # an outside engine: its own options
     return service.cast("idm", case.scene, case.origins, case.directions, engine=method,
-                        options={"threads": threads}, t_min=case.t_min, leaving=leaving)
+                        options=opts, t_min=case.t_min, leaving=leaving)
 
 
 def _oracle(case):
@@ -525,8 +526,11 @@ def _adjudicate(case, tm, to, dt_tol, texel, step):
     return kinds
 
 
-def run_case(case, methods=tuple(METHODS), repeat_threads=1):
-    """Run every check of ``case`` for each method; returns a CaseResult."""
+def run_case(case, methods=tuple(METHODS), repeat_threads=1, engine_options=None):
+    """Run every check of ``case`` for each method; returns a CaseResult.
+
+    engine_options : {name: options} of methods that are outside engines (``--engine``): called
+    with those options, and the thread-count repeat is a plain repeat for them."""
     t0 = time.perf_counter()
     oracle, step = _oracle(case)
     oracle_s = time.perf_counter() - t0
@@ -537,10 +541,11 @@ def run_case(case, methods=tuple(METHODS), repeat_threads=1):
     gcounts = {name: int(((geo & bit) != 0).sum()) for bit, name in H.FLAG_NAMES.items() if (geo & bit).any()}
     results = {}
     for m in methods:
-        _method_hits(case, m)            # compile / warm up outside the timing
-        h1, secs = _method_hits(case, m)
-        h2, _ = _method_hits(case, m)
-        h3, _ = _method_hits(case, m, threads=repeat_threads)
+        opts = (engine_options or {}).get(m)
+        _method_hits(case, m, options=opts)            # compile / warm up outside the timing
+        h1, secs = _method_hits(case, m, options=opts)
+        h2, _ = _method_hits(case, m, options=opts)
+        h3, _ = _method_hits(case, m, threads=repeat_threads, options=opts)
         problems = _finite_problems(h1)
         rep = _hits_equal(h1, h2) and _hits_equal(h1, h3)
         if not rep:

@@ -60,6 +60,9 @@ def add_arguments(parser):
     parser.add_argument("--threads", type=int, default=None,
                         help="threads for every engine (default: all cores; more than the cores are clamped)")
     parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution, e.g. 128x128")
+    from .run import add_engine_arguments
+
+    add_engine_arguments(parser)
     parser.add_argument("--engines", default="idm,bump,mesh",
                         help="comma-separated subset of idm,bump,mesh (default: all)")
     parser.add_argument("--json", help="also write the figures as JSON to this path")
@@ -105,14 +108,18 @@ def _load(scene_name, resolution):
     return scene
 
 
-def _render_fn(engine, method, threads):
+def _render_fn(engine, method, threads, engine_options=None):
     """A function scene -> harness.service.Rendered for one bench engine (facet meshes for the
-    reference: the bench times the mesh route itself)."""
+    reference: the bench times the mesh route itself).  ``method`` is the engine under test's
+    name (an IDM method, or ``--engine``'s), ``engine_options`` its options."""
+    from idm.engine import is_builtin
+
     from .. import service
 
     threads = {"threads": threads}
     if engine == "idm":
-        role, name, options = "idm", method, threads
+        role, name = "idm", method
+        options = {**threads, **(engine_options or {})} if is_builtin(method) else dict(engine_options or {})
     elif engine == "bump":
         role, name, options = "bump", None, threads
     elif engine == "mesh-default":
@@ -123,10 +130,10 @@ def _render_fn(engine, method, threads):
     return lambda sc: service.render(role, sc, engine=name, options=options, measure_memory=False)
 
 
-def worker(engine, scene_name, resolution, repeats, method, threads):
+def worker(engine, scene_name, resolution, repeats, method, threads, engine_options=None):
     """Run one engine ``repeats`` times (in a fresh process: ``harness.measure.fresh``); its figures."""
     scene = _load(scene_name, resolution)
-    render = _render_fn(engine, method, threads)
+    render = _render_fn(engine, method, threads, engine_options)
     # warm-up at a tiny resolution: imports, numba cache loads / compiles, Embree start-up
     small = scene.with_resolution(16, 16)
     if engine.startswith("mesh"):
@@ -186,7 +193,7 @@ def _run_worker(engine, args, quiet=False):
 
     try:
         return run(worker, engine, args.scene, args.resolution, args.repeats, args.method, args.threads,
-                   env=env, on_progress=progress)                   # the workers' memory budget too
+                   getattr(args, "engine_options", None), env=env, on_progress=progress)                   # the workers' memory budget too
     except FreshProcessFailed as exc:
         raise WorkerFailed(f"bench worker {engine}: {exc}") from None
 
@@ -253,6 +260,11 @@ def main(args):
             raise UsageError(f"--k: expected a positive integer (reference mesh subdivisions), got {k}")
     if args.threads is not None and args.threads < 1:
         raise UsageError(f"--threads: expected a positive integer, got {args.threads}")
+    from .run import engine_choice
+
+    engine, args.engine_options = engine_choice(args)
+    if engine:
+        args.method = engine                  # the engine under test takes IDM's place
     wanted = [e.strip() for e in args.engines.split(",") if e.strip()]
     if not wanted:
         raise UsageError("--engines: expected a subset of idm,bump,mesh, got nothing")

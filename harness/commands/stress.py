@@ -18,6 +18,7 @@ reported, not fatal, unless ``--fail-on paper`` (or ``all``).  2 on bad input.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -46,6 +47,9 @@ def add_arguments(parser):
     parser.add_argument("--no-report", action="store_true", help="print only; write no files")
     parser.add_argument("--list", action="store_true", help="list the cases and exit")
     parser.add_argument("--quiet", "-q", action="store_true", help="no per-case progress lines")
+    from .run import add_engine_arguments
+
+    add_engine_arguments(parser)
 
 
 def _methods(text, name):
@@ -114,6 +118,7 @@ def main(args):
     import idm
 
     from .. import special_cases as SC
+    from ..engine_check import EngineError
     from .. import stress as S
     from ..report import build_report, check_output_folder
     from .run import parse_resolution, scene_overrides
@@ -122,6 +127,13 @@ def main(args):
     if not methods:
         raise UsageError("--methods: expected at least one method")
     fail_on = _methods(args.fail_on, "--fail-on")
+    from .run import engine_choice
+
+    engine, engine_options = engine_choice(args)
+    outside = {}
+    if engine and engine not in methods:     # the engine under test: checked like the methods, and fatal
+        methods, fail_on = methods + (engine,), fail_on + (engine,)
+        outside = {engine: engine_options}
     scenes = []
     if args.scenes:
         res = parse_resolution(args.resolution) if args.resolution else None
@@ -140,7 +152,11 @@ def main(args):
     t0 = time.perf_counter()
     results = []
     for c in cases:
-        r = S.run_case(c, methods)
+        try:
+            r = S.run_case(c, methods, engine_options=outside)
+        except EngineError as exc:
+            print(f"idm-harness stress: error: {c.name}: {exc}", file=sys.stderr)
+            return 1
         results.append(r)
         if not args.quiet:
             fails = ", ".join(f"{m} {r.methods[m].failures}" for m in methods)
@@ -158,7 +174,7 @@ def main(args):
               f"{t.get('approx', 0)}), oracle missed {t.get('oracle_missed', 0)}, {t['seconds']:.3f} s")
     entries = []
     for sc in scenes:
-        e = SC.scene_entry(sc, methods=methods)
+        e = SC.scene_entry(sc, methods=tuple(m for m in methods if m not in outside))   # the project's methods
         entries.append(e)
         print(f"\nspecial cases of {sc.name} ({sc.camera.resolution[0]}x{sc.camera.resolution[1]}):")
         print(SC.format_table(e["table"]))

@@ -14,6 +14,7 @@ log-log charts, the Pareto front and a computed headline; CSV, JSON, PNG) goes t
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from ..errors import UsageError
@@ -37,11 +38,31 @@ def add_arguments(parser):
     parser.add_argument("--cache-dir", metavar="DIR", help="point cache (default: $IDM_HARNESS_CACHE/sweep "
                         "or ~/.cache/idm-harness/sweep)")
     parser.add_argument("--list", action="store_true", help="print the points and exit")
+    from .run import add_engine_arguments
+
+    add_engine_arguments(parser)
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+
+
+def engine_point(template, engine, options):
+    """A knob point of ``engine`` (with ``options``) at the template point's scene, resolution and
+    repeats; an outside engine's point carries the digest of its source (``engine_code``), so the
+    point cache never serves a result of other code."""
+    from idm.engine import is_builtin
+
+    from ..engine_check import outside_code_digest
+
+    point = dict(template, series=engine, engine=engine, options=dict(options), knob="engine", value=engine,
+                 kind="knob", texture_size=None)
+    if not is_builtin(engine):
+        point["engine_code"] = outside_code_digest(engine)
+    return point
 
 
 def main(args):
     import idm
+
+    from ..engine_check import EngineError
 
     from ..cache import default_cache_dir
     from ..progress import Progress
@@ -57,10 +78,15 @@ def main(args):
             raise UsageError(f"--{opt.replace('_', '-')}: expected a positive integer, got {v}")
     if args.scheduler is not None and args.workers is not None:
         raise UsageError("--scheduler and --workers: expected at most one of them (the cluster has its own)")
+    from .run import engine_choice
+
+    engine, engine_options = engine_choice(args)
     points = []
     for n in names:
         scene = idm.load_scene(n)                                    # SceneError -> exit 2, before any work
         points += grid(n, quick=args.quick, length_scale=scene.length_scale(), repeats=args.repeats)
+        if engine:                           # the engine under test as one more point on the chart
+            points.append(engine_point(points[-1], engine, engine_options))
     if args.list:
         for p in points:
             print(f"{p['scene']:16s} {p['series']:20s} {p['knob']:13s} {p['value']!s:>8s} "
@@ -76,8 +102,12 @@ def main(args):
         print(f"sweep: {len(points)} points over {len(names)} scene(s) on "
               f"{args.scheduler or 'a local Dask cluster'}; cache {'off' if args.no_cache else root}")
     with progress:
-        rows, info = run_points(points, scheduler=args.scheduler, workers=args.workers, cache=cache,
-                                progress=progress, truth_rays=args.truth_rays)
+        try:
+            rows, info = run_points(points, scheduler=args.scheduler, workers=args.workers, cache=cache,
+                                    progress=progress, truth_rays=args.truth_rays)
+        except EngineError as exc:
+            print(f"idm-harness sweep: error: {exc}", file=sys.stderr)
+            return 1
         index = build(out, rows, info, command=command_line("sweep", names))
     from ..sweep.analysis import headline
 
