@@ -260,3 +260,52 @@ def test_bad_frame_files_get_one_line(scene, tmp_path, case, message):
     with pytest.raises(FrameFileError) as err:
         read_frame(p, scene)
     assert message in str(err.value) and str(p) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_rays_file_holds_the_cameras_exact_rays(scene, tmp_path, capsys):
+    path = tmp_path / "rays.npz"
+    assert cli.main(["rays", "fig13-cube", "--resolution", f"{RES[0]}x{RES[1]}", "--out", str(path), "-q"]) == 0
+    o, d = scene.camera.rays()
+    with np.load(path, allow_pickle=False) as z:
+        assert np.array_equal(z["origin"].reshape(-1, 3), o) and np.array_equal(z["direction"].reshape(-1, 3), d)
+        assert list(z["light_kind"]) == [lt.kind for lt in scene.lights]
+        assert "no offset" in str(z["shadow_convention"])
+    assert cli.main(["rays", "fig13-cube", "--out", str(path), "-q"]) == 0          # its own file: replaced
+    mine = tmp_path / "mine.npz"
+    mine.write_bytes(b"a user's file")
+    assert cli.main(["rays", "fig13-cube", "--out", str(mine), "-q"]) == 2
+    assert mine.read_bytes() == b"a user's file"
+    assert "expected a new file" in capsys.readouterr().err
+
+
+def test_a_suite_may_name_a_frame_file(scene, tmp_path, cache_dir, capsys):
+    write_frame(idm.render(scene), tmp_path / "frames" / "idm.npz")
+    suite = tmp_path / "suite.toml"
+    suite.write_text(_suite(tmp_path, "x").read_text().replace('engine = "x"', 'frame = "frames/idm.npz"'))
+    assert cli.main(["gate", str(suite), "--out", str(tmp_path / "g"), "--cache-dir", str(cache_dir), "-q"]) == 0
+    summary = json.loads((tmp_path / "g" / "summary.json").read_text())
+    assert summary["scenes"]["fig13-cube"]["params"]["frame_file"]["rays"] == "centre"
+    bad = tmp_path / "bad.toml"
+    bad.write_text(suite.read_text().replace("frames/idm.npz", "frames/none.npz"))
+    assert cli.main(["gate", str(bad), "--out", str(tmp_path / "b"), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "scenes[0].frame" in err and "expected an existing frame file" in err and "\n" not in err
+
+
+def test_the_stress_route_checks_an_outside_engine(scene):
+    from harness import service
+
+    o, d = scene.camera.rays()
+    hits, _ = service.cast("idm", scene, o[:8], d[:8], engine=f"{__name__}:_Base")
+    assert hits.hit.dtype == bool and hits.t.shape == (8,)
+    with pytest.raises(EngineError, match="normal is not of unit length"):
+        service.cast("idm", scene, o, d, engine=f"{__name__}:LongNormals")
+
+
+def test_a_sweep_point_of_an_outside_engine_is_keyed_by_its_source(installed):
+    from harness.commands.sweep import engine_point
+    from harness.sweep import grid
+
+    point = engine_point(grid("fig13-cube", quick=True)[0], "numpy_idm", {"step_texels": 0.5})
+    assert point["engine"] == "numpy_idm" and point["options"] == {"step_texels": 0.5}
+    assert len(point["engine_code"]) == 20
