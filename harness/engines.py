@@ -12,6 +12,7 @@ inject a perturbed frame and prove a gate catches it.
 
 from __future__ import annotations
 
+import functools
 import time
 
 import idm.search.render  # noqa: F401  (registers "minmax", "paper", "bump")
@@ -34,8 +35,9 @@ def render_engine(scene, engine, **options):
     return render_frame(get_engine(engine)(scene, **options), start)
 
 
-RENDERERS = {role: render_engine for role in ROLE_ENGINES}
-"""role -> callable(scene, engine=NAME, **options) -> Frame (what ``harness.service.render`` calls)."""
+RENDERERS = {role: functools.partial(render_engine, engine=name) for role, name in ROLE_ENGINES.items()}
+"""role -> callable(scene, engine=NAME, **options) -> Frame (what ``harness.service.render`` calls;
+``engine`` defaults to the role's own)."""
 
 __all__ = ["BASELINE", "DEFAULT_METHOD", "ORACLE", "REFERENCE", "RENDERERS", "ROLE_ENGINES", "ROLE_TITLES",
            "engine_names", "get_engine", "method_names", "render", "render_engine"]
