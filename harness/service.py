@@ -121,8 +121,6 @@ def render(role, scene, *, engine=None, options=None, cache=None, renderer=None,
 
     name = engine_for(role, engine)
     options = check_options(role, options)
-    if role == "reference":
-        options.setdefault("refine", True)            # the harness's reference is the certified one
     if progress is not None:
         progress.step(f"{scene.name}: {'looking up' if cache is not None and role == 'reference' else 'rendering'} "
                       f"{name}")

@@ -309,6 +309,8 @@ def _cmp(t_m, t_o, sel, dt_tol, texel, verified=None, unjudged=None, backed=None
     ok = none if verified is None else np.asarray(verified, bool)
     skip = none if unjudged is None else np.asarray(unjudged, bool)
     back = none if backed is None else np.asarray(backed, bool)
+    differs = ~_agree(t_m, t_o, dt_tol)
+    back = back & differs                   # backed only where the oracle would count it against the method
     keep = sel & ~ok & ~skip & ~back
     hm, ho = np.isfinite(t_m[keep]), np.isfinite(t_o[keep])
     both = hm & ho
@@ -636,7 +638,7 @@ def scene_entry(scene, frames=None, reference=None, methods=tuple(METHODS), labe
             r = service.render("idm", scene, engine=m, warm_up=True, measure_memory=False)
             frames[m], timings[m] = r.frame, r.wall
     if reference is None:
-        r = service.render("reference", scene, measure_memory=False)
+        r = service.render("reference", scene, options=service.reference_options(), measure_memory=False)
         reference, timings["reference"] = r.frame, r.wall
     table, gf = frame_case_table(scene, {m: frames[m] for m in methods}, reference, brute=brute,
                                  max_brute_rays=max_brute_rays, timings=timings)

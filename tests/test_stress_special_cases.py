@@ -93,8 +93,9 @@ def test_case_table_judges_like_the_main_report_and_says_who_is_believed():
     unc = np.array([False, True, True, False, False])          # the reference abstains on rays 1 and 2
     bf = np.array([1.0, np.inf, 3.0, 4.0, np.inf])             # the oracle skipped ray 4's thin crossing
     m = np.array([1.0, np.inf, 3.0, 4.0, 5.0])                 # the method: right everywhere
+    skipped = np.array([False, False, False, False, True])
     tab = SC.case_table(flags, {"m": m}, ref_t=ref, bf_t=bf, texel=1.0, dt_tol=0.1, ref_uncertain=unc,
-                        ref_bound=np.zeros(5), ref_verified=np.array([False, False, False, False, True]))
+                        ref_bound=np.zeros(5), ref_verified=skipped)
     row = {r["case"]: r for r in tab.rows}["all rays"]
     vs_ref, vs_bf, ref_bf = row["m"]["ref"], row["m"]["bf"], row["ref_vs_bf"]
     # against the reference: rays 1, 2 are not judged (the main report leaves them out too)
@@ -109,15 +110,16 @@ def test_case_table_judges_like_the_main_report_and_says_who_is_believed():
     # a method wrong where the reference certifies: the reference is believed, in red
     wrong = np.array([1.5, np.inf, 3.0, 4.0, 5.0])
     tab = SC.case_table(flags, {"m": wrong}, ref_t=ref, bf_t=bf, texel=1.0, dt_tol=0.1, ref_uncertain=unc,
-                        ref_bound=np.zeros(5))
+                        ref_bound=np.zeros(5), ref_verified=skipped)
     row = {r["case"]: r for r in tab.rows}["all rays"]
     assert row["m"]["ref"]["off"] == 1 and row["m"]["bf"]["off"] == 1
     html = SC.table_html(tab)
-    assert html.count('class="bad"') == 2 and "the reference is believed" in html
+    # two red cells in each of the two rows shown ("all rays" and "ordinary (ii)": every ray is ordinary)
+    assert html.count('class="bad"') == 4 and "the reference is believed" in html
     # wrong only where the reference abstains: judged by the oracle alone
     wrong = np.array([1.0, 2.5, 3.0, 4.0, 5.0])
     tab = SC.case_table(flags, {"m": wrong}, ref_t=ref, bf_t=bf, texel=1.0, dt_tol=0.1, ref_uncertain=unc,
-                        ref_bound=np.zeros(5))
+                        ref_bound=np.zeros(5), ref_verified=skipped)
     row = {r["case"]: r for r in tab.rows}["all rays"]
     assert row["m"]["ref"]["extra"] == 0 and row["m"]["bf"]["extra"] == 1
     assert "the oracle is believed" in SC.table_html(tab)

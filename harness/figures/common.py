@@ -105,7 +105,9 @@ class Context:
             role = roles.get(engine, "idm")
             if role == "idm" and engine not in method_names():
                 raise ValueError(f"engine: expected one of {', '.join([*method_names(), *roles])}, got {engine!r}")
-            r = service.render(role, self.scene(name, interpolation), engine=engine, measure_memory=False)
+            options = service.reference_options() if role == "reference" else None   # certified
+            r = service.render(role, self.scene(name, interpolation), engine=engine, options=options,
+                               measure_memory=False)
             self._frames[key] = r.frame
             self.wall[key] = r.wall
         return self._frames[key]
