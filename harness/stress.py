@@ -541,11 +541,11 @@ def run_case(case, methods=tuple(METHODS), repeat_threads=1, engine_options=None
     gcounts = {name: int(((geo & bit) != 0).sum()) for bit, name in H.FLAG_NAMES.items() if (geo & bit).any()}
     results = {}
     for m in methods:
-        opts = (engine_options or {}).get(m)
-        _method_hits(case, m, options=opts)            # compile / warm up outside the timing
-        h1, secs = _method_hits(case, m, options=opts)
-        h2, _ = _method_hits(case, m, options=opts)
-        h3, _ = _method_hits(case, m, threads=repeat_threads, options=opts)
+        kw = {"options": engine_options[m]} if m in (engine_options or {}) else {}
+        _method_hits(case, m, **kw)            # compile / warm up outside the timing
+        h1, secs = _method_hits(case, m, **kw)
+        h2, _ = _method_hits(case, m, **kw)
+        h3, _ = _method_hits(case, m, threads=repeat_threads, **kw)
         problems = _finite_problems(h1)
         rep = _hits_equal(h1, h2) and _hits_equal(h1, h3)
         if not rep:
