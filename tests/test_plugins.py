@@ -309,3 +309,33 @@ def test_a_sweep_point_of_an_outside_engine_is_keyed_by_its_source(installed):
     point = engine_point(grid("fig13-cube", quick=True)[0], "numpy_idm", {"step_texels": 0.5})
     assert point["engine"] == "numpy_idm" and point["options"] == {"step_texels": 0.5}
     assert len(point["engine_code"]) == 20
+
+
+def test_compare_command_judges_a_blender_multilayer_exr(scene, tmp_path, cache_dir, capsys):
+    path = tmp_path / "cycles.exr"
+    write_frame(idm.render(scene), path, layout="blender", scene=scene)
+    out = tmp_path / "report"
+    code = cli.main(["compare", "fig13-cube", str(path), "--resolution", f"{RES[0]}x{RES[1]}", "-k", "2",
+                     "--no-bump", "--cache-dir", str(cache_dir), "--out", str(out), "-q"])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    metrics = json.loads((out / "fig13-cube" / "metrics.json").read_text())
+    assert metrics["params"]["frame_file"]["layout"] == "blender"
+    assert metrics["idm_vs_reference"]["metrics"]["shadow_mismatch"] is None        # not in the file: NaN
+    assert metrics["idm_vs_reference"]["metrics"]["coverage_mismatch"] == 0.0
+    assert "camera's pixel-centre rays" in printed                                  # float32 rounding only
+
+
+def test_frame_headers_are_checked_against_the_memory_limit_before_reading(scene, tmp_path):
+    from idm.limits import set_memory_limit
+
+    path = tmp_path / "f.exr"
+    write_frame(idm.render(scene), path)
+    set_memory_limit(64 * 1024)
+    try:
+        with pytest.raises(FrameFileError, match="more than the limit"):
+            read_frame(path, scene)
+        with pytest.raises(FrameFileError, match="more than the limit"):
+            read_frame(_npz(tmp_path, hit=np.zeros((300, 300), bool)), scene)
+    finally:
+        set_memory_limit(None)
