@@ -113,8 +113,14 @@ def outside_engine_names():
 
 
 def is_builtin(name):
-    """True when ``name`` is one of the project's own engines (not an entry point or MODULE:ATTR)."""
-    return name in engine_names() and name not in _OUTSIDE
+    """True when ``name`` is one of the project's own engines (not an entry point or MODULE:ATTR).
+    An engine registered already is answered without importing anything (the reference, asking
+    about itself, never loads the IDM engine)."""
+    if name in _REGISTRY:
+        return True
+    if name not in _OUTSIDE:
+        get_engine(name)                   # the built-ins on first use, else an outside engine (or the error)
+    return name in _REGISTRY
 
 
 def _load_outside(name, target, origin):
