@@ -79,6 +79,32 @@ def check_options(role, options):
     return options
 
 
+RUN_OPTIONS = ("tolerance", "subdivisions", "dicing_rate", "mesh_tolerance")
+"""The knobs of a comparison: the engine under test's tolerance and the reference mesh's density
+(``subdivisions`` k, or a ``dicing_rate`` in pixels, or a ``mesh_tolerance`` in world units)."""
+
+
+def check_run_options(options, spell=str):
+    """The one check of a comparison's knobs (``RUN_OPTIONS``; None: the default), for the command
+    line, suites and the Python API alike.  ``spell(key)`` names a key in the error as its user
+    wrote it (``--dicing-rate``, ``scenes[2].dicing_rate``).  Raises ValueError; returns the dict."""
+    import math
+
+    for key in ("tolerance", "dicing_rate", "mesh_tolerance"):
+        v = options.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                              or not (math.isfinite(v) and v > 0)):
+            raise ValueError(f"{spell(key)}: expected a positive finite number, got {v!r}")
+    k = options.get("subdivisions")
+    if k is not None and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
+        raise ValueError(f"{spell('subdivisions')}: expected a positive integer, got {k!r}")
+    density = [key for key in ("subdivisions", "dicing_rate", "mesh_tolerance") if options.get(key) is not None]
+    if len(density) > 1:
+        raise ValueError(f"{spell(density[1])}: expected one of {', '.join(spell(x) for x in density)} "
+                         f"(one way to set the reference mesh's density), got {len(density)}")
+    return options
+
+
 def check_memory(scene, subdivisions=None, knob="a smaller --subdivisions"):
     """Raise ``idm.limits.MemoryLimitError`` (exit 2) when a run of ``scene`` would not fit the
     memory budget: its per-pixel arrays, and the reference mesh at ``subdivisions`` (a dicing
@@ -189,5 +215,5 @@ def cast(role, scene, origins, directions, *, engine=None, options=None, t_min=0
     return hits, time.perf_counter() - t0
 
 
-__all__ = ["cast", "REFERENCE", "REFERENCE_OPTIONS", "Rendered", "cache_key", "check_memory", "check_options",
+__all__ = ["RUN_OPTIONS", "cast", "check_run_options", "REFERENCE", "REFERENCE_OPTIONS", "Rendered", "cache_key", "check_memory", "check_options",
            "engine_for", "reference_options", "render"]
