@@ -12,7 +12,6 @@ failed its oracle check, as for ``run``.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from ..errors import UsageError
@@ -60,14 +59,13 @@ def main(args):
     from ..service import check_memory
     from .run import parse_resolution, report_failures, scene_overrides, summary_line
 
-    for name in ("dicing_rate", "mesh_tolerance"):
-        v = getattr(args, name)
-        if v is not None and not 0 < v < math.inf:
-            raise UsageError(f"--{name.replace('_', '-')}: expected a positive finite number, got {v}")
-    if args.subdivisions is not None and args.subdivisions < 1:
-        raise UsageError(f"--subdivisions: expected a positive integer, got {args.subdivisions}")
-    if sum(x is not None for x in (args.subdivisions, args.dicing_rate, args.mesh_tolerance)) > 1:
-        raise UsageError("--subdivisions, --dicing-rate, --mesh-tolerance: expected at most one of them")
+    from ..service import check_run_options
+
+    try:
+        check_run_options({k: getattr(args, k) for k in ("subdivisions", "dicing_rate", "mesh_tolerance")},
+                          spell=lambda key: "--" + key.replace("_", "-"))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     res = parse_resolution(args.resolution) if args.resolution else None
     over = scene_overrides(res)
     scene = idm.load_scene(args.scene, overrides=over or None)
