@@ -1,0 +1,255 @@
+"""Blender Cycles' true displacement as an outside engine, ``cycles`` (needs the
+``[blender]`` extra: ``bpy``).
+
+Cycles renders whole frames, not arbitrary rays, so the engine answers only its scene's
+own camera rays, and what it returns is the hit of the ray *Cycles* traced at each pixel
+(its Position pass), which sits up to 0.005 px off the pixel centre (the Box filter of
+Cycles' smallest width, 0.01 px).  ``traced_directions`` keeps those rays; ``compare``
+traces the certified reference along them, so the comparison judges Cycles' geometry
+along Cycles' rays.
+
+Blender runs in a child process (``_blender_job.py``, ``sys.executable`` with ``bpy``
+importable): Blender is one global state per process, prints to the terminal and loads
+its own libraries; a child keeps all of it out of the harness, and a crash or a hang of
+Blender is an error with its last line, not a dead harness.
+
+Conventions (each tested in ``tests/test_cycles.py``; ``docs/engines.md``, "Blender
+Cycles"):
+
+* camera: Blender's camera matrix has the contract's right, true-up and backward axes as
+  columns, the vertical field of view with ``sensor_fit = VERTICAL``;
+* one ray per pixel: 1 sample, Box filter of width 0.01 px, fixed seed, no denoising;
+* the Depth pass is planar depth (along the view axis): t is ``|Position - eye|``;
+* the height image: Non-Color float data, rows bottom-up (Blender's first row is v = 0 as
+  in the contract), Linear lookup texel-centred as the contract's bilinear; one extension
+  mode for both axes, so periodic textures get one wrapped column on each side and Extend
+  (clamp), which clamps v as the contract does;
+* Cubic (a B-spline) and midpoint4 (no equivalent) are refused (``export.check_scene``);
+* shadows: Cycles exposes no per-light shadow state, so the engine renders its scene with
+  the lights dropped (ambient shading only) and ``compare`` does the same to the reference.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from idm.engine import Engine, register_engine, render_frame
+from idm.hits import Frame, Hits
+from idm.shading import shade
+
+from .export import (DEFAULT_BASE_RESOLUTION, DEFAULT_DICING_RATE, CyclesUnsupported, check_scene,
+                     parse_base_resolution, scene_job)
+
+__all__ = ["CyclesEngine", "CyclesError", "CyclesUnsupported", "blender_available", "compare",
+           "read_passes", "reference_along", "render", "without_lights"]
+
+JOB_SCRIPT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "_blender_job.py")
+LAYER = "ViewLayer"
+
+
+class CyclesError(RuntimeError):
+    """Blender could not render (its last message on one line)."""
+
+
+def blender_available():
+    """Whether ``bpy`` can be imported by this Python (the ``[blender]`` extra)."""
+    return importlib.util.find_spec("bpy") is not None
+
+
+def without_lights(scene):
+    """A copy of ``scene`` with no lights (shading from ``ambient`` only)."""
+    s = copy.copy(scene)
+    s.lights = []
+    s.raw = copy.deepcopy(scene.raw)
+    s.raw.pop("lights", None)
+    return s
+
+
+def read_passes(path):
+    """The passes of a multilayer EXR as ``{pass name: (H, W, channels) float64}``, row 0 at
+    the top (Blender writes one part per pass, channels ``ViewLayer.<pass>.<channel>``)."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise CyclesError(f"{path}: cannot read the passes Blender wrote ({oiio.geterror()})")
+    passes = {}
+    try:
+        sub = 0
+        while inp.seek_subimage(sub, 0):
+            spec = inp.spec()
+            pix = np.asarray(inp.read_image(sub, 0, 0, spec.nchannels, oiio.FLOAT), np.float64)
+            pix = pix.reshape(spec.height, spec.width, spec.nchannels)
+            names = list(spec.channelnames)
+            groups = {}
+            for c, name in enumerate(names):
+                parts = name.split(".")
+                key = ".".join(parts[1:-1]) if len(parts) >= 3 else parts[0]
+                groups.setdefault(key, []).append((parts[-1], c))
+            for key, chans in groups.items():
+                passes[key] = pix[..., [c for _, c in chans]]
+                passes[key + ":channels"] = "".join(n for n, _ in chans)
+            sub += 1
+    finally:
+        inp.close()
+    return passes
+
+
+def _channel(passes, name, letters):
+    order = passes[name + ":channels"]
+    return passes[name][..., [order.index(ch) for ch in letters]]
+
+
+def hits_from_passes(scene, passes):
+    """The Hits of Cycles' camera rays, row-major from the top-left pixel, and the unit
+    directions of the rays Cycles traced (the contract's pixel-centre rays where it missed)."""
+    W, H = scene.camera.resolution
+    alpha = _channel(passes, "Combined", "A")[..., 0].reshape(-1)
+    position = _channel(passes, "Position", "XYZ").reshape(-1, 3)
+    normal = _channel(passes, "Normal", "XYZ").reshape(-1, 3)
+    uvp = _channel(passes, "UV", "UV").reshape(-1, 2)
+    height = passes["height"][..., 0].reshape(-1)
+    index = passes["Object Index"][..., 0].reshape(-1)
+    hit = alpha > 0.5
+    n = W * H
+    hits = Hits.empty(n)
+    _, nominal = scene.camera.rays()
+    directions = nominal.copy()
+    eye = scene.camera.eye
+    rel = position[hit] - eye
+    t = np.linalg.norm(rel, axis=-1)
+    directions[hit] = rel / t[:, None]
+    nrm = normal[hit] / np.linalg.norm(normal[hit], axis=-1, keepdims=True)
+    oid = np.rint(index[hit]).astype(np.int64) - 1
+    uv = uvp[hit].copy()
+    periodic = np.array([o.surface.periodic_u for o in scene.objects])[np.clip(oid, 0, None)]
+    uv[periodic, 0] = np.mod(uv[periodic, 0], 1.0)
+    hits.hit[hit] = True
+    hits.t[hit] = t
+    hits.position[hit] = position[hit]
+    hits.normal[hit] = nrm
+    hits.shading_normal[hit] = nrm
+    hits.uv[hit] = uv
+    hits.height[hit] = height[hit]
+    hits.object_id[hit] = oid
+    hits.steps[:] = 1
+    return hits, directions
+
+
+@register_engine
+class CyclesEngine(Engine):
+    """Blender Cycles with true displacement (adaptive subdivision) of a base mesh.
+
+    Options: ``dicing_rate`` (pixels, the micro-polygon size Cycles dices to, default 0.5),
+    ``base_resolution`` ("NUxNV" faces of the base mesh over the (u, v) domain, default
+    256x128), ``threads`` (Cycles' render threads, default 2; one ray per pixel, so the
+    frame does not depend on it), ``timeout`` (seconds for Blender, default 1800).
+    """
+
+    name = "cycles"
+    role = "outside"
+    label = "cycles"
+
+    def __init__(self, scene, dicing_rate=DEFAULT_DICING_RATE, base_resolution=DEFAULT_BASE_RESOLUTION,
+                 threads=2, timeout=1800.0):
+        super().__init__(without_lights(scene))
+        self.dicing_rate = dicing_rate
+        self.base_resolution = parse_base_resolution(base_resolution)
+        self.threads = int(threads)
+        self.timeout = float(timeout)
+        t0 = time.perf_counter()
+        self.settings, self.arrays = scene_job(self.scene, self.base_resolution, dicing_rate)
+        self.prepare_timings = {"export": time.perf_counter() - t0}
+        self.traced_directions = None
+        self.blender_seconds = None
+
+    def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
+        o, d = self.scene.camera.rays()
+        if (np.shape(origins) != o.shape or not np.array_equal(origins, o) or not np.array_equal(directions, d)
+                or np.any(np.asarray(t_min) != 0) or np.any(np.asarray(t_max) != np.inf)):
+            raise ValueError("cycles: Blender renders whole frames; the engine traces only its scene's "
+                             "camera rays (render_frame), not arbitrary rays")
+        passes = self.render_passes()
+        hits, self.traced_directions = hits_from_passes(self.scene, passes)
+        return hits
+
+    def occluded(self, hits, light):
+        raise CyclesUnsupported("cycles: Cycles exposes no per-light shadow state; the engine renders "
+                                "its scene without lights")
+
+    def render_passes(self):
+        """Run Blender on the exported scene; the passes it wrote (``read_passes``)."""
+        if not blender_available():
+            raise CyclesError("cycles: bpy is not installed (pip install -e '.[blender]')")
+        ext = max(self.scene.world_extent(), 1e-9)
+        dist = float(np.linalg.norm(self.scene.camera.eye)) + ext
+        with tempfile.TemporaryDirectory(prefix="idm-cycles-") as tmp:
+            job = dict(self.settings, arrays=os.path.join(tmp, "arrays.npz"),
+                       output=os.path.join(tmp, "passes.exr"), threads=self.threads,
+                       clip_start=1e-6 * ext, clip_end=4 * dist)
+            np.savez(job["arrays"], **self.arrays)
+            with open(os.path.join(tmp, "job.json"), "w") as f:
+                json.dump(job, f)
+            t0 = time.perf_counter()
+            try:
+                proc = subprocess.run([sys.executable, JOB_SCRIPT, os.path.join(tmp, "job.json")],
+                                      capture_output=True, text=True, timeout=self.timeout)
+            except subprocess.TimeoutExpired:
+                raise CyclesError(f"cycles: Blender did not finish within {self.timeout:g} s") from None
+            self.blender_seconds = time.perf_counter() - t0
+            if proc.returncode != 0 or not os.path.exists(job["output"]):
+                lines = [ln for ln in (proc.stderr + proc.stdout).splitlines() if ln.strip()]
+                last = lines[-1].strip() if lines else f"exit status {proc.returncode}"
+                raise CyclesError(f"cycles: Blender failed (exit {proc.returncode}): {last}")
+            self.last_phases = {}
+            return read_passes(job["output"])
+
+    def stats(self):
+        nu, nv = self.base_resolution
+        return {"dicing_rate": float(self.dicing_rate), "base_resolution": f"{nu}x{nv}",
+                "threads": self.threads, "blender_seconds": self.blender_seconds}
+
+
+def render(scene, **options):
+    """The Cycles frame of ``scene`` (lights dropped) and the engine (its ``traced_directions``)."""
+    start = time.perf_counter()
+    engine = CyclesEngine(scene, **options)
+    return render_frame(engine, start), engine
+
+
+def reference_along(scene, directions, **reference_options):
+    """The certified reference frame of ``scene`` along the camera rays ``directions``
+    ((H W, 3) unit vectors from the eye, row-major from the top-left pixel): hits refined on
+    the exact surface with their proven bounds, shaded by the same rule, no shadows
+    (``scene`` without lights)."""
+    import reference_mesh
+
+    options = {"refine": True, **reference_options}
+    W, H = scene.camera.resolution
+    origins = np.broadcast_to(scene.camera.eye, directions.shape).copy()
+    hits = reference_mesh.intersect(scene, origins, directions, **options)
+    shadow = np.zeros((W * H, len(scene.lights)), bool)
+    image = shade(scene, hits, directions, shadow)
+    frame = Frame.from_hits(hits, (W, H), shadow, image, {"engine": "reference_mesh", **options})
+    frame.shadow_uncertain = np.zeros_like(frame.shadow)
+    return frame
+
+
+def compare(scene, dicing_rate=DEFAULT_DICING_RATE, base_resolution=DEFAULT_BASE_RESOLUTION, threads=2,
+            reference=None):
+    """Render ``scene`` with Cycles and compare it against the certified reference traced
+    along the rays Cycles traced.  Returns (Comparison, cycles frame, reference frame)."""
+    import harness
+
+    frame, engine = render(scene, dicing_rate=dicing_rate, base_resolution=base_resolution, threads=threads)
+    ref = reference_along(engine.scene, engine.traced_directions, **(reference or {}))
+    return harness.compare(frame, ref, engine.scene), frame, ref
