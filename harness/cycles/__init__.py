@@ -42,7 +42,7 @@ import time
 
 import numpy as np
 
-from idm.engine import Engine, register_engine, render_frame
+from idm.engine import Engine, render_frame
 from idm.hits import Frame, Hits
 from idm.shading import shade
 
@@ -145,7 +145,6 @@ def hits_from_passes(scene, passes):
     return hits, directions
 
 
-@register_engine
 class CyclesEngine(Engine):
     """Blender Cycles with true displacement (adaptive subdivision) of a base mesh.
 

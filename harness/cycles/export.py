@@ -114,23 +114,30 @@ def base_mesh(surface, nu, nv):
         south, north = n_grid, n_grid + 1
         verts.append(surface.S(np.array([0.0, 0.0]), np.array([0.0, 1.0])))
         norms.append(surface.N(np.array([0.0, 0.0]), np.array([0.0, 1.0])))
-    quad_rows = range(1, nv - 1) if sphere else range(nv)
-    for j in quad_rows:
-        for i in range(nu):
-            faces += [vid(i, j), vid(i + 1, j), vid(i + 1, j + 1), vid(i, j + 1)]
-            uvs += [(u[i], v[j]), (u[i + 1], v[j]), (u[i + 1], v[j + 1]), (u[i], v[j + 1])]
-            sizes.append(4)
+    qj = np.arange(1, nv - 1) if sphere else np.arange(nv)
+    J, I = np.meshgrid(qj, np.arange(nu), indexing="ij")          # quads row by row
+    J, I = J.ravel(), I.ravel()
+    faces.append(np.stack([vid(I, J), vid(I + 1, J), vid(I + 1, J + 1), vid(I, J + 1)], axis=1).ravel())
+    uvs.append(np.stack([np.stack([u[I], v[J]], 1), np.stack([u[I + 1], v[J]], 1),
+                         np.stack([u[I + 1], v[J + 1]], 1), np.stack([u[I], v[J + 1]], 1)], axis=1).reshape(-1, 2))
+    sizes.append(np.full(len(I), 4))
     if sphere:
-        for i in range(nu):
-            um = (u[i] + u[i + 1]) / 2
-            faces += [south, vid(i + 1, 1), vid(i, 1)]
-            uvs += [(um, 0.0), (u[i + 1], v[1]), (u[i], v[1])]
-            faces += [north, vid(i, nv - 1), vid(i + 1, nv - 1)]
-            uvs += [(um, 1.0), (u[i], v[nv - 1]), (u[i + 1], v[nv - 1])]
-            sizes += [3, 3]
+        i = np.arange(nu)
+        um = (u[i] + u[i + 1]) / 2
+        one, top = np.ones(nu, np.int64), np.full(nu, nv - 1)
+        tri = np.stack([np.full(nu, south), vid(i + 1, one), vid(i, one),
+                        np.full(nu, north), vid(i, top), vid(i + 1, top)], axis=1)
+        faces.append(tri.ravel())
+        tuv = np.stack([np.stack([um, np.zeros(nu)], 1), np.stack([u[i + 1], np.full(nu, v[1])], 1),
+                        np.stack([u[i], np.full(nu, v[1])], 1), np.stack([um, np.ones(nu)], 1),
+                        np.stack([u[i], np.full(nu, v[nv - 1])], 1), np.stack([u[i + 1], np.full(nu, v[nv - 1])], 1)],
+                       axis=1)
+        uvs.append(tuv.reshape(-1, 2))
+        sizes.append(np.full(2 * nu, 3))
+    faces, sizes, uvs = np.concatenate(faces), np.concatenate(sizes), np.concatenate(uvs)
     return {"vertices": np.concatenate(verts), "normals": np.concatenate(norms),
-            "faces": np.asarray(faces, np.int64), "face_sizes": np.asarray(sizes, np.int64),
-            "corner_uv": np.asarray(uvs, np.float64)}
+            "faces": faces.astype(np.int64), "face_sizes": sizes.astype(np.int64),
+            "corner_uv": uvs.astype(np.float64)}
 
 
 def texture_image(texture):

@@ -1,0 +1,266 @@
+"""The cycles engine (``harness.cycles``): the export of a scene to Blender's data in numpy
+(always), and real Cycles renders (where bpy, the ``[blender]`` extra, is installed).
+
+Each Cycles convention of ``docs/engines.md`` ("Blender Cycles") has a test here: the
+camera and its one ray per pixel, the planar Depth pass, the height image's rows, texel
+centres and wrap/clamp (through an AOV holding Cycles' own lookup), the refusals, and the
+convergence of the surface with the base mesh against the certified reference.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import idm
+from harness.cycles import export
+from harness.cycles.export import CyclesUnsupported
+from idm.texture.reconstruction import reconstruct
+
+# the sphere's seam (u = 0, phi = 0) faces +x: the camera looks at it, so the wrap shows
+SPHERE = {
+    "name": "cycles-test-sphere",
+    "camera": {"eye": [4.0, 0.3, 0.9], "look_at": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0], "fov_y_deg": 35.0,
+               "resolution": [32, 24]},
+    "objects": [{"surface": "sphere", "radius": 1.0,
+                 "displacement": {"texture": "noise", "params": {"size": [16, 8], "seed": 5, "smooth": 1},
+                                  "scale": 0.05}}],
+}
+
+PLANE = {
+    "name": "cycles-test-plane",
+    "camera": {"eye": [0.3, -2.2, 2.0], "look_at": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0], "fov_y_deg": 50.0,
+               "resolution": [32, 24]},
+    "objects": [{"surface": "plane", "size": [2.0, 1.5], "rotate_deg": [0.0, 0.0, 20.0],
+                 "displacement": {"texture": "noise", "params": {"size": [6, 5], "seed": 2}, "scale": 0.1}}],
+}
+
+
+def scene_with(base, **object_changes):
+    data = {**base, "objects": [dict(base["objects"][0])]}
+    disp = dict(data["objects"][0]["displacement"])
+    disp.update(object_changes)
+    data["objects"][0]["displacement"] = disp
+    return idm.load_scene(data)
+
+
+# --------------------------------------------------------------------------- export (no bpy)
+
+@pytest.mark.parametrize("surface", ["sphere", "cylinder", "cone", "plane"])
+def test_base_mesh_vertices_normals_and_winding(surface):
+    params = {"sphere": {"radius": 1.3}, "cylinder": {"radius": 0.8, "z_min": -1.0, "z_max": 1.0},
+              "cone": {"half_angle_deg": 30.0, "z_min": 0.5, "z_max": 1.5}, "plane": {"size": [2.0, 3.0]}}[surface]
+    scene = idm.load_scene({"camera": {"eye": [0, -4, 0.5], "look_at": [0, 0, 0], "up": [0, 0, 1]},
+                            "objects": [{"surface": surface, **params}]})
+    surf = scene.objects[0].surface
+    nu, nv = 8, 6
+    mesh = export.base_mesh(surf, nu, nv)
+    V, Nv, F, sizes, uv = (mesh[k] for k in ("vertices", "normals", "faces", "face_sizes", "corner_uv"))
+    # every corner's vertex is the exact base point of the corner's (u, v), its normal the exact N
+    np.testing.assert_allclose(V[F], surf.S(uv[:, 0], uv[:, 1]), atol=1e-12)
+    pole = (uv[:, 1] == 0) | (uv[:, 1] == 1)
+    np.testing.assert_allclose(Nv[F][~pole], surf.N(uv[~pole, 0], uv[~pole, 1]), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(Nv, axis=1), 1.0, atol=1e-12)
+    # periodic seams and the sphere's poles share vertices: one vertex per distinct point
+    expected = {"sphere": nu * (nv - 1) + 2, "plane": (nu + 1) * (nv + 1)}.get(surface, nu * (nv + 1))
+    assert len(V) == expected
+    # the faces cover the domain once, each counter-clockwise seen from +N
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    area = 0.0
+    for s, n in zip(starts, sizes):
+        p = V[F[s:s + n]]
+        q = uv[s:s + n]
+        nrm = np.cross(p[1] - p[0], p[2] - p[0])
+        assert nrm @ Nv[F[s:s + n]].mean(axis=0) > 0
+        area += 0.5 * sum(q[i, 0] * q[(i + 1) % n, 1] - q[(i + 1) % n, 0] * q[i, 1] for i in range(n))
+    assert area == pytest.approx(1.0 if surface != "sphere" else 1.0 - 1.0 / nv, rel=1e-12)
+
+
+def test_padded_image_with_clamped_lookup_is_the_contract_wrap():
+    # Cycles' Linear lookup with Extend, emulated: x = u_image * width - 1/2, edges clamped
+    scene = scene_with(SPHERE)
+    tex = scene.objects[0].texture
+    img = export.texture_image(tex).astype(np.float64)
+    su, ou = export.texture_u_map(tex)
+    rng = np.random.default_rng(1)
+    u = np.concatenate([rng.random(500), [0.0, 1e-9, 1 - 1e-9, 0.5 / 16, 15.5 / 16]])
+    v = np.concatenate([rng.random(500), [0.0, 0.02, 0.98, 1.0, 0.5]])
+    H, W = img.shape
+    x, y = (su * u + ou) * W - 0.5, v * H - 0.5
+    j, i = np.floor(x).astype(int), np.floor(y).astype(int)
+    f, g = x - j, y - i
+
+    def at(ii, jj):
+        return img[np.clip(ii, 0, H - 1), np.clip(jj, 0, W - 1)]
+
+    lookup = ((1 - f) * (1 - g) * at(i, j) + f * (1 - g) * at(i, j + 1) + (1 - f) * g * at(i + 1, j)
+              + f * g * at(i + 1, j + 1))
+    T = reconstruct(tex.heights, u, v, "bilinear", True)[0]
+    np.testing.assert_allclose(lookup, T, atol=1e-7 * np.abs(tex.heights).max())
+    # the first image row is the contract's row 0 (v = 0): no flip
+    np.testing.assert_array_equal(img[:, 1:-1], tex.heights.astype(np.float32))
+
+
+@pytest.mark.parametrize("interpolation, word", [("midpoint4", "four triangles"), ("bicubic", "B-spline")])
+def test_refuses_what_cycles_cannot_represent(interpolation, word):
+    scene = scene_with(SPHERE, interpolation=interpolation)
+    with pytest.raises(CyclesUnsupported) as e:
+        export.check_scene(scene)
+    msg = str(e.value)
+    assert "\n" not in msg and "objects[0].displacement.interpolation" in msg and word in msg
+
+
+@pytest.mark.parametrize("text", ["256", "0x4", "ax3", "3x4x5", ""])
+def test_base_resolution_errors(text):
+    with pytest.raises(ValueError, match="base_resolution"):
+        export.parse_base_resolution(text)
+    assert export.parse_base_resolution("12X7") == (12, 7)
+
+
+def test_registered_by_entry_point():
+    import tomllib
+    from pathlib import Path
+
+    data = tomllib.loads((Path(__file__).parent.parent / "pyproject.toml").read_text())
+    target = data["project"]["entry-points"]["idm_harness.engines"]["cycles"]
+    module, _, attr = target.partition(":")
+    import importlib
+
+    cls = getattr(importlib.import_module(module), attr)
+    assert cls.name == "cycles" and cls.role == "outside"
+    assert "bpy" in " ".join(data["project"]["optional-dependencies"]["blender"])
+
+
+def test_camera_matrix_is_the_contract_camera():
+    cam = idm.load_scene(SPHERE).camera
+    m = np.array(export.camera_job(cam)["matrix_world"])
+    R = m[:3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-15)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    # Blender's camera looks down its -Z with +Y up
+    np.testing.assert_allclose(-R[:, 2], cam.forward, atol=1e-15)
+    np.testing.assert_allclose(R[:, 1], cam.true_up, atol=1e-15)
+    np.testing.assert_allclose(m[:3, 3], cam.eye)
+
+
+# --------------------------------------------------------------------------- real Cycles
+
+@pytest.fixture(scope="module")
+def cycles():
+    pytest.importorskip("bpy", reason="the cycles engine needs bpy (pip install -e '.[blender]')")
+    from harness import cycles
+
+    return cycles
+
+
+@pytest.fixture(scope="module")
+def sphere_runs(cycles):
+    """The test sphere at two base resolutions, each compared along its own rays."""
+    scene = idm.load_scene(SPHERE)
+    return scene, {b: cycles.compare(scene, base_resolution=b, dicing_rate=0.5) for b in ("24x12", "48x24")}
+
+
+def pixel_of(camera, d):
+    """Sub-pixel coordinates (x from the left, y from the top, centres at integers) of directions d."""
+    W, H = camera.resolution
+    th = math.tan(math.radians(camera.fov_y_deg) / 2)
+    f = d @ camera.forward
+    x = ((d @ camera.right) / f / (th * W / H) + 1) * W / 2 - 0.5
+    y = (1 - (d @ camera.true_up) / f / th) * H / 2 - 0.5
+    return x, y
+
+
+def test_one_ray_per_pixel_within_the_box_filter(cycles, sphere_runs):
+    scene, runs = sphere_runs
+    cmp, frame, ref = runs["48x24"]
+    W, H = scene.camera.resolution
+    engine = cycles.CyclesEngine(scene)
+    # the rays Cycles traced: from the eye through its Position pass, within Cycles' 0.01 px
+    # box filter of the pixel centres, and not exactly on them (hence judging along them)
+    hit = frame.hit.reshape(-1)
+    d = (frame.position.reshape(-1, 3)[hit] - scene.camera.eye)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    x, y = pixel_of(scene.camera, d)
+    X, Y = np.meshgrid(np.arange(W), np.arange(H))
+    off = np.hypot(x - X.reshape(-1)[hit], y - Y.reshape(-1)[hit])
+    assert hit.sum() > 0.3 * W * H
+    assert off.max() < 0.005 * math.sqrt(2) and off.min() > 0
+    assert engine.scene.lights == [] and frame.stats["engine_name"] == "cycles"
+    with pytest.raises(ValueError, match="camera rays"):
+        engine.first_hits(np.zeros((1, 3)), np.ones((1, 3)))
+
+
+def test_depth_pass_is_planar(cycles):
+    scene = idm.load_scene(SPHERE)
+    engine = cycles.CyclesEngine(scene, base_resolution="24x12")
+    passes = engine.render_passes()
+    alpha = passes["Combined"][..., 3].reshape(-1)
+    P = passes["Position"].reshape(-1, 3)[alpha > 0.5]
+    z = passes["Depth"][..., 0].reshape(-1)[alpha > 0.5]
+    planar = (P - scene.camera.eye) @ scene.camera.forward
+    dist = np.linalg.norm(P - scene.camera.eye, axis=1)
+    np.testing.assert_allclose(z, planar, rtol=4e-7)              # float32 passes
+    assert np.max(dist - planar) > 1e3 * 4e-7 * dist.max()        # and not the distance along the ray
+    # rows: the EXR's first row is the image's top (the contract's y = 0)
+    hits, _ = cycles.hits_from_passes(engine.scene, passes)
+    top = hits.position.reshape(24, 32, 3)[:, :, 2]
+    seen = np.isfinite(top).any(axis=1)
+    rows = np.array([np.mean(r[np.isfinite(r)]) for r in top[seen]])
+    assert seen.sum() > 10 and np.all(np.diff(rows) < 0)         # z falls down the image
+
+
+def test_height_lookup_matches_the_contract_at_cycles_uv(cycles, sphere_runs):
+    # Cycles' own lookup of the height image (AOV) at the UV it interpolated, against the
+    # contract's bilinear reconstruction at that UV: rows bottom-up, texel centres and the
+    # u wrap (the camera looks at the seam) all agree to float32
+    scene, runs = sphere_runs
+    _, frame, _ = runs["48x24"]
+    hit = frame.hit
+    u, v = frame.uv[hit, 0], frame.uv[hit, 1]
+    tex = scene.objects[0].texture
+    T = tex(u, v)
+    assert np.any(u < 0.05) and np.any(u > 0.95)               # both sides of the seam are seen
+    span = np.ptp(tex.heights)
+    # float32: the UV (2^-24 relative) moves the lookup by at most W 2^-24 texels, |dT| <= span per texel
+    bound = 4 * 2.0 ** -24 * (tex.shape[1] + 2) * span + 2 * 2.0 ** -24 * np.abs(tex.heights).max()
+    assert np.max(np.abs(frame.height[hit] - T)) < bound
+    # a half-texel shift (a corner-centred lookup) or flipped rows would be far off
+    shifted = tex(np.mod(u + 0.5 / tex.shape[1], 1), v)
+    flipped = tex(u, 1 - v)
+    assert np.median(np.abs(frame.height[hit] - shifted)) > 100 * bound
+    assert np.median(np.abs(frame.height[hit] - flipped)) > 100 * bound
+
+
+def test_sphere_converges_with_the_base_mesh(sphere_runs):
+    # flat base faces put the surface O(h^2) off: about 4x less per doubling of the base mesh
+    scene, runs = sphere_runs
+    coarse, fine = (runs[b][0].metrics for b in ("24x12", "48x24"))
+    ratio = coarse["depth_error_median"] / fine["depth_error_median"]
+    assert 3.0 < ratio < 5.5, ratio
+    # the face's sagitta bounds the error's scale: R (1 - cos(dtheta / 2)), dtheta = pi / NV
+    sagitta = 1.0 - math.cos(math.pi / 24 / 2)
+    assert fine["depth_error_median"] < 4 * sagitta
+    for m in (coarse, fine):
+        assert m["coverage_mismatch_interior"] == 0.0
+        assert m["reference_certified"] == 1.0 and m["invalid_hits"] == 0.0
+
+
+def test_plane_clamps_both_axes(cycles):
+    scene = idm.load_scene(PLANE)
+    cmp, frame, ref = cycles.compare(scene, base_resolution="4x4", dicing_rate=0.5)
+    m = cmp.metrics
+    hit = frame.hit
+    tex = scene.objects[0].texture
+    span = np.ptp(tex.heights)
+    T = tex(frame.uv[hit, 0], frame.uv[hit, 1])
+    assert np.max(np.abs(frame.height[hit] - T)) < 8 * 2.0 ** -24 * (tex.shape[1] + 1) * span
+    # a flat base has no faceting error: what is left is the 0.5 px dicing of the bilinear
+    # heights, whose cross term c f g is off its linear interpolation by at most |c| d^2 / 4
+    # over a micro-polygon of d texels (d: 0.5 px at the eye's distance, in the shorter texel)
+    A = tex.heights
+    c = np.abs(A[1:, 1:] - A[1:, :-1] - A[:-1, 1:] + A[:-1, :-1]).max()
+    cam = scene.camera
+    px = np.linalg.norm(cam.eye) * 2 * math.tan(math.radians(cam.fov_y_deg) / 2) / cam.resolution[1]
+    d = 0.5 * px / min(2.0 / A.shape[1], 1.5 / A.shape[0])
+    assert m["coverage_mismatch_interior"] == 0.0 and m["hit_pixels_test"] > 100
+    assert m["depth_error_median"] < c * d * d / 4
