@@ -264,3 +264,14 @@ def test_plane_clamps_both_axes(cycles):
     d = 0.5 * px / min(2.0 / A.shape[1], 1.5 / A.shape[0])
     assert m["coverage_mismatch_interior"] == 0.0 and m["hit_pixels_test"] > 100
     assert m["depth_error_median"] < c * d * d / 4
+
+
+def test_frame_does_not_depend_on_the_thread_count(cycles, sphere_runs):
+    from idm.engine import render_frame
+
+    scene, runs = sphere_runs
+    two = runs["24x12"][1]                                     # rendered with the default 2 threads
+    one = render_frame(cycles.CyclesEngine(scene, base_resolution="24x12", threads=1))
+    assert two.stats["threads"] == 2 and one.stats["threads"] == 1
+    for name in ("hit", "t", "position", "normal", "uv", "height", "object_id"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)

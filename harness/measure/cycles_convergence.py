@@ -21,7 +21,6 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 import time
 
 BUMP_SPHERE = {
@@ -92,17 +91,11 @@ def _commit():
         return "unknown"
 
 
-def _write_atomic(path, text):
-    folder = os.path.dirname(path) or "."
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def _write(path, text):
+    from harness.atomic import atomic_file
+
+    with atomic_file(path, "w", encoding="utf-8") as f:
+        f.write(text)
 
 
 def _resolution(text):
@@ -166,8 +159,8 @@ def main(argv=None):
     print(f"total {time.perf_counter() - t0:.0f} s")
     if args.out:
         os.makedirs(args.out, exist_ok=True)
-        _write_atomic(os.path.join(args.out, "cycles_convergence.md"), f"{title}\n\n{table(rows)}\n")
-        _write_atomic(os.path.join(args.out, "cycles_convergence.json"),
+        _write(os.path.join(args.out, "cycles_convergence.md"), f"{title}\n\n{table(rows)}\n")
+        _write(os.path.join(args.out, "cycles_convergence.json"),
                       json.dumps({"title": title, "scene": BUMP_SPHERE, "rows": rows}, indent=1) + "\n")
         print(f"wrote {os.path.join(args.out, 'cycles_convergence.md')}")
     return 0
