@@ -275,3 +275,31 @@ def test_frame_does_not_depend_on_the_thread_count(cycles, sphere_runs):
     assert two.stats["threads"] == 2 and one.stats["threads"] == 1
     for name in ("hit", "t", "position", "normal", "uv", "height", "object_id"):
         np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
+
+
+def test_convergence_module_prints_and_writes_the_table(cycles, tmp_path, capsys):
+    import json
+
+    from harness.measure import cycles_convergence as cc
+
+    out = tmp_path / "conv"
+    assert cc.main(["--base", "12x6", "24x12", "--resolution", "32x24", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    rows = json.loads((out / "cycles_convergence.json").read_text())["rows"]
+    assert [r["base_resolution"] for r in rows] == ["12x6", "24x12"]
+    assert rows[0]["ratio"] is None and rows[1]["ratio"] == pytest.approx(rows[0]["depth_median"] / rows[1]["depth_median"])
+    assert rows[1]["ratio"] > 2.5
+    table = (out / "cycles_convergence.md").read_text()
+    for r in rows:
+        assert cc.format_row(r) in table and cc.format_row(r) in printed
+
+
+def test_convergence_module_rejects_bad_options(capsys):
+    from harness.measure import cycles_convergence as cc
+
+    for argv in (["--base", "0x3"], ["--dicing", "-1"], ["--resolution", "160"]):
+        with pytest.raises(SystemExit) as e:
+            cc.main(argv)
+        assert e.value.code == 2
+        last = capsys.readouterr().err.strip().splitlines()[-1]
+        assert "error: argument" in last or "error: --base" in last, last

@@ -37,29 +37,37 @@ COLUMNS = ("base_resolution", "dicing_rate", "depth_median", "ratio", "depth_p95
            "coverage_interior_px", "coverage_near_silhouette_px", "both_hit_px", "blender_s")
 
 
-def measure(base_resolutions, dicing_rate=0.5, resolution=(160, 120), threads=2, progress=None):
-    """One row (dict of COLUMNS) per base resolution."""
+def measure(base_resolutions, dicing_rates=(0.5,), resolution=(160, 120), threads=2, progress=None):
+    """One row (dict of COLUMNS) per dicing rate and base resolution (the ratio: to the row
+    before at the same dicing rate)."""
     import idm
     from harness import cycles
 
     scene = idm.load_scene(BUMP_SPHERE).with_resolution(*resolution)
-    rows, previous = [], None
-    for base in base_resolutions:
-        cmp, frame, _ = cycles.compare(scene, dicing_rate=dicing_rate, base_resolution=base, threads=threads)
-        m = cmp.metrics
-        n_cov = m["coverage_mismatch_pixels"]
-        near = round(m["coverage_mismatch_near_silhouette"] * n_cov)
-        median = m["depth_error_median"]
-        rows.append({"base_resolution": frame.stats["base_resolution"], "dicing_rate": dicing_rate,
-                     "depth_median": median, "ratio": previous / median if previous else None,
-                     "depth_p95": m["depth_error_p95"], "depth_max": m["depth_error_max"],
-                     "height_median": m["height_error_median"],
-                     "coverage_interior_px": int(n_cov - near), "coverage_near_silhouette_px": int(near),
-                     "both_hit_px": int(m["both_hit_pixels"]), "blender_s": frame.stats["blender_seconds"]})
-        previous = median
-        if progress:
-            progress(format_row(rows[-1]))
+    rows = []
+    for dicing_rate in dicing_rates:
+        previous = None
+        for base in base_resolutions:
+            previous = _row(cycles, scene, base, dicing_rate, threads, previous, rows)
+            if progress:
+                progress(format_row(rows[-1]))
     return rows
+
+
+def _row(cycles, scene, base, dicing_rate, threads, previous, rows):
+    """Append the row of one base resolution and dicing rate to ``rows``; its median depth error."""
+    cmp, frame, _ = cycles.compare(scene, dicing_rate=dicing_rate, base_resolution=base, threads=threads)
+    m = cmp.metrics
+    n_cov = m["coverage_mismatch_pixels"]
+    near = round(m["coverage_mismatch_near_silhouette"] * n_cov)
+    median = m["depth_error_median"]
+    rows.append({"base_resolution": frame.stats["base_resolution"], "dicing_rate": dicing_rate,
+                 "depth_median": median, "ratio": previous / median if previous else None,
+                 "depth_p95": m["depth_error_p95"], "depth_max": m["depth_error_max"],
+                 "height_median": m["height_error_median"],
+                 "coverage_interior_px": int(n_cov - near), "coverage_near_silhouette_px": int(near),
+                 "both_hit_px": int(m["both_hit_pixels"]), "blender_s": frame.stats["blender_seconds"]})
+    return median
 
 
 def _g(x):
@@ -124,7 +132,8 @@ def main(argv=None):
                                              "base-mesh resolution (needs bpy)")
     ap.add_argument("--base", nargs="+", default=["256x128", "512x256", "1024x512"], metavar="NUxNV",
                     help="base-mesh resolutions (default: 256x128 512x256 1024x512)")
-    ap.add_argument("--dicing", type=_positive, default=0.5, metavar="PX", help="dicing rate in pixels (default 0.5)")
+    ap.add_argument("--dicing", type=_positive, nargs="+", default=[0.5], metavar="PX",
+                    help="dicing rates in pixels (default 0.5)")
     ap.add_argument("--resolution", type=_resolution, default=(160, 120), metavar="WxH",
                     help="image resolution (default 160x120)")
     ap.add_argument("--threads", type=int, default=2, help="Cycles render threads (default 2)")
@@ -146,7 +155,8 @@ def main(argv=None):
         return 2
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     W, H = args.resolution
-    title = (f"Cycles against the certified reference: {BUMP_SPHERE['name']} at {W}x{H}, dicing {args.dicing:g} px "
+    dicing = ", ".join(f"{d:g}" for d in args.dicing)
+    title = (f"Cycles against the certified reference: {BUMP_SPHERE['name']} at {W}x{H}, dicing {dicing} px "
              f"({stamp}, commit {_commit()})")
     print(title)
     print(HEADER, flush=True)
