@@ -29,7 +29,14 @@ def method_names():
 
 
 def render_engine(scene, engine, **options):
-    """Make the engine registered as ``engine`` for ``scene`` and render its camera view."""
+    """Make the engine registered as ``engine`` for ``scene`` and render its camera view (an engine
+    that is not one of the project's own through ``harness.engine_check.render_checked``)."""
+    from idm.engine import is_builtin
+
+    if not is_builtin(engine):
+        from .engine_check import render_checked
+
+        return render_checked(engine, scene, **options)
     start = time.perf_counter()
     return render_frame(get_engine(engine)(scene, **options), start)
 

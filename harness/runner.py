@@ -8,11 +8,14 @@ returns a ``SceneResult`` that the report builder turns into a page.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from .compare import compare
+from .engine_check import EngineError, empty_frame
 from .report.outdir import slugify
 from .roles import DEFAULT_ENGINE as DEFAULT_METHOD
+from .roles import REFERENCE
 
 
 def command_line(command, operands):
@@ -39,6 +42,7 @@ class SceneResult:
     cached: dict = field(default_factory=dict)
     memory: dict = field(default_factory=dict)         # engine -> harness.memory.measure figures
     reference_error: str = ""         # the reference frame failed its oracle check (check_reference)
+    engine_error: str = ""            # the engine under test failed (harness.engine_check.EngineError)
     checks: list = field(default_factory=list)          # gate checks (harness.gate.Check)
     extra_sections: list = field(default_factory=list)  # harness.report.Section, appended to the page
     view3d: object = None             # harness.view3d.View3D, made after the renders (run_scene)
@@ -51,6 +55,10 @@ class SceneResult:
     def breaches(self):
         return [c for c in self.checks if not c.ok]
 
+
+SHADOW_METRICS = ("shadow_mismatch", "shadow_mismatch_pixels", "shadow_mismatch_near_boundary",
+                  "shadow_mismatch_interior")
+"""The metrics a frame file without a ``shadow`` field cannot be judged on (NaN)."""
 
 REFERENCE_SAMPLE = 16
 """The oracle check of a reference frame casts rays through a REFERENCE_SAMPLE^2 grid of pixels."""
@@ -93,8 +101,51 @@ def check_reference(scene, frame, sample=REFERENCE_SAMPLE):
     return ""
 
 
+def _under_test(scene, overrides, method, tolerance, engine, engine_options, frame):
+    """How ``run_scene`` gets the frame under test (role "idm"): {"engine", "options", "renderer"
+    (None: the service's engine), "reference" (a renderer of the reference along a frame file's
+    own rays, or None), "title", "params"}."""
+    if frame is not None:
+        from idm.engine import make_engine, render_frame
+
+        rays = frame[2]
+        along = None if rays is None else (
+            lambda sc, **opts: render_frame(make_engine(REFERENCE, sc, **opts), rays=rays))
+        return {"engine": "frame", "options": {}, "renderer": lambda sc, **opts: frame[0], "reference": along,
+                "title": f"the frame file {frame[1].path}", "params": {"frame_file": frame[1].to_dict()}}
+    if engine is None or "idm" in overrides:
+        options = {"tolerance": tolerance}
+        if "idm" in overrides:
+            options["method"] = method
+        return {"engine": method, "options": options, "renderer": None, "reference": None,
+                "title": f"IDM ({method})", "params": {}}
+    from idm.engine import is_builtin
+
+    options = dict(engine_options or {})
+    if is_builtin(engine) and tolerance is not None:
+        options.setdefault("tolerance", tolerance)
+    return {"engine": engine, "options": options, "renderer": None, "reference": None,
+            "title": f"the engine {engine}", "params": {"engine": engine, "engine_options": dict(engine_options or {})}}
+
+
+def _sections(engine_error, frame):
+    """The page's sections on the engine's failure and on a frame file's route."""
+    from .report import Section
+    from .report.html import esc
+
+    out = []
+    if engine_error:
+        out.append(Section("The engine under test failed",
+                           f'<p class="bad"><b>{esc(engine_error)}</b>. Nothing of it is compared: the frame '
+                           f'shown in its place is empty.</p>'))
+    if frame is not None:
+        out.append(Section("Frame file", f"<p>{esc(frame[1].describe())}.</p>"))
+    return out
+
+
 def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdivisions=None, dicing_rate=None,
-              bump=True, cache=None, progress=None, engines=None, mesh_tolerance=None, refine=True, view=True):
+              bump=True, cache=None, progress=None, engines=None, mesh_tolerance=None, refine=True, view=True,
+              engine=None, engine_options=None, frame=None):
     """Render ``scene`` with IDM, the reference and (``bump``) bump mapping; compare.
 
     Every frame comes from ``harness.service.render``.  The caller checks the scene against the
@@ -112,6 +163,10 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
     progress : harness.progress.Progress, or None
     engines : role -> callable(scene, **options) -> Frame standing in for that role's engine (tests)
     view : make the 3D view of the reference mesh coloured by the error (``harness.view3d``)
+    engine, engine_options : the engine under test by name instead of ``method`` (an outside
+        engine: entry point or MODULE:ATTR, checked by ``harness.engine_check``) and its options
+    frame : (Frame, FrameInfo, rays) of ``harness.frame_files.read_frame``: a frame from a file as
+        the frame under test; with rays, the reference is traced along them (not cached)
     """
     from . import service
 
@@ -124,14 +179,18 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
         if progress is not None:
             progress.step(f"{label}: {text}")
 
+    under = _under_test(scene, overrides, method, tolerance, engine, engine_options, frame)
     step("reference (cache lookup)" if cache is not None and cache.enabled else "rendering the reference mesh")
     done["reference"] = service.render("reference", scene, options=ref_params, cache=cache,
-                                       renderer=overrides.get("reference"))
-    step(f"rendering IDM ({method})")
-    idm_options = {"tolerance": tolerance}
-    if "idm" in overrides:
-        idm_options["method"] = method
-    done["idm"] = service.render("idm", scene, engine=method, options=idm_options, renderer=overrides.get("idm"))
+                                       renderer=overrides.get("reference", under["reference"]))
+    step(f"rendering {under['title']}")
+    engine_error = ""
+    try:
+        done["idm"] = service.render("idm", scene, engine=under["engine"], options=under["options"],
+                                     renderer=overrides.get("idm", under["renderer"]))
+    except EngineError as exc:               # shown on the page and as a breach, never hidden
+        engine_error = str(exc)
+        done["idm"] = service.Rendered("idm", under["engine"], under["options"], empty_frame(scene), 0.0)
     if bump:
         step("rendering bump mapping")
         done["bump"] = service.render("bump", scene, renderer=overrides.get("bump"))
@@ -142,10 +201,13 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
 
     step("comparing")
     cmp = compare(frames["idm"], frames["reference"], scene)
+    if frame is not None and not frame[1].shadow_given:      # a frame file without shadows: not measured
+        for name in SHADOW_METRICS:
+            cmp.metrics[name] = math.nan
     bcmp = compare(frames["bump"], frames["reference"], scene) if bump else None
     idm_stats = done["idm"].stats
     ref_stats = done["reference"].stats
-    params = {"method": method, "tolerance": tolerance,
+    params = {"method": under["engine"], "tolerance": tolerance, **under["params"],
               **{("mesh_tolerance" if k == "tolerance" else k): v for k, v in ref_params.items()},
               # the values the engines used (the defaults filled in): what the report shows
               "tolerance_used": idm_stats.get("tolerance"),
@@ -158,7 +220,8 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
                          comparison=cmp, bump_comparison=bcmp,
                          cached={role: r.cached for role, r in done.items() if role == "reference"},
                          memory={role: r.memory for role, r in done.items() if not r.cached},
-                         reference_error=reference_error)
+                         reference_error=reference_error, engine_error=engine_error,
+                         extra_sections=_sections(engine_error, frame))
     if view:
         from .view3d import make_view
 
