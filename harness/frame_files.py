@@ -22,7 +22,8 @@ Accepted layouts:
 * EXR, Blender's multilayer layout (what Cycles writes with File Format OpenEXR
   MultiLayer): channels ``<ViewLayer>.<Pass>.<channel>`` with the passes (names from
   Cycles' ``list_render_passes``) ``Combined`` (RGBA), ``Depth`` (Z), ``Position`` (XYZ),
-  ``Normal`` (XYZ), ``UV`` (UVA), ``IndexOB`` (X).  A pixel is a hit where
+  ``Normal`` (XYZ), ``UV`` (UVA), ``IndexOB`` (X; ``Object Index`` in Blender 5, which
+  writes each pass as a part of a multi-part file: every part is read).  A pixel is a hit where
   ``Combined.A > 1/2``; ``Position`` gives the hit points (else ``Depth``, Blender's
   distance along the camera's view axis, is turned into t along the pixel's ray);
   ``Normal`` is the normal (renormalised: Blender stores it in float32); ``IndexOB`` is
@@ -81,6 +82,8 @@ OPTIONAL = ("t", "position", "shading_normal", "uv", "height", "object_id", "fla
 _TRAILING = {"position": 3, "normal": 3, "shading_normal": 3, "uv": 2, "image": 3}
 BLENDER_PASSES = {"Combined": "RGBA", "Depth": "Z", "Position": "XYZ", "Normal": "XYZ", "UV": "UVA", "IndexOB": "X"}
 """Blender's pass names and channel letters (Cycles' ``list_render_passes``) this reader uses."""
+BLENDER_PASS_ALIASES = {"IndexOB": ("Object Index",)}
+"""Other names of those passes in Blender's files (Blender 5 writes ``Object Index``)."""
 
 SHADOW_CONVENTION = (
     "shadow rays start at the hit point P (no offset) toward each light: blocked when the open segment "
@@ -344,10 +347,15 @@ def _exr_channels(path, layer=None):
     if inp is None:
         raise FrameFileError(f"{path}: file: expected a readable OpenEXR file ({' '.join(oiio.geterror().split())})")
     try:
-        spec = inp.spec()
-        W, H, C = spec.width, spec.height, spec.nchannels
+        parts = []                             # Blender 5 writes one part (subimage) per pass
+        while inp.seek_subimage(len(parts), 0):
+            parts.append(inp.spec())
+        spec = parts[0]
+        W, H, C = spec.width, spec.height, sum(p.nchannels for p in parts)
         if W < 1 or H < 1:
             raise FrameFileError(f"{path}: file: expected pixels, got {W} x {H}")
+        if any((p.width, p.height) != (W, H) for p in parts):
+            raise FrameFileError(f"{path}: file: expected every part of {W} x {H} pixels")
         _check_size(path, W, H, f"a frame of {C} channels")
         from idm import limits
 
@@ -355,18 +363,21 @@ def _exr_channels(path, layer=None):
             limits.check(float(W) * H * C * 12, f"{path}: {C} channels", "a file with fewer channels")
         except limits.MemoryLimitError as exc:
             raise FrameFileError(str(exc)) from None
-        names = list(spec.channelnames)
-        formats = list(spec.channelformats) or [spec.format] * C
-        pixels = inp.read_image(0, 0, 0, C, oiio.FLOAT)
-        if pixels is None:
-            raise FrameFileError(f"{path}: file: cannot decode pixels ({' '.join((inp.geterror() or '').split())})")
+        channels = {}
+        for k, part in enumerate(parts):
+            names = list(part.channelnames)
+            formats = list(part.channelformats) or [part.format] * part.nchannels
+            pixels = inp.read_image(k, 0, 0, part.nchannels, oiio.FLOAT)
+            if pixels is None:
+                raise FrameFileError(f"{path}: file: cannot decode pixels "
+                                     f"({' '.join((inp.geterror() or '').split())})")
+            px = np.asarray(pixels, np.float32).reshape(H, W, part.nchannels)
+            # each channel at its stored precision (float32, or float16 for half channels): the
+            # tolerances on normals and on the rays' rounding follow it
+            channels.update({n: px[..., i].astype(np.float16 if formats[i].basetype == oiio.HALF else np.float32)
+                             for i, n in enumerate(names)})
     finally:
         inp.close()
-    px = np.asarray(pixels, np.float32).reshape(H, W, C)
-    # each channel at its stored precision (float32, or float16 for half channels): the
-    # tolerances on normals and on the rays' rounding follow it
-    channels = {n: px[..., i].astype(np.float16 if formats[i].basetype == oiio.HALF else np.float32)
-                for i, n in enumerate(names)}
     return _exr_layout(path, channels, layer)
 
 
@@ -385,6 +396,9 @@ def _exr_layout(path, channels, layer):
 
         def pas(name, required=False):
             comps = BLENDER_PASSES[name]
+            for alias in BLENDER_PASS_ALIASES.get(name, ()):
+                if all(f"{layer}.{alias}.{c}" in channels for c in comps):
+                    name = alias
             keys = [f"{layer}.{name}.{c}" for c in comps]
             if not all(k in channels for k in keys):
                 if required:

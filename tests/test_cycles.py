@@ -190,45 +190,82 @@ def test_one_ray_per_pixel_within_the_box_filter(cycles, sphere_runs):
         engine.first_hits(np.zeros((1, 3)), np.ones((1, 3)))
 
 
-def test_depth_pass_is_planar(cycles):
-    scene = idm.load_scene(SPHERE)
-    engine = cycles.CyclesEngine(scene, base_resolution="24x12")
-    passes = engine.render_passes()
-    alpha = passes["Combined"][..., 3].reshape(-1)
-    P = passes["Position"].reshape(-1, 3)[alpha > 0.5]
-    z = passes["Depth"][..., 0].reshape(-1)[alpha > 0.5]
-    planar = (P - scene.camera.eye) @ scene.camera.forward
-    dist = np.linalg.norm(P - scene.camera.eye, axis=1)
+def read_parts(path):
+    """Every pass of a Blender multilayer EXR as {pass: (H, W, channels)}, channels in file order
+    (a plain reading for the tests; the engine reads through harness.frame_files.read_frame)."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    out, k = {}, 0
+    while inp.seek_subimage(k, 0):
+        spec = inp.spec()
+        px = np.asarray(inp.read_image(k, 0, 0, spec.nchannels, oiio.FLOAT)).reshape(spec.height, spec.width, -1)
+        for c, name in enumerate(spec.channelnames):
+            layer, pas, ch = name.rsplit(".", 2)
+            out.setdefault(pas, {})[ch] = px[..., c].astype(np.float64)
+        k += 1
+    inp.close()
+    return out
+
+
+@pytest.fixture(scope="module")
+def sphere_exr(cycles, tmp_path_factory):
+    """What Blender wrote for the test sphere (24x12 base mesh), and the engine."""
+    engine = cycles.CyclesEngine(idm.load_scene(SPHERE), base_resolution="24x12")
+    path = engine.render_exr(tmp_path_factory.mktemp("cycles") / "passes.exr")
+    return read_parts(path), engine
+
+
+def test_depth_pass_is_planar(sphere_exr):
+    passes, engine = sphere_exr
+    cam = engine.scene.camera
+    hit = passes["Combined"]["A"] > 0.5
+    P = np.stack([passes["Position"][c] for c in "XYZ"], axis=-1)
+    z = passes["Depth"]["Z"][hit]
+    planar = (P[hit] - cam.eye) @ cam.forward
+    dist = np.linalg.norm(P[hit] - cam.eye, axis=1)
     np.testing.assert_allclose(z, planar, rtol=4e-7)              # float32 passes
     assert np.max(dist - planar) > 1e3 * 4e-7 * dist.max()        # and not the distance along the ray
-    # rows: the EXR's first row is the image's top (the contract's y = 0)
-    hits, _ = cycles.hits_from_passes(engine.scene, passes)
-    top = hits.position.reshape(24, 32, 3)[:, :, 2]
-    seen = np.isfinite(top).any(axis=1)
+    # rows: the EXR's first row is the image's top (the contract's y = 0): z falls down the image
+    top = np.where(hit, P[..., 2], np.nan)
+    seen = hit.any(axis=1)
     rows = np.array([np.mean(r[np.isfinite(r)]) for r in top[seen]])
-    assert seen.sum() > 10 and np.all(np.diff(rows) < 0)         # z falls down the image
+    assert seen.sum() > 10 and np.all(np.diff(rows) < 0)
 
 
-def test_height_lookup_matches_the_contract_at_cycles_uv(cycles, sphere_runs):
+def test_height_lookup_matches_the_contract_at_cycles_uv(sphere_exr):
     # Cycles' own lookup of the height image (AOV) at the UV it interpolated, against the
     # contract's bilinear reconstruction at that UV: rows bottom-up, texel centres and the
     # u wrap (the camera looks at the seam) all agree to float32
-    scene, runs = sphere_runs
-    _, frame, _ = runs["48x24"]
-    hit = frame.hit
-    u, v = frame.uv[hit, 0], frame.uv[hit, 1]
-    tex = scene.objects[0].texture
-    T = tex(u, v)
+    passes, engine = sphere_exr
+    hit = passes["Combined"]["A"] > 0.5
+    u, v = passes["UV"]["U"][hit], passes["UV"]["V"][hit]
+    aov = passes["height"]["X"][hit]
+    tex = engine.scene.objects[0].texture
+    T = tex(np.mod(u, 1.0), v)
     assert np.any(u < 0.05) and np.any(u > 0.95)               # both sides of the seam are seen
     span = np.ptp(tex.heights)
     # float32: the UV (2^-24 relative) moves the lookup by at most W 2^-24 texels, |dT| <= span per texel
     bound = 4 * 2.0 ** -24 * (tex.shape[1] + 2) * span + 2 * 2.0 ** -24 * np.abs(tex.heights).max()
-    assert np.max(np.abs(frame.height[hit] - T)) < bound
+    assert np.max(np.abs(aov - T)) < bound
     # a half-texel shift (a corner-centred lookup) or flipped rows would be far off
     shifted = tex(np.mod(u + 0.5 / tex.shape[1], 1), v)
-    flipped = tex(u, 1 - v)
-    assert np.median(np.abs(frame.height[hit] - shifted)) > 100 * bound
-    assert np.median(np.abs(frame.height[hit] - flipped)) > 100 * bound
+    flipped = tex(np.mod(u, 1.0), 1 - v)
+    assert np.median(np.abs(aov - shifted)) > 100 * bound
+    assert np.median(np.abs(aov - flipped)) > 100 * bound
+
+
+def test_combined_is_the_contract_shading_without_lights(sphere_exr, sphere_runs):
+    # the emission of albedo * ambient, untouched by the view transform, over the background
+    passes, engine = sphere_exr
+    scene = engine.scene
+    hit = passes["Combined"]["A"] > 0.5
+    rgb = np.stack([passes["Combined"][c] for c in "RGB"], axis=-1)
+    want = np.asarray(scene.objects[0].albedo) * scene.ambient
+    np.testing.assert_allclose(rgb[hit], np.broadcast_to(want, rgb[hit].shape), rtol=2.0 ** -23)
+    assert np.all(rgb[~hit] == 0)
+    cmp = sphere_runs[1]["48x24"][0]
+    assert cmp.metrics["image_psnr"] > 30
 
 
 def test_sphere_converges_with_the_base_mesh(sphere_runs):

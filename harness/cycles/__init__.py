@@ -39,6 +39,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import fields
 
 import numpy as np
 
@@ -46,14 +47,14 @@ from idm.engine import Engine, render_frame
 from idm.hits import Frame, Hits
 from idm.shading import shade
 
+from ..frame_files import read_frame
 from .export import (DEFAULT_BASE_RESOLUTION, DEFAULT_DICING_RATE, CyclesUnsupported, check_scene,
                      parse_base_resolution, scene_job)
 
 __all__ = ["CyclesEngine", "CyclesError", "CyclesUnsupported", "blender_available", "compare",
-           "read_passes", "reference_along", "render", "without_lights"]
+           "reference_along", "render", "without_lights"]
 
 JOB_SCRIPT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "_blender_job.py")
-LAYER = "ViewLayer"
 
 
 class CyclesError(RuntimeError):
@@ -72,77 +73,6 @@ def without_lights(scene):
     s.raw = copy.deepcopy(scene.raw)
     s.raw.pop("lights", None)
     return s
-
-
-def read_passes(path):
-    """The passes of a multilayer EXR as ``{pass name: (H, W, channels) float64}``, row 0 at
-    the top (Blender writes one part per pass, channels ``ViewLayer.<pass>.<channel>``)."""
-    import OpenImageIO as oiio
-
-    inp = oiio.ImageInput.open(path)
-    if inp is None:
-        raise CyclesError(f"{path}: cannot read the passes Blender wrote ({oiio.geterror()})")
-    passes = {}
-    try:
-        sub = 0
-        while inp.seek_subimage(sub, 0):
-            spec = inp.spec()
-            pix = np.asarray(inp.read_image(sub, 0, 0, spec.nchannels, oiio.FLOAT), np.float64)
-            pix = pix.reshape(spec.height, spec.width, spec.nchannels)
-            names = list(spec.channelnames)
-            groups = {}
-            for c, name in enumerate(names):
-                parts = name.split(".")
-                key = ".".join(parts[1:-1]) if len(parts) >= 3 else parts[0]
-                groups.setdefault(key, []).append((parts[-1], c))
-            for key, chans in groups.items():
-                passes[key] = pix[..., [c for _, c in chans]]
-                passes[key + ":channels"] = "".join(n for n, _ in chans)
-            sub += 1
-    finally:
-        inp.close()
-    return passes
-
-
-def _channel(passes, name, letters):
-    order = passes[name + ":channels"]
-    return passes[name][..., [order.index(ch) for ch in letters]]
-
-
-def hits_from_passes(scene, passes):
-    """The Hits of Cycles' camera rays, row-major from the top-left pixel, and the unit
-    directions of the rays Cycles traced (the contract's pixel-centre rays where it missed)."""
-    W, H = scene.camera.resolution
-    alpha = _channel(passes, "Combined", "A")[..., 0].reshape(-1)
-    position = _channel(passes, "Position", "XYZ").reshape(-1, 3)
-    normal = _channel(passes, "Normal", "XYZ").reshape(-1, 3)
-    uvp = _channel(passes, "UV", "UV").reshape(-1, 2)
-    height = passes["height"][..., 0].reshape(-1)
-    index = passes["Object Index"][..., 0].reshape(-1)
-    hit = alpha > 0.5
-    n = W * H
-    hits = Hits.empty(n)
-    _, nominal = scene.camera.rays()
-    directions = nominal.copy()
-    eye = scene.camera.eye
-    rel = position[hit] - eye
-    t = np.linalg.norm(rel, axis=-1)
-    directions[hit] = rel / t[:, None]
-    nrm = normal[hit] / np.linalg.norm(normal[hit], axis=-1, keepdims=True)
-    oid = np.rint(index[hit]).astype(np.int64) - 1
-    uv = uvp[hit].copy()
-    periodic = np.array([o.surface.periodic_u for o in scene.objects])[np.clip(oid, 0, None)]
-    uv[periodic, 0] = np.mod(uv[periodic, 0], 1.0)
-    hits.hit[hit] = True
-    hits.t[hit] = t
-    hits.position[hit] = position[hit]
-    hits.normal[hit] = nrm
-    hits.shading_normal[hit] = nrm
-    hits.uv[hit] = uv
-    hits.height[hit] = height[hit]
-    hits.object_id[hit] = oid
-    hits.steps[:] = 1
-    return hits, directions
 
 
 class CyclesEngine(Engine):
@@ -169,6 +99,8 @@ class CyclesEngine(Engine):
         self.settings, self.arrays = scene_job(self.scene, self.base_resolution, dicing_rate)
         self.prepare_timings = {"export": time.perf_counter() - t0}
         self.traced_directions = None
+        self.cycles_image = None
+        self.frame_info = None
         self.blender_seconds = None
 
     def first_hits(self, origins, directions, t_min=0.0, t_max=np.inf):
@@ -177,40 +109,48 @@ class CyclesEngine(Engine):
                 or np.any(np.asarray(t_min) != 0) or np.any(np.asarray(t_max) != np.inf)):
             raise ValueError("cycles: Blender renders whole frames; the engine traces only its scene's "
                              "camera rays (render_frame), not arbitrary rays")
-        passes = self.render_passes()
-        hits, self.traced_directions = hits_from_passes(self.scene, passes)
+        with tempfile.TemporaryDirectory(prefix="idm-cycles-") as tmp:
+            path = self.render_exr(os.path.join(tmp, "passes.exr"))
+            frame, self.frame_info, rays = read_frame(path, self.scene)
+        W, H = self.scene.camera.resolution
+        self.traced_directions = d if rays is None else rays[1]
+        self.cycles_image = frame.image
+        hits = Hits(**{f.name: getattr(frame, f.name).reshape((W * H,) + getattr(frame, f.name).shape[2:])
+                       for f in fields(Hits)})
+        hits.steps[:] = 1
         return hits
 
     def occluded(self, hits, light):
         raise CyclesUnsupported("cycles: Cycles exposes no per-light shadow state; the engine renders "
                                 "its scene without lights")
 
-    def render_passes(self):
-        """Run Blender on the exported scene; the passes it wrote (``read_passes``)."""
+    def render_exr(self, path):
+        """Run Blender on the exported scene, writing its passes to ``path`` (multilayer EXR)."""
         if not blender_available():
             raise CyclesError("cycles: bpy is not installed (pip install -e '.[blender]')")
         ext = max(self.scene.world_extent(), 1e-9)
         dist = float(np.linalg.norm(self.scene.camera.eye)) + ext
-        with tempfile.TemporaryDirectory(prefix="idm-cycles-") as tmp:
-            job = dict(self.settings, arrays=os.path.join(tmp, "arrays.npz"),
-                       output=os.path.join(tmp, "passes.exr"), threads=self.threads,
-                       clip_start=1e-6 * ext, clip_end=4 * dist)
-            np.savez(job["arrays"], **self.arrays)
-            with open(os.path.join(tmp, "job.json"), "w") as f:
-                json.dump(job, f)
-            t0 = time.perf_counter()
-            try:
-                proc = subprocess.run([sys.executable, JOB_SCRIPT, os.path.join(tmp, "job.json")],
-                                      capture_output=True, text=True, timeout=self.timeout)
-            except subprocess.TimeoutExpired:
-                raise CyclesError(f"cycles: Blender did not finish within {self.timeout:g} s") from None
+        folder = os.path.dirname(os.path.abspath(path))
+        job = dict(self.settings, arrays=os.path.join(folder, "arrays.npz"), output=os.path.abspath(path),
+                   threads=self.threads, clip_start=1e-6 * ext, clip_end=4 * dist,
+                   emission=[list(map(float, o.albedo * self.scene.ambient)) for o in self.scene.objects])
+        np.savez(job["arrays"], **self.arrays)
+        job_path = os.path.join(folder, "job.json")
+        with open(job_path, "w") as f:
+            json.dump(job, f)
+        t0 = time.perf_counter()
+        try:
+            proc = subprocess.run([sys.executable, JOB_SCRIPT, job_path], capture_output=True, text=True,
+                                  timeout=self.timeout)
+        except subprocess.TimeoutExpired:
+            raise CyclesError(f"cycles: Blender did not finish within {self.timeout:g} s") from None
+        finally:
             self.blender_seconds = time.perf_counter() - t0
-            if proc.returncode != 0 or not os.path.exists(job["output"]):
-                lines = [ln for ln in (proc.stderr + proc.stdout).splitlines() if ln.strip()]
-                last = lines[-1].strip() if lines else f"exit status {proc.returncode}"
-                raise CyclesError(f"cycles: Blender failed (exit {proc.returncode}): {last}")
-            self.last_phases = {}
-            return read_passes(job["output"])
+        if proc.returncode != 0 or not os.path.exists(job["output"]):
+            lines = [ln for ln in (proc.stderr + proc.stdout).splitlines() if ln.strip()]
+            last = lines[-1].strip() if lines else f"exit status {proc.returncode}"
+            raise CyclesError(f"cycles: Blender failed (exit {proc.returncode}): {last}")
+        return path
 
     def stats(self):
         nu, nv = self.base_resolution
@@ -219,10 +159,14 @@ class CyclesEngine(Engine):
 
 
 def render(scene, **options):
-    """The Cycles frame of ``scene`` (lights dropped) and the engine (its ``traced_directions``)."""
+    """The Cycles frame of ``scene`` (lights dropped) and the engine (its ``traced_directions``).
+    The frame's image is Cycles' own Combined pass (an emission of albedo * ambient: the
+    contract's shading without lights), composited over the background."""
     start = time.perf_counter()
     engine = CyclesEngine(scene, **options)
-    return render_frame(engine, start), engine
+    frame = render_frame(engine, start)
+    frame.image = engine.cycles_image
+    return frame, engine
 
 
 def reference_along(scene, directions, **reference_options):

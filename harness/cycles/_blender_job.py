@@ -17,7 +17,9 @@ material whose displacement output is a Displacement node (Object space, midleve
 scale 1) fed with the height image (Non-Color, float, Linear lookup, Extend) at the
 face-corner UV mapped by ``u_scale``/``u_offset``, along the exact normal attribute
 ``idm_normal`` (object space, turned to world for the node, which turns it back).  The
-surface shader also writes the same height lookup as the AOV ``height``.
+surface shader is an emission of ``albedo * ambient`` (the contract's shading of a scene
+without lights, so Combined is comparable with the reference's image) and writes the same
+height lookup as the AOV ``height``.
 """
 
 import json
@@ -97,7 +99,9 @@ def build_object(scene, k, spec, arrays, dicing_rate):
     disp = _node(tree, "ShaderNodeDisplacement", space="OBJECT")
     disp.inputs["Midlevel"].default_value = 0.0
     disp.inputs["Scale"].default_value = 1.0
-    diffuse = _node(tree, "ShaderNodeBsdfDiffuse")
+    emission = _node(tree, "ShaderNodeEmission")
+    emission.inputs["Color"].default_value = list(spec["emission"]) + [1.0]
+    emission.inputs["Strength"].default_value = 1.0
     aov = _node(tree, "ShaderNodeOutputAOV")
     aov.aov_name = "height"
     L = tree.links.new
@@ -110,7 +114,7 @@ def build_object(scene, k, spec, arrays, dicing_rate):
     L(attn.outputs["Vector"], vt.inputs["Vector"])
     L(vt.outputs["Vector"], disp.inputs["Normal"])
     L(disp.outputs["Displacement"], out.inputs["Displacement"])
-    L(diffuse.outputs["BSDF"], out.inputs["Surface"])
+    L(emission.outputs["Emission"], out.inputs["Surface"])
     L(texn.outputs["Color"], aov.inputs["Value"])
     me.materials.append(mat)
     return ob
@@ -164,7 +168,13 @@ def main(job_path):
     scene.camera = cob
 
     for k, spec in enumerate(job["objects"]):
-        build_object(scene, k, spec, arrays, job["dicing_rate"])
+        build_object(scene, k, dict(spec, emission=job["emission"][k]), arrays, job["dicing_rate"])
+    # Combined holds the emission as it is: no view transform, look, exposure or gamma
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    scene.view_settings.exposure = 0.0
+    scene.view_settings.gamma = 1.0
+    scene.world = None
 
     layer = scene.view_layers[0]
     layer.use_pass_combined = True
@@ -174,7 +184,7 @@ def main(job_path):
     layer.use_pass_uv = True
     layer.use_pass_object_index = True
     for k in range(len(job["objects"])):
-        bpy.data.objects[f"object{k}"].pass_index = k + 1
+        bpy.data.objects[f"object{k}"].pass_index = k          # IndexOB is the object id
     aov = layer.aovs.add()
     aov.name, aov.type = "height", "VALUE"
     settings = scene.render.image_settings
