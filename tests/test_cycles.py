@@ -340,3 +340,13 @@ def test_convergence_module_rejects_bad_options(capsys):
         assert e.value.code == 2
         last = capsys.readouterr().err.strip().splitlines()[-1]
         assert "error: argument" in last or "error: --base" in last, last
+
+
+def test_found_by_the_engine_registry(cycles):
+    # the registry's MODULE:ATTR route (the entry point names the same target) and the one driver
+    from idm.engine import render
+
+    scene = idm.load_scene(PLANE)
+    frame = render("harness.cycles:CyclesEngine", scene, base_resolution="2x2", dicing_rate=1.0)
+    assert frame.stats["engine_name"] == "cycles" and frame.stats["base_resolution"] == "2x2"
+    assert frame.hit.sum() > 100 and frame.shadow.shape[-1] == 0

@@ -44,8 +44,7 @@ from dataclasses import fields
 import numpy as np
 
 from idm.engine import Engine, render_frame
-from idm.hits import Frame, Hits
-from idm.shading import shade
+from idm.hits import Hits
 
 from ..frame_files import read_frame
 from .export import (DEFAULT_BASE_RESOLUTION, DEFAULT_DICING_RATE, CyclesUnsupported, check_scene,
@@ -171,20 +170,14 @@ def render(scene, **options):
 
 def reference_along(scene, directions, **reference_options):
     """The certified reference frame of ``scene`` along the camera rays ``directions``
-    ((H W, 3) unit vectors from the eye, row-major from the top-left pixel): hits refined on
-    the exact surface with their proven bounds, shaded by the same rule, no shadows
-    (``scene`` without lights)."""
-    import reference_mesh
+    ((H W, 3) unit vectors from the eye, row-major from the top-left pixel), as ``compare``
+    of a frame file traces it: the one render driver with the ``reference_mesh`` engine
+    (``refine=True`` unless given) and those rays."""
+    from idm.engine import make_engine
 
     options = {"refine": True, **reference_options}
-    W, H = scene.camera.resolution
     origins = np.broadcast_to(scene.camera.eye, directions.shape).copy()
-    hits = reference_mesh.intersect(scene, origins, directions, **options)
-    shadow = np.zeros((W * H, len(scene.lights)), bool)
-    image = shade(scene, hits, directions, shadow)
-    frame = Frame.from_hits(hits, (W, H), shadow, image, {"engine": "reference_mesh", **options})
-    frame.shadow_uncertain = np.zeros_like(frame.shadow)
-    return frame
+    return render_frame(make_engine("reference_mesh", scene, **options), rays=(origins, directions))
 
 
 def compare(scene, dicing_rate=DEFAULT_DICING_RATE, base_resolution=DEFAULT_BASE_RESOLUTION, threads=2,
