@@ -350,3 +350,11 @@ def test_found_by_the_engine_registry(cycles):
     frame = render("harness.cycles:CyclesEngine", scene, base_resolution="2x2", dicing_rate=1.0)
     assert frame.stats["engine_name"] == "cycles" and frame.stats["base_resolution"] == "2x2"
     assert frame.hit.sum() > 100 and frame.shadow.shape[-1] == 0
+
+
+def test_blender_that_does_not_finish_is_one_line(cycles, tmp_path):
+    engine = cycles.CyclesEngine(idm.load_scene(PLANE), base_resolution="2x2", timeout=0.05)
+    with pytest.raises(cycles.CyclesError) as e:
+        engine.render_exr(tmp_path / "never.exr")
+    assert "\n" not in str(e.value) and "did not finish within 0.05 s" in str(e.value)
+    assert not (tmp_path / "never.exr").exists()

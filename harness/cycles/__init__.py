@@ -124,31 +124,35 @@ class CyclesEngine(Engine):
                                 "its scene without lights")
 
     def render_exr(self, path):
-        """Run Blender on the exported scene, writing its passes to ``path`` (multilayer EXR)."""
+        """Run Blender on the exported scene and write its passes (multilayer EXR) to ``path``,
+        complete or not at all (Blender writes into a private folder beside it; the file is
+        moved into place in one rename)."""
         if not blender_available():
             raise CyclesError("cycles: bpy is not installed (pip install -e '.[blender]')")
+        path = os.path.abspath(path)
         ext = max(self.scene.world_extent(), 1e-9)
         dist = float(np.linalg.norm(self.scene.camera.eye)) + ext
-        folder = os.path.dirname(os.path.abspath(path))
-        job = dict(self.settings, arrays=os.path.join(folder, "arrays.npz"), output=os.path.abspath(path),
-                   threads=self.threads, clip_start=1e-6 * ext, clip_end=4 * dist,
-                   emission=[list(map(float, o.albedo * self.scene.ambient)) for o in self.scene.objects])
-        np.savez(job["arrays"], **self.arrays)
-        job_path = os.path.join(folder, "job.json")
-        with open(job_path, "w") as f:
-            json.dump(job, f)
-        t0 = time.perf_counter()
-        try:
-            proc = subprocess.run([sys.executable, JOB_SCRIPT, job_path], capture_output=True, text=True,
-                                  timeout=self.timeout)
-        except subprocess.TimeoutExpired:
-            raise CyclesError(f"cycles: Blender did not finish within {self.timeout:g} s") from None
-        finally:
-            self.blender_seconds = time.perf_counter() - t0
-        if proc.returncode != 0 or not os.path.exists(job["output"]):
-            lines = [ln for ln in (proc.stderr + proc.stdout).splitlines() if ln.strip()]
-            last = lines[-1].strip() if lines else f"exit status {proc.returncode}"
-            raise CyclesError(f"cycles: Blender failed (exit {proc.returncode}): {last}")
+        with tempfile.TemporaryDirectory(prefix=".idm-cycles-", dir=os.path.dirname(path)) as tmp:
+            job = dict(self.settings, arrays=os.path.join(tmp, "arrays.npz"), output=os.path.join(tmp, "passes.exr"),
+                       threads=self.threads, clip_start=1e-6 * ext, clip_end=4 * dist,
+                       emission=[list(map(float, o.albedo * self.scene.ambient)) for o in self.scene.objects])
+            np.savez(job["arrays"], **self.arrays)
+            job_path = os.path.join(tmp, "job.json")
+            with open(job_path, "w") as f:
+                json.dump(job, f)
+            t0 = time.perf_counter()
+            try:
+                proc = subprocess.run([sys.executable, JOB_SCRIPT, job_path], capture_output=True, text=True,
+                                      timeout=self.timeout)
+            except subprocess.TimeoutExpired:
+                raise CyclesError(f"cycles: Blender did not finish within {self.timeout:g} s") from None
+            finally:
+                self.blender_seconds = time.perf_counter() - t0
+            if proc.returncode != 0 or not os.path.exists(job["output"]):
+                lines = [ln for ln in (proc.stderr + proc.stdout).splitlines() if ln.strip()]
+                last = lines[-1].strip() if lines else f"exit status {proc.returncode}"
+                raise CyclesError(f"cycles: Blender failed (exit {proc.returncode}): {last}")
+            os.replace(job["output"], path)
         return path
 
     def stats(self):

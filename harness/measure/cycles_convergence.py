@@ -139,7 +139,7 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=2, help="Cycles render threads (default 2)")
     ap.add_argument("--out", metavar="DIR", help="also write cycles_convergence.md and .json into DIR")
     args = ap.parse_args(argv)
-    from harness.cycles import CyclesUnsupported, blender_available
+    from harness.cycles import CyclesError, CyclesUnsupported, blender_available
     from harness.cycles.export import parse_base_resolution
 
     for b in args.base:
@@ -166,6 +166,9 @@ def main(argv=None):
     except CyclesUnsupported as e:
         print(f"cycles_convergence: {e}", file=sys.stderr)
         return 2
+    except CyclesError as e:
+        print(f"cycles_convergence: {e}", file=sys.stderr)
+        return 1
     print(f"total {time.perf_counter() - t0:.0f} s")
     if args.out:
         os.makedirs(args.out, exist_ok=True)
