@@ -172,16 +172,19 @@ def render(scene, **options):
     return frame, engine
 
 
-def reference_along(scene, directions, **reference_options):
+def reference_along(scene, directions, **options):
     """The certified reference frame of ``scene`` along the camera rays ``directions``
     ((H W, 3) unit vectors from the eye, row-major from the top-left pixel), as ``compare``
-    of a frame file traces it: the one render driver with the ``reference_mesh`` engine
-    (``refine=True`` unless given) and those rays."""
+    of a frame file traces it: the one render driver with the reference's engine, its options
+    as the harness gives them (``harness.service.reference_options``: ``subdivisions``,
+    ``dicing_rate``, ``tolerance``, ``refine=True``), along those rays."""
     from idm.engine import make_engine
 
-    options = {"refine": True, **reference_options}
+    from ..service import engine_for, reference_options
+
     origins = np.broadcast_to(scene.camera.eye, directions.shape).copy()
-    return render_frame(make_engine("reference_mesh", scene, **options), rays=(origins, directions))
+    engine = make_engine(engine_for("reference"), scene, **reference_options(**options))
+    return render_frame(engine, rays=(origins, directions))
 
 
 def compare(scene, dicing_rate=DEFAULT_DICING_RATE, base_resolution=DEFAULT_BASE_RESOLUTION, threads=2,
