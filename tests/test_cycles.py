@@ -110,6 +110,17 @@ def test_refuses_what_cycles_cannot_represent(interpolation, word):
     assert "\n" not in msg and "objects[0].displacement.interpolation" in msg and word in msg
 
 
+@pytest.mark.parametrize("options, key", [({"dicing_rate": 0}, "dicing_rate"), ({"dicing_rate": True}, "dicing_rate"),
+                                          ({"dicing_rate": float("nan")}, "dicing_rate"), ({"threads": 0}, "threads"),
+                                          ({"timeout": -1}, "timeout"), ({"base_resolution": "2"}, "base_resolution")])
+def test_engine_option_errors(options, key):
+    from harness.cycles import CyclesEngine
+
+    with pytest.raises(ValueError, match=f"^{key}: expected") as e:
+        CyclesEngine(idm.load_scene(PLANE), **options)
+    assert "\n" not in str(e.value)
+
+
 @pytest.mark.parametrize("text", ["256", "0x4", "ax3", "3x4x5", ""])
 def test_base_resolution_errors(text):
     with pytest.raises(ValueError, match="base_resolution"):

@@ -92,7 +92,11 @@ class CyclesEngine(Engine):
         super().__init__(without_lights(scene))
         self.dicing_rate = dicing_rate
         self.base_resolution = parse_base_resolution(base_resolution)
-        self.threads = int(threads)
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads: expected a positive integer, got {threads!r}")
+        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not timeout > 0:
+            raise ValueError(f"timeout: expected a positive number of seconds, got {timeout!r}")
+        self.threads = threads
         self.timeout = float(timeout)
         t0 = time.perf_counter()
         self.settings, self.arrays = scene_job(self.scene, self.base_resolution, dicing_rate)

@@ -172,7 +172,8 @@ def camera_job(camera):
 def scene_job(scene, base_resolution=DEFAULT_BASE_RESOLUTION, dicing_rate=DEFAULT_DICING_RATE):
     """(settings dict, arrays dict) for the Blender side (``_blender_job.py``)."""
     nu, nv = check_scene(scene, base_resolution)
-    if not (isinstance(dicing_rate, (int, float)) and math.isfinite(dicing_rate) and dicing_rate > 0):
+    if not (isinstance(dicing_rate, (int, float)) and not isinstance(dicing_rate, bool)
+            and math.isfinite(dicing_rate) and dicing_rate > 0):
         raise ValueError(f"dicing_rate: expected a positive number of pixels, got {dicing_rate!r}")
     arrays, objects = {}, []
     for k, obj in enumerate(scene.objects):
