@@ -342,15 +342,18 @@ def test_convergence_module_prints_and_writes_the_table(cycles, tmp_path, capsys
         assert cc.format_row(r) in table and cc.format_row(r) in printed
 
 
-def test_convergence_module_rejects_bad_options(capsys):
-    from harness.measure import cycles_convergence as cc
+def test_convergence_module_rejects_bad_options(tmp_path):
+    import subprocess
+    import sys
 
-    for argv in (["--base", "0x3"], ["--dicing", "-1"], ["--resolution", "160"]):
-        with pytest.raises(SystemExit) as e:
-            cc.main(argv)
-        assert e.value.code == 2
-        last = capsys.readouterr().err.strip().splitlines()[-1]
-        assert "error: argument" in last or "error: --base" in last, last
+    (tmp_path / "file").write_text("mine")
+    for argv in (["--base", "0x3"], ["--dicing", "-1"], ["--resolution", "160"], ["--out", str(tmp_path / "file")]):
+        p = subprocess.run([sys.executable, "-m", "harness.measure.cycles_convergence", *argv], capture_output=True,
+                           text=True, timeout=120)
+        assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+        assert len(p.stderr.strip().splitlines()) == 1
+        assert p.stderr.startswith("python -m harness.measure.cycles_convergence: error:")
+    assert (tmp_path / "file").read_text() == "mine"
 
 
 def test_found_by_the_engine_registry(cycles):

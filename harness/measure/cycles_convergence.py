@@ -33,6 +33,8 @@ BUMP_SPHERE = {
                                   "scale": 0.05}}],
 }
 
+PROG = "python -m harness.measure.cycles_convergence"
+
 COLUMNS = ("base_resolution", "dicing_rate", "depth_median", "ratio", "depth_p95", "depth_max", "height_median",
            "coverage_interior_px", "coverage_near_silhouette_px", "both_hit_px", "blender_s")
 
@@ -127,7 +129,9 @@ def _positive(text):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m harness.measure.cycles_convergence",
+    from harness.cli import OneLineErrors
+
+    ap = OneLineErrors(prog=PROG,
                                  description="Cycles' median depth error against the certified reference, per "
                                              "base-mesh resolution (needs bpy)")
     ap.add_argument("--base", nargs="+", default=["256x128", "512x256", "1024x512"], metavar="NUxNV",
@@ -148,10 +152,10 @@ def main(argv=None):
         except ValueError as e:
             ap.error(f"--base: {e}")
     if not blender_available():
-        print("cycles_convergence: bpy is not installed (pip install -e '.[blender]')", file=sys.stderr)
+        print(f"{PROG}: error: bpy is not installed (pip install -e '.[blender]')", file=sys.stderr)
         return 2
     if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
-        print(f"cycles_convergence: --out {args.out}: expected a folder, found a file", file=sys.stderr)
+        print(f"{PROG}: error: --out {args.out}: expected a folder, found a file", file=sys.stderr)
         return 2
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     W, H = args.resolution
@@ -164,10 +168,10 @@ def main(argv=None):
     try:
         rows = measure(args.base, args.dicing, args.resolution, args.threads, progress=lambda s: print(s, flush=True))
     except CyclesUnsupported as e:
-        print(f"cycles_convergence: {e}", file=sys.stderr)
+        print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
     except CyclesError as e:
-        print(f"cycles_convergence: {e}", file=sys.stderr)
+        print(f"{PROG}: error: {e}", file=sys.stderr)
         return 1
     print(f"total {time.perf_counter() - t0:.0f} s")
     if args.out:
