@@ -193,9 +193,15 @@ def test_one_ray_per_pixel_within_the_box_filter(cycles, sphere_runs):
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     x, y = pixel_of(scene.camera, d)
     X, Y = np.meshgrid(np.arange(W), np.arange(H))
-    off = np.hypot(x - X.reshape(-1)[hit], y - Y.reshape(-1)[hit])
+    dx, dy = x - X.reshape(-1)[hit], y - Y.reshape(-1)[hit]
+    off = np.hypot(dx, dy)
     assert hit.sum() > 0.3 * W * H
     assert off.max() < 0.005 * math.sqrt(2) and off.min() > 0
+    # and the same offset at every pixel (Cycles' sample of its filter table, measured 4.9e-4 px
+    # right and up), to the float32 rounding of raster coordinates (64 units of W 2^-24): a camera
+    # whose field of view or axes differed from the contract's by 1e-5 would spread it wider
+    spread = 64 * W * 2.0 ** -24
+    assert np.ptp(dx) < spread and np.ptp(dy) < spread
     assert engine.scene.lights == [] and frame.stats["engine_name"] == "cycles"
     with pytest.raises(ValueError, match="camera rays"):
         engine.first_hits(np.zeros((1, 3)), np.ones((1, 3)))
