@@ -13,7 +13,7 @@ from harness import engines as harness_engines, runner
 from harness.cache import FrameCache, frame_key, reference_version
 from harness.cli import UsageError, main
 from harness.gate import Check, load_suite, suggest
-from harness.synthetic import perturb
+from perturbed_frames import perturb
 
 from harness_support import PLANE, SPHERE, tiny_scene
 
@@ -301,18 +301,6 @@ def test_ci_suite_covers_surfaces_reconstructions_methods_and_shadows():
         assert W * H <= 96 * 96, f"{s.label}: keep CI scenes small"
         for t in s.thresholds.values():
             assert t.note, f"{s.label}: {t.metric}: state the measured value and margin"
-
-
-def test_reference_version_digests_every_model_file_it_names():
-    """A renamed model file must not silently drop out of the cache key."""
-    from pathlib import Path
-
-    import idm
-    from harness import cache
-
-    root = Path(idm.__file__).parent
-    missing = [f for f in cache._MODEL_FILES if not (root / f).is_file()]
-    assert not missing
 
 
 def test_suite_keys_choose_the_reference_mesh_tolerance_and_refinement(tmp_path, capsys):

@@ -28,31 +28,22 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
 
+from ..atomic import atomic_file
+from ..cluster import connect
 from .grid import truth_spec
 
 SWEEP_FORMAT = 1
 
 
 def code_version():
-    """Digest of every source file a sweep point's figures depend on."""
-    import harness
-    import idm
-    import reference_mesh
+    """Digest of every source file a sweep point's figures depend on: the measurement module and
+    everything it imports (``harness.code_version``)."""
+    from ..code_version import code_version as digest
 
-    roots = [Path(idm.__file__).parent, Path(reference_mesh.__file__).parent]
-    hroot = Path(harness.__file__).parent
-    files = [f for r in roots for f in r.rglob("*.py")]
-    files += list((hroot / "sweep").glob("*.py")) + [hroot / "brute_force.py", hroot / "metrics.py"]
-    h = hashlib.sha256()
-    for f in sorted(files):
-        h.update(str(f.relative_to(f.parents[1])).encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:16]
+    return digest("harness.sweep.measure")
 
 
 def point_key(point, scene_hash, version):
@@ -83,34 +74,11 @@ class PointCache:
         if not self.enabled:
             return False
         try:
-            self.root.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{key}.", suffix=".tmp", dir=self.root)
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            with atomic_file(self.root / f"{key}.json", "w", encoding="utf-8") as fh:
                 json.dump({"key": key, "point": point, "result": result}, fh, default=float)
-            os.replace(tmp, self.root / f"{key}.json")
         except OSError:
             return False
         return True
-
-
-def _client(scheduler, workers):
-    """(Client, LocalCluster or None); an unreachable scheduler is a UsageError (exit 2)."""
-    import logging
-
-    from distributed import Client, LocalCluster
-
-    from ..errors import UsageError
-
-    if scheduler:
-        try:
-            return Client(scheduler, timeout="20s"), None
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise UsageError(f"--scheduler: expected a reachable Dask scheduler at {scheduler!r} "
-                             f"({type(exc).__name__}: {exc})") from None
-    cluster = LocalCluster(n_workers=workers or min(2, os.cpu_count() or 1), threads_per_worker=1,
-                           processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                           silence_logs=logging.ERROR)
-    return Client(cluster), cluster
 
 
 def timing_slots(client):
@@ -148,7 +116,7 @@ def run_points(points, *, scheduler=None, workers=None, cache=None, progress=Non
     if todo:
         from distributed import as_completed, wait
 
-        client, cluster = _client(scheduler, workers)
+        client, cluster = connect(scheduler, workers)
         try:
             info["workers"] = len(client.scheduler_info().get("workers", {}))
             truths = {}
