@@ -281,7 +281,7 @@ def test_intersect_fills_contract_fields():
     scene = noise_scene("sphere", size=(16, 8))
     obj = scene.objects[0]
     o, d = sphere_rays(500, seed=5, spread=1.6)
-    hits = reference_mesh.intersect(scene, o, 3.0 * d, subdivisions=2)   # directions need not be unit
+    hits = reference_mesh.intersect(scene, o, 3.0 * d, subdivisions=2, refine=False)   # directions need not be unit
     h = hits.hit
     assert 0.2 < h.mean() < 1.0
     np.testing.assert_allclose(np.linalg.norm(hits.normal[h], axis=1), 1.0, atol=1e-12)
@@ -352,7 +352,7 @@ def test_shadow_rays_never_rehit_convex_mesh(scale, shift):
     mesh = reference_mesh.build(scene, 1)
     o, d = sphere_rays(4000, seed=11, spread=0.9)
     centre = np.array([shift, -shift, 0.5 * shift])
-    hits = reference_mesh.intersect(scene, centre + scale * o, d, mesh=mesh)
+    hits = reference_mesh.intersect(scene, centre + scale * o, d, mesh=mesh, refine=False)
     assert hits.hit.all()
     tracer = mesh.tracer()
     rng = np.random.default_rng(12)
@@ -387,7 +387,7 @@ def test_render_reports_stats():
     assert mesh.stats["bytes"] == mesh.nbytes > 0 and mesh.stats["build_seconds"] > 0
     tm = mesh.objects[0].to_trimesh()
     assert tm.vertices.shape == mesh.objects[0].vertices.shape and len(tm.faces) == len(mesh.objects[0].faces)
-    frame = reference_mesh.render(scene, mesh=mesh, threads=1)
+    frame = reference_mesh.render(scene, mesh=mesh, threads=1, refine=False)
     st = frame.stats
     assert set(st["timings"]) >= {"tessellate", "bvh_build", "trace", "shadow", "shade", "total"}
     assert st["primary_rays"] == 32 * 32 and st["rays_cast"] == 32 * 32 + st["shadow_rays"]
