@@ -29,8 +29,9 @@ from . import metrics as M
 
 __all__ = ["Comparison", "compare", "reference_limits"]
 
-UNCERTAIN_WARN = 0.02
-"""Share of the union of hit pixels the reference may leave unproven before the report warns."""
+UNCERTAIN_WARN = 0.002
+"""Share of the union of hit pixels the reference may leave unproven before the report warns (the CI
+gate's ``reference_uncertain`` threshold: the certified reference leaves 0-0.004 % of a frame)."""
 
 BOUND_WARN_RELATIVE = 1e-9
 """A reference bound (p99) above this fraction of the scene size that also exceeds IDM's
@@ -246,8 +247,8 @@ def reference_limits(metrics, scene_size=None):
         return out
     unc = metrics.get("reference_uncertain", 0.0)
     if unc > UNCERTAIN_WARN:
-        out.append(f"the reference could not prove {100 * unc:.1f} % of the pixels (grazing rays, "
-                   f"silhouettes, thin features): they are left out")
+        out.append(f"the reference could not prove {100 * unc:.2f} % of the pixels (tangencies float64 "
+                   f"cannot decide, rays along a pole's axis): they are left out")
     bound, diff = metrics.get("reference_bound_p99", math.nan), metrics.get("position_error_p99", math.nan)
     if (scene_size and math.isfinite(bound) and math.isfinite(diff) and bound > diff
             and bound > BOUND_WARN_RELATIVE * scene_size):

@@ -292,3 +292,19 @@ def test_ray_chunks_cover_the_rays_in_order_with_chunks_no_smaller_than_asked():
         lengths = [c.stop - c.start for c in chunks]
         assert len(chunks) == 1 or min(lengths) >= size
         assert max(lengths) < 2 * size or len(chunks) == 1
+
+
+def test_the_answer_does_not_depend_on_the_mesh_density():
+    """The mesh only places brackets: the spikes at k = 1 (tips cut off by more than a bracket
+    reaches) and k = 2 give the same hits, misses and uncertain pixels, silhouettes included, and
+    both brackets hold the same first root; almost nothing is left uncertain."""
+    scene = idm.load_scene("fig6-spikes").with_resolution(96, 96)
+    a, b = (reference_mesh.render(scene, subdivisions=k) for k in (1, 2))
+    assert np.array_equal(a.uncertain, b.uncertain)
+    assert a.uncertain.mean() <= 1e-3
+    judged = ~a.uncertain
+    assert np.array_equal(a.hit[judged], b.hit[judged])
+    both = judged & a.hit
+    assert np.all(np.abs(a.t[both] - b.t[both]) <= a.bound[both] + b.bound[both])    # the same root
+    facet = reference_mesh.render(scene, subdivisions=1, refine=False)
+    assert np.count_nonzero(facet.hit != a.hit) > 0      # the facets' silhouettes differ; the proof's do not
