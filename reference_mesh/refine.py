@@ -227,11 +227,12 @@ class ObjectField:
                                  tables.band)
         return self._kernel_args
 
-    def point_terms(self, o, d, t):
+    def point_terms(self, o, d, t, table=None):
         """At o + t d (local): g, eps_g (see ``march``) and whether the point is in the
-        surface's (u, v) domain."""
+        surface's (u, v) domain.  ``table``: the rays' ``_ray_table`` if already built."""
         out = np.empty((len(t), 3))
-        _k.point_terms(self.kernel_args(), _ray_table(o, d), np.ascontiguousarray(t, np.float64), out)
+        table = _ray_table(o, d) if table is None else table
+        _k.point_terms(self.kernel_args(), table, np.ascontiguousarray(t, np.float64), out)
         return out[:, 0], out[:, 1], out[:, 2] != 0.0
 
 
@@ -324,8 +325,9 @@ def _bracket_end(field, o, d, lo, t_mesh, reach, hi):
     # the mesh's own t carries float64 rounding: never look closer than a few hundred ulps
     reach = np.maximum(reach, BRACKET_FLOOR_ULPS * EPS * (np.abs(t_mesh) * dlen + field.length_scale))
     before = np.maximum(lo, t_mesh - np.where(np.isfinite(reach), reach, 0.0))
-    g0, eps0, in0 = field.point_terms(o, d, before)
-    gl, epsl, _ = field.point_terms(o, d, lo)
+    table = _ray_table(o, d)
+    g0, eps0, in0 = field.point_terms(o, d, before, table)
+    gl, epsl, _ = field.point_terms(o, d, lo, table)
     use_lo = ~((np.abs(g0) > eps0) & in0)
     g0 = np.where(use_lo, gl, g0)
     b = np.full(len(o), np.nan)
@@ -336,7 +338,7 @@ def _bracket_end(field, o, d, lo, t_mesh, reach, hi):
             break
         j = np.flatnonzero(todo)
         t = np.minimum(t_mesh[j] + factor * reach[j], hi[j])
-        g, eps_g, inside = field.point_terms(o[j], d[j], t)
+        g, eps_g, inside = field.point_terms(o[j], d[j], t, np.ascontiguousarray(table[j]))
         good = inside & (np.abs(g) > eps_g) & (np.sign(g) != np.sign(g0[j]))
         b[j[good]], gb[j[good]] = t[good], g[good]
         todo[j[good]] = False
