@@ -49,11 +49,35 @@ def _available():
     return found
 
 
+def version():
+    """The installed distribution's version (``pyproject.toml`` of this checkout when not installed)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("idm-harness")
+    except metadata.PackageNotFoundError:
+        import tomllib
+        from pathlib import Path
+
+        pyproject = Path(__file__).resolve().parent.parent / "pyproject.toml"
+        return tomllib.loads(pyproject.read_text(encoding="utf-8"))["project"]["version"]
+
+
 class OneLineErrors(argparse.ArgumentParser):
-    """argparse with usage errors as one line on stderr (exit 2), not a usage dump."""
+    """argparse with usage errors as one line on stderr (exit 2), not a usage dump; an unknown
+    option is refused by the subcommand it was given to (``idm-harness gate: error: ...``)."""
+
+    subcommands = None                  # {name: parser}, set on the top-level parser
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_args(self, args=None, namespace=None):
+        ns, extra = self.parse_known_args(args, namespace)
+        if extra:
+            owner = (self.subcommands or {}).get(getattr(ns, "command", None), self)
+            owner.error(f"unrecognized arguments: {' '.join(extra)}")
+        return ns
 
 
 def build_parser():
@@ -63,7 +87,9 @@ def build_parser():
                      epilog="Exit codes: 0 ok, 1 a gate or check failed, 2 bad input (one line on stderr). "
                             "Scene files: docs/scenes.md; contracts (surfaces, Hits/Frame fields, flags): "
                             "docs/design.md; commands: README.md.")
+    parser.add_argument("--version", action="version", version=f"idm-harness {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    parser.subcommands = sub.choices
     modules = _available()
     for name, (module, help_text) in modules.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
@@ -94,7 +120,10 @@ def main(argv=None):
 
             try:
                 parser = build_parser()
-                args = parser.parse_args(argv)
+                try:
+                    args = parser.parse_args(argv)
+                except SystemExit as exc:           # --help, --version (0) and usage errors (2), printed
+                    return exc.code if isinstance(exc.code, int) else 2
                 if not getattr(args, "command", None):
                     parser.print_help()
                     return 2

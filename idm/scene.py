@@ -20,7 +20,7 @@ import numpy as np
 from . import limits
 from .texture.reconstruction import INTERPOLATIONS
 from .surfaces import SURFACES, Surface
-from .toml_input import Reader, read_toml
+from .toml_input import Reader, did_you_mean, read_toml
 from .texture.textures import GENERATORS, HeightTexture, TextureError, generate, read_image
 
 
@@ -353,7 +353,8 @@ def load_scene(scene, overrides=None, base_dir=None):
     if isinstance(scene, Scene):
         if not overrides:
             return scene
-        return load_scene(scene.raw, overrides, base_dir=base_dir or Path(scene.source).parent)
+        base = Path(base_dir or Path(scene.source).parent)
+        return load_scene(_as_input(scene.raw, base), overrides, base_dir=base)
     if isinstance(scene, dict):
         source, data, base = "<dict>", copy.deepcopy(scene), Path(base_dir or ".")
     else:
@@ -364,7 +365,8 @@ def load_scene(scene, overrides=None, base_dir=None):
         why = describe_missing(path)
         if why:
             raise SceneError(f"{source}: file: expected an existing scene file or one of the built-in "
-                             f"scenes ({', '.join(builtin_scenes())}); {str(path)!r} {why}")
+                             f"scenes ({', '.join(builtin_scenes())}); {str(path)!r} {why}"
+                             f"{did_you_mean(scene, builtin_scenes())}")
         data = read_toml(path, source, SceneError)
         base = path.parent
     if overrides:
@@ -376,6 +378,25 @@ def load_scene(scene, overrides=None, base_dir=None):
         elif obj_over is not None:
             data["objects"] = obj_over
     return _build(data, source, base)
+
+
+def _as_input(raw, base):
+    """A loaded scene's ``raw`` table (normalised: a light's ``vector``, a texture's resolved ``file``)
+    back in the form the loader reads from ``base``, so that ``load_scene(scene, overrides)`` loads
+    the same scene (the texture as written when it still resolves to the same file from ``base``)."""
+    data = copy.deepcopy(raw)
+    for light in data.get("lights", []):
+        vec = light.pop("vector", None)
+        if vec is not None:
+            light["position" if light.get("kind") == "point" else "direction"] = vec
+    for obj in data.get("objects", []):
+        disp = obj.get("displacement", {})
+        if "file" in disp:
+            file = disp.pop("file")
+            disp.pop("file_sha", None)
+            if (base / disp["texture"]).resolve() != Path(file).resolve():
+                disp["texture"] = file
+    return data
 
 
 def _build(data, source, base):
@@ -538,7 +559,7 @@ def _build_object(rd, od, key, base):
         surface.validate(t_min)
     except ValueError as exc:
         k, msg = exc.args
-        rd.fail(f"{key}.{k}", msg)
+        rd.fail(f"{key}.{k}", msg.removeprefix("expected "))
     return SceneObject(surface, transform, texture, albedo, name), raw
 
 
@@ -562,7 +583,7 @@ def _build_texture(rd, dd, key, base, periodic_u):
             why = describe_missing(path)
             if why:
                 rd.fail(f"{key}.texture", f"a built-in generator ({', '.join(GENERATORS)}) or an existing "
-                        f"image file; {str(path)!r} {why}")
+                        f"image file; {str(path)!r} {why}", hint=did_you_mean(tex, GENERATORS))
             samples = read_image(path)
             raw["file"] = str(path)
             raw["file_sha"] = hashlib.sha256(path.read_bytes()).hexdigest()[:16]

@@ -9,6 +9,7 @@ for scenes, ``harness.errors.UsageError`` for suites) with one message style::
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 
@@ -25,6 +26,13 @@ def read_toml(path, source, error=ValueError):
         raise error(f"{source}: file: expected a readable UTF-8 TOML file ({exc})") from None
 
 
+def did_you_mean(word, names):
+    """``" (did you mean 'x'?)"`` for the closest of ``names`` to a misspelt ``word``, else ``""``
+    (difflib's ratio >= 0.6, its default: ``image_pnsr`` finds ``image_psnr``, ``radiuss`` ``radius``)."""
+    close = difflib.get_close_matches(str(word), [str(n) for n in names], n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
 class Reader:
     """Typed access to a TOML table with errors naming the file and key."""
 
@@ -32,18 +40,19 @@ class Reader:
         self.source = source
         self.error = error
 
-    def fail(self, key, expected, got=None, have_got=False):
+    def fail(self, key, expected, got=None, have_got=False, hint=""):
         msg = f"{self.source}: {key}: expected {expected}"
         if have_got:
             msg += f", got {got!r}"
-        raise self.error(msg)
+        raise self.error(msg + hint)
 
     def table(self, data, key, allowed, required=()):
         if not isinstance(data, dict):
             self.fail(key, "a table", data, True)
         for k in data:
             if allowed is not None and k not in allowed:
-                self.fail(f"{key}.{k}" if key else k, f"no such key (allowed: {', '.join(sorted(allowed))})")
+                self.fail(f"{key}.{k}" if key else k, f"one of the keys {', '.join(sorted(allowed))}"
+                          f"{did_you_mean(k, allowed)}")
         for k in required:
             if k not in data:
                 self.fail(f"{key}.{k}" if key else k, "this key to be present")
@@ -89,7 +98,7 @@ class Reader:
         if not isinstance(val, str):
             self.fail(path, "a string", val, True)
         if choices is not None and val not in choices:
-            self.fail(path, f"one of {', '.join(choices)}", val, True)
+            self.fail(path, f"one of {', '.join(choices)}", val, True, did_you_mean(val, choices))
         return val
 
     def integer(self, data, key, path, default=None, lo=None):
@@ -122,4 +131,4 @@ class Reader:
         return [int(value[0]), int(value[1])]
 
 
-__all__ = ["Reader", "read_toml"]
+__all__ = ["Reader", "did_you_mean", "read_toml"]

@@ -10,8 +10,11 @@ import numpy as np
 import pytest
 
 import idm
-from harness.cli import build_parser, main
+import argparse
+
+from harness.cli import RENDERING, build_parser, main
 from harness.commands import bench
+from harness.commands.options import ListAction
 from idm.search import DEFAULT_METHOD, METHODS
 
 
@@ -28,25 +31,110 @@ def test_every_command_takes_quiet():
 
 
 def test_resolution_is_one_WxH_operand_everywhere():
-    seen = 0
+    seen = set()
     for name, p in _subcommands().items():
         for a in p._actions:
             if "--resolution" in a.option_strings:
-                seen += 1
+                seen.add(name)
                 assert a.nargs is None and a.metavar == "WxH", f"{name} --resolution"
-    assert seen >= 4                    # run, bench, trace, stress
+    assert seen == set(RENDERING)                     # every command that renders frames takes it
 
 
-def test_every_method_option_offers_the_registered_methods_with_the_same_default():
-    for name, p in _subcommands().items():
+def _form(a):
+    """What a user writes for an option: its spellings, a switch or a value, the value's type and choices
+    (the metavar may name what the value refers to: ``figures --only FIG``, ``gate --only LABEL``)."""
+    kind = ("switch" if a.nargs == 0 else "optional value" if a.nargs == "?" else
+            "list" if isinstance(a, ListAction) else f"nargs {a.nargs}")
+    choices = getattr(a, "item_choices", None) or a.choices
+    return {"spellings": tuple(a.option_strings), "value": "switch" if kind == "switch" else "value",
+            "type": getattr(a, "item_type", None) or a.type,
+            "choices": tuple(choices) if choices else None, "const": a.const if a.nargs == "?" else None}
+
+
+def _parsers():
+    from harness.measure.accuracy import build_parser as accuracy_parser
+
+    return {**{f"idm-harness {n}": p for n, p in _subcommands().items()},
+            "python -m harness.measure.accuracy": accuracy_parser()}
+
+
+def test_the_same_option_has_the_same_spelling_and_form_on_every_command():
+    forms = {}                                        # dest -> {command: form}
+    for cmd, p in _parsers().items():
         for a in p._actions:
-            if "--method" in a.option_strings and name != "gate":        # gate: the suite's own, if any
-                assert tuple(a.choices) == tuple(METHODS), name
-                assert a.default == DEFAULT_METHOD, name
+            if a.option_strings and a.dest not in ("help", "worker"):
+                forms.setdefault(a.dest, {})[cmd] = _form(a)
+    shared = {d: f for d, f in forms.items() if len(f) > 1}
+    assert {"method", "subdivisions", "interpolation", "resolution", "only", "cache", "json", "quiet", "out",
+            "scheduler"} <= set(shared), sorted(shared)
+    for dest, by_cmd in shared.items():
+        first_cmd, first = next(iter(by_cmd.items()))
+        for cmd, f in by_cmd.items():
+            assert f == first, f"{dest}: {cmd} {f} but {first_cmd} {first}"
+    # one list form: several values space- or comma-separated or repeated, wherever an option takes several
+    for cmd, p in _parsers().items():
+        for a in p._actions:
+            assert a.nargs not in ("*", "+") or not a.option_strings or isinstance(a, ListAction), (cmd, a.dest)
+            assert not isinstance(a, argparse._AppendAction), (cmd, a.dest)
+
+
+@pytest.mark.parametrize("argv, dest, value", [
+    (["bench", "--k", "1", "--k", "4"], "subdivisions", [1, 4]),                 # the old spelling
+    (["bench", "-k", "1,4"], "subdivisions", [1, 4]),
+    (["bench", "--subdivisions", "1", "4"], "subdivisions", [1, 4]),
+    (["run", "-k", "2"], "subdivisions", 2),
+    (["stress", "--methods", "paper"], "method", ["paper"]),                     # the old spelling
+    (["stress", "--method", "minmax,paper"], "method", ["minmax", "paper"]),
+    (["stress"], "method", list(METHODS)),
+    (["figures", "--only", "13", "14a"], "only", ["13", "14a"]),                   # the old form
+    (["gate", "--only", "a,b", "--only", "c"], "only", ["a", "b", "c"]),
+    (["gate", "--no-cache"], "cache", False),
+    (["gate"], "cache", True),
+    (["run", "--cache"], "cache", True),
+    (["run", "--no-cache"], "cache", False),
+    (["run"], "cache", False),
+    (["trace", "s", "--pixel", "1", "1", "--json"], "json", "-"),                 # the old switch
+    (["trace", "s", "--pixel", "1", "1", "--json", "t.json"], "json", "t.json"),
+    (["bench", "--json", "b.json"], "json", "b.json"),
+    (["gate", "--resolution", "8x8"], "resolution", "8x8"),
+    (["sweep", "--resolution", "8x8"], "resolution", "8x8"),
+])
+def test_every_spelling_parses_to_the_same_value(argv, dest, value):
+    assert getattr(build_parser().parse_args(argv), dest) == value
+
+
+def test_accuracy_keeps_interp_as_an_alias():
+    from harness.measure.accuracy import build_parser as accuracy_parser
+
+    a = accuracy_parser().parse_args(["--interp", "bilinear", "--interpolation", "bicubic,midpoint4"])
+    assert a.interpolation == ["bilinear", "bicubic", "midpoint4"]
+
+
+def test_version(capsys):
+    import tomllib
+    from pathlib import Path
+
+    want = tomllib.loads((Path(__file__).parent.parent / "pyproject.toml").read_text())["project"]["version"]
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"idm-harness {want}"
+
+
+@pytest.mark.parametrize("argv, prog", [
+    (["gate", "--bogus"], "idm-harness gate"),
+    (["run", "default", "--frobnicate", "1"], "idm-harness run"),
+    (["figures", "--only"], "idm-harness figures"),
+    (["stress", "--method", "nope"], "idm-harness stress"),
+    (["bench", "-k", "x"], "idm-harness bench"),
+])
+def test_a_refused_option_names_the_subcommand(argv, prog, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"{prog}: error: "), err
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["bench", "--k", "0", "--repeats", "1", "--resolution", "8x8", "--engines", "mesh"], "--k: expected a positive"),
+    (["bench", "--k", "0", "--repeats", "1", "--resolution", "8x8", "--engines", "mesh"],
+     "--subdivisions: expected a positive"),
     (["bench", "--resolution", "8", "8"], "--resolution: expected WIDTHxHEIGHT"),
     (["bench", "--repeats", "0"], "--repeats: expected a positive integer"),
     (["bench", "--threads", "0"], "--threads: expected a positive integer"),

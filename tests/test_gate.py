@@ -246,7 +246,7 @@ def test_check_treats_nan_as_a_breach():
 # --------------------------------------------------------------------------- suite validation
 
 @pytest.mark.parametrize("body, message", [
-    ('[[scenes]]\nscene = "default"\ncolour = 1\n', "scenes[0].colour: expected no such key"),
+    ('[[scenes]]\nscene = "default"\ncolour = 1\n', "scenes[0].colour: expected one of the keys"),
     ('[thresholds]\nposition_eror_p99 = 1.0\n[[scenes]]\nscene = "default"\n',
      "thresholds.position_eror_p99: expected a metric name"),
     ('[thresholds]\nimage_psnr = "high"\n[[scenes]]\nscene = "default"\n', "thresholds.image_psnr: expected a finite"),

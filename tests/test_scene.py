@@ -48,6 +48,29 @@ def test_load_scene_file_relative_texture_and_row_flip(tmp_path):
     assert np.all(samples[-1] == 1.0) and np.all(samples[:-1] == 0.0)
 
 
+def test_load_scene_of_a_loaded_scene_with_overrides_is_the_scene_loaded_with_them(tmp_path):
+    """``load_scene(scene, overrides)`` re-reads the scene's own table: lights of both kinds and an
+    image texture (stored resolved) load again, to the same content as loading the file with them."""
+    import OpenImageIO as oiio
+    A = (np.arange(24, dtype=np.uint8) * 10).reshape(4, 6, 1)
+    out = oiio.ImageOutput.create(str(tmp_path / "h.png"))
+    out.open(str(tmp_path / "h.png"), oiio.ImageSpec(6, 4, 1, oiio.UINT8))
+    out.write_image(A)
+    out.close()
+    d = base_scene(texture="h.png", params={})
+    del d["objects"][0]["displacement"]["params"]
+    d["lights"].append({"kind": "directional", "direction": [0.0, 1.0, -1.0], "intensity": 0.5})
+    (tmp_path / "s.toml").write_text(_to_toml(d))
+    over = {"camera": {"resolution": [10, 12]}}
+    again = load_scene(load_scene(tmp_path / "s.toml"), over)
+    direct = load_scene(tmp_path / "s.toml", over)
+    assert again.camera.resolution == (10, 12)
+    assert [(l.kind, l.vector.tolist(), l.intensity) for l in again.lights] == \
+        [(l.kind, l.vector.tolist(), l.intensity) for l in direct.lights]
+    assert np.array_equal(again.objects[0].texture.samples, direct.objects[0].texture.samples)
+    assert again.content_hash() == direct.content_hash()
+
+
 def test_load_scene_tiles_repeat_texture():
     d = base_scene(params={"size": [4, 2], "seed": 3})
     d["objects"][0]["displacement"]["tiles"] = [3, 2]

@@ -62,3 +62,43 @@ def test_trace_refuses_a_folder_it_did_not_write(tmp_path, capsys):
     (own / "notes.txt").write_text("keep")
     assert main(["trace", "fig6-spikes", "--pixel", "1", "1", "--out", str(own)]) == 2
     assert (own / "notes.txt").read_text() == "keep"
+
+
+def test_trace_shows_the_reference_and_the_oracle_and_writes_a_page_per_ray(tmp_path, capsys, monkeypatch):
+    """Two world rays of one scene land in two folders; each has an HTML page beside trace.json; the
+    reference's and the oracle's t stand next to the method's, and the header counts the listed events."""
+    import reference_mesh
+    from harness import brute_force
+
+    monkeypatch.chdir(tmp_path)
+    rays = (["0", "0", "3", "0.01", "0.02", "-1"], ["0", "0", "3", "-0.02", "0.01", "-1"])
+    folders = []
+    for r in rays:
+        assert main(["trace", "fig6-spikes", "--ray", *r, "--no-picture"]) == 0
+        text = capsys.readouterr().out
+        folders.append(text.strip().splitlines()[-1].removeprefix("trace: "))
+        doc = json.loads((tmp_path / folders[-1]).parent.joinpath("trace.json").read_text())
+        sc = idm.load_scene("fig6-spikes")
+        o, d = np.array([[float(x) for x in r[:3]]]), np.array([[float(x) for x in r[3:]]])
+        d /= np.linalg.norm(d)
+        ref = reference_mesh.intersect(sc, o, d, refine=True)
+        ora = brute_force.intersect(sc, o, d)
+        assert doc["truth"]["reference"]["t"] == float(ref.t[0]) and doc["truth"]["oracle"]["t"] == float(ora.t[0])
+        assert f"reference (certified mesh, k = {reference_mesh.DEFAULT_SUBDIVISIONS}): hit t = {ref.t[0]:.12g}" in text
+        assert f"oracle (brute-force march): hit t = {ora.t[0]:.12g}" in text
+        entry = doc["objects"][0]
+        assert f"work counter {entry['steps']} (Hits.steps), {len(entry['events'])} events recorded" in text
+        assert sum(1 for line in text.splitlines() if line[:6].strip().isdigit()) == len(entry["events"])
+        page = (tmp_path / folders[-1]).read_text()
+        assert "brute-force oracle" in page and f"{ref.t[0]:.12g}" in page and "decision" in page
+    assert folders[0] != folders[1] and all(f.endswith("index.html") for f in folders)
+    assert all((tmp_path / f).is_file() for f in folders)            # the second did not replace the first
+
+
+def test_trace_json_path_writes_the_file_and_prints_the_table(tmp_path, capsys):
+    out = tmp_path / "t.json"
+    assert main(["trace", "fig6-spikes", "--ray", "0", "0", "3", "0", "0", "-1", "--no-picture", "-q",
+                 "--json", str(out), "--out", str(tmp_path / "tr")]) == 0
+    text = capsys.readouterr().out
+    assert json.loads(out.read_text()) == json.loads((tmp_path / "tr" / "trace.json").read_text())
+    assert "method minmax: hit" in text

@@ -5,7 +5,7 @@ it measures, in one run, end-to-end render times (median of ``--repeats``):
 
 * IDM (``idm.render``, method ``minmax`` by default): pyramid build + primary
   rays + attributes + shadow rays + shading;
-* the reference mesh (``reference_mesh.render``) at each ``--k``: tessellation +
+* the reference mesh (``reference_mesh.render``) at each ``--subdivisions`` (``-k``): tessellation +
   BVH build + primary and shadow rays + shading (a new mesh every repeat);
 * bump mapping (``idm.render(shading="bump")``).
 
@@ -49,26 +49,37 @@ TARGETS = {"mesh_k1_over_idm": (">=", 1.0), "mesh_k4_over_idm": (">=", 5.0), "id
 
 
 def add_arguments(parser):
-    from idm.search import DEFAULT_METHOD, METHODS
+    from idm.search import DEFAULT_METHOD
+
+    from . import options as O
 
     parser.add_argument("scene", nargs="?", default="fig13-cube",
                         help="scene file (format: docs/scenes.md) or built-in name (default: fig13-cube)")
-    parser.add_argument("--repeats", type=int, default=3, help="timed repeats per engine (median reported)")
-    parser.add_argument("--k", type=int, action="append", dest="ks", metavar="K",
-                        help="reference mesh subdivisions (repeatable; default: 1 and 4)")
-    parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
-                        help=f"IDM method (default: {DEFAULT_METHOD})")
-    parser.add_argument("--threads", type=int, default=None,
+    parser.add_argument("--repeats", type=int, default=3, metavar="N",
+                        help="timed repeats per engine (median reported; default 3)")
+    O.add_subdivisions(parser, several=True, help="reference mesh subdivisions (default: 1 and 4)")
+    O.add_method(parser, default=DEFAULT_METHOD, help=f"IDM method (default: {DEFAULT_METHOD})")
+    parser.add_argument("--threads", type=int, default=None, metavar="N",
                         help="threads for every engine (default: all cores; more than the cores are clamped)")
-    parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution, e.g. 128x128")
-    parser.add_argument("--engines", default="idm,bump,mesh",
-                        help="comma-separated subset of idm,bump,mesh (default: all)")
-    parser.add_argument("--json", help="also write the figures as JSON to this path")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no per-repeat progress lines")
+    O.add_resolution(parser)
+    O.add_list(parser, "--engines", metavar="E", default=["idm", "bump", "mesh"],
+               help="engines to time, of idm, bump, mesh (default: all)")
+    O.add_json(parser, "also write the figures as JSON to PATH")
+    O.add_quiet(parser, help="no per-repeat progress lines")
     parser.add_argument("--all", action="store_true", dest="all_scenes",
                         help="IDM vs the default reference mesh end to end on every built-in scene "
                              "(512x512 unless --resolution; the scene argument is then not used)")
     parser.add_argument("--worker", help=argparse_suppress())
+
+
+def write_json(path, doc):
+    """``--json PATH``: the figures as JSON in PATH, or on stdout for ``-``."""
+    text = json.dumps(doc, indent=1, default=float)
+    if path == "-":
+        print(text)
+        return
+    with open(path, "w") as fh:
+        fh.write(text + "\n")
 
 
 def argparse_suppress():
@@ -253,9 +264,7 @@ def _main_all(args):
     print("IDM faster than the default reference mesh on every scene" if not slower else
           f"IDM NOT faster than the default reference mesh on: {', '.join(slower)}")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"resolution": list(res), "subdivisions": DEFAULT_SUBDIVISIONS, "rows": rows}, fh, indent=1,
-                      default=float)
+        write_json(args.json, {"resolution": list(res), "subdivisions": DEFAULT_SUBDIVISIONS, "rows": rows})
     return 1 if slower else 0
 
 
@@ -270,13 +279,13 @@ def main(args):
         parse_resolution(args.resolution)                  # UsageError -> exit 2
     if args.repeats < 1:
         raise UsageError(f"--repeats: expected a positive integer, got {args.repeats}")
-    ks = args.ks or [1, 4]
+    ks = args.subdivisions or [1, 4]
     for k in ks:
         if k < 1:
-            raise UsageError(f"--k: expected a positive integer (reference mesh subdivisions), got {k}")
+            raise UsageError(f"--subdivisions: expected a positive integer (reference mesh subdivisions), got {k}")
     if args.threads is not None and args.threads < 1:
         raise UsageError(f"--threads: expected a positive integer, got {args.threads}")
-    wanted = [e.strip() for e in args.engines.split(",") if e.strip()]
+    wanted = list(args.engines)
     if not wanted:
         raise UsageError("--engines: expected a subset of idm,bump,mesh, got nothing")
     for e in wanted:
@@ -295,7 +304,7 @@ def main(args):
     engines = [e for e in ("idm", "bump") if e in wanted] + ([f"mesh-k{k}" for k in ks] if "mesh" in wanted else [])
     from harness.runner import check_memory
 
-    check_memory(scene, max(ks) if "mesh" in wanted else 1, "a smaller --k")            # before any worker starts
+    check_memory(scene, max(ks) if "mesh" in wanted else 1, "a smaller --subdivisions")            # before any worker starts
     W, H = scene.camera.resolution
     tex = sum(o.texture.nbytes for o in scene.objects)
     shapes = ", ".join(f"{o.texture.shape[1]}x{o.texture.shape[0]}" for o in scene.objects)
@@ -370,11 +379,9 @@ def main(args):
         print(f"targets: {len(judged) - len(missed)} of {len(judged)} met"
               + (f"; NOT met: {', '.join(missed)} (exit status 1)" if missed else ""))
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"scene": scene.name, "resolution": [W, H], "threads": args.threads or cores,
-                       "threads_asked": asked, "results": results, "ratios": ratios,
-                       "targets": {n: {"op": op, "bound": b, "met": m} for n, (op, b, m) in judged.items()}},
-                      fh, indent=1, default=float)
+        write_json(args.json, {"scene": scene.name, "resolution": [W, H], "threads": args.threads or cores,
+                               "threads_asked": asked, "results": results, "ratios": ratios,
+                               "targets": {n: {"op": op, "bound": b, "met": m} for n, (op, b, m) in judged.items()}})
     return 1 if missed else 0
 
 

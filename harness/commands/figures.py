@@ -19,13 +19,14 @@ from ..figures.common import DEFAULT_RESOLUTION
 
 
 def add_arguments(parser):
-    parser.add_argument("--out", metavar="DIR", help="gallery folder (default reports/figures/)")
-    parser.add_argument("--only", nargs="+", metavar="FIG",
-                        help="render only the panels of these figures (e.g. 13, 14a, 1); default all")
-    parser.add_argument("--resolution", metavar="WxH",
-                        help=f"camera resolution of every figure scene (default {DEFAULT_RESOLUTION[0]}x"
-                             f"{DEFAULT_RESOLUTION[1]})")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+    from . import options as O
+
+    O.add_out(parser, "gallery folder (default reports/figures/)")
+    O.add_list(parser, "--only", metavar="FIG",
+               help="render only the panels of these figures (e.g. 13, 14a, 1); default all")
+    O.add_resolution(parser, help=f"camera resolution of every figure scene (default {DEFAULT_RESOLUTION[0]}x"
+                                  f"{DEFAULT_RESOLUTION[1]})")
+    O.add_quiet(parser)
 
 
 def main(args):

@@ -14,8 +14,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from idm.search import METHODS
-
 from .. import interrupts
 from ..errors import UsageError
 from ..gate.judge import fmt_number
@@ -23,25 +21,24 @@ from ..safe_text import printable
 
 
 def add_arguments(parser):
+    from . import options as O
+
     parser.add_argument("suite", nargs="?", default="ci", metavar="SUITE",
-                        help="suite file or built-in suite name (default: ci)")
-    parser.add_argument("--out", metavar="DIR", help="report folder (default reports/gate-<suite>/)")
-    parser.add_argument("--no-cache", action="store_true", help="do not read or write cached reference frames")
-    parser.add_argument("--cache-dir", metavar="DIR", help="reference frame cache (default: $IDM_HARNESS_CACHE "
-                        "or ~/.cache/idm-harness)")
-    parser.add_argument("--method", choices=tuple(METHODS), help="override every scene's IDM method")
+                        help="suite file (format: docs/suites.md) or built-in suite name (default: ci)")
+    O.add_out(parser, "report folder (default reports/gate-<suite>/)")
+    O.add_cache(parser, default=True, what="reference frames")
+    O.add_method(parser, help="override every scene's IDM method")
     parser.add_argument("--tolerance", type=float, help="override every scene's IDM tolerance")
-    parser.add_argument("--only", metavar="LABEL", action="append",
-                        help="run only the scenes with this label (repeatable)")
+    O.add_resolution(parser, help="override every scene's camera resolution, e.g. 32x32")
+    O.add_list(parser, "--only", metavar="LABEL", help="run only the scenes with these labels")
     parser.add_argument("--calibrate", action="store_true",
                         help="measure and suggest thresholds instead of judging (exit 0)")
     parser.add_argument("--margin", type=float, default=3.0,
                         help="with --calibrate: suggested threshold = margin x measured error (default 3)")
     parser.add_argument("--no-annotated", action="store_true",
                         help="skip the annotated (colour bar) PNG copies of the error maps")
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="run the scenes as tasks on this Dask scheduler (tcp://host:port) instead of here")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+    O.add_scheduler(parser, "run the scenes as tasks on this Dask scheduler (tcp://host:port) instead of here")
+    O.add_quiet(parser)
 
 
 def main(args):
@@ -53,7 +50,10 @@ def main(args):
     from ..report.outdir import slugify
     from ..runner import command_line
 
-    suite = load_suite(args.suite)
+    from .run import parse_resolution
+
+    res = parse_resolution(args.resolution) if args.resolution else None
+    suite = load_suite(args.suite, resolution=res)
     if args.tolerance is not None and not 0 < args.tolerance < float("inf"):
         raise UsageError(f"--tolerance: expected a positive number, got {args.tolerance}")
     if not args.margin >= 1.0:
@@ -62,8 +62,10 @@ def main(args):
         known = [s.label for s in suite.scenes]
         missing = [x for x in args.only if x not in known]
         if missing:
+            from idm.toml_input import did_you_mean
+
             raise UsageError(f"--only: expected scene labels of suite {suite.name!r} ({', '.join(known)}), "
-                             f"got {', '.join(missing)}")
+                             f"got {', '.join(missing)}{did_you_mean(missing[0], known)}")
         suite.scenes = [s for s in suite.scenes if s.label in args.only]
     out = Path(args.out) if args.out else Path("reports") / f"gate-{slugify(suite.name)}"
     check_output_folder(out)
@@ -71,7 +73,7 @@ def main(args):
 
     for entry in suite.scenes:                              # every scene's size before the first render
         check_memory(entry.scene, entry.subdivisions if entry.dicing_rate is None else 1)
-    cache = FrameCache(args.cache_dir, enabled=not args.no_cache)
+    cache = FrameCache(args.cache_dir, enabled=args.cache)
     progress = Progress(total=len(suite.scenes), enabled=False if args.quiet else None)
     with progress:
         results, breaches, wall, index = run_suite(

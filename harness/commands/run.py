@@ -13,26 +13,23 @@ import math
 import sys
 from pathlib import Path
 
-from idm.search import DEFAULT_METHOD, METHODS
-from idm.texture.reconstruction import INTERPOLATIONS
-
 from ..errors import UsageError
 from ..safe_text import printable
 
 
 def add_arguments(parser):
-    from idm.search import DEFAULT_METHOD, METHODS
+    from idm.search import DEFAULT_METHOD
+
+    from . import options as O
 
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
                         help="scene files (format: docs/scenes.md) or built-in scene names "
                              "(default: the built-in 'default')")
-    parser.add_argument("--out", metavar="DIR", help="report folder (default reports/<scene>/)")
-    parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
-                        help=f"IDM method (default {DEFAULT_METHOD})")
+    O.add_out(parser, "report folder (default reports/<scene>/)")
+    O.add_method(parser, default=DEFAULT_METHOD, help=f"IDM method (default {DEFAULT_METHOD})")
     parser.add_argument("--tolerance", type=float, default=None,
                         help="IDM tolerance on t, world units (default: 1e-9 x the scene's size)")
-    parser.add_argument("--subdivisions", "-k", type=int, default=None, metavar="K",
-                        help="reference mesh grid steps per texel (default: reference_mesh's own)")
+    O.add_subdivisions(parser, help="reference mesh grid steps per texel (default: reference_mesh's own)")
     parser.add_argument("--dicing-rate", type=float, default=None, metavar="PX",
                         help="reference mesh dicing rate in pixels (instead of --subdivisions)")
     parser.add_argument("--mesh-tolerance", type=float, default=None, metavar="EPS",
@@ -41,19 +38,17 @@ def add_arguments(parser):
     parser.add_argument("--facet-reference", action="store_true",
                         help="judge against the reference's facet hits (no exact refinement, no per-pixel "
                              "bound; faster, and its own error is unknown)")
-    parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution, e.g. 128x128")
-    parser.add_argument("--interpolation", choices=INTERPOLATIONS,
-                        help="override every object's reconstruction")
+    O.add_resolution(parser)
+    O.add_interpolation(parser)
     parser.add_argument("--no-bump", action="store_true", help="skip the bump-mapping baseline")
-    parser.add_argument("--cache", action="store_true",
-                        help="reuse reference frames from the on-disk cache (see harness/cache.py)")
-    parser.add_argument("--cache-dir", metavar="DIR", help="cache folder (implies --cache)")
+    O.add_cache(parser, default=False, what="reference frames",
+                where="$IDM_HARNESS_CACHE or ~/.cache/idm-harness; implies --cache")
     parser.add_argument("--no-annotated", action="store_true",
                         help="skip the annotated (colour bar) PNG copies of the error maps")
     parser.add_argument("--special-cases", action="store_true",
                         help="add the 'special cases' page: per-case error tables of paper vs minmax vs "
                              "the reference and the brute-force oracle (renders the other method too)")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+    O.add_quiet(parser)
 
 
 def parse_resolution(text):

@@ -22,30 +22,29 @@ import time
 from pathlib import Path
 
 from idm.search import DEFAULT_METHOD, METHODS
-from idm.texture.reconstruction import INTERPOLATIONS
 
 from ..errors import UsageError
 
 
 def add_arguments(parser):
+    from . import options as O
+
     parser.add_argument("--fast", action="store_true", help="the CI subset (fewer cases and rays)")
-    parser.add_argument("--methods", default=",".join(METHODS), metavar="M[,M]",
-                        help=f"methods to check (default {','.join(METHODS)})")
+    O.add_method(parser, several=True, default=list(METHODS),
+                 help=f"IDM methods to check (default {','.join(METHODS)})")
     parser.add_argument("--fail-on", default=DEFAULT_METHOD, metavar="M[,M]|all|none",
                         help=f"methods whose failures make the exit status 1 (default {DEFAULT_METHOD}: the "
                              "other methods' failures are reported, not fatal)")
-    parser.add_argument("--case", action="append", default=None, metavar="TEXT",
-                        help="run only the cases whose name contains TEXT (repeatable)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the ray sets (default 0)")
-    parser.add_argument("--scenes", nargs="*", default=(), metavar="SCENE",
-                        help="also build per-case tables for these scenes' camera rays")
-    parser.add_argument("--resolution", metavar="WxH", help="camera resolution for --scenes (default: the scene's)")
-    parser.add_argument("--interpolation", choices=INTERPOLATIONS,
-                        help="override the reconstruction of the --scenes")
-    parser.add_argument("--out", metavar="DIR", help="report folder (default reports/stress/)")
+    O.add_list(parser, "--case", metavar="TEXT", help="run only the cases whose name contains TEXT")
+    parser.add_argument("--seed", type=O.count, default=0, help="random seed of the ray sets (default 0)")
+    O.add_list(parser, "--scenes", metavar="SCENE", default=[],
+               help="also build per-case tables for these scenes' camera rays")
+    O.add_resolution(parser, help="camera resolution for --scenes (default: the scene's)")
+    O.add_interpolation(parser, help="override the reconstruction of the --scenes")
+    O.add_out(parser, "report folder (default reports/stress/)")
     parser.add_argument("--no-report", action="store_true", help="print only; write no files")
     parser.add_argument("--list", action="store_true", help="list the cases and exit")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no per-case progress lines")
+    O.add_quiet(parser, help="no per-case progress lines")
 
 
 def _methods(text, name):
@@ -118,9 +117,9 @@ def main(args):
     from ..report import build_report, check_output_folder
     from .run import parse_resolution, scene_overrides
 
-    methods = _methods(args.methods, "--methods")
+    methods = tuple(dict.fromkeys(args.method))
     if not methods:
-        raise UsageError("--methods: expected at least one method")
+        raise UsageError("--method: expected at least one method")
     fail_on = _methods(args.fail_on, "--fail-on")
     scenes = []
     if args.scenes:

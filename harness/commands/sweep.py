@@ -20,24 +20,25 @@ from ..errors import UsageError
 
 
 def add_arguments(parser):
+    from . import options as O
+
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
                         help="scene files or built-in scene names (default: fig13-cube)")
     parser.add_argument("--quick", action="store_true",
                         help="a small grid (4 tolerances, k = 1, 2, 256x256, textures up to 1024^2)")
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="a running Dask scheduler (tcp://host:port) instead of a local cluster")
+    O.add_resolution(parser, help="camera resolution of the knob and texture-size points (default 512x512, "
+                                  "256x256 with --quick; the image-size series keeps its own sizes)")
+    O.add_scheduler(parser, "a running Dask scheduler (tcp://host:port) instead of a local cluster")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="workers of the local cluster (default: min(2, CPUs))")
     parser.add_argument("--repeats", type=int, default=None, metavar="N",
                         help="timed repeats per point (default 3; fewer once a point's frames have taken 10 s)")
     parser.add_argument("--truth-rays", type=int, default=None, metavar="N",
                         help="pixels sampled for the oracle's truth per scene variant (default 1500)")
-    parser.add_argument("--out", metavar="DIR", help="report folder (default reports/sweep/)")
-    parser.add_argument("--no-cache", action="store_true", help="do not read or write cached points")
-    parser.add_argument("--cache-dir", metavar="DIR", help="point cache (default: $IDM_HARNESS_CACHE/sweep "
-                        "or ~/.cache/idm-harness/sweep)")
+    O.add_out(parser, "report folder (default reports/sweep/)")
+    O.add_cache(parser, default=True, what="points", where="$IDM_HARNESS_CACHE/sweep or ~/.cache/idm-harness/sweep")
     parser.add_argument("--list", action="store_true", help="print the points and exit")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+    O.add_quiet(parser)
 
 
 def main(args):
@@ -57,10 +58,14 @@ def main(args):
             raise UsageError(f"--{opt.replace('_', '-')}: expected a positive integer, got {v}")
     if args.scheduler is not None and args.workers is not None:
         raise UsageError("--scheduler and --workers: expected at most one of them (the cluster has its own)")
+    from .run import parse_resolution
+
+    res = parse_resolution(args.resolution) if args.resolution else None
     points = []
     for n in names:
         scene = idm.load_scene(n)                                    # SceneError -> exit 2, before any work
-        points += grid(n, quick=args.quick, length_scale=scene.length_scale(), repeats=args.repeats)
+        points += grid(n, quick=args.quick, length_scale=scene.length_scale(), repeats=args.repeats,
+                       resolution=res)
     if args.list:
         for p in points:
             print(f"{p['scene']:16s} {p['series']:20s} {p['knob']:13s} {p['value']!s:>8s} "
@@ -70,11 +75,11 @@ def main(args):
     out = Path(args.out) if args.out else Path("reports") / "sweep"
     check_output_folder(out)
     root = Path(args.cache_dir) if args.cache_dir else default_cache_dir() / "sweep"
-    cache = PointCache(root, enabled=not args.no_cache)
+    cache = PointCache(root, enabled=args.cache)
     progress = Progress(total=len(points), enabled=False if args.quiet else None)
     if not args.quiet:
         print(f"sweep: {len(points)} points over {len(names)} scene(s) on "
-              f"{args.scheduler or 'a local Dask cluster'}; cache {'off' if args.no_cache else root}")
+              f"{args.scheduler or 'a local Dask cluster'}; cache {root if args.cache else 'off'}")
     with progress:
         rows, info = run_points(points, scheduler=args.scheduler, workers=args.workers, cache=cache,
                                 progress=progress, truth_rays=args.truth_rays)

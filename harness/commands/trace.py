@@ -23,6 +23,7 @@ outside that folder.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -30,15 +31,16 @@ from pathlib import Path
 import numpy as np
 
 from idm.scene import LENGTH_RANGE, unit_vector
-from idm.search import DEFAULT_METHOD, METHODS
-from idm.texture.reconstruction import INTERPOLATIONS
+from idm.search import DEFAULT_METHOD
 
 from ..errors import UsageError
-from ..report.trace_plot import draw
+from ..report.trace_plot import draw, trace_page
 from ..tracing import trace_object
 
 
 def add_arguments(parser):
+    from . import options as O
+
     parser.add_argument("scene", metavar="SCENE",
                         help="a scene file (format: docs/scenes.md) or a built-in scene name")
     g = parser.add_mutually_exclusive_group(required=True)
@@ -46,21 +48,19 @@ def add_arguments(parser):
                    help="the camera ray through pixel (X from the left, Y from the top)")
     g.add_argument("--ray", nargs=6, type=float, metavar=("OX", "OY", "OZ", "DX", "DY", "DZ"),
                    help="a world ray: origin and direction (normalised here)")
-    parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
-                        help=f"search method to trace (default {DEFAULT_METHOD}, as for run and gate, so a "
-                             f"pixel of a report traces to the same hit)")
+    O.add_method(parser, default=DEFAULT_METHOD,
+                 help=f"search method to trace (default {DEFAULT_METHOD}, as for run and gate, so a pixel of a "
+                      f"report traces to the same hit)")
     parser.add_argument("--object", type=int, default=None, metavar="K",
                         help="trace only object K (default: every object whose shell the ray reaches)")
-    parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution (for --pixel)")
-    parser.add_argument("--interpolation", choices=INTERPOLATIONS,
-                        help="override every object's reconstruction")
-    parser.add_argument("--out", metavar="DIR", help="output folder (default reports/trace/<scene>-<ray>-<method>/)")
-    parser.add_argument("--json", action="store_true", help="print the trace as JSON instead of a table")
+    O.add_resolution(parser, help="override the camera resolution (for --pixel)")
+    O.add_interpolation(parser)
+    O.add_out(parser, "output folder (default reports/trace/<scene>-<ray>-<method>/, one per ray)")
+    O.add_json(parser, "write the trace as JSON to PATH too")
     parser.add_argument("--no-picture", action="store_true", help="skip the trajectory pictures")
     parser.add_argument("--max-events", type=int, default=20000, metavar="N",
                         help="record at most N events per object (default 20000)")
-    parser.add_argument("--quiet", "-q", action="store_true",
-                        help="print only the result and the output folder, not every step")
+    O.add_quiet(parser, help="print only the result and the output folder, not every step")
 
 
 # --------------------------------------------------------------------------- the trace
@@ -73,7 +73,7 @@ def _ray_from_args(scene, args):
             raise UsageError(f"--pixel: expected 0 <= X < {W} and 0 <= Y < {H} (the camera's resolution), "
                              f"got {x} {y}")
         d = scene.camera.pixel_directions(np.array([float(x)]), np.array([float(y)]))[0]
-        return scene.camera.eye.copy(), d, f"px{x}-{y}", f"pixel ({x}, {y})"
+        return scene.camera.eye.copy(), d, f"px{x}-{y}-{W}x{H}", f"pixel ({x}, {y})"
     vals = np.asarray(args.ray, dtype=np.float64)
     if not np.all(np.isfinite(vals)):
         raise UsageError("--ray: expected six finite numbers")
@@ -84,14 +84,17 @@ def _ray_from_args(scene, args):
                          f"(idm.scene.LENGTH_RANGE), got {o.tolist()}")
     if not np.max(np.abs(d)) > 0:
         raise UsageError("--ray: expected a non-zero direction")
-    return o, unit_vector(d), "ray", "world ray"
+    d = unit_vector(d)
+    digest = hashlib.sha256(np.concatenate([o, d]).astype("<f8").tobytes()).hexdigest()[:10]
+    return o, d, f"ray-{digest}", "world ray"                 # a folder of its own per ray
 
 
 def _fmt_events(entry, flag_names):
     lines = [f"object {entry['object']} ({entry['surface']} '{entry['name']}'): "
              + (f"hit t = {entry['t']:.12g}, (u, v) = ({entry['u']:.6f}, {entry['v']:.6f})"
                 if math.isfinite(entry["t"]) else "miss")
-             + f", flags {', '.join(flag_names(entry['flags'])) or '-'}, steps {entry['steps']}"]
+             + f", flags {', '.join(flag_names(entry['flags'])) or '-'}, work counter {entry['steps']} "
+               f"(Hits.steps), {len(entry['events'])} events recorded"]
     if entry["note"]:
         lines.append("  " + entry["note"])
     if not entry["pieces"]:
@@ -103,6 +106,56 @@ def _fmt_events(entry, flag_names):
         if entry["truncated"]:
             lines.append("  ... more events than --max-events were recorded")
     return "\n".join(lines)
+
+
+def ground_truth(scene, o, d, result):
+    """The same ray through the certified reference mesh and the brute-force oracle (independent of IDM)."""
+    import reference_mesh
+
+    from .. import brute_force
+
+    ref = reference_mesh.intersect(scene, o[None, :], d[None, :], refine=True)
+    ora = brute_force.intersect(scene, o[None, :], d[None, :])
+    out = {"reference": {"hit": bool(ref.hit[0]), "t": float(ref.t[0]), "bound": float(ref.bound[0]),
+                         "uncertain": bool(ref.uncertain[0]), "object": int(ref.object_id[0]),
+                         "subdivisions": reference_mesh.DEFAULT_SUBDIVISIONS},
+           "oracle": {"hit": bool(ora.hit[0]), "t": float(ora.t[0]), "object": int(ora.object_id[0])}}
+    for k in ("reference", "oracle"):
+        v = out[k]
+        v["agrees"] = v["hit"] == result["hit"]
+        v["t_minus_truth"] = result["t"] - v["t"] if v["hit"] and result["hit"] else None
+    return out
+
+
+def truth_lines(result, truth):
+    ref, ora = truth["reference"], truth["oracle"]
+
+    def diff(v):
+        if not v["agrees"]:
+            return "DISAGREES (" + ("hit" if v["hit"] else "miss") + " where the method " + \
+                ("hits" if result["hit"] else "misses") + ")"
+        return f"method - it = {v['t_minus_truth']:.3g}" if v["t_minus_truth"] is not None else "both miss"
+
+    r = (f"hit t = {ref['t']:.12g} +- {ref['bound']:.3g}" + (" (uncertain: no proof)" if ref["uncertain"] else "")
+         if ref["hit"] else "miss")
+    o = f"hit t = {ora['t']:.12g}" if ora["hit"] else "miss"
+    return [f"reference (certified mesh, k = {ref['subdivisions']}): {r}; {diff(ref)}",
+            f"oracle (brute-force march): {o}; {diff(ora)}"]
+
+
+def _command(args):
+    ray = (f"--pixel {args.pixel[0]} {args.pixel[1]}" if args.pixel is not None
+           else "--ray " + " ".join(f"{x:.17g}" for x in args.ray))
+    extra = [f"--method {args.method}"]
+    if args.resolution:
+        extra.append(f"--resolution {args.resolution}")
+    if args.interpolation:
+        extra.append(f"--interpolation {args.interpolation}")
+    if args.object is not None:
+        extra.append(f"--object {args.object}")
+    import shlex
+
+    return f"idm-harness trace {shlex.quote(args.scene)} {ray} " + " ".join(extra)
 
 
 # --------------------------------------------------------------------------- command
@@ -139,23 +192,34 @@ def main(args):
             continue
         entries.append(entry)
         locals_.append((k, ol, dl))
+    truth = ground_truth(scene, o, d, result)
     doc = {"scene": scene.name, "method": args.method, "ray": {"origin": o.tolist(), "direction": d.tolist(),
-           "pixel": list(args.pixel) if args.pixel is not None else None}, "result": result, "objects": entries}
+           "pixel": list(args.pixel) if args.pixel is not None else None}, "result": result, "truth": truth,
+           "objects": entries}
+    json_text = json.dumps(doc, indent=1, default=float)
     with report_folder(out, meta={"command": "trace"}) as tmp:
-        (tmp / "trace.json").write_text(json.dumps(doc, indent=1, default=float), encoding="utf-8")
+        (tmp / "trace.json").write_text(json_text, encoding="utf-8")
+        pictures = {}
         if not args.no_picture:
             for entry, (k, ol, dl) in zip(entries, locals_):
                 title = (f"{scene.name}  {ray_text}  method {args.method}  object {k}: "
                          + (f"hit t = {entry['t']:.9g}" if math.isfinite(entry['t']) else "miss"))
-                draw(entry, scene.objects[k], ol, dl, tmp / f"trace-object{k}.png", title)
-    if args.json:
-        print(json.dumps(doc, indent=1, default=float))
+                pictures[k] = f"trace-object{k}.png"
+                draw(entry, scene.objects[k], ol, dl, tmp / pictures[k], title)
+        (tmp / "index.html").write_text(trace_page(doc, ray_text, pictures, flag_names,
+                                                   command=_command(args)), encoding="utf-8")
+    if args.json not in (None, "-"):
+        Path(args.json).write_text(json_text + "\n", encoding="utf-8")
+    if args.json == "-":
+        print(json_text)
     else:
         print(f"{scene.name}: {ray_text}: origin {np.round(o, 9).tolist()}, direction {np.round(d, 9).tolist()}")
         print(f"method {args.method}: " + (f"hit t = {result['t']:.12g} on object {result['object']} at (u, v) = "
                                           f"({result['uv'][0]:.6f}, {result['uv'][1]:.6f})" if result["hit"]
                                           else "miss") + f", flags {', '.join(result['flags']) or '-'}")
+        for line in truth_lines(result, truth):
+            print(line)
         for entry in ([] if args.quiet else entries):
             print(_fmt_events(entry, flag_names))
-        print(f"trace: {out}")
+        print(f"trace: {out / 'index.html'}")
     return 0

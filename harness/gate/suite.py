@@ -41,7 +41,7 @@ from pathlib import Path
 from idm.scene import SceneError
 from idm.search import DEFAULT_METHOD, METHODS
 from idm.texture.reconstruction import INTERPOLATIONS
-from idm.toml_input import Reader, read_toml
+from idm.toml_input import Reader, did_you_mean, read_toml
 
 from ..errors import UsageError
 from ..metrics import HIGHER_IS_BETTER, all_metric_names
@@ -98,9 +98,8 @@ def _suite_path(text):
 def _threshold(rd, key, metric, value):
     names = all_metric_names()
     if metric not in names:
-        close = sorted(n for n in names if n.split("_")[0] == metric.split("_")[0])[:6]
-        rd.fail(key, "a metric name" + (f" such as {', '.join(close)}" if close else
-                                         " (see harness/metrics.py: METRICS and SCALARS)"), metric, True)
+        rd.fail(key, "a metric name (harness/metrics.py: METRICS and SCALARS; docs/suites.md)", metric, True,
+                did_you_mean(metric, names))
     natural = "min" if metric in HIGHER_IS_BETTER else "max"
     if isinstance(value, dict):
         rd.table(value, key, {"max", "min", "note"})
@@ -138,9 +137,11 @@ def _scene_options(rd, d, key, base):
     return out
 
 
-def load_suite(text):
+def load_suite(text, resolution=None):
     """Parse and validate a suite file (path or built-in name); scenes are loaded too,
-    so every input error surfaces before any rendering.  Raises UsageError/SceneError."""
+    so every input error surfaces before any rendering.  Raises UsageError/SceneError.
+
+    resolution : optional (width, height) for every scene, over the suite's own (``gate --resolution``)."""
     import idm
 
     path = _suite_path(str(text))
@@ -148,7 +149,7 @@ def load_suite(text):
     rd = Reader(source, UsageError)
     if not path.is_file():
         raise UsageError(f"{source}: file: expected an existing suite file or one of the built-in suites "
-                         f"({', '.join(builtin_suites())})")
+                         f"({', '.join(builtin_suites())}){did_you_mean(source, builtin_suites())}")
     data = read_toml(path, source, UsageError)
     rd.table(data, "", _SUITE_KEYS)
     name = rd.string(data, "name", "name", default=path.stem)
@@ -170,6 +171,8 @@ def load_suite(text):
             rd.fail(f"{key}.scene", "a scene file (relative to the suite) or a built-in scene name",
                     sd.get("scene"), "scene" in sd)
         opts = _scene_options(rd, sd, key, defaults)
+        if resolution is not None:
+            opts["resolution"] = [int(resolution[0]), int(resolution[1])]
         over = dict(opts.get("overrides", {}))
         if "resolution" in opts:
             over = {**over, "camera": {**over.get("camera", {}), "resolution": opts["resolution"]}}

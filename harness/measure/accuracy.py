@@ -260,49 +260,38 @@ def mesh_convergence(ks=(1, 2, 4, 8), n=2000, seed=0, interps=("bilinear", "bicu
             print(f"{surface:8s} {interp:9s} " + " ".join(cells), file=out)
 
 
-def main(argv=None):
+def build_parser():
     from idm.search import DEFAULT_METHOD, METHODS
     from idm.texture.reconstruction import INTERPOLATIONS
 
-    def positive(text):
-        try:
-            n = int(text)
-        except ValueError:
-            n = 0
-        if n < 1:
-            raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-        return n
+    from harness.commands import options as O
 
-    def count(text):
-        try:
-            n = int(text)
-        except ValueError:
-            n = -1
-        if n < 0:
-            raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-        return n
+    positive, count = O.positive_int, O.count
 
     from harness.cli import OneLineErrors
 
     ap = OneLineErrors(prog="python -m harness.measure.accuracy", description=__doc__.splitlines()[0])
-    ap.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
-                    help=f"the search method to measure (default {DEFAULT_METHOD})")
+    O.add_method(ap, default=DEFAULT_METHOD, help=f"the search method to measure (default {DEFAULT_METHOD})")
     ap.add_argument("--rays", type=positive, default=4000,
                     help="random rays per surface x reconstruction (default 4000)")
     ap.add_argument("--hard", type=count, default=300, help="hard rays per kind (default 300)")
     ap.add_argument("--seed", type=count, default=0, help="random seed (default 0)")
-    ap.add_argument("--surface", action="append", choices=tuple(SURFACE_PARAMS),
-                    help="only this surface (repeatable; default all)")
-    ap.add_argument("--interp", action="append", choices=INTERPOLATIONS,
-                    help="only this reconstruction (repeatable; default all)")
+    O.add_list(ap, "--surface", metavar="NAME", choices=tuple(SURFACE_PARAMS),
+               help="only these surfaces (default all)")
+    O.add_list(ap, *O.ALIASES["--interpolation"], metavar="NAME", choices=INTERPOLATIONS, dest="interpolation",
+               help="only these reconstructions (default all)")
     ap.add_argument("--explain", type=count, default=3, help="disagreements explained per case (default 3)")
     ap.add_argument("--smooth", type=count, default=1, help="box-filter passes of the noise (0: raw noise)")
     ap.add_argument("--mesh", action="store_true", help="print the reference-mesh convergence table instead")
-    a = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None):
+    a = build_parser().parse_args(argv)
     if a.mesh:
         mesh_convergence()
         return 0
-    run(a.method, a.rays, a.hard, a.seed, a.surface, a.interp, explain=a.explain, smooth=a.smooth)
+    run(a.method, a.rays, a.hard, a.seed, a.surface, a.interpolation, explain=a.explain, smooth=a.smooth)
     return 0
 
 

@@ -207,3 +207,52 @@ def draw(entry, obj, o, d, path, title):
     fig.tight_layout(rect=(0, 0.04, 1, 0.95))
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def trace_page(doc, ray_text, pictures, flag_names, command=""):
+    """The ``trace`` command's ``index.html``: the result beside the reference's and the oracle's,
+    then per object its picture (``pictures``: {object index: PNG name}) and every recorded event."""
+    from .html import esc, fmt, page, table
+
+    res, truth = doc["result"], doc.get("truth", {})
+    o, d = doc["ray"]["origin"], doc["ray"]["direction"]
+
+    def t_text(hit, t):
+        return f"{t:.12g}" if hit else "miss"
+
+    rows = [(f"IDM ({doc['method']})", t_text(res["hit"], res["t"]), "—", "—",
+             ", ".join(res["flags"]) or "—")]
+    names = {"reference": "reference mesh (certified, refined)", "oracle": "brute-force oracle"}
+    for key, v in truth.items():
+        diff = ("disagrees: " + ("hit" if v["hit"] else "miss")) if not v["agrees"] else \
+            (f"{v['t_minus_truth']:.3g}" if v["t_minus_truth"] is not None else "both miss")
+        rows.append((names.get(key, key), t_text(v["hit"], v["t"]),
+                     f"{v['bound']:.3g}" + (" (uncertain)" if v.get("uncertain") else "") if "bound" in v else "—",
+                     diff, "—"))
+    body = [f"<h1>trace: {esc(doc['scene'])}, {esc(ray_text)}, method {esc(doc['method'])}</h1>",
+            f'<p class="note">origin {esc([round(x, 9) for x in o])}, direction {esc([round(x, 9) for x in d])}'
+            + (f"; replay: <code>{esc(command)}</code>" if command else "") + "</p>",
+            table(["engine", "t (world units)", "proven bound", "IDM t − this t", "flags"], rows, cls="trace-summary"),
+            '<p class="note">t of the first hit along the ray; the reference\'s bound is proven (docs/reference-mesh.md); '
+            'the oracle marches the exact surface (harness/brute_force.py). Data: <a href="trace.json">trace.json</a>.</p>']
+    for entry in doc["objects"]:
+        k = entry["object"]
+        head = (f"hit t = {entry['t']:.12g}, (u, v) = ({entry['u']:.6f}, {entry['v']:.6f})"
+                if math.isfinite(entry["t"]) else "miss")
+        body.append(f"<h2>object {k}: {esc(entry['surface'])} '{esc(entry['name'])}'</h2>")
+        body.append(f"<p>{esc(head)}; flags {esc(', '.join(flag_names(entry['flags'])) or '—')}; work counter "
+                    f"{fmt(entry['steps'])} (Hits.steps: the engine's own count of search steps); "
+                    f"{len(entry['events'])} events recorded{' (truncated at --max-events)' if entry['truncated'] else ''}</p>")
+        if entry["note"]:
+            body.append(f'<p class="note">{esc(entry["note"])}</p>')
+        if k in pictures:
+            body.append(f'<figure><a href="{esc(pictures[k])}"><img src="{esc(pictures[k])}" class="trace" '
+                        f'alt="trajectory of the ray over object {k}\'s height map"></a>'
+                        f"<figcaption>{esc(LEGEND)}</figcaption></figure>")
+        if not entry["pieces"]:
+            body.append("<p>the ray does not reach the shell</p>")
+        if entry["events"]:
+            ev = [(i, e["type"], e["depth"], f"{e['ta']:.9g}", f"{e['tb']:.9g}", e["text"])
+                  for i, e in enumerate(entry["events"])]
+            body.append(table(["#", "step", "depth", "t_a", "t_b", "decision"], ev, cls="trace-events"))
+    return page(f"trace {doc['scene']} {ray_text}", "".join(body))

@@ -52,14 +52,15 @@ def _point(scene, series, engine, options, knob, value, kind, resolution, repeat
             "repeats": int(repeats)}
 
 
-def grid(scene, quick=False, length_scale=1.0, repeats=None):
+def grid(scene, quick=False, length_scale=1.0, repeats=None, resolution=None):
     """The default points for ``scene`` (a built-in name or path).
 
     length_scale : the scene's ``length_scale()``; IDM tolerances are relative to it.
+    resolution : (width, height) of the knob and texture-size points (default: the grid's square one).
     """
     g = QUICK if quick else FULL
     rep = g["repeats"] if repeats is None else repeats
-    res = (g["resolution"], g["resolution"])
+    res = tuple(resolution) if resolution is not None else (g["resolution"], g["resolution"])
     pts = []
     for tol in g["tolerances"]:
         pts.append(_point(scene, "minmax tolerance", "minmax", {"tolerance": tol * length_scale}, "tolerance",
