@@ -224,7 +224,11 @@ def test_gate_calibrate_writes_suggestions(tmp_path, capsys):
     rc, out = run_gate(tmp_path, suite, "--calibrate")
     printed = capsys.readouterr().out
     assert rc == 0 and "suggested" in printed
-    assert "coverage_mismatch" in (out / "calibration.toml").read_text()
+    text = (out / "calibration.toml").read_text()
+    assert "coverage_mismatch" in text and 'margin 3x"' not in text
+    assert "(3x measured, 0, is below it)" in text and "capped at 40 dB" in text
+    import tomllib
+    assert tomllib.loads(text.replace("[scenes.thresholds]", "[t]"))["t"]["image_psnr"]["min"] == 40.0
 
 
 def test_suggest_applies_the_margin_in_the_right_direction():
@@ -235,6 +239,40 @@ def test_suggest_applies_the_margin_in_the_right_direction():
     assert suggest("image_psnr", 90.0, "min", 3.0) == pytest.approx(40.0)                          # capped
     assert suggest("image_ssim", 0.99, "min", 2.0) == pytest.approx(0.98)
     assert suggest("image_ssim", 1.0, "min", 3.0) == pytest.approx(0.999)
+
+
+def test_calibration_notes_say_what_the_suggestion_did():
+    """A floor is called a floor, a cap a cap; a per-pixel error is never suggested below the float64
+    floor that ci.toml states (3e-7 texels), whatever 3x the measured value is."""
+    from harness.gate.calibrate import ERROR_FLOOR, note
+
+    assert suggest("position_error_attributable_texels_p99", 9e-9, "max", 3.0) == pytest.approx(3e-7)
+    assert note("position_error_attributable_texels_p99", 9e-9, "max", 3.0) == \
+        "measured 9e-09; the floor 3e-07 (3x measured, 2.7e-08, is below it)"
+    assert note("coverage_mismatch", 0.0, "max", 3.0) == "measured 0; the floor 0.002 (3x measured, 0, is below it)"
+    assert note("image_psnr", 195.864, "min", 3.0) == "measured 195.864 dB; capped at 40 dB (measured - 4.8 dB is 191.1)"
+    assert note("image_psnr", 40.0, "min", 2.0) == "measured 40 dB; minus 3.0 dB (2x the mean squared error)"
+    assert note("position_error_texels_p99", 0.00204406, "max", 3.0) == "measured 0.00204406; 3x, rounded up"
+    assert note("image_flip_mean", 0.0, "max", 3.0) == "measured 0; 1e-09, the smallest bound proposed (3x measured is below it)"
+    ci = load_suite("ci")
+    for entry in ci.scenes:                      # the shipped suite's bounds sit at or above the floors
+        for m, thr in entry.thresholds.items():
+            if m in ERROR_FLOOR:
+                assert thr.value >= ERROR_FLOOR[m], (entry.label, m)
+
+
+def test_a_misspelt_metric_or_key_gets_a_suggestion(tmp_path):
+    p = tmp_path / "s.toml"
+    for body, want in (('[thresholds]\nimage_pnsr = 40\n[[scenes]]\nscene = "default"\n', "(did you mean 'image_psnr'?)"),
+                       ('[[scenes]]\nscene = "default"\nsubdivision = 2\n', "(did you mean 'subdivisions'?)"),
+                       ('[[scenes]]\nscene = "default"\nmethod = "minmx"\n', "(did you mean 'minmax'?)"),
+                       ('[[scenes]]\nscene = "fig13-cub"\n', "(did you mean 'fig13-cube'?)")):
+        p.write_text(body)
+        with pytest.raises((UsageError, ValueError)) as err:
+            load_suite(str(p))
+        assert str(err.value).endswith(want), str(err.value)
+    with pytest.raises(UsageError, match=r"did you mean 'ci'\?\)$"):
+        load_suite("cii")
 
 
 def test_check_treats_nan_as_a_breach():

@@ -18,6 +18,13 @@ CALIBRATION_METRICS = (
 # Smallest proposed bound for a fraction of pixels: one to a few pixels of a 64x64 scene.
 FRACTION_FLOOR = {"coverage_mismatch": 0.002, "shadow_mismatch": 0.002,
                   "coverage_mismatch_interior": 0.001, "shadow_mismatch_interior": 0.001}
+# Smallest proposed bound for a per-pixel error that float64 rounding alone reaches: below it a
+# correct IDM would breach the gate on the last bits of noise (harness/suites/ci.toml states how
+# these follow from the measured 6e-9 .. 6e-8 texels and 1e-8 .. 3e-7 degrees).
+ERROR_FLOOR = {"position_error_attributable_texels_p99": 3e-7, "uv_error_texels_p99": 3e-7,
+               "normal_angle_deg_p99": 1e-5, "shading_normal_angle_deg_p99": 1e-5}
+# No upper bound is proposed below this (a measured 0 without a floor of its own)
+MIN_BOUND = 1e-9
 # Image bounds are never stricter than this: a pixel or two that flips (which the
 # fraction floors above allow) costs a 64x64 image about this much.
 PSNR_CAP = 40.0
@@ -36,7 +43,8 @@ def suggest(metric, value, direction, factor):
 
     * errors (upper bounds): ``factor`` x the measured value, rounded up to two
       significant digits; fractions of pixels at least ``FRACTION_FLOOR`` (a
-      measured 0 must not become a threshold of 0: one pixel would fail it);
+      measured 0 must not become a threshold of 0: one pixel would fail it), per-pixel
+      errors at least ``ERROR_FLOOR`` (float64 noise);
     * image PSNR: the measured value minus 10 log10(factor) dB (``factor`` x the
       mean squared error), rounded down to 0.1 dB, at most ``PSNR_CAP``;
     * image SSIM: 1 - factor x (1 - measured), rounded down to 1e-4, at most ``SSIM_CAP``.
@@ -45,14 +53,46 @@ def suggest(metric, value, direction, factor):
         return None
     if direction == "max":
         bound = value * factor
-        if metric in FRACTION_FLOOR:
-            bound = max(bound, FRACTION_FLOOR[metric])
-        return _round_up(max(bound, 1e-9))
+        floor = _floor(metric)
+        if floor is not None:
+            bound = max(bound, floor)
+        return _round_up(max(bound, MIN_BOUND))
     if metric == "image_ssim":
         return min(math.floor((1.0 - (1.0 - value) * factor) * 1e4) / 1e4, SSIM_CAP)
     if metric == "image_psnr":
         return min(math.floor((value - 10.0 * math.log10(factor)) * 10) / 10, PSNR_CAP)
     return value / factor
+
+
+def _floor(metric):
+    return FRACTION_FLOOR.get(metric, ERROR_FLOOR.get(metric))
+
+
+def note(metric, value, direction, factor):
+    """What ``suggest`` did with the measured ``value``, in words (the threshold's ``note``)."""
+    proposed = suggest(metric, value, direction, factor)
+    if proposed is None:
+        return f"measured {fmt_number(value)}, no threshold proposed"
+    measured = f"measured {fmt_number(value)}"
+    if direction == "max":
+        floor = _floor(metric)
+        if floor is not None and value * factor < floor:
+            return (f"{measured}; the floor {fmt_number(floor)} ({factor:g}x measured, "
+                    f"{fmt_number(value * factor)}, is below it)")
+        if value * factor < MIN_BOUND:
+            return f"{measured}; {MIN_BOUND:g}, the smallest bound proposed ({factor:g}x measured is below it)"
+        return f"{measured}; {factor:g}x, rounded up"
+    if metric == "image_psnr":
+        raw = value - 10.0 * math.log10(factor)
+        if raw >= PSNR_CAP:
+            return f"{measured} dB; capped at {PSNR_CAP:g} dB (measured - {10 * math.log10(factor):.1f} dB is {raw:.1f})"
+        return f"{measured} dB; minus {10 * math.log10(factor):.1f} dB ({factor:g}x the mean squared error)"
+    if metric == "image_ssim":
+        raw = 1.0 - (1.0 - value) * factor
+        if raw >= SSIM_CAP:
+            return f"{measured}; capped at {SSIM_CAP:g} (1 - {factor:g}x(1 - measured) is {fmt_number(raw)})"
+        return f"{measured}; 1 - {factor:g}x(1 - measured), rounded down"
+    return f"{measured}; measured / {factor:g}"
 
 
 def calibration_rows(results, suite_scenes, margin):
@@ -80,10 +120,11 @@ def calibration_toml(suite, rows, margin):
             lines += ["", f"# --- {lab}", "[scenes.thresholds]"]
             label = lab
         if proposed is None:
-            lines.append(f"# {m}: measured {fmt_number(value)}, no threshold proposed")
+            lines.append(f"# {m}: {note(m, value, direction, margin)}")
             continue
-        lines.append(f'{m} = {{ {direction} = {proposed:.6g}, note = "measured {fmt_number(value)}, margin {margin:g}x" }}')
+        lines.append(f'{m} = {{ {direction} = {proposed:.6g}, note = "{note(m, value, direction, margin)}" }}')
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["CALIBRATION_METRICS", "calibration_rows", "calibration_toml", "suggest"]
+__all__ = ["CALIBRATION_METRICS", "ERROR_FLOOR", "FRACTION_FLOOR", "calibration_rows", "calibration_toml", "note",
+           "suggest"]
