@@ -114,16 +114,25 @@ def test_command_line_entry_point_reports_bad_input_without_traceback(tmp_path):
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
-def test_progress_is_quiet_unless_the_stream_is_a_terminal():
+def test_progress_prints_plain_lines_unless_the_stream_is_a_terminal():
     import io
 
     from harness.progress import Progress
 
     plain = io.StringIO()
     with Progress(3, stream=plain) as p:
-        p.step("rendering")
+        p.step("scene: rendering IDM")
+        p.step("scene: rendering IDM")                     # the same step again: no second line
+        p.step("scene: rendering the reference mesh")
         p.advance()
-    assert plain.getvalue() == ""
+        p.step("other: rendering IDM")
+    lines = plain.getvalue().splitlines()
+    assert "\r" not in plain.getvalue() and len(lines) == 3
+    assert lines[0] == "[1/3 0:00] scene: rendering IDM" and lines[2] == "[2/3 0:00] other: rendering IDM"
+    quiet = io.StringIO()
+    with Progress(3, stream=quiet, enabled=False) as p:
+        p.step("rendering")
+    assert quiet.getvalue() == ""
 
     class Tty(io.StringIO):
         def isatty(self):
@@ -136,7 +145,13 @@ def test_progress_is_quiet_unless_the_stream_is_a_terminal():
     assert "[1/3 0:00] scene: rendering the reference mesh" in text and text.endswith("\r")
 
 
-def test_run_prints_no_progress_when_stderr_is_not_a_terminal(tmp_path, capsys):
-    assert main(["run", "fig6-spikes", "--resolution", "16x16", "--out", str(tmp_path / "r"), "--no-bump",
-                 "--no-annotated"]) == 0
-    assert capsys.readouterr().err == ""
+def test_run_prints_progress_lines_when_stderr_is_not_a_terminal_and_none_with_q(tmp_path):
+    argv = [sys.executable, "-m", "harness.cli", "run", "fig6-spikes", "--resolution", "16x16", "--no-bump",
+            "--no-annotated"]
+    p = subprocess.run([*argv, "--out", str(tmp_path / "r")], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    lines = p.stderr.splitlines()
+    assert len(lines) >= 2 and all(line.startswith("[") for line in lines) and "\r" not in p.stderr
+    assert any("fig6-spikes: " in line for line in lines)
+    q = subprocess.run([*argv, "--out", str(tmp_path / "q"), "-q"], capture_output=True, text=True, timeout=600)
+    assert q.returncode == 0 and q.stderr == ""

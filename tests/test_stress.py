@@ -52,7 +52,7 @@ def test_stress_lists_cases_and_rejects_bad_input(capsys):
     assert "sphere-axis-along" in listed and "cone-apex-ends" in listed
     assert main(["stress", "--methods", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "unknown method 'nope'" in err[0]
+    assert len(err) == 1 and "--methods: expected one of minmax, paper, got 'nope'" in err[0]
 
 
 def test_stress_cases_exercise_what_they_claim():

@@ -68,14 +68,17 @@ class ListAction(argparse.Action):
                 if not part:
                     continue
                 if self.item_choices is not None and part not in self.item_choices:
-                    parser.error(f"argument {option_string}: invalid choice: {part!r} "
-                                 f"(choose from {', '.join(self.item_choices)})")
+                    from idm.toml_input import did_you_mean
+
+                    parser.error(f"{option_string}: expected one of {', '.join(self.item_choices)}, got {part!r}"
+                                 f"{did_you_mean(part, self.item_choices)}")
                 if self.item_type is not None:
                     try:
                         part = self.item_type(part)
-                    except (TypeError, ValueError):
-                        parser.error(f"argument {option_string}: invalid {getattr(self.item_type, '__name__', 'value')} "
-                                     f"value: {part!r}")
+                    except (TypeError, ValueError, argparse.ArgumentTypeError) as exc:
+                        what = str(exc) if isinstance(exc, argparse.ArgumentTypeError) else \
+                            f"expected {'an integer' if self.item_type is int else 'a number'}, got {part!r}"
+                        parser.error(f"{option_string}: {what}")
                 items.append(part)
         setattr(namespace, self.dest, items)
 
