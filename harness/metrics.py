@@ -296,16 +296,45 @@ def image_scores(test_srgb, ref_srgb):
     PSNR is inf for identical images; SSIM is NaN when the image is smaller than
     3 pixels on a side (the window would not fit).
     """
-    from skimage.metrics import peak_signal_noise_ratio, structural_similarity
-
+    test_srgb = np.asarray(test_srgb, dtype=np.float64)
+    ref_srgb = np.asarray(ref_srgb, dtype=np.float64)
     mse = float(np.mean((test_srgb - ref_srgb) ** 2))
-    psnr = math.inf if mse == 0.0 else float(peak_signal_noise_ratio(ref_srgb, test_srgb, data_range=1.0))
+    psnr = math.inf if mse == 0.0 else float(10.0 * np.log10(1.0 / mse))     # data range 1
     side = min(test_srgb.shape[:2])
     win = min(7, side if side % 2 else side - 1)
     if win < 3:
         return psnr, math.nan
-    ssim = float(structural_similarity(ref_srgb, test_srgb, data_range=1.0, channel_axis=2, win_size=win))
-    return psnr, ssim
+    return psnr, ssim(ref_srgb, test_srgb, win)
+
+
+def _box_mean(a, win):
+    """Means over every whole ``win`` x ``win`` window of the first two axes (valid part only)."""
+    h, w = a.shape[0] - win + 1, a.shape[1] - win + 1
+    rows = a[:h].copy()
+    for k in range(1, win):
+        rows += a[k:k + h]
+    out = rows[:, :w].copy()
+    for k in range(1, win):
+        out += rows[:, k:k + w]
+    return out / (win * win)
+
+
+def ssim(ref, test, win=7, k1=0.01, k2=0.03):
+    """Mean structural similarity of two (H, W, C) images with data range 1: Wang et al. 2004 with
+    a uniform ``win`` x ``win`` window and sample covariances, per channel, averaged over the
+    windows that lie wholly inside the image and over the channels.  That is scikit-image's
+    ``structural_similarity(..., data_range=1, channel_axis=2, win_size=win)`` (which crops the
+    border it padded); tests/test_report.py compares the two.  numpy only: the report stage needs
+    no scipy import."""
+    n = win * win
+    cov_norm = n / (n - 1.0)
+    ux, uy = _box_mean(ref, win), _box_mean(test, win)
+    vx = cov_norm * (_box_mean(ref * ref, win) - ux * ux)
+    vy = cov_norm * (_box_mean(test * test, win) - uy * uy)
+    vxy = cov_norm * (_box_mean(ref * test, win) - ux * uy)
+    c1, c2 = k1 ** 2, k2 ** 2
+    s = ((2.0 * ux * uy + c1) * (2.0 * vxy + c2)) / ((ux * ux + uy * uy + c1) * (vx + vy + c2))
+    return float(np.mean(s.mean(axis=(0, 1), dtype=np.float64)))
 
 
 FLIP_PPD = 67.0

@@ -224,3 +224,52 @@ def test_index_warns_when_the_reference_limits_a_comparison(tmp_path):
     text = index.read_text()
     assert 'id="reference-limits"' in text and "certifies nothing" in text
     assert "idm-harness run" in text and "--subdivisions" in text
+
+
+# --------------------------------------------------------------------------- colours, legends, image scores
+
+def test_the_built_in_magma_table_is_matplotlibs():
+    from matplotlib import colormaps
+
+    from harness.report.images import _lut
+
+    want = np.round(colormaps["magma"](np.linspace(0.0, 1.0, 256))[:, :3] * 255).astype(np.uint8)
+    assert np.array_equal(_lut("magma"), want)
+
+
+@pytest.mark.parametrize("shape, win", [((64, 64, 3), 7), ((33, 50, 3), 7), ((5, 9, 3), 5), ((40, 40, 3), 3)])
+def test_ssim_is_scikit_images(shape, win):
+    from skimage.metrics import structural_similarity
+
+    from harness.metrics import image_scores, ssim
+
+    rng = np.random.default_rng(sum(shape) + win)
+    a = rng.random(shape)
+    b = np.clip(a + rng.normal(0.0, 0.05, shape), 0.0, 1.0)
+    want = structural_similarity(a, b, data_range=1.0, channel_axis=2, win_size=win)
+    assert ssim(a, b, win) == pytest.approx(want, abs=1e-14)
+    psnr, _ = image_scores(b, a)
+    assert psnr == pytest.approx(10 * np.log10(1.0 / np.mean((a - b) ** 2)), rel=1e-15)
+
+
+def test_annotated_png_shows_the_map_its_bar_and_labels(tmp_path):
+    """The map enlarged by a whole factor (each pixel a square block), the bar running from the colour
+    map's top (vmax) down to its bottom, and text (dark pixels) beside the bar and above the map."""
+    import OpenImageIO as oiio
+
+    from harness.report import images as I
+
+    v = np.random.default_rng(3).random((48, 64)) ** 4
+    hm = I.heatmap(v, unit="texels")
+    p = I.write_legend_png(tmp_path / "m.png", hm, title="position error")
+    a = oiio.ImageBuf(str(p)).get_pixels(oiio.UINT8)
+    f = -(-256 // 64)
+    top, pad = 10 + I.LEGEND_FONT_PX + 8, 10
+    shown = a[top:top + 48 * f, pad:pad + 64 * f]
+    assert np.array_equal(shown, np.repeat(np.repeat(hm.rgb, f, 0), f, 1))
+    bx = pad + 64 * f + pad
+    lut = I._lut("magma")
+    assert np.array_equal(a[top, bx + 8], lut[-1]) and np.array_equal(a[top + 48 * f - 1, bx + 8], lut[0])
+    labels = a[top:top + 48 * f, bx + 16 + 6:]
+    assert (labels.max(axis=-1) < 100).sum() > 50                     # tick labels drawn
+    assert (a[:top - 4, pad:].max(axis=-1) < 100).sum() > 50         # the title

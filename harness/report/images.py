@@ -5,8 +5,8 @@
 * ``Heatmap`` — a colormapped error map at one pixel per pixel (so the report's
   pixel inspector can map mouse positions 1:1), with its scale (linear or log),
   range and the colour stops the HTML legend draws; ``write_legend_png`` renders
-  the same map with a labelled colour bar (matplotlib, Agg) for use outside the
-  report.
+  the same map with a labelled colour bar (numpy and OpenImageIO's text) for use
+  outside the report.
 * ``coverage_image``, ``shadow_image``, ``flag_overlay`` — categorical maps.
 """
 
@@ -91,8 +91,32 @@ def png_bytes(array):
 
 # --------------------------------------------------------------------------- colour maps
 
+# matplotlib's "magma" at 256 steps, sRGB bytes (tests/test_report.py checks it against matplotlib): the
+# report's one colour map, here so that a report needs no matplotlib import to colour its maps.
+_MAGMA = bytes.fromhex(
+    "00000401000501010601010802010902020b02020d03030f03031204041405041606051806051a07061c08071e090720"
+    "0a08220b09240c09260d0a290e0b2b100b2d110c2f120d31130d34140e36150e38160f3b180f3d19103f1a10421c1044"
+    "1d11471e114920114b21114e22115024125325125527125829115a2a115c2c115f2d11612f1163311165331067341069"
+    "36106b38106c390f6e3b0f703d0f713f0f72400f74420f75440f764510774710784910784a10794c117a4e117b4f127b"
+    "51127c52137c54137d56147d57157e59157e5a167e5c167f5d177f5f187f601880621980641a80651a80671b80681c81"
+    "6a1c816b1d816d1d816e1e81701f81721f817320817521817621817822817922827b23827c23827e2482802582812581"
+    "8326818426818627818827818928818b29818c29818e2a81902a81912b81932b80942c80962c80982d80992d809b2e7f"
+    "9c2e7f9e2f7fa02f7fa1307ea3307ea5317ea6317da8327daa337dab337cad347cae347bb0357bb2357bb3367ab5367a"
+    "b73779b83779ba3878bc3978bd3977bf3a77c03a76c23b75c43c75c53c74c73d73c83e73ca3e72cc3f71cd4071cf4070"
+    "d0416fd2426fd3436ed5446dd6456cd8456cd9466bdb476adc4869de4968df4a68e04c67e24d66e34e65e44f64e55064"
+    "e75263e85362e95462ea5661eb5760ec5860ed5a5fee5b5eef5d5ef05f5ef1605df2625df2645cf3655cf4675cf4695c"
+    "f56b5cf66c5cf66e5cf7705cf7725cf8745cf8765cf9785df9795df97b5dfa7d5efa7f5efa815ffb835ffb8560fb8761"
+    "fc8961fc8a62fc8c63fc8e64fc9065fd9266fd9467fd9668fd9869fd9a6afd9b6bfe9d6cfe9f6dfea16efea36ffea571"
+    "fea772fea973feaa74feac76feae77feb078feb27afeb47bfeb67cfeb77efeb97ffebb81febd82febf84fec185fec287"
+    "fec488fec68afec88cfeca8dfecc8ffecd90fecf92fed194fed395fed597fed799fed89afdda9cfddc9efddea0fde0a1"
+    "fde2a3fde3a5fde5a7fde7a9fde9aafdebacfcecaefceeb0fcf0b2fcf2b4fcf4b6fcf6b8fcf7b9fcf9bbfcfbbdfcfdbf"
+)
+
+
 def _lut(name="magma", n=256):
-    """(n, 3) uint8 colour table from matplotlib's colormap ``name``."""
+    """(n, 3) uint8 colour table of the colour map ``name`` (magma built in, others from matplotlib)."""
+    if name == "magma" and n == 256:
+        return np.frombuffer(_MAGMA, dtype=np.uint8).reshape(256, 3).copy()
     from matplotlib import colormaps
 
     return np.round(colormaps[name](np.linspace(0.0, 1.0, n))[:, :3] * 255).astype(np.uint8)
@@ -157,35 +181,60 @@ def heatmap(values, scale="auto", cmap="magma", unit="", vmax=None):
     return Heatmap(rgb=rgb, vmin=vmin, vmax=top, scale=scale, cmap=cmap, unit=unit)
 
 
-def write_legend_png(path, hm, title=""):
-    """The heatmap with a labelled colour bar, as a standalone PNG (written by OpenImageIO)."""
-    import matplotlib
+LEGEND_FONT_PX = 13
+"""Text height of the annotated PNGs (OpenImageIO's built-in DroidSans)."""
 
-    matplotlib.use("Agg", force=False)
-    from matplotlib import colors
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+
+def _text_width(text, size=LEGEND_FONT_PX):
+    import OpenImageIO as oiio
+
+    roi = oiio.ImageBufAlgo.text_size(text, size)
+    return roi.width if roi.defined else int(0.6 * size * len(text))
+
+
+def write_legend_png(path, hm, title=""):
+    """The heatmap with a labelled colour bar, as a standalone PNG: the map (enlarged by a whole
+    factor to at least 256 px, pixels kept square), the bar with 5 ticks (top: ``vmax``), the title
+    above and the unit and scale below.  Drawn with numpy and OpenImageIO's text (no matplotlib)."""
+    import OpenImageIO as oiio
+
+    from .html import fmt
 
     H, W = hm.rgb.shape[:2]
-    aspect = W / H
-    fig = Figure(figsize=(4.0 * min(aspect, 2.0) + 1.2, 4.0), dpi=100)
-    FigureCanvasAgg(fig)
-    ax = fig.add_axes([0.04, 0.08, 0.7, 0.82])
-    ax.imshow(hm.rgb, interpolation="nearest")
-    ax.set_axis_off()
+    f = max(1, -(-256 // max(H, W)))                    # whole-number enlargement, at least 256 px
+    img = np.repeat(np.repeat(hm.rgb, f, axis=0), f, axis=1)
+    ih, iw = img.shape[:2]
+    fs, pad, bar_w = LEGEND_FONT_PX, 10, 16
+    ticks = [(frac, fmt(v, 3)) for frac, v in hm.ticks(5)]
+    caption = f"{hm.unit or '—'} · {hm.scale} scale" + (" (below the bottom: drawn at it)" if hm.scale == "log" else "")
+    label_w = max(_text_width(t) for _, t in ticks)
+    top = pad + (fs + 8 if title else 0)
+    width = max(pad + iw + pad + bar_w + 6 + label_w + pad, pad + _text_width(title) + pad, pad + _text_width(caption) + pad)
+    height = top + ih + 8 + fs + pad
+    canvas = np.full((height, width, 3), 255, np.uint8)
+    canvas[top:top + ih, pad:pad + iw] = img
+    bx = pad + iw + pad
+    lut = _lut(hm.cmap)
+    rows = lut[np.round(np.linspace(len(lut) - 1, 0, ih)).astype(int)]          # top row: vmax
+    canvas[top:top + ih, bx:bx + bar_w] = rows[:, None, :]
+    canvas[top:top + ih, bx - 1] = canvas[top:top + ih, bx + bar_w] = 0         # the bar's frame
+    canvas[top - 1, bx - 1:bx + bar_w + 1] = canvas[top + ih, bx - 1:bx + bar_w + 1] = 0
+    for frac, _ in ticks:
+        y = top + round((1.0 - frac) * (ih - 1))
+        canvas[y, bx + bar_w:bx + bar_w + 4] = 0                                # tick marks
+    buf = oiio.ImageBuf(canvas)
+    black = (0.0, 0.0, 0.0)
     if title:
-        ax.set_title(title, fontsize=9)
-    norm = colors.LogNorm(hm.vmin, hm.vmax) if hm.scale == "log" else colors.Normalize(hm.vmin, hm.vmax)
-    cax = fig.add_axes([0.8, 0.1, 0.04, 0.78])
-    from matplotlib import colormaps
-    from matplotlib.cm import ScalarMappable
-
-    cb = fig.colorbar(ScalarMappable(norm=norm, cmap=colormaps[hm.cmap]), cax=cax)
-    cb.set_label(hm.unit, fontsize=8)
-    cb.ax.tick_params(labelsize=7)
-    fig.canvas.draw()
-    rgba = np.asarray(fig.canvas.buffer_rgba())
-    return write_png(path, rgba[..., :3])
+        oiio.ImageBufAlgo.render_text(buf, pad, pad + fs, title, fs, "", black)
+    for frac, text in ticks:
+        y = top + round((1.0 - frac) * (ih - 1))
+        oiio.ImageBufAlgo.render_text(buf, bx + bar_w + 6, min(max(y + fs // 2 - 1, top + fs - 2), top + ih + fs // 2),
+                                      text, fs, "", black)
+    oiio.ImageBufAlgo.render_text(buf, pad, top + ih + 6 + fs, caption, fs, "", black)
+    _ensure_parent(path)
+    if not buf.write(os.fspath(path)):
+        raise OSError(f"cannot write {path}: {buf.geterror()}")
+    return Path(path)
 
 
 # --------------------------------------------------------------------------- categorical maps
