@@ -147,3 +147,13 @@ def test_no_reference_to_outside_contracts():
     bad = re.compile(outside + r" §|" + outside + r"\.md|\.\./" + "shared")
     for path in [*DOCS, *ROOT.glob("idm/**/*.py"), *ROOT.glob("harness/**/*.py"), *ROOT.glob("reference_mesh/**/*.py")]:
         assert not bad.search(path.read_text(encoding="utf-8")), path
+
+
+@pytest.mark.parametrize("doc", ["scenes.md", "design.md"])
+def test_the_docs_python_snippets_run_on_their_own(doc, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    blocks = _blocks(ROOT / "docs" / doc, "python")
+    assert blocks
+    for b in blocks:
+        exec(compile(b, doc, "exec"), {})                   # noqa: S102 - each block alone, nothing defined before
+    assert list(tmp_path.iterdir()) == []

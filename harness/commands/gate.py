@@ -1,6 +1,6 @@
 """``idm-harness gate [SUITE]``: run a suite of scenes against metric thresholds.
 
-The suite format is described in ``harness/gate/suite.py`` (and ``docs/design.md``).
+The suite format: ``docs/suites.md`` (read by ``harness/gate/suite.py``).
 The gate writes the report (``--out``, default ``reports/gate-<suite>/``) with
 ``junit.xml`` and ``summary.json`` inside it, prints one line per breach (scene,
 metric, value, threshold) and exits 1 on any breach.  Reference frames are

@@ -1,4 +1,4 @@
-"""The suite model of ``idm-harness gate``: a TOML file of scenes and thresholds.
+"""The suite model of ``idm-harness gate``: a TOML file of scenes and thresholds (docs/suites.md).
 
 A suite is a TOML file (or the name of a built-in suite in ``harness/suites/``,
 default ``ci``)::
@@ -115,8 +115,18 @@ def _threshold(rd, key, metric, value):
     return Threshold(metric, float(num), direction, note)
 
 
+_DENSITY_KEYS = ("subdivisions", "dicing_rate", "mesh_tolerance")
+
+
 def _scene_options(rd, d, key, base):
     out = dict(base)
+    given = [k for k in _DENSITY_KEYS if k in d]
+    if len(given) > 1:
+        rd.fail(f"{key}.{given[1]}", f"at most one of {', '.join(_DENSITY_KEYS)} (the reference mesh's density), "
+                f"got {' and '.join(given)}")
+    if given:                                  # a scene's own density replaces the one of [defaults]
+        for k in _DENSITY_KEYS:
+            out.pop(k, None)
     if "resolution" in d:
         out["resolution"] = rd.resolution(d["resolution"], f"{key}.resolution")
     if "method" in d:
