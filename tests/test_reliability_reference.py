@@ -98,3 +98,24 @@ def test_reference_shadows_at_extreme_scales_match_idm(radius):
     both = ref.hit & mine.hit
     assert (ref.shadow[both] != mine.shadow[both]).sum() <= 2
     assert np.all(np.isfinite(ref.normal[ref.hit])) and np.allclose(np.linalg.norm(ref.normal[ref.hit], axis=1), 1.0)
+
+
+@pytest.mark.parametrize("radius", [1e-100, 1e99])
+def test_normals_of_a_huge_or_tiny_sphere_are_those_of_the_unit_sphere(radius):
+    """Normals do not depend on scale: where |n|^2 over- or underflows they are still computed, not
+    replaced by the base normal (and no overflow warning is raised on the way)."""
+    import warnings
+
+    unit, scaled = sphere_scene(radius=1.0, scale=0.1), sphere_scene(radius=radius, scale=0.1 * radius)
+    rng = np.random.default_rng(5)
+    u, v = rng.random(200), 0.05 + 0.9 * rng.random(200)
+    got = []
+    for sc, r in ((unit, 1.0), (scaled, radius)):
+        obj = sc.objects[0]
+        T, T_u, T_v = 0.3 * r * u, 0.2 * r + 0 * u, -0.1 * r + 0 * u       # heights scaled with the sphere
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            got.append((obj.surface.geometric_normal(u, v, T, T_u, T_v), obj.surface.blinn_normal(u, v, T_u, T_v)))
+    for a, b in zip(*got):
+        assert np.allclose(a, b, rtol=0, atol=1e-12)
+    assert not np.allclose(got[0][0], unit.objects[0].surface.N(u, v), atol=1e-3)   # really displaced

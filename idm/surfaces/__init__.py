@@ -47,6 +47,22 @@ def _normalize(n):
     return n / length
 
 
+
+def _length(x):
+    """|x| along the last axis (keepdims), also where the squares over- or underflow float64
+    (surfaces of size 1e99 or 1e-100): there it is max|x_i| |x / max|x_i||, the same length."""
+    with np.errstate(over="ignore", under="ignore"):
+        length = np.linalg.norm(x, axis=-1, keepdims=True)
+    finite = np.all(np.isfinite(x), axis=-1, keepdims=True)
+    peak = np.max(np.abs(x), axis=-1, keepdims=True)
+    redo = finite & (~np.isfinite(length) | ((length == 0) & (peak > 0)))
+    if np.any(redo):
+        scale = np.where(redo, peak, 1.0)
+        with np.errstate(over="ignore"):
+            length = np.where(redo, scale * np.linalg.norm(x / scale, axis=-1, keepdims=True), length)
+    return length
+
+
 class Surface:
     """Base class; subclasses define the parametrisation."""
 
@@ -101,7 +117,7 @@ class Surface:
         Pu = self.S_u(u, v) + np.asarray(T_u)[..., None] * N + T * self.N_u(u, v)
         Pv = self.S_v(u, v) + np.asarray(T_v)[..., None] * N + T * self.N_v(u, v)
         n = np.cross(Pu, Pv)
-        length = np.linalg.norm(n, axis=-1, keepdims=True)
+        length = _length(n)
         ok = (length > 0) & np.isfinite(length)
         n = np.where(ok, n / np.where(ok, length, 1.0), N)
         flip = np.sum(n * N, axis=-1, keepdims=True) < 0
@@ -116,10 +132,10 @@ class Surface:
         """
         N = self.N(u, v)
         Su, Sv = self.S_u(u, v), self.S_v(u, v)
-        nlen = np.linalg.norm(np.cross(Su, Sv), axis=-1, keepdims=True)
+        nlen = _length(np.cross(Su, Sv))
         n = (nlen * N + np.asarray(T_u)[..., None] * np.cross(N, Sv)
              - np.asarray(T_v)[..., None] * np.cross(N, Su))
-        length = np.linalg.norm(n, axis=-1, keepdims=True)
+        length = _length(n)
         ok = (length > 0) & np.isfinite(length)
         return np.where(ok, n / np.where(ok, length, 1.0), N)
 
