@@ -268,6 +268,12 @@ class Scene:
             h.update(o.texture.heights.tobytes())
         return h.hexdigest()[:20]
 
+    def to_toml(self):
+        """The scene as a TOML scene file that loads to the same scene (image textures by absolute path)."""
+        from .toml_input import dumps
+
+        return dumps(_as_input(self.raw, Path(self.source).parent))
+
     def with_resolution(self, width, height):
         """A copy with another camera resolution."""
         raw = copy.deepcopy(self.raw)

@@ -131,4 +131,45 @@ class Reader:
         return [int(value[0]), int(value[1])]
 
 
-__all__ = ["Reader", "did_you_mean", "read_toml"]
+def _value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, str):
+        return '"' + "".join(c if c.isprintable() and c not in '"\\' else f"\\u{ord(c):04x}" for c in v) + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, np.generic):
+        return _value(v.item())
+    raise TypeError(f"no TOML form for {type(v).__name__}")
+
+
+def _key(k):
+    k = str(k)
+    return k if k and all(c.isalnum() or c in "_-" for c in k) else _value(k)
+
+
+def dumps(data):
+    """TOML text of a table of scalars, lists, tables and arrays of tables (what ``read_toml`` reads
+    back to the same values: floats by their shortest round-trip repr)."""
+    lines, tables = [], []
+    for k, v in data.items():
+        if isinstance(v, dict):
+            tables.append((k, v, False))
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            tables.append((k, v, True))
+        else:
+            lines.append(f"{_key(k)} = {_value(v)}")
+    for k, v, array in tables:
+        for item in (v if array else [v]):
+            lines += ["", f"[[{_key(k)}]]" if array else f"[{_key(k)}]"]
+            lines += [f"{_key(a)} = {_value(b)}" for a, b in item.items()]
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+__all__ = ["Reader", "did_you_mean", "dumps", "read_toml"]

@@ -2,6 +2,7 @@
 explicit, and it writes its table, JSON and pages only into its output folder."""
 
 import json
+import math
 
 import numpy as np
 
@@ -81,3 +82,29 @@ def test_stress_repeat_check_catches_nondeterminism(monkeypatch):
     monkeypatch.setattr(S, "_method_hits", flaky)
     r = S.run_case(c, methods=("minmax",))
     assert not r.methods["minmax"].repeat and r.methods["minmax"].failures >= 1
+
+
+def test_every_printed_worst_ray_replays_with_its_trace_command(tmp_path, capsys, monkeypatch):
+    """The stress report writes each case's scene next to it and prints full trace commands: run
+    them and the traced hit is the one the stress run recorded for that ray and method."""
+    import shlex
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["stress", "--fast", "--case", "sphere-pole-hit", "--case", "scale-1000", "--out", "st"]) in (0, 1)
+    text = capsys.readouterr().out
+    doc = json.loads((tmp_path / "st" / "stress.json").read_text())
+    recorded = {(c["case"], m, w[0]): w[2] for c in doc["cases"] for m, r in c["methods"].items() for w in r["worst"]}
+    lines = [line.strip() for line in text.splitlines() if " ray " in line and ": idm-harness trace " in line]
+    assert lines
+    page = (tmp_path / "st" / "stress.html").read_text()
+    assert "scenes/sphere-pole-hit.toml" in page
+    assert "<b>" in (tmp_path / "st" / "index.html").read_text().split("Summary", 1)[1][:400]   # the verdict
+    for k, line in enumerate(lines):
+        head, cmd = line.split(": idm-harness trace ", 1)
+        case, method, _, i = head.split(" (")[0].split(" ")
+        argv = ["trace", *shlex.split(cmd), "--no-picture", "-q", "--out", f"tr{k}"]
+        assert main(argv) == 0
+        capsys.readouterr()
+        traced = json.loads((tmp_path / f"tr{k}" / "trace.json").read_text())["result"]["t"]
+        want = recorded[(case, method, int(i))]
+        assert traced == want or (math.isinf(traced) and math.isinf(want)), (line, traced, want)

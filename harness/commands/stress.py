@@ -59,7 +59,27 @@ def _methods(text, name):
     return out
 
 
-def _stress_page(results, methods, totals_, policy):
+def scene_file(case):
+    """Where a case's scene is written inside the report (``trace`` replays its rays from it)."""
+    from ..report.outdir import slugify
+
+    return f"scenes/{slugify(case.name)}.toml"
+
+
+def replay_command(out, case, method, i):
+    """The full ``idm-harness trace`` command that replays ray ``i`` of ``case`` with ``method``."""
+    import shlex
+
+    o = " ".join(f"{v:.17g}" for v in case.origins[i])
+    d = " ".join(f"{v:.17g}" for v in case.directions[i])
+    return f"idm-harness trace {shlex.quote(str(Path(out) / scene_file(case)))} --ray {o} {d} --method {method}"
+
+
+def _worst(results, methods, n=5):
+    return [(r, m, i, kind, tm, to) for r in results for m in methods for i, kind, tm, to in r.methods[m].worst[:n]]
+
+
+def _stress_page(results, methods, totals_, policy, out=None):
     from .. import stress as S
     from ..report import Page, Section, esc, table
 
@@ -97,14 +117,15 @@ def _stress_page(results, methods, totals_, policy):
     sections = [Section("Policy", f"<p>{esc(policy)}</p><ul>{tot}</ul>"),
                 Section("Cases", html + "<p>" + esc(S.format_results.__doc__ or "") + "</p>")]
     worst = []
-    for r in results:
-        for m in methods:
-            for i, kind, tm, to in r.methods[m].worst[:5]:
-                worst.append([r.case.name, m, i, kind, tm, to, " ".join(f"{v:.17g}" for v in r.case.origins[i]),
-                              " ".join(f"{v:.17g}" for v in r.case.directions[i])])
+    for r, m, i, kind, tm, to in _worst(results, methods):
+        note = " (the ray starts on the surface: trace searches from t = 0)" if r.case.on_surface else ""
+        worst.append([r.case.name, m, i, kind, tm, to, f"<code>{esc(replay_command(out, r.case, m, i))}</code>"
+                      f"{esc(note)}"])
     if worst:
-        sections.append(Section("Worst rays (replay with idm-harness trace --ray …)", table(
-            ["case", "method", "ray", "outcome", "t method", "t oracle", "origin", "direction"], worst)))
+        sections.append(Section("Worst rays", "<p>Each replays with the command beside it (run from the folder "
+                                "the stress command ran in): the case's scene is written to "
+                                "<code>scenes/</code> in this report.</p>" + table(
+            ["case", "method", "ray", "outcome", "t method", "t oracle", "replay"], worst, raw_cols=(6,))))
     return Page(slug="stress", title="Stress: hard cases", sections=sections,
                 summary="per-case checks of every method (finite, repeatable, against the oracle)")
 
@@ -168,13 +189,26 @@ def main(args):
            "cases": [r.to_dict() for r in results],
            "scenes": [{"label": e["label"], **e["table"].to_dict()} for e in entries]}
     if not args.no_report:
-        pages = [_stress_page(results, methods, totals_, policy)] if results else []
+        from ..report import Section, esc
+
+        pages = [_stress_page(results, methods, totals_, policy, out)] if results else []
         if entries:
             pages.append(SC.special_cases_page(entries))
-        index = build_report(out, [], title="idm-harness stress", pages=pages,
-                             root_files={"stress.json": json.dumps(doc, indent=1, default=float),
-                                         "stress.txt": text + "\n" + policy + "\n"},
+        files = {"stress.json": json.dumps(doc, indent=1, default=float), "stress.txt": text + "\n" + policy + "\n"}
+        worst = _worst(results, methods)
+        files.update({scene_file(r.case): r.case.scene.to_toml() for r, *_ in worst})
+        verdict = (f"FAILED: {', '.join(failed)}" if failed else "pass")
+        summary = ("<p><b>" + esc(verdict) + "</b>: " + esc(f"{len(results)} cases") + "; "
+                   + "; ".join(esc(f"{m}: {t['rays']} rays, {t['failures']} failures, {t['seconds']:.2f} s")
+                               for m, t in totals_.items())
+                   + (f'; <a href="stress.html">every case</a>' if results else "") + "</p><p>" + esc(policy) + "</p>")
+        index = build_report(out, [], title="idm-harness stress", pages=pages, root_files=files,
+                             index_sections=[Section("Summary", summary)],
                              command="idm-harness stress" + (" --fast" if args.fast else ""))
+        if worst and not args.quiet:
+            print("worst rays, to replay:")
+            for r, m, i, kind, tm, to in worst:
+                print(f"  {r.case.name} {m} ray {i} ({kind}): {replay_command(out, r.case, m, i)}")
         print(f"report: {index}")
     if failed:
         print(f"FAILED: {', '.join(failed)}")

@@ -47,7 +47,7 @@ def add_arguments(parser):
     g.add_argument("--pixel", nargs=2, type=int, metavar=("X", "Y"),
                    help="the camera ray through pixel (X from the left, Y from the top)")
     g.add_argument("--ray", nargs=6, type=float, metavar=("OX", "OY", "OZ", "DX", "DY", "DZ"),
-                   help="a world ray: origin and direction (normalised here)")
+                   help="a world ray: origin and direction (normalised here unless it is already)")
     O.add_method(parser, default=DEFAULT_METHOD,
                  help=f"search method to trace (default {DEFAULT_METHOD}, as for run and gate, so a pixel of a "
                       f"report traces to the same hit)")
@@ -84,7 +84,11 @@ def _ray_from_args(scene, args):
                          f"(idm.scene.LENGTH_RANGE), got {o.tolist()}")
     if not np.max(np.abs(d)) > 0:
         raise UsageError("--ray: expected a non-zero direction")
-    d = unit_vector(d)
+    # A direction already normalised elsewhere (a stress case's, a report's) is used as given, so the
+    # replay is bit for bit the ray that was cast: normalising v / |v| in float64 leaves |d| within
+    # about 3 ulps of 1 (the norm's sum of 3 squares and sqrt, then the division), so 4 eps decides.
+    if not abs(float(np.linalg.norm(d)) - 1.0) <= 4 * np.finfo(np.float64).eps:
+        d = unit_vector(d)
     digest = hashlib.sha256(np.concatenate([o, d]).astype("<f8").tobytes()).hexdigest()[:10]
     return o, d, f"ray-{digest}", "world ray"                 # a folder of its own per ray
 
