@@ -107,4 +107,8 @@ def test_every_printed_worst_ray_replays_with_its_trace_command(tmp_path, capsys
         capsys.readouterr()
         traced = json.loads((tmp_path / f"tr{k}" / "trace.json").read_text())["result"]["t"]
         want = recorded[(case, method, int(i))]
-        assert traced == want or (math.isinf(traced) and math.isinf(want)), (line, traced, want)
+        # the same ray: equal to the last bits (idm.intersect of one ray can differ from the same ray
+        # in a batch by an ulp or two: 3670.6024531740673 alone against 3670.602453174068 in any
+        # batch of two or more, scale-1000 ray 3, minmax and paper alike)
+        assert (math.isinf(traced) and math.isinf(want)) or abs(traced - want) <= 8 * np.finfo(float).eps * abs(want), \
+            (line, traced, want)
