@@ -267,8 +267,17 @@ def test_sweep_report_charts_render_in_chromium(tmp_path):
         page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
         page.goto((out / "sweep.html").resolve().as_uri())
         page.wait_for_load_state("load")
-        imgs = page.evaluate("Array.from(document.images).map(i => [i.getAttribute('src'), i.naturalWidth])")
-        assert len(imgs) >= 2 and all(w > 300 for _, w in imgs), imgs
+        imgs = page.evaluate("Array.from(document.images).map(i => [i.getAttribute('src'), i.naturalWidth, "
+                             "i.getBoundingClientRect().width, i.closest('a') && i.closest('a').getAttribute('href')])")
+        assert len(imgs) >= 2 and all(w > 300 for _, w, _, _ in imgs), imgs
+        # shown at full width (not a thumbnail) and each a link to its own PNG
+        assert all(shown >= min(w, 900) - 2 and href == src for src, w, shown, href in imgs), imgs
+        last = page.evaluate("Array.from(document.querySelectorAll('table')).pop().rows[0].lastElementChild.textContent")
+        assert last.strip() == "from"                                  # no empty last column
+        cells = page.evaluate("Array.from(document.querySelectorAll('table')).pop().rows[1].lastElementChild.textContent")
+        assert cells.strip() in ("computed", "cache")
+        assert "tessellation and the BVH build included" in page.inner_text("body")
+        assert "Mesh settings tried: k 64, 128, 256." in page.inner_text("body")      # the knob as named
         assert "faster than the mesh" in page.inner_text("body")
         shot = page.screenshot(full_page=True)
         assert len(shot) > 20000

@@ -137,6 +137,22 @@ def csv_text(rows):
     return buf.getvalue()
 
 
+CAPTIONS = {"knob": "time per frame against p99 error, every engine and knob; the line joins the Pareto front",
+            "texture": "time and memory against the texture size", "image": "time against the image size"}
+
+
+def mesh_note(rows):
+    """What the mesh's times hold and which mesh settings the sweep tried (from the rows)."""
+    tried = {}
+    for r in rows:
+        if r.get("engine") == "reference_mesh" and r.get("kind") == "knob":
+            tried.setdefault(r["knob"], []).append(r["value"])
+    names = {"subdivisions": "k = {}", "dicing_rate": "dicing rate {} px", "mesh_tolerance": "tolerance {} of the size"}
+    parts = [names.get(k, k + " {}").format(", ".join(f"{v:g}" for v in sorted(vs))) for k, vs in tried.items()]
+    return ("Mesh times are whole frames: tessellation and the BVH build included (a new mesh every frame), "
+            "like IDM's pyramid. Mesh settings tried: " + ("; ".join(parts) if parts else "none") + ".")
+
+
 def build(out, rows, info, command=None):
     """Write the sweep report folder; returns the index path."""
     from ..report import Page, Section, build_report, esc, table
@@ -151,15 +167,17 @@ def build(out, rows, info, command=None):
         img = exponents(rs, "image")
         summary["scenes"][scene] = {"headline": sentence, "headline_figures": figures,
                                     "texture_exponents": tex, "image_exponents": img}
-        html = [f'<p class="headline"><b>{esc(sentence)}</b></p>']
+        html = [f'<p class="headline"><b>{esc(sentence)}</b></p>', f"<p>{esc(mesh_note(rs))}</p>"]
         for kind, maker in (("knob", lambda: pareto_chart(rs, scene)),
                             ("texture", lambda: scaling_chart(rs, scene, "texture")),
                             ("image", lambda: scaling_chart(rs, scene, "image"))):
             if any(r["kind"] == kind for r in rs):
                 name = {"knob": "pareto", "texture": "texture", "image": "image"}[kind]
                 files[f"{name}-{slug}.png"] = maker()
-                html.append(f'<figure><img src="sweep/{name}-{slug}.png" alt="{esc(name)} chart of {esc(scene)}" '
-                            f'style="max-width:100%"></figure>')
+                src = f"sweep/{name}-{slug}.png"
+                html.append(f'<figure class="chart"><a href="{src}"><img src="{src}" alt="{esc(name)} chart of '
+                            f'{esc(scene)}"></a><figcaption>{esc(CAPTIONS[kind])} (click for the full-size PNG)'
+                            f"</figcaption></figure>")
         if tex:
             html.append("<h3>Growth exponents against the texel count N² (y ~ N^(2e))</h3>" + table(
                 ["series", "time per ray", "time per frame", "structure bytes", "peak bytes"],
@@ -170,12 +188,12 @@ def build(out, rows, info, command=None):
         body = [[r["series"], r["value"], r["resolution"][0], r.get("texture_size") or "—", r["time_s"],
                  len(r.get("times_s") or []) or "—", r["first_call_s"], r["rays_per_s"] / 1e6, r["error_p99"], r["error_texels_p99"], r["normal_deg_p99"],
                  r["coverage_mismatch"] * 100, r["shadow_mismatch"] * 100, r["structure_bytes"] / 2**20,
-                 r["peak_bytes"] / 2**20, "yes" if id(r) in front else "", "cached" if r["cached"] else ""]
+                 r["peak_bytes"] / 2**20, "yes" if id(r) in front else "", "cache" if r["cached"] else "computed"]
                 for r in rs]
         html.append("<h3>Every point</h3>" + table(
             ["series", "value", "px", "texture N", "time s", "frames timed", "first call s", "Mrays/s", "p99 err / size",
              "p99 err texels", "p99 normal °", "coverage %", "shadow %", "structure MiB", "peak MiB", "Pareto",
-             ""], body))
+             "from"], body))
         sections.append(Section(f"{scene}", "".join(html), anchor=slug))
     files["points.csv"] = csv_text(rows)
     files["points.json"] = json.dumps(jsonable(rows), indent=1, default=str)
@@ -196,8 +214,9 @@ def build(out, rows, info, command=None):
                 summary=" · ".join(summary["scenes"][s]["headline"] for s in scenes))
     return build_report(out, [], title="idm-harness sweep: " + ", ".join(map(str, scenes)), pages=[page],
                         index_sections=[Section("Headline", "".join(
-                            f"<p><b>{esc(s)}</b>: {esc(summary['scenes'][s]['headline'])}</p>" for s in scenes))],
+                            f"<p><b>{esc(s)}</b>: {esc(summary['scenes'][s]['headline'])} "
+                            f"{esc(mesh_note([r for r in rows if r['scene'] == s]))}</p>" for s in scenes))],
                         command=command)
 
 
-__all__ = ["build", "csv_text", "pareto_chart", "scaling_chart"]
+__all__ = ["build", "csv_text", "mesh_note", "pareto_chart", "scaling_chart"]
