@@ -273,3 +273,20 @@ def test_annotated_png_shows_the_map_its_bar_and_labels(tmp_path):
     labels = a[top:top + 48 * f, bx + 16 + 6:]
     assert (labels.max(axis=-1) < 100).sum() > 50                     # tick labels drawn
     assert (a[:top - 4, pad:].max(axis=-1) < 100).sum() > 50         # the title
+
+
+def test_flag_legend_says_what_each_flag_means_and_that_flags_describe_rays():
+    """Each flag of the legend is explained; a silhouette is painted on misses too, and that is said
+    (the flag is a property of the ray: most silhouette rays miss the surface)."""
+    import idm
+    from idm import hits as H
+    from harness.report.html import esc, swatch_legend
+    from harness.report.images import COVERAGE_COLOURS, FLAG_COLOURS, FLAG_MEANINGS
+
+    assert set(FLAG_MEANINGS) == set(H.FLAG_NAMES.values()) == set(FLAG_COLOURS)
+    text = swatch_legend({k: FLAG_COLOURS[k] for k in ("silhouette", "pole")}, {"silhouette": 7, "pole": 2})
+    assert esc(FLAG_MEANINGS["silhouette"]) in text and "(7)" in text and "flagged pixel need not show" in text
+    assert "need not show" not in swatch_legend(COVERAGE_COLOURS)
+    frame = idm.render(idm.load_scene("fig6-spikes").with_resolution(32, 32))
+    sil = (frame.flags & H.SILHOUETTE) != 0
+    assert np.any(sil & ~frame.hit) and np.any(sil & frame.hit)           # why the legend says so

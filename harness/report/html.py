@@ -147,13 +147,22 @@ def gradient_legend(hm, label=""):
 
 
 def swatch_legend(colours, counts=None):
-    """HTML legend of categorical colours {name: (r, g, b)} with optional pixel counts."""
+    """HTML legend of categorical colours {name: (r, g, b)} with optional pixel counts; special-case
+    flags (names of ``images.FLAG_MEANINGS``) also say what each means, and that flags describe rays."""
+    from .images import FLAG_MEANINGS
+
+    flags = bool(colours) and set(colours) <= set(FLAG_MEANINGS)
     items = []
     for name, (r, g, b) in colours.items():
         c = f" ({fmt(counts[name])})" if counts and name in counts else ""
+        meaning = f": {esc(FLAG_MEANINGS[name])}" if flags else ""
         items.append(f'<span class="item"><span class="sw" style="background:rgb({r},{g},{b})"></span>'
+                     f'<b>{esc(name)}</b>{c}{meaning}</span>' if flags else
+                     f'<span class="item"><span class="sw" style="background:rgb({r},{g},{b})"></span>'
                      f'{esc(name)}{c}</span>')
-    return f'<div class="swatches">{"".join(items)}</div>'
+    note = ('<span class="item note">flags describe the ray, hit or miss: a flagged pixel need not show the '
+            'object; counts are pixels</span>' if flags else "")
+    return f'<div class="swatches{" flags" if flags else ""}">{"".join(items)}{note}</div>'
 
 
 def asset_text(name):

@@ -112,6 +112,24 @@ _MAGMA = bytes.fromhex(
     "fde2a3fde3a5fde5a7fde7a9fde9aafdebacfcecaefceeb0fcf0b2fcf2b4fcf4b6fcf6b8fcf7b9fcf9bbfcfbbdfcfdbf"
 )
 
+# What each flag says about the ray (idm.hits); flags describe the ray, hit or miss, so a flagged
+# pixel need not show the object: a silhouette ray passes between the offset bounds without meeting
+# the inner one, and most such rays miss the surface (765 of 1000 on fig6-spikes at 64x64).
+FLAG_MEANINGS = {
+    "pole": "the searched segment reached a sphere's pole (v = 0 or 1)",
+    "equator": "the ray crossed a sphere's equator inside the shell",
+    "seam": "the ray crossed the u seam (u = 0 = 1) inside the shell",
+    "axis-plane": "the ray lies in a plane through the axis (u constant or jumping by 1/2)",
+    "silhouette": "the ray misses the inner offset bound: it grazes the object's outline, and is painted on "
+                  "the background too where it then misses the surface",
+    "grazing": "the ray is (nearly) tangent to an offset bound or to the surface",
+    "through-axis": "the ray passes through the axis inside the shell (the paper's case i)",
+    "inside-shell": "the ray starts inside the shell between the offset bounds",
+    "open-end": "the ray met an open end of a cylinder or cone, or a plane's edge",
+    "turning-point": "v has an interior extremum along the segment (the paper's case iii)",
+    "budget-exhausted": "the search stopped at its step budget: the result is not reliable",
+}
+
 
 def _lut(name="magma", n=256):
     """(n, 3) uint8 colour table of the colour map ``name`` (magma built in, others from matplotlib)."""
