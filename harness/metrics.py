@@ -128,6 +128,23 @@ def metric_info(name):
     return name, "", ""
 
 
+SHADING_MODEL_MAPS = ("blinn_vs_geometric_deg",)
+"""Maps that measure the shading model (Blinn's normal against the true one), not an engine's error."""
+
+
+def shown_unit(name):
+    """The unit a metric is shown in: fractions of pixels as percentages (as the CLI prints them)."""
+    unit = metric_info(name)[1]
+    return "%" if unit == "fraction" else unit
+
+
+def shown_value(name, value):
+    """The value of a metric as shown (``shown_unit``): a fraction of pixels x 100."""
+    if value is not None and metric_info(name)[1] == "fraction":
+        return 100.0 * float(value)
+    return value
+
+
 def with_unit(label, unit):
     """``"label (unit)"``, without repeating a unit the label already names."""
     if not unit or f"({unit})" in label or label.endswith(f" {unit}"):

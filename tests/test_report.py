@@ -290,3 +290,13 @@ def test_flag_legend_says_what_each_flag_means_and_that_flags_describe_rays():
     frame = idm.render(idm.load_scene("fig6-spikes").with_resolution(32, 32))
     sil = (frame.flags & H.SILHOUETTE) != 0
     assert np.any(sil & ~frame.hit) and np.any(sil & frame.hit)           # why the legend says so
+
+
+def test_blinn_vs_geometric_sits_under_the_shading_model_not_under_idm_errors(report):
+    out, results = report
+    text = (out / f"{results[0].slug}.html").read_text()
+    diff = text.index('id="differences"')
+    model = text.index('id="shading-model"')
+    blinn = text.index("maps/blinn_vs_geometric_deg.png")
+    assert diff < model < blinn and text.index("maps/position_error.png") < model
+    assert "not an IDM error" in text[model:blinn]

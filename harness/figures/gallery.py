@@ -51,9 +51,10 @@ def _metric_table(rows):
     body = []
     for name in PANEL_METRICS:
         label, unit, desc = M.metric_info(name)
-        cells = [f'<span title="{esc(desc)}">{esc(label)}</span> <code>{esc(name)}</code>', unit]
-        cells += [r["comparison"].metrics.get(name, math.nan) for r in rows]
-        cells += [r["baseline"].metrics.get(name, math.nan) for r in rows if r.get("baseline") is not None]
+        cells = [f'<span title="{esc(desc)}">{esc(label)}</span> <code>{esc(name)}</code>', M.shown_unit(name)]
+        cells += [M.shown_value(name, r["comparison"].metrics.get(name, math.nan)) for r in rows]
+        cells += [M.shown_value(name, r["baseline"].metrics.get(name, math.nan)) for r in rows
+                  if r.get("baseline") is not None]
         body.append(cells)
     return table(heads, body, raw_cols=(0,))
 

@@ -141,15 +141,11 @@ def _reference_density_text(result):
 
 
 def _index_head(name):
-    label, unit, _ = M.metric_info(name)
-    return M.with_unit(label, "%" if unit == "fraction" else unit)
+    return M.with_unit(M.metric_info(name)[0], M.shown_unit(name))
 
 
 def _index_value(name, value):
-    """Fractions of pixels as percentages (as the CLI prints them)."""
-    if value is not None and M.metric_info(name)[1] == "fraction":
-        return 100.0 * float(value)
-    return value
+    return M.shown_value(name, value)
 
 
 def _flatten(d, prefix=""):
@@ -303,7 +299,7 @@ def scene_page(result, root, nav, annotated=True):
                 'engine; click to pin it.</p><div class="figs">' + "".join(figs) + "</div>")
 
     # ---- heatmaps
-    figs = []
+    figs, model_figs = [], []                # model_figs: shading-model differences, not errors of IDM
     maps_dir = folder / "maps"
     for name, values in cmp.maps.items():
         label, unit, desc = M.METRICS[name]
@@ -318,7 +314,8 @@ def scene_page(result, root, nav, annotated=True):
         cap = (f"<b>{esc(label)}</b> — {esc(desc)}. mean {fmt(s['mean'])}, p99 {fmt(s['p99'])}, "
                f"max {fmt(s['max'])} {esc(unit)}"
                + _links(links))
-        figs.append(_figure(f"{slug}/maps/{name}.png", label, cap, gradient_legend(hm, label)))
+        (model_figs if name in M.SHADING_MODEL_MAPS else figs).append(
+            _figure(f"{slug}/maps/{name}.png", label, cap, gradient_legend(hm, label)))
     if bcmp is not None:
         hm = I.heatmap(bcmp.maps["image_error"], unit="sRGB")
         I.write_png(maps_dir / "bump_image_error.png", hm.rgb)
@@ -332,6 +329,11 @@ def scene_page(result, root, nav, annotated=True):
                             gradient_legend(hm, "bump image error (sRGB)")))
     main.append('<h2 id="differences">Differences: IDM against the reference</h2>'
                 '<div class="figs">' + "".join(figs) + "</div>")
+    if model_figs:
+        main.append('<h2 id="shading-model">Shading model (not an IDM error)</h2><p class="muted">How far the '
+                    "Blinn normal IDM shades with (the paper's choice) lies from the displaced surface's true "
+                    "geometric normal: a property of the shading model, the same for any exact "
+                    'intersection.</p><div class="figs">' + "".join(model_figs) + "</div>")
     main.append(_reference_section(result, folder, slug))
 
     # ---- coverage and shadows
