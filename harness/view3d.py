@@ -24,6 +24,7 @@ coarser display grid of the exact surface (same data, no triangle bound).
 from __future__ import annotations
 
 import math
+import textwrap
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,7 +130,10 @@ def _render(poly, field, title, camera):
     lo = float(finite.min()) if finite.size else math.log10(ZERO_FLOOR)
     hi = float(finite.max()) if finite.size else lo
     plotter.add_mesh(shown, scalars="log10", cmap="magma", nan_color="lightgray", show_scalar_bar=True,
-                     scalar_bar_args={"title": f"log10 {title}"}, clim=(lo, max(hi, lo + 1e-6)))
+                     scalar_bar_args={"title": "\n".join(textwrap.wrap(f"log10 {title}", 16)) + "\n", "vertical": True, "position_x": 0.8,
+                                      "position_y": 0.1, "width": 0.07, "height": 0.75, "title_font_size": 13,
+                                      "label_font_size": 12, "fmt": "%.1f", "n_labels": 5},
+                     clim=(lo, max(hi, lo + 1e-6)))
     plotter.camera_position = [tuple(camera.eye), tuple(camera.look_at), tuple(camera.up)]
     plotter.camera.view_angle = camera.fov_y_deg
     image = plotter.screenshot(return_img=True)

@@ -27,11 +27,11 @@ def _error_images(prefix, row, scene_label):
                float(np.nanmax(base.maps["image_error"])) if base is not None else 0.0) or 1.0
     rgb, _ = heat(cmp.maps["image_error"], "sRGB", vmax=vmax, scale="linear")
     out = [Image(f"{prefix}-idm-error", rgb, "IDM − reference",
-                 f"{scene_label}: max |sRGB difference| per pixel, linear scale 0 … {vmax:.2f}")]
+                 f"{scene_label}: max |sRGB difference| per pixel, linear scale 0 … {vmax:.3g}")]
     if base is not None:
         rgb, _ = heat(base.maps["image_error"], "sRGB", vmax=vmax, scale="linear")
         out.append(Image(f"{prefix}-bump-error", rgb, "bump mapping − reference",
-                         f"same scale as the IDM difference (0 … {vmax:.2f})"))
+                         f"same scale as the IDM difference (0 … {vmax:.3g})"))
     return out
 
 
