@@ -300,3 +300,13 @@ def test_blinn_vs_geometric_sits_under_the_shading_model_not_under_idm_errors(re
     blinn = text.index("maps/blinn_vs_geometric_deg.png")
     assert diff < model < blinn and text.index("maps/position_error.png") < model
     assert "not an IDM error" in text[model:blinn]
+
+
+def test_timings_tables_list_no_unset_knob_and_no_idm_setting_for_bump(report):
+    out, results = report
+    text = (out / f"{results[0].slug}.html").read_text()
+    timings = text[text.index('id="timings"'):]
+    timings = timings[:timings.index("</div></div>") if "</div></div>" in timings else None]
+    assert "None" not in timings
+    bump = timings[timings.index("bump"):] if "bump" in timings else ""
+    assert "<td>tolerance</td>" not in bump and "<td>engine</td>" not in bump

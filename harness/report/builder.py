@@ -442,6 +442,8 @@ def scene_page(result, root, nav, annotated=True):
         for k, v in st.items():
             if k == "peak_rss_bytes":
                 continue        # the process's high-water mark so far, not this engine's: shown above
+            if v is None or (e == "bump" and k in ("tolerance", "engine")):
+                continue        # a knob not given (dicing_rate None), or IDM's, which bump mapping does not use
             unit = _STAT_UNITS.get(k) or ("s" if k.startswith(("timings.", "time")) else
                                           "bytes" if "bytes" in k else "")
             val = v if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) else str(v)
