@@ -132,3 +132,24 @@ def test_browser_stress_page_fits_a_1440_px_window(browser, tmp_path):
                            ".map(td => td.getBoundingClientRect().width)")
     assert len(widths) == 2 and min(widths) > 1000                   # readable, not squeezed into a column
     page.close()
+
+
+def test_browser_trace_page_shows_the_truth_the_picture_and_every_event(browser, tmp_path):
+    import json
+
+    from harness.cli import main
+
+    out = tmp_path / "tr"
+    assert main(["trace", "fig6-spikes", "--pixel", "128", "100", "--resolution", "256x256", "--out", str(out),
+                 "-q"]) == 0
+    doc = json.loads((out / "trace.json").read_text())
+    page, log = _open(browser, (out / "index.html").resolve().as_uri(), out)
+    _check_images(page)
+    text = page.inner_text("body")
+    assert "brute-force oracle" in text and "reference mesh (certified, refined)" in text
+    assert f"{doc['truth']['oracle']['t']:.12g}" in text and f"{doc['result']['t']:.12g}" in text
+    rows = page.evaluate("document.querySelector('table.trace-events').rows.length")
+    assert rows == len(doc["objects"][0]["events"]) + 1                 # a header and one row per event
+    assert page.evaluate("document.querySelector('figure a').getAttribute('href')") == "trace-object0.png"
+    assert not log["console"] and not log["outside"] and not log["failed"], log
+    page.close()
