@@ -359,3 +359,20 @@ def test_suite_keys_choose_the_reference_mesh_tolerance_and_refinement(tmp_path,
     with pytest.raises((UsageError, ValueError)) as err:
         load_suite(str(bad))
     assert "scenes[0].refine" in str(err.value)
+
+
+def test_gate_resolution_overrides_every_scene_of_the_suite():
+    suite = load_suite("ci", resolution=(8, 6))
+    assert suite.scenes and all(s.scene.camera.resolution == (8, 6) for s in suite.scenes)
+    assert {s.scene.camera.resolution for s in load_suite("ci").scenes} == {(64, 64)}
+
+
+def test_a_scene_s_own_mesh_density_replaces_the_default_and_two_are_refused(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text('[defaults]\nsubdivisions = 2\n[[scenes]]\nscene = "default"\ndicing_rate = 1.5\n'
+                 '[[scenes]]\nscene = "default"\nlabel = "b"\n')
+    a, b = load_suite(str(p)).scenes
+    assert (a.subdivisions, a.dicing_rate) == (None, 1.5) and (b.subdivisions, b.dicing_rate) == (2, None)
+    p.write_text('[[scenes]]\nscene = "default"\nsubdivisions = 2\nmesh_tolerance = 1e-3\n')
+    with pytest.raises(UsageError, match=r"scenes\[0\]\.mesh_tolerance: expected at most one of"):
+        load_suite(str(p))
