@@ -18,6 +18,7 @@ from .. import interrupts
 from ..errors import UsageError
 from ..gate.judge import fmt_number
 from ..safe_text import printable
+from .run import add_engine_arguments, engine_choice
 
 
 def add_arguments(parser):
@@ -30,6 +31,7 @@ def add_arguments(parser):
     O.add_method(parser, help="override every scene's IDM method")
     parser.add_argument("--tolerance", type=float, help="override every scene's IDM tolerance")
     O.add_resolution(parser, help="override every scene's camera resolution, e.g. 32x32")
+    add_engine_arguments(parser)
     O.add_list(parser, "--only", metavar="LABEL", help="run only the scenes with these labels")
     parser.add_argument("--calibrate", action="store_true",
                         help="measure and suggest thresholds instead of judging (exit 0)")
@@ -51,6 +53,7 @@ def main(args):
     from ..report.outdir import slugify
     from ..runner import command_line
 
+    engine, engine_options = engine_choice(args)
     from .run import parse_resolution
 
     res = parse_resolution(args.resolution) if args.resolution else None
@@ -79,6 +82,7 @@ def main(args):
     with progress:
         results, breaches, wall, index = run_suite(
             suite, out=out, cache=cache, progress=progress, method=args.method, tolerance=args.tolerance,
+            engine=engine, engine_options=engine_options,
             annotated=not args.no_annotated, calibrate=args.calibrate, margin=args.margin,
             scheduler=args.scheduler,
             command=command_line("gate", [args.suite]))

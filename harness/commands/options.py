@@ -54,16 +54,17 @@ class ListAction(argparse.Action):
     ``type`` and ``choices`` apply to each value after the split (argparse would apply them to the
     unsplit ``"a,b"``), so a bad one is a usage error naming the option and the value."""
 
-    def __init__(self, option_strings, dest, nargs="+", type=None, choices=None, **kw):
+    def __init__(self, option_strings, dest, nargs="+", type=None, choices=None, split=True, **kw):
         self.item_type = type
         self.item_choices = tuple(choices) if choices is not None else None
+        self.split = split
         super().__init__(option_strings, dest, nargs=nargs, **kw)
 
     def __call__(self, parser, namespace, values, option_string=None):
         current = getattr(namespace, self.dest, None)
         items = [] if current is None or current is self.default else list(current)
-        for text in values:
-            for part in str(text).split(","):
+        for text in ([values] if isinstance(values, str) else values):
+            for part in (str(text).split(",") if self.split else [str(text)]):
                 part = part.strip()
                 if not part:
                     continue
@@ -88,6 +89,13 @@ def add_list(parser, *flags, metavar, help, type=None, choices=None, default=Non
     return parser.add_argument(*flags, action=ListAction, metavar=metavar, type=type, choices=choices,
                                default=default, help=help + " (several: space- or comma-separated, or repeated)",
                                **kw)
+
+
+def add_pairs(parser, flag, *, metavar, help, dest=None):
+    """A repeatable ``KEY=VALUE`` option, one pair per occurrence (a value may hold commas and spaces)."""
+    kw = {"dest": dest} if dest else {}
+    return parser.add_argument(flag, action=ListAction, nargs=None, split=False, default=[], metavar=metavar,
+                               help=help + " (repeatable)", **kw)
 
 
 def add_quiet(parser, help="no progress lines"):
