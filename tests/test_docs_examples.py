@@ -157,3 +157,11 @@ def test_the_docs_python_snippets_run_on_their_own(doc, tmp_path, monkeypatch, c
     for b in blocks:
         exec(compile(b, doc, "exec"), {})                   # noqa: S102 - each block alone, nothing defined before
     assert list(tmp_path.iterdir()) == []
+
+
+def test_docs_suites_md_lists_every_suite_key():
+    from harness.gate import suite as GS
+
+    text = (ROOT / "docs" / "suites.md").read_text(encoding="utf-8")
+    rows = set(re.findall(r"^\| `([a-z_]+)` \|", text, re.M))
+    assert GS._SUITE_KEYS | GS._SCENE_KEYS <= rows, sorted((GS._SUITE_KEYS | GS._SCENE_KEYS) - rows)
