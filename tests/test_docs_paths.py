@@ -162,7 +162,7 @@ def test_the_path_extraction_sees_paths_and_skips_formulas(tmp_path):
                    "* `textures.py` of `idm` is `idm/texture/textures.py`, not `textures.py`\n"
                    "| `reference_mesh` | `trace.py` |\n", encoding="utf-8")
     assert [(p, n) for p, n, _ in named_paths(doc)] == [("idm/hits.py", None), ("idm/a.py", "f"), ("reports/<scene>/", None),
-                                ("harness/cli.py", None), ("harness/commands/", None),
+                                ("harness/", None), ("harness/cli.py", None), ("harness/commands/", None),
                                 ("textures.py", None), ("idm/texture/textures.py", None),
                                 ("idm/texture/textures.py", None), ("reference_mesh/trace.py", None)]
 
