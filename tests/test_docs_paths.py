@@ -28,7 +28,11 @@ NOT_REPOSITORY_PATHS = {
     "points.json": "written by `idm-harness sweep` into its report folder",
     "summary.json": "written by `gate` and `sweep` into their report folders",
     "embreex/.dylibs": "the embreex wheel's library folder on macOS, not this repository's",
+    "cycles_convergence.md": "written by `python -m harness.measure.cycles_convergence --out`",
+    ".json": "the extension of the file `cycles_convergence --out` writes beside it",
 }
+# EXR channel groups such as `position.X/Y/Z` or `uv.U/V` (docs/engines.md) are not paths.
+_CHANNELS = re.compile(r"^[A-Za-z_]+\.[A-Z](/[A-Z])+$")
 # Output folders the commands create (reports/README.md says what each holds); every path
 # under them is a command's output.  Only reports/README.md itself is committed.
 GENERATED_PREFIXES = {
@@ -91,7 +95,7 @@ def named_paths(doc):
             path = m["path"]
             if not re.search(r"[A-Za-z]", path) or path.startswith(("/", "http", "-")):
                 continue                               # a formula such as 1/2, an option, a system path
-            if not ("/" in path or path.endswith(_EXTENSIONS)):
+            if not ("/" in path or path.endswith(_EXTENSIONS)) or _CHANNELS.match(path):
                 continue
             if path.split("/")[0] in top:
                 context = path if path.endswith("/") else path.rpartition("/")[0] + "/"
@@ -156,7 +160,7 @@ def _missing(doc):
 def test_the_path_extraction_sees_paths_and_skips_formulas(tmp_path):
     doc = tmp_path / "x.md"
     doc.write_text("`idm/hits.py`, `a.py::f`, `1 / L`, `(X x d)_z / (2 pi rho^2)`, `1/2`, `--x/-y`,\n"
-                   "`reports/<scene>/`, `/proc/self/smaps`, `idm-harness run`\n"
+                   "`reports/<scene>/`, `/proc/self/smaps`, `idm-harness run`, `uv.U/V`, `image.R/G/B`\n"
                    "```sh\ncat not/a/named/path.py\n```\n"
                    "* `harness/` holds `cli.py` and `commands/`\n"
                    "* `textures.py` of `idm` is `idm/texture/textures.py`, not `textures.py`\n"
