@@ -208,12 +208,13 @@ def test_paper_method_md_lists_the_choices_of_idm_search_paper():
 
 
 def test_every_choice_is_marked_in_the_paper_kernel():
-    """Each of the choices is marked ``CHOICE N:`` (or ``CHOICE:``) where the kernel makes
-    it; the docstring's own mention of the marker (in double backticks) is not a marker.
+    """Each of the choices is marked ``CHOICE: (n)`` (or ``CHOICE n:``, or an unnumbered
+    ``CHOICE:``) where the kernel makes it; the docstring's own mention of the marker (in double backticks) is not a marker.
     Numbered markers must name every choice (one choice may be marked at several places);
     unnumbered ones must be one per choice."""
     source = (ROOT / "idm/search/_kernels_paper.py").read_text(encoding="utf-8")
-    markers = re.findall(r"(?<!``)\bCHOICE(?:\s*[#(]?(\d+)\)?)?:", source)
+    markers = [a or b for a, b in
+               re.findall(r"(?<!``)\bCHOICE(?:\s*[#(]?(\d+)\)?)?:(?:\s*\((\d+)\))?", source)]
     n = len(_paper_choices())
     numbered = {int(k) for k in markers if k}
     if numbered:
