@@ -155,3 +155,19 @@ def test_run_prints_progress_lines_when_stderr_is_not_a_terminal_and_none_with_q
     assert any("fig6-spikes: " in line for line in lines)
     q = subprocess.run([*argv, "--out", str(tmp_path / "q"), "-q"], capture_output=True, text=True, timeout=600)
     assert q.returncode == 0 and q.stderr == ""
+
+
+@pytest.mark.parametrize("where, spelling", [("run", "--dicing-rate"), ("suite", "scenes[0].dicing_rate")])
+def test_the_comparison_knobs_are_checked_one_way_everywhere(where, spelling, tmp_path, capsys):
+    """The same bad value gets the same message from the command line and from a suite."""
+    from harness.cli import main as cli
+
+    if where == "run":
+        rc = cli(["run", "default", "--dicing-rate", "-1", "--out", str(tmp_path / "o")])
+    else:
+        suite = tmp_path / "s.toml"
+        suite.write_text('[[scenes]]\nscene = "default"\ndicing_rate = -1\n')
+        rc = cli(["gate", str(suite), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert f"{spelling}: expected a positive finite number, got -1" in err[0]

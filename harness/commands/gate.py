@@ -58,8 +58,12 @@ def main(args):
 
     res = parse_resolution(args.resolution) if args.resolution else None
     suite = load_suite(args.suite, resolution=res)
-    if args.tolerance is not None and not 0 < args.tolerance < float("inf"):
-        raise UsageError(f"--tolerance: expected a positive number, got {args.tolerance}")
+    from ..service import check_run_options
+
+    try:
+        check_run_options({"tolerance": args.tolerance}, spell=lambda key: "--" + key)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if not args.margin >= 1.0:
         raise UsageError(f"--margin: expected a number >= 1, got {args.margin}")
     if args.only:

@@ -9,7 +9,6 @@ previous report is refused (exit 2).
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
@@ -134,18 +133,12 @@ def main(args):
     from ..runner import command_line, run_scene
 
     names = args.scenes or ["default"]
-    if args.subdivisions is not None and args.subdivisions < 1:
-        raise UsageError(f"--subdivisions: expected a positive integer, got {args.subdivisions}")
-    if args.subdivisions is not None and args.dicing_rate is not None:
-        raise UsageError("--subdivisions and --dicing-rate: expected at most one of them")
-    if args.dicing_rate is not None and not 0 < args.dicing_rate < math.inf:
-        raise UsageError(f"--dicing-rate: expected a positive finite number, got {args.dicing_rate}")
-    if args.mesh_tolerance is not None and (args.subdivisions is not None or args.dicing_rate is not None):
-        raise UsageError("--mesh-tolerance: expected it instead of --subdivisions and --dicing-rate, got both")
-    if args.mesh_tolerance is not None and not 0 < args.mesh_tolerance < math.inf:
-        raise UsageError(f"--mesh-tolerance: expected a positive finite number, got {args.mesh_tolerance}")
-    if args.tolerance is not None and not 0 < args.tolerance < math.inf:
-        raise UsageError(f"--tolerance: expected a positive finite number, got {args.tolerance}")
+    knobs = {"tolerance": args.tolerance, "subdivisions": args.subdivisions, "dicing_rate": args.dicing_rate,
+             "mesh_tolerance": args.mesh_tolerance}
+    try:
+        service.check_run_options(knobs, spell=lambda key: "--" + key.replace("_", "-"))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     engine, engine_options = engine_choice(args)
     res = parse_resolution(args.resolution) if args.resolution else None
     over = scene_overrides(res, args.interpolation)

@@ -140,9 +140,15 @@ def _scene_options(rd, d, key, base):
         out["method"] = rd.string(d, "method", f"{key}.method", choices=tuple(METHODS))
     for k in ("tolerance", "dicing_rate", "mesh_tolerance"):
         if k in d:
-            out[k] = rd.number(d, k, f"{key}.{k}", lo=0.0, lo_open=True)
+            out[k] = rd.number(d, k, f"{key}.{k}")              # its value: check_run_options below
     if "subdivisions" in d:
-        out["subdivisions"] = rd.integer(d, "subdivisions", f"{key}.subdivisions", lo=1)
+        out["subdivisions"] = rd.integer(d, "subdivisions", f"{key}.subdivisions")
+    from ..service import check_run_options
+
+    try:                                           # the knobs' values, checked as everywhere else
+        check_run_options({k: out.get(k) for k in ("tolerance", *_DENSITY_KEYS)}, spell=lambda k: f"{key}.{k}")
+    except ValueError as exc:
+        raise rd.error(f"{rd.source}: {exc}") from None
     if "interpolation" in d:
         out["interpolation"] = rd.string(d, "interpolation", f"{key}.interpolation", choices=INTERPOLATIONS)
     if "bump" in d:
