@@ -18,13 +18,14 @@ from ..errors import UsageError
 
 
 def add_arguments(parser):
+    from . import options as O
+
     parser.add_argument("scene", metavar="SCENE", help="scene file (format: docs/scenes.md) or built-in scene name")
     parser.add_argument("frame", metavar="FRAME", help="the outside renderer's frame (.npz or .exr)")
     parser.add_argument("--out", metavar="DIR", help="report folder (default reports/compare-<scene>/)")
     parser.add_argument("--layer", metavar="NAME", help="the view layer of a Blender multilayer EXR holding several")
     parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution (must be the frame's)")
-    parser.add_argument("--subdivisions", "-k", type=int, default=None, metavar="K",
-                        help="reference mesh grid steps per texel (default: reference_mesh's own)")
+    O.add_subdivisions(parser, help="reference mesh grid steps per texel (default: reference_mesh's own)")
     parser.add_argument("--dicing-rate", type=float, default=None, metavar="PX",
                         help="reference mesh dicing rate in pixels (instead of --subdivisions)")
     parser.add_argument("--mesh-tolerance", type=float, default=None, metavar="EPS",
@@ -32,11 +33,11 @@ def add_arguments(parser):
     parser.add_argument("--facet-reference", action="store_true",
                         help="judge against the reference's facet hits (no exact refinement)")
     parser.add_argument("--no-bump", action="store_true", help="skip the bump-mapping baseline")
-    parser.add_argument("--cache", action="store_true", help="reuse reference frames from the on-disk cache")
-    parser.add_argument("--cache-dir", metavar="DIR", help="cache folder (implies --cache)")
+    O.add_cache(parser, default=False, what="reference frames",
+                where="$IDM_HARNESS_CACHE or ~/.cache/idm-harness; implies --cache")
     parser.add_argument("--no-annotated", action="store_true",
                         help="skip the annotated (colour bar) PNG copies of the error maps")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+    O.add_quiet(parser)
 
 
 def compare_frame(scene, frame_file, **options):

@@ -1,4 +1,4 @@
-"""The suite model of ``idm-harness gate``: a TOML file of scenes and thresholds.
+"""The suite model of ``idm-harness gate``: a TOML file of scenes and thresholds (docs/suites.md).
 
 A suite is a TOML file (or the name of a built-in suite in ``harness/suites/``,
 default ``ci``)::
@@ -44,7 +44,7 @@ from pathlib import Path
 from idm.scene import SceneError
 from idm.search import DEFAULT_METHOD, METHODS
 from idm.texture.reconstruction import INTERPOLATIONS
-from idm.toml_input import Reader, read_toml
+from idm.toml_input import Reader, did_you_mean, read_toml
 
 from ..errors import UsageError
 from ..metrics import HIGHER_IS_BETTER, all_metric_names
@@ -105,9 +105,8 @@ def _suite_path(text):
 def _threshold(rd, key, metric, value):
     names = all_metric_names()
     if metric not in names:
-        close = sorted(n for n in names if n.split("_")[0] == metric.split("_")[0])[:6]
-        rd.fail(key, "a metric name" + (f" such as {', '.join(close)}" if close else
-                                         " (see harness/metrics.py: METRICS and SCALARS)"), metric, True)
+        rd.fail(key, "a metric name (harness/metrics.py: METRICS and SCALARS; docs/suites.md)", metric, True,
+                did_you_mean(metric, names))
     natural = "min" if metric in HIGHER_IS_BETTER else "max"
     if isinstance(value, dict):
         rd.table(value, key, {"max", "min", "note"})
@@ -123,17 +122,33 @@ def _threshold(rd, key, metric, value):
     return Threshold(metric, float(num), direction, note)
 
 
+_DENSITY_KEYS = ("subdivisions", "dicing_rate", "mesh_tolerance")
+
+
 def _scene_options(rd, d, key, base):
     out = dict(base)
+    given = [k for k in _DENSITY_KEYS if k in d]
+    if len(given) > 1:
+        rd.fail(f"{key}.{given[1]}", f"at most one of {', '.join(_DENSITY_KEYS)} (the reference mesh's density), "
+                f"got {' and '.join(given)}")
+    if given:                                  # a scene's own density replaces the one of [defaults]
+        for k in _DENSITY_KEYS:
+            out.pop(k, None)
     if "resolution" in d:
         out["resolution"] = rd.resolution(d["resolution"], f"{key}.resolution")
     if "method" in d:
         out["method"] = rd.string(d, "method", f"{key}.method", choices=tuple(METHODS))
     for k in ("tolerance", "dicing_rate", "mesh_tolerance"):
         if k in d:
-            out[k] = rd.number(d, k, f"{key}.{k}", lo=0.0, lo_open=True)
+            out[k] = rd.number(d, k, f"{key}.{k}")              # its value: check_run_options below
     if "subdivisions" in d:
-        out["subdivisions"] = rd.integer(d, "subdivisions", f"{key}.subdivisions", lo=1)
+        out["subdivisions"] = rd.integer(d, "subdivisions", f"{key}.subdivisions")
+    from ..service import check_run_options
+
+    try:                                           # the knobs' values, checked as everywhere else
+        check_run_options({k: out.get(k) for k in ("tolerance", *_DENSITY_KEYS)}, spell=lambda k: f"{key}.{k}")
+    except ValueError as exc:
+        raise rd.error(f"{rd.source}: {exc}") from None
     if "interpolation" in d:
         out["interpolation"] = rd.string(d, "interpolation", f"{key}.interpolation", choices=INTERPOLATIONS)
     if "bump" in d:
@@ -160,9 +175,11 @@ def _scene_options(rd, d, key, base):
     return out
 
 
-def load_suite(text):
+def load_suite(text, resolution=None):
     """Parse and validate a suite file (path or built-in name); scenes are loaded too,
-    so every input error surfaces before any rendering.  Raises UsageError/SceneError."""
+    so every input error surfaces before any rendering.  Raises UsageError/SceneError.
+
+    resolution : optional (width, height) for every scene, over the suite's own (``gate --resolution``)."""
     import idm
 
     path = _suite_path(str(text))
@@ -170,7 +187,7 @@ def load_suite(text):
     rd = Reader(source, UsageError)
     if not path.is_file():
         raise UsageError(f"{source}: file: expected an existing suite file or one of the built-in suites "
-                         f"({', '.join(builtin_suites())})")
+                         f"({', '.join(builtin_suites())}){did_you_mean(source, builtin_suites())}")
     data = read_toml(path, source, UsageError)
     rd.table(data, "", _SUITE_KEYS)
     name = rd.string(data, "name", "name", default=path.stem)
@@ -192,6 +209,8 @@ def load_suite(text):
             rd.fail(f"{key}.scene", "a scene file (relative to the suite) or a built-in scene name",
                     sd.get("scene"), "scene" in sd)
         opts = _scene_options(rd, sd, key, defaults)
+        if resolution is not None:
+            opts["resolution"] = [int(resolution[0]), int(resolution[1])]
         over = dict(opts.get("overrides", {}))
         if "resolution" in opts:
             over = {**over, "camera": {**over.get("camera", {}), "resolution": opts["resolution"]}}
