@@ -241,6 +241,13 @@ BOUND_CHUNK = 1 << 16
 """Triangles whose bounds ``triangle_bounds`` computes at once (bounds its temporaries: ~20 MB)."""
 
 
+def _padded(A, periodic_u, pad):
+    """The samples padded by ``pad`` on every side with the reconstruction's index rules (rows
+    clamped; columns wrapped on a periodic texture, else clamped): ``P[r, c] = A[r - pad, c - pad]``."""
+    A = np.pad(np.asarray(A, np.float64), ((pad, pad), (0, 0)), mode="edge")
+    return np.pad(A, ((0, 0), (pad, pad)), mode="wrap" if periodic_u else "edge")
+
+
 def texture_derivative_bounds(texture):
     """Per-cell bounds of |T|, |T_u|, |T_v|, |T_uu|, |T_uv|, |T_vv| of a HeightTexture.
 
@@ -251,11 +258,9 @@ def texture_derivative_bounds(texture):
     cell ``j = c`` on a periodic texture (``Wc = W``), ``j = c - 1`` on a clamped one
     (``Wc = W + 1``).  Derivatives are with respect to u and v (not texel units).
     """
-    from idm.texture.reconstruction import _padded_cells
-
     A = texture.heights
     H, W = A.shape
-    P = _padded_cells(A, texture.periodic_u, 2)          # P[r, c] = A[r - 2, c - 2]
+    P = _padded(A, texture.periodic_u, 2)                # P[r, c] = A[r - 2, c - 2]
     lo, hi = texture.cell_bounds()
     interp = texture.interpolation
     if interp in ("bilinear", "midpoint4"):
