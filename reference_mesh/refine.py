@@ -70,6 +70,36 @@ within the rounding floor of g (``|g| <= eps_g``, or a step below 4 ulps of t), 
 tried past it at ``2 eps_g / |g'(t)|`` (the float64 floor of a simple root), doubling,
 ``MAX_PROBES`` times.
 
+*Bracket.*  The mesh hit at ``t_m`` on a triangle with bound ``e`` and facet normal ``n``
+puts the exact surface within ``e`` of the triangle; the ray leaves the triangle's e-slab
+at ``t_m + e / |n . d|``.  Points at ``BRACKET_STEPS`` times that reach past ``t_m`` are
+tried for the sign opposite to g before the slab.  A bracket end (the mesh's, or one the
+search found) whose g has the sign opposite to g at the last march point ``p`` with a
+reliable sign is a sign change of g (continuous, and extended beyond the domain by the
+reconstruction's clamping) on ``[p, t_b]``; the certified steps from ``p`` cross no root of
+it, so its first root after ``p`` lies in ``[t_a, t_b]``, and if ``[t_a, t_b]`` stays in the
+(u, v) domain (``ObjectField.segment_in_domain``) that root is a surface point and none lies
+before ``t_a``: the first hit is in ``[t_a, t_b]``.  Trials shrink ``t_b`` (Newton's
+prediction from ``t_a`` overshot twice; past a ``t_a`` within the rounding floor, the
+probes above; else Illinois' regula falsi) while the march raises ``t_a``, until
+``t_b - t_a <= gap``; the hit is reported at the regula-falsi root and its bound is
+``t_b - t_a`` (a world distance: directions are unit), which also bounds the hit point's
+distance along the ray.  A skip to the domain forgets ``p`` (and a bracket held from before
+it).  A mesh bracket the march cannot confirm is dropped and the stretch searched from its
+start.
+
+*Other objects, misses.*  For every other object whose ball the ray enters before
+``t_b``, and for every ray the mesh misses, the march searches the whole stretch:
+root-free, or a bracketed root wholly before the first hit's ``t_a`` (then that object is
+hit first; brackets that overlap leave the ray unproven).  So the mesh only places the
+first bracket: a mesh miss may be proven a hit, a facet hit a miss.
+
+Where any part fails (a march that stalls within ``eps_g`` of the surface with no reliable
+sign past it, a tangency within float64, or runs out of its ``MAX_STEPS`` steps; or a
+proven bound looser than ``USEFUL_BOUND_RELATIVE``), the pixel is *uncertain*: its hit
+stays as the mesh gave it (facet hit, facet normal) and its bound is inf.  Shadows:
+``shadow_proofs``.
+
 Rounding: eps_g
 ---------------
 X = o + t d is rounded to ``eps |X|`` per coordinate; ``to_uvh`` adds a few
