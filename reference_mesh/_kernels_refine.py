@@ -95,10 +95,11 @@ def _ivmul(a0, a1, b0, b1):
 
 
 @kernel
-def terms(ob, ray, t, span):
+def terms(ob, ray, t, span, slope=True):
     """At o + t d: g, eps_g, the Lipschitz constant over [t, t + span'], span', the t distance
     to the domain and shell, the enclosure (low, high) of g' over [t, t + span'], g'(t), and
-    whether the point is in the (u, v) domain (``refine``, module docstring).
+    whether the point is in the (u, v) domain (``refine``, module docstring).  ``slope=False``:
+    the same numbers without the enclosure and g'(t) (NaN), for a point's sign alone.
 
     ``ob`` is the object's tuple (``refine.ObjectField.kernel_args``), ``ray`` the tuple
     (ox, oy, oz, dx, dy, dz, |d|, |o|) in its frame."""
@@ -182,6 +183,8 @@ def terms(ob, ray, t, span):
                 if h - reach_v - t_hi > margin or h + reach_v - t_lo < -margin:
                     dom = _nmax(dom, span)
     lip = dlen * lip_rel
+    if not slope:
+        return g, eps_g, lip, span_eff, dom, NAN, NAN, NAN, inside
     # g' = h' - T_u u' - T_v v' along the ray (d/dt of h, u, v: module docstring), at t and
     # over [t, t + span']: h' is non-decreasing (h is convex along a line off the plane),
     # u', v' move by at most span' times their second-derivative bounds
@@ -244,7 +247,7 @@ def point_terms(ob, rays, t, out):
     """g, eps_g and whether the point is in the (u, v) domain (1.0 / 0.0), at o + t d (span 0),
     into the columns of ``out``.  ``rays`` (n, 8): o, d, |d|, |o|."""
     for r in prange(len(t)):
-        g, eps_g, _, _, _, _, _, _, inside = terms(ob, _ray(rays, r), t[r], 0.0)
+        g, eps_g, _, _, _, _, _, _, inside = terms(ob, _ray(rays, r), t[r], 0.0, False)
         out[r, 0], out[r, 1], out[r, 2] = g, eps_g, 1.0 if inside else 0.0
 
 
@@ -302,7 +305,7 @@ def march_rows(ob, rays, ends, cfg, res, ints):
                     fa = g
                 # Illinois on [a, b]: the trial proposed last round, evaluated now
                 if bracket and math.isfinite(trial):
-                    gm, em, _, _, _, _, _, _, inside_m = terms(ob, ray, trial, 0.0)
+                    gm, em, _, _, _, _, _, _, inside_m = terms(ob, ray, trial, 0.0, False)
                     if inside_m and abs(gm) > em:
                         if _sign(gm) == _sign(fb):
                             if side == 1:
@@ -352,7 +355,7 @@ def march_rows(ob, rays, ends, cfg, res, ints):
                         tt = _nmin(ta + floor * 2.0 ** probes, hi_r)
                         probes += 1
                     if tt > ta:
-                        gt, et, _, _, _, _, _, _, inside = terms(ob, ray, tt, 0.0)
+                        gt, et, _, _, _, _, _, _, inside = terms(ob, ray, tt, 0.0, False)
                         steps += 1
                         if inside and p_g == p_g and abs(gt) > et and _sign(gt) != _sign(p_g):
                             bracket = True
