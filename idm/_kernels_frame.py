@@ -17,6 +17,7 @@ dealt to the threads in chunks of ``CHUNK``, round-robin (``workers``:
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import prange
@@ -27,6 +28,12 @@ CHUNK = 256
 POINT_LIGHT = 0
 DIRECTIONAL_LIGHT = 1
 _MAX_FLOAT = np.finfo(np.float64).max
+
+Lighting = namedtuple("Lighting", "ambient background albedo light_kind light_vec intensity")
+Lighting.__doc__ = """The scene's lighting for ``shade_rows``: ambient (float), background (3,), albedo
+(objects, 3), and per light its kind (``POINT_LIGHT`` / ``DIRECTIONAL_LIGHT``), vector
+(lights, 3: a point light's position, a directional light's unit direction toward it) and
+intensity."""
 
 
 @kernel(inline="always")
@@ -96,13 +103,16 @@ def leaving_sense(N, L, workers, out):
 
 
 @parallel_kernel
-def shade_rows(hit, N, D, P, obj, shadow, ambient, background, albedo, light_kind, light_vec, intensity,
-               workers, out):
+def shade_rows(hit, N, D, P, obj, shadow, lighting, workers, out):
     """``idm.shading.shade`` per row: background where not ``hit``; else, with the shading
     normal N turned toward the viewer (against D), albedo[obj] * (ambient + sum_k
     intensity_k * lambert_k * visible_k), lambert = max(0, n . l) with NaN -> 0 and inf ->
     the largest float (numpy's ``nan_to_num``); l toward a point light at light_vec[k] from
-    P, or light_vec[k] itself (a directional light's unit direction toward it)."""
+    P, or light_vec[k] itself (a directional light's unit direction toward it); ambient,
+    background, albedo and the lights from the ``Lighting`` record (unpacked here, outside
+    the parallel loop)."""
+    ambient, background, albedo = lighting.ambient, lighting.background, lighting.albedo
+    light_kind, light_vec, intensity = lighting.light_kind, lighting.light_vec, lighting.intensity
     n = hit.shape[0]
     nchunks, nt = dealt_chunks(n, CHUNK, workers)
     for w in prange(nt):

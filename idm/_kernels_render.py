@@ -4,7 +4,9 @@ baseline's first hit of rays with the *undisplaced* base quadrics.
 ``hit_attributes`` evaluates, in the local frame, the contract's geometric normal
 (normalize(P_u x P_v), the limit N where it vanishes, turned to the side of N) and
 Blinn shading normal, and T, at given (u, v): the same formulas as
-``Surface.geometric_normal`` / ``Surface.blinn_normal`` (tested to agree).
+``Surface.geometric_normal`` / ``Surface.blinn_normal`` (tested to agree), from the shared
+model's kernels (``idm.surfaces._kernels.frame``, ``idm._kernels_model.blinn``); the object
+comes as an ``idm._kernels_model.ObjectRecord``.
 
 ``nearer``: one object's answers merged into the nearest so far (``idm.render._nearer``).
 
@@ -23,6 +25,7 @@ import math
 import numpy as np
 from numba import prange
 
+from idm._kernels_model import blinn
 from idm._kernels_transform import unit_map
 from idm._numba_config import chunk_rows, dealt_chunks, kernel, parallel_kernel
 from idm.surfaces import _kernels as geo
@@ -65,51 +68,19 @@ def base_hits(kind, sp, O, D, t_lo, t_hi, sense, out_t, out_u, out_v):
 
 
 @kernel(inline="always")
-def _frame(kind, sp, u, v):
-    """N, S_u, S_v, N_u, N_v at (u, v) (``docs/design.md``, Surfaces), as 15 scalars."""
-    phi = geo.TWO_PI * u
-    cp, sn = math.cos(phi), math.sin(phi)
-    if kind == geo.SPHERE:
-        R = sp[0]
-        th = math.pi * (v - 0.5)
-        ct, st = math.cos(th), math.sin(th)
-        c = geo.TWO_PI * ct
-        nux, nuy, nuz = -c * sn, c * cp, 0.0
-        nvx, nvy, nvz = math.pi * (-st * cp), math.pi * (-st * sn), math.pi * ct
-        return (ct * cp, ct * sn, st, R * nux, R * nuy, R * nuz, R * nvx, R * nvy, R * nvz,
-                nux, nuy, nuz, nvx, nvy, nvz)
-    if kind == geo.CYLINDER:
-        R, L = sp[0], sp[3]
-        nux, nuy = geo.TWO_PI * -sn, geo.TWO_PI * cp
-        return (cp, sn, 0.0, R * nux, R * nuy, 0.0, 0.0, 0.0, L, nux, nuy, 0.0, 0.0, 0.0, 0.0)
-    if kind == geo.CONE:
-        L, ca, sa, ta = sp[3], sp[4], sp[5], sp[6]
-        z = sp[1] + v * L
-        c = geo.TWO_PI * z * ta
-        cn = geo.TWO_PI * ca
-        return (ca * cp, ca * sn, -sa, -c * sn, c * cp, 0.0, L * ta * cp, L * ta * sn, L,
-                -cn * sn, cn * cp, 0.0, 0.0, 0.0, 0.0)
-    return (0.0, 0.0, 1.0, sp[0], 0.0, 0.0, 0.0, sp[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-
-
-@kernel(inline="always")
-def _cross(ax, ay, az, bx, by, bz):
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-
-
-@kernel(inline="always")
 def _attributes_at(kind, sp, A, interp, periodic, u, v, bump):
     """(T, geometric normal (3), Blinn normal (3)) at (u, v) in the local frame
     (``bump``: the geometric normal is the base normal N)."""
     T, T_u, T_v = reconstruct(A, interp, periodic, u, v)
-    Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, nux, nuy, nuz, nvx, nvy, nvz = _frame(kind, sp, u, v)
+    fr = geo.frame(kind, sp, u, v)
+    Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, nux, nuy, nuz, nvx, nvy, nvz = fr
     # geometric normal of P = S + T N
     if bump:
         gx, gy, gz = Nx, Ny, Nz
     else:
         pux, puy, puz = sux + T_u * Nx + T * nux, suy + T_u * Ny + T * nuy, suz + T_u * Nz + T * nuz
         pvx, pvy, pvz = svx + T_v * Nx + T * nvx, svy + T_v * Ny + T * nvy, svz + T_v * Nz + T * nvz
-        gx, gy, gz = _cross(pux, puy, puz, pvx, pvy, pvz)
+        gx, gy, gz = geo.cross(pux, puy, puz, pvx, pvy, pvz)
         ln = math.sqrt(gx * gx + gy * gy + gz * gz)
         if ln > 0.0 and math.isfinite(ln):
             gx, gy, gz = gx / ln, gy / ln, gz / ln
@@ -117,13 +88,15 @@ def _attributes_at(kind, sp, A, interp, periodic, u, v, bump):
             gx, gy, gz = Nx, Ny, Nz
         if gx * Nx + gy * Ny + gz * Nz < 0.0:
             gx, gy, gz = -gx, -gy, -gz
-    bx, by, bz = blinn(Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, T_u, T_v)
+    bx, by, bz = blinn(fr, T_u, T_v)
     return T, gx, gy, gz, bx, by, bz
 
 
 @parallel_kernel
-def hit_attributes(kind, sp, A, interp, periodic, U, V, bump, out_T, out_n, out_s):
-    """T, geometric normal (``bump``: the base normal N) and Blinn normal at (U, V), local frame."""
+def hit_attributes(obj, U, V, bump, out_T, out_n, out_s):
+    """T, geometric normal (``bump``: the base normal N) and Blinn normal at (U, V), local frame,
+    of the ``ObjectRecord`` obj."""
+    kind, sp, A, interp, periodic = obj.kind, obj.sp, obj.heights, obj.interp, obj.periodic
     n = U.shape[0]
     for r in prange(n):
         T, gx, gy, gz, bx, by, bz = _attributes_at(kind, sp, A, interp, periodic, U[r], V[r], bump)
@@ -133,76 +106,56 @@ def hit_attributes(kind, sp, A, interp, periodic, U, V, bump, out_T, out_n, out_
 
 
 @parallel_kernel
-def fill_hits(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, graze_cos, graze_bit, workers,
-              out_pos, out_n, out_s, out_T, out_uv, out_obj, out_flags):
+def fill_hits(obj, k, bump, O, D, t, obj_id, uv, graze_cos, graze_bit, workers, out):
     """The ``Hits`` fields of the rows of O, D that hit object ``k`` (``obj_id == k``,
-    finite ``t``), in one pass: position O + t D, the world normals (``M``: the
-    object's normal matrix; ``idm.scene.Transform.normal_to_world``), T, uv, the
-    object id and (``graze_bit`` != 0) the grazing flag: |D / |D| . normal| below
-    ``graze_cos``, summed as numpy's ``norm`` and ``sum`` along a row do.  Chunks of
-    ``FILL_CHUNK`` rows are dealt round-robin to ``workers`` threads
+    finite ``t``; ``obj`` its ``ObjectRecord``), in one pass, into ``out`` (the
+    ``HitArrays`` of the ``Hits``): position O + t D, the world normals (by the object's
+    normal matrix), height T, uv, the object id and (``graze_bit`` != 0) the grazing flag:
+    |D / |D| . normal| below ``graze_cos``, summed as numpy's ``norm`` and ``sum`` along a
+    row do (``bump``: the geometric normal is the base normal N).  Chunks of ``FILL_CHUNK``
+    rows are dealt round-robin to ``workers`` threads
     (``idm._numba_config.interleaved_workers``): the hit rows sit together.  The pass of
     object 0 also gives every row it does not fill the miss values of ``Hits.empty`` (NaN
     geometry, object id -1), so the outputs need no filling beforehand; the later objects'
-    passes overwrite their own rows."""
+    passes overwrite their own rows.  (The records are unpacked here, outside the parallel
+    loop, so the loop sees plain arrays that do not alias.)"""
+    kind, sp, A, interp, periodic, M = obj.kind, obj.sp, obj.heights, obj.interp, obj.periodic, obj.normal_matrix
+    out_pos, out_n, out_s, out_T = out.position, out.normal, out.shading_normal, out.height
+    out_uv, out_obj, out_flags = out.uv, out.object_id, out.flags
     n = O.shape[0]
     nchunks, nt = dealt_chunks(n, FILL_CHUNK, workers)
     for w in prange(nt):
         for c in range(w, nchunks, nt):
             lo, hi = chunk_rows(c, FILL_CHUNK, n)
             for r in range(lo, hi):
-                _fill_row(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, graze_cos, graze_bit,
-                          out_pos, out_n, out_s, out_T, out_uv, out_obj, out_flags, r)
+                if obj_id[r] != k or not math.isfinite(t[r]):
+                    if k == 0:                # the first pass writes every other row's miss values
+                        out_pos[r, 0], out_pos[r, 1], out_pos[r, 2] = np.nan, np.nan, np.nan
+                        out_n[r, 0], out_n[r, 1], out_n[r, 2] = np.nan, np.nan, np.nan
+                        out_s[r, 0], out_s[r, 1], out_s[r, 2] = np.nan, np.nan, np.nan
+                        out_T[r] = np.nan
+                        out_uv[r, 0], out_uv[r, 1] = np.nan, np.nan
+                        out_obj[r] = -1
+                    continue
+                tr = t[r]
+                dx, dy, dz = D[r, 0], D[r, 1], D[r, 2]
+                out_pos[r, 0], out_pos[r, 1], out_pos[r, 2] = O[r, 0] + tr * dx, O[r, 1] + tr * dy, O[r, 2] + tr * dz
+                u, v = uv[r, 0], uv[r, 1]
+                T, gx, gy, gz, bx, by, bz = _attributes_at(kind, sp, A, interp, periodic, u, v, bump)
+                nx, ny, nz = unit_map(M, gx, gy, gz)
+                out_n[r, 0], out_n[r, 1], out_n[r, 2] = nx, ny, nz
+                out_s[r, 0], out_s[r, 1], out_s[r, 2] = unit_map(M, bx, by, bz)
+                out_T[r] = T
+                out_uv[r, 0], out_uv[r, 1] = u, v
+                out_obj[r] = k
+                if graze_bit != 0:
+                    dl = math.sqrt(dx * dx + dy * dy + dz * dz)
+                    cg = abs(dx / dl * nx + dy / dl * ny + dz / dl * nz)
+                    if cg < graze_cos:
+                        out_flags[r] |= graze_bit
 
 
 FILL_CHUNK = 64
-
-
-@kernel(inline="always")
-def _fill_row(kind, sp, A, interp, periodic, bump, M, k, O, D, t, obj_id, uv, graze_cos, graze_bit,
-              out_pos, out_n, out_s, out_T, out_uv, out_obj, out_flags, r):
-    """``fill_hits`` for row r."""
-    if obj_id[r] != k or not math.isfinite(t[r]):
-        if k == 0:                # the first pass writes every other row's miss values (see fill_hits)
-            out_pos[r, 0], out_pos[r, 1], out_pos[r, 2] = np.nan, np.nan, np.nan
-            out_n[r, 0], out_n[r, 1], out_n[r, 2] = np.nan, np.nan, np.nan
-            out_s[r, 0], out_s[r, 1], out_s[r, 2] = np.nan, np.nan, np.nan
-            out_T[r] = np.nan
-            out_uv[r, 0], out_uv[r, 1] = np.nan, np.nan
-            out_obj[r] = -1
-        return
-    tr = t[r]
-    dx, dy, dz = D[r, 0], D[r, 1], D[r, 2]
-    out_pos[r, 0], out_pos[r, 1], out_pos[r, 2] = O[r, 0] + tr * dx, O[r, 1] + tr * dy, O[r, 2] + tr * dz
-    u, v = uv[r, 0], uv[r, 1]
-    T, gx, gy, gz, bx, by, bz = _attributes_at(kind, sp, A, interp, periodic, u, v, bump)
-    nx, ny, nz = unit_map(M, gx, gy, gz)
-    out_n[r, 0], out_n[r, 1], out_n[r, 2] = nx, ny, nz
-    out_s[r, 0], out_s[r, 1], out_s[r, 2] = unit_map(M, bx, by, bz)
-    out_T[r] = T
-    out_uv[r, 0], out_uv[r, 1] = u, v
-    out_obj[r] = k
-    if graze_bit != 0:
-        dl = math.sqrt(dx * dx + dy * dy + dz * dz)
-        c = abs(dx / dl * nx + dy / dl * ny + dz / dl * nz)
-        if c < graze_cos:
-            out_flags[r] |= graze_bit
-
-
-@kernel(inline="always")
-def blinn(Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, T_u, T_v):
-    """Unit Blinn normal |S_u x S_v| N + T_u (N x S_v) - T_v (N x S_u) (N where it vanishes)."""
-    cx, cy, cz = _cross(sux, suy, suz, svx, svy, svz)
-    nl = math.sqrt(cx * cx + cy * cy + cz * cz)
-    ax, ay, az = _cross(Nx, Ny, Nz, svx, svy, svz)
-    bx, by, bz = _cross(Nx, Ny, Nz, sux, suy, suz)
-    bnx = nl * Nx + T_u * ax - T_v * bx
-    bny = nl * Ny + T_u * ay - T_v * by
-    bnz = nl * Nz + T_u * az - T_v * bz
-    ln = math.sqrt(bnx * bnx + bny * bny + bnz * bnz)
-    if ln > 0.0 and math.isfinite(ln):
-        return bnx / ln, bny / ln, bnz / ln
-    return Nx, Ny, Nz
 
 
 @kernel

@@ -219,8 +219,8 @@ def _fill_hits(scene, hits, origins, directions, t, obj_id, uv, bump=False, thre
     hit, and (not ``bump``) the GRAZING flag, per object in one kernel pass
     (``_kernels_render.fill_hits``; the numba twin of ``shading.fill_attributes``, same
     contract formulas; ``bump``: the geometric normal is the base surface's N)."""
+    from ._kernels_model import hit_arrays, object_record
     from ._kernels_render import fill_hits
-    from .texture._kernels import INTERP_CODES
 
     O = np.ascontiguousarray(origins, dtype=np.float64)
     D = np.ascontiguousarray(directions, dtype=np.float64)
@@ -228,15 +228,12 @@ def _fill_hits(scene, hits, origins, directions, t, obj_id, uv, bump=False, thre
     obj_id = np.ascontiguousarray(obj_id, dtype=np.int64)
     uv = np.ascontiguousarray(uv, dtype=np.float64)
     graze = 0 if bump else int(_hits.GRAZING)
+    out = hit_arrays(hits)
     with parallel_region(threads):
         for k, obj in enumerate(scene.objects):
-            kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
             with np.errstate(invalid="ignore", divide="ignore"):
-                fill_hits(kind, sp, obj.texture.heights, INTERP_CODES[obj.texture.interpolation],
-                          bool(obj.texture.periodic_u), bool(bump), np.ascontiguousarray(obj.transform.normal_matrix),
-                          k, O, D, t, obj_id, uv, GRAZING_COS, graze, interleaved_workers(len(O)),
-                          hits.position, hits.normal,
-                          hits.shading_normal, hits.height, hits.uv, hits.object_id, hits.flags)
+                fill_hits(object_record(obj), k, bool(bump), O, D, t, obj_id, uv, GRAZING_COS, graze,
+                          interleaved_workers(len(O)), out)
 
 
 def _make_hits(scene, origins, directions, t, obj_id, uv, flags, steps, threads=None, bump=False):

@@ -66,7 +66,7 @@ def shade(scene, hits, directions, shadow, shading_normal=None):
     (``idm._kernels_frame.shade_rows``, the numbers of the numpy expressions of this
     formula bit for bit).
     """
-    from ._kernels_frame import DIRECTIONAL_LIGHT, POINT_LIGHT, shade_rows
+    from ._kernels_frame import DIRECTIONAL_LIGHT, POINT_LIGHT, Lighting, shade_rows
     from ._numba_config import interleaved_workers
 
     n_rays = len(hits)
@@ -83,8 +83,8 @@ def shade(scene, hits, directions, shadow, shading_normal=None):
                    f64(hits.shading_normal if shading_normal is None else shading_normal), f64(directions),
                    f64(hits.position), np.ascontiguousarray(hits.object_id, dtype=np.int64),
                    np.ascontiguousarray(shadow, dtype=np.bool_).reshape(n_rays, len(scene.lights)),
-                   float(scene.ambient), f64(np.broadcast_to(scene.background, (3,))), albedo, kinds, vectors,
-                   intensity, interleaved_workers(n_rays), image)
+                   Lighting(float(scene.ambient), f64(np.broadcast_to(scene.background, (3,))), albedo, kinds,
+                            vectors, intensity), interleaved_workers(n_rays), image)
     return image
 
 

@@ -19,6 +19,7 @@ v 16, primID 17, geomID 18, instID 19 (instPrimID 20 where built with instance a
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from llvmlite import ir
@@ -33,6 +34,13 @@ INVALID = np.uint32(0xFFFFFFFF)
 FAR = np.float32(1e37)
 """tfar of a nearest-hit ray (embreex's)."""
 F32_MAX = 3.4028234663852886e38
+
+EmbreeRays = namedtuple("EmbreeRays", "origins directions lengths centre unit")
+EmbreeRays.__doc__ = """Rays (O[r], D[r] / L[r]) (world, (n, 3); L empty: D is unit) and the frame Embree's
+scene is built in: world x -> (x - centre) * unit."""
+Nearest = namedtuple("Nearest", "geom prim bu bv")
+Nearest.__doc__ = """``intersect_rays``' answers per ray: geometry and primitive ids (-1 on a miss) and
+Embree's barycentrics (0 on a miss)."""
 
 
 @intrinsic
@@ -64,8 +72,10 @@ def direction(D, L, r, j):
 
 
 @kernel
-def _set_ray(buf, words, s, O, D, L, r, centre, unit, tfar):
-    """Slot ``s`` (``buf`` float32, ``words`` its uint32 view) gets ray r in Embree's frame."""
+def _set_ray(buf, words, s, rays, r, tfar):
+    """Slot ``s`` (``buf`` float32, ``words`` its uint32 view) gets ray r of the ``EmbreeRays``
+    in Embree's frame."""
+    O, D, L, centre, unit = rays
     for j in range(3):
         x = (O[r, j] - centre[j]) * unit
         buf[s, j] = np.float32(min(max(x, -F32_MAX), F32_MAX))
@@ -83,12 +93,13 @@ def _set_ray(buf, words, s, O, D, L, r, centre, unit, tfar):
 
 
 @kernel
-def _intersect_span(fn, scene, buf, s, lo, hi, O, D, L, centre, unit, geom, prim, bu, bv):
+def _intersect_span(fn, scene, buf, s, lo, hi, rays, out):
     # the uint32 view is made here, from the one buffer: two array arguments of a parallel
     # loop are taken not to alias, and the view must be seen to share the call's memory
     words = buf.view(np.uint32)
+    geom, prim, bu, bv = out
     for r in range(lo, hi):
-        _set_ray(buf, words, s, O, D, L, r, centre, unit, FAR)
+        _set_ray(buf, words, s, rays, r, FAR)
         _rtc_call(fn, scene, buf, s)
         g = words[s, 18]
         if g == INVALID:
@@ -98,35 +109,34 @@ def _intersect_span(fn, scene, buf, s, lo, hi, O, D, L, centre, unit, geom, prim
 
 
 @kernel
-def _occluded_span(fn, scene, buf, s, lo, hi, O, D, L, far, centre, unit, blocked):
+def _occluded_span(fn, scene, buf, s, lo, hi, rays, far, blocked):
     words = buf.view(np.uint32)
+    unit = rays.unit
     for r in range(lo, hi):
-        _set_ray(buf, words, s, O, D, L, r, centre, unit, np.float32(far[r] * unit))
+        _set_ray(buf, words, s, rays, r, np.float32(far[r] * unit))
         _rtc_call(fn, scene, buf, s)
         blocked[r] = buf[s, 8] < 0.0          # Embree 4 marks an occluded ray with tfar = -inf
 
 
 @parallel_kernel
-def intersect_rays(fn, scene, buf, O, D, L, centre, unit, geom, prim, bu, bv):
-    """Nearest hit of rays (O[r], D[r] / L[r]) (world; L empty: D is unit) on the scene: geom,
-    prim (-1 on a miss) and Embree's barycentrics bu, bv (0 on a miss).  ``buf``: (slots,
-    SLOT_WORDS) float32, 16-byte aligned; slot s traces the s-th of ``slots`` equal spans of
-    the rays."""
-    n = O.shape[0]
+def intersect_rays(fn, scene, buf, rays, out):
+    """Nearest hit of the ``EmbreeRays`` on the scene, into the ``Nearest`` arrays ``out``:
+    geom, prim (-1 on a miss) and Embree's barycentrics bu, bv (0 on a miss).  ``buf``:
+    (slots, SLOT_WORDS) float32, 16-byte aligned; slot s traces the s-th of ``slots`` equal
+    spans of the rays."""
+    n = rays.origins.shape[0]
     slots = buf.shape[0]
     for s in prange(slots):
-        _intersect_span(fn, scene, buf, s, s * n // slots, (s + 1) * n // slots, O, D, L, centre, unit,
-                        geom, prim, bu, bv)
+        _intersect_span(fn, scene, buf, s, s * n // slots, (s + 1) * n // slots, rays, out)
 
 
 @parallel_kernel
-def occluded_rays(fn, scene, buf, O, D, L, far, centre, unit, blocked):
+def occluded_rays(fn, scene, buf, rays, far, blocked):
     """Whether anything lies on each ray between 0 and far[r] (world units); as ``intersect_rays``."""
-    n = O.shape[0]
+    n = rays.origins.shape[0]
     slots = buf.shape[0]
     for s in prange(slots):
-        _occluded_span(fn, scene, buf, s, s * n // slots, (s + 1) * n // slots, O, D, L, far, centre, unit,
-                       blocked)
+        _occluded_span(fn, scene, buf, s, s * n // slots, (s + 1) * n // slots, rays, far, blocked)
 
 
 @parallel_kernel

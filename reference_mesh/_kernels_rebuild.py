@@ -6,37 +6,54 @@ triangle Embree found (``barycentrics``: Moller-Trumbore, weights clipped to the
 triangle and renormalised, Embree's own where the determinant vanishes), the hit
 point, uv and T interpolated from the vertices, t along the unit direction, the
 facet normal oriented to the side of the surface normal N (N itself where the
-facet is degenerate), and the Blinn shading normal at the interpolated uv (the
-formulas of ``idm._kernels_render``), both mapped to world by the object's normal
-matrix.  Rays are independent, so results do not depend on the thread count.
+facet is degenerate), and the Blinn shading normal at the interpolated uv (the shared
+model's ``idm.surfaces._kernels.frame`` and ``idm._kernels_model.blinn``), both mapped to
+world by the object's normal matrix.  Rays are independent, so results do not depend on
+the thread count.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 from numba import prange
 
-from idm._kernels_render import _cross, _frame, blinn
+from idm._kernels_model import blinn
 from idm._kernels_transform import unit_map
 from idm._numba_config import parallel_kernel
+from idm.surfaces._kernels import cross, frame
 from idm.texture._kernels import reconstruct
 
 from ._kernels_embree import direction
 
+MeshArrays = namedtuple("MeshArrays", "vertices faces uv height bound")
+MeshArrays.__doc__ = """One object's mesh for ``rebuild``: (nv, 3) world vertices, (nf, 3) faces, (nv, 2)
+uv and (nv,) T per vertex, and (nf,) the faces' certified bounds (or empty)."""
+EmbreeHits = namedtuple("EmbreeHits", "prim bu bv")
+EmbreeHits.__doc__ = """Embree's answer per ray: the primitive id and the barycentrics (u, v)."""
+RayArrays = namedtuple("RayArrays", "origins directions lengths")
+RayArrays.__doc__ = """Rays (n, 3) origins and directions, world; lengths (n,) of the directions, or
+empty where they are unit (``_kernels_embree.direction``)."""
+
 
 @parallel_kernel
-def rebuild(P, F, UV, HT, src, dst, prim, bu, bv, O, D, L, kind, sp, A, interp, periodic, Mn, bound, object_id,
-            out_hit, out_pos, out_t, out_uv, out_h, out_n, out_s, out_id, out_reach):
-    """For each i, fill row r = dst[i] of the out_* arrays (the ``Hits`` fields themselves)
-    for the hit of ray (O[q], D[q] / L[q]) (L empty: D is unit) on face F[prim[q]], q = src[i].
-
-    P (nv, 3) world vertices, F (nf, 3) faces, UV (nv, 2), HT (nv,) per-vertex uv and
-    T; bu, bv Embree's barycentrics; kind, sp the packed surface; A, interp,
-    periodic the texture; Mn (3, 3) the normal matrix (local -> world); object_id goes to
-    out_id and True to out_hit.  bound (nf,): the faces' certified bounds, or empty; then
-    out_reach[r] gets bound / |cos| of the ray against the facet (how far beyond the hit it
-    leaves the bound slab; inf for a degenerate facet)."""
+def rebuild(mesh, src, dst, found, rays, obj, object_id, out, out_reach):
+    """For each i, fill row r = dst[i] of ``out`` (the ``HitArrays`` of a ``Hits``: hit,
+    position, t, uv, height, normal, shading_normal, object_id) for the hit of ray
+    (O[q], D[q] / L[q]) (``rays``, a ``RayArrays``; L empty: D is unit) on face
+    F[prim[q]], q = src[i], of ``mesh`` (``MeshArrays``), with ``found`` Embree's answers
+    (``EmbreeHits``) and ``obj`` the object's ``idm._kernels_model.ObjectRecord`` (surface,
+    texture, normal matrix: local -> world); object_id goes to out.object_id and True to
+    out.hit.  Where the mesh has certified bounds (not empty), out_reach[r] gets bound /
+    |cos| of the ray against the facet (how far beyond the hit it leaves the bound slab;
+    inf for a degenerate facet).  (The records are unpacked here, outside the parallel loop.)"""
+    P, F, UV, HT, bound = mesh.vertices, mesh.faces, mesh.uv, mesh.height, mesh.bound
+    prim, bu, bv = found.prim, found.bu, found.bv
+    O, D, L = rays.origins, rays.directions, rays.lengths
+    kind, sp, A, interp, periodic, Mn = obj.kind, obj.sp, obj.heights, obj.interp, obj.periodic, obj.normal_matrix
+    out_hit, out_pos, out_t, out_uv, out_h = out.hit, out.position, out.t, out.uv, out.height
+    out_n, out_s, out_id = out.normal, out.shading_normal, out.object_id
     for i in prange(src.shape[0]):
         q, r = src[i], dst[i]
         f = prim[q]
@@ -47,10 +64,10 @@ def rebuild(P, F, UV, HT, src, dst, prim, bu, bv, O, D, L, kind, sp, A, interp, 
         ox, oy, oz = O[q, 0], O[q, 1], O[q, 2]
         dx, dy, dz = direction(D, L, q, 0), direction(D, L, q, 1), direction(D, L, q, 2)
         # float64 Moller-Trumbore on the triangle Embree found
-        px, py, pz = _cross(dx, dy, dz, e2x, e2y, e2z)
+        px, py, pz = cross(dx, dy, dz, e2x, e2y, e2z)
         det = e1x * px + e1y * py + e1z * pz
         tx, ty, tz = ox - p0x, oy - p0y, oz - p0z
-        qx, qy, qz = _cross(tx, ty, tz, e1x, e1y, e1z)
+        qx, qy, qz = cross(tx, ty, tz, e1x, e1y, e1z)
         if det != 0.0 and math.isfinite(det):
             w1 = (tx * px + ty * py + tz * pz) / det
             w2 = (dx * qx + dy * qy + dz * qz) / det
@@ -73,11 +90,11 @@ def rebuild(P, F, UV, HT, src, dst, prim, bu, bv, O, D, L, kind, sp, A, interp, 
         out_h[r] = (w0 * HT[i0] + w2 * HT[i2]) + w1 * HT[i1]
         # surface frame at (u, v): N for the facet's side, Blinn for shading
         _, T_u, T_v = reconstruct(A, interp, periodic, u, v)
-        Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, _, _, _, _, _, _ = _frame(kind, sp, u, v)
-        nx, ny, nz = unit_map(Mn, Nx, Ny, Nz)
-        bx, by, bz = blinn(Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, T_u, T_v)
+        fr = frame(kind, sp, u, v)
+        nx, ny, nz = unit_map(Mn, fr.nx, fr.ny, fr.nz)
+        bx, by, bz = blinn(fr, T_u, T_v)
         out_s[r, 0], out_s[r, 1], out_s[r, 2] = unit_map(Mn, bx, by, bz)
-        fx, fy, fz = _cross(e1x, e1y, e1z, e2x, e2y, e2z)
+        fx, fy, fz = cross(e1x, e1y, e1z, e2x, e2y, e2z)
         # scaled by its largest component before the norm (|facet|^2 of a huge triangle
         # would overflow to inf)
         big = max(abs(fx), abs(fy), abs(fz))

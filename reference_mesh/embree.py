@@ -244,7 +244,7 @@ class EmbreeTracer:
         u, v : (n,) float64
             Embree's barycentrics: the hit is ``(1 - u - v) p0 + u p1 + v p2`` (0 on a miss).
         """
-        from ._kernels_embree import intersect_rays
+        from ._kernels_embree import EmbreeRays, Nearest, intersect_rays
 
         origins, directions = _rays(origins), _rays(directions)
         n = len(origins)
@@ -252,8 +252,9 @@ class EmbreeTracer:
         bu, bv = np.empty(n), np.empty(n)
         lengths = np.empty(0) if lengths is None else np.ascontiguousarray(lengths, dtype=np.float64)
         if n:
-            self._cast(intersect_rays, self._lib.intersect1, n, threads, origins, directions, lengths, self.centre,
-                       float(self.unit), geom_id, prim_id, bu, bv)
+            self._cast(intersect_rays, self._lib.intersect1, n, threads,
+                       EmbreeRays(origins, directions, lengths, self.centre, float(self.unit)),
+                       Nearest(geom_id, prim_id, bu, bv))
         return geom_id, prim_id, bu, bv
 
     def occluded(self, origins, directions, tfar, threads=None):
@@ -272,15 +273,15 @@ class EmbreeTracer:
         (n,) bool
             True where the segment is blocked.
         """
-        from ._kernels_embree import occluded_rays
+        from ._kernels_embree import EmbreeRays, occluded_rays
 
         origins, directions = _rays(origins), _rays(directions)
         far = np.ascontiguousarray(tfar, dtype=np.float64)
         n = len(origins)
         blocked = np.zeros(n, bool)
         if n:
-            self._cast(occluded_rays, self._lib.occluded1, n, threads, origins, directions, np.empty(0), far,
-                       self.centre, float(self.unit), blocked)
+            self._cast(occluded_rays, self._lib.occluded1, n, threads,
+                       EmbreeRays(origins, directions, np.empty(0), self.centre, float(self.unit)), far, blocked)
         return blocked
 
 

@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from idm._kernels_model import hit_arrays, object_record
 from idm._numba_config import parallel_region
-from idm.surfaces import _kernels as geo
-from idm.texture._kernels import INTERP_CODES
 
 
 def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, reach=None, threads=None,
@@ -25,23 +24,20 @@ def fill_object(obj, obj_mesh, hits, rows, prim, bu, bv, origins, directions, re
     chunk's own arrays, read in place: no gathered copies).  ``lengths``: the directions are not
     unit, these are their lengths (divided by in the kernel, as ``trace.check_rays`` would).
     The kernel writes the ``Hits`` fields directly."""
-    from ._kernels_rebuild import rebuild
+    from ._kernels_rebuild import EmbreeHits, MeshArrays, RayArrays, rebuild
 
     rows = np.ascontiguousarray(rows, np.int64)
     take = np.arange(len(rows)) if take is None else np.ascontiguousarray(take, np.int64)
-    kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
-    tex = obj.texture
     with_reach = reach is not None and obj_mesh.bound is not None
     bound = np.ascontiguousarray(obj_mesh.bound, np.float64) if with_reach else np.empty(0)
     out_reach = reach if with_reach else np.empty(0)
     f64 = np.float64
+    mesh = MeshArrays(np.ascontiguousarray(obj_mesh.vertices, f64), np.ascontiguousarray(obj_mesh.faces),
+                      np.ascontiguousarray(obj_mesh.uv, f64), np.ascontiguousarray(obj_mesh.height, f64), bound)
+    found = EmbreeHits(np.ascontiguousarray(prim, np.int64), np.ascontiguousarray(bu, f64),
+                       np.ascontiguousarray(bv, f64))
+    rays = RayArrays(np.ascontiguousarray(origins, f64), np.ascontiguousarray(directions, f64),
+                     np.empty(0) if lengths is None else np.ascontiguousarray(lengths, f64))
     with parallel_region(threads):
-        rebuild(np.ascontiguousarray(obj_mesh.vertices, f64), np.ascontiguousarray(obj_mesh.faces),
-                np.ascontiguousarray(obj_mesh.uv, f64), np.ascontiguousarray(obj_mesh.height, f64), take, rows,
-                np.ascontiguousarray(prim, np.int64), np.ascontiguousarray(bu, f64), np.ascontiguousarray(bv, f64),
-                np.ascontiguousarray(origins, f64), np.ascontiguousarray(directions, f64),
-                np.empty(0) if lengths is None else np.ascontiguousarray(lengths, f64), kind, sp,
-                np.ascontiguousarray(tex.heights, f64), INTERP_CODES[tex.interpolation], bool(tex.periodic_u),
-                np.ascontiguousarray(obj.transform.normal_matrix), bound, int(obj_mesh.object_id),
-                hits.hit, hits.position, hits.t, hits.uv, hits.height, hits.normal, hits.shading_normal,
-                hits.object_id, out_reach)
+        rebuild(mesh, take, rows, found, rays, object_record(obj), int(obj_mesh.object_id), hit_arrays(hits),
+                out_reach)

@@ -251,11 +251,11 @@ def texture_derivative_bounds(texture):
     cell ``j = c`` on a periodic texture (``Wc = W``), ``j = c - 1`` on a clamped one
     (``Wc = W + 1``).  Derivatives are with respect to u and v (not texel units).
     """
-    from idm.texture.reconstruction import _padded_cells
+    from idm.texture.reconstruction import padded_cells
 
     A = texture.heights
     H, W = A.shape
-    P = _padded_cells(A, texture.periodic_u, 2)          # P[r, c] = A[r - 2, c - 2]
+    P = padded_cells(A, texture.periodic_u, 2)          # P[r, c] = A[r - 2, c - 2]
     lo, hi = texture.cell_bounds()
     interp = texture.interpolation
     if interp in ("bilinear", "midpoint4"):

@@ -192,7 +192,8 @@ def test_segment_extent_contains_sampled_points(surface, fast):
             ea, eb = (geo.point_record(kind, sp, ox, oy, oz, *d[k], t) for t in (a, b))
             for f, e in zip(ra + rb, ea + eb):
                 assert abs(f - e) <= 1e-12 or abs(abs(f - e) - 1.0) <= 1e-12, k
-            ext = geo.segment_extent_line(kind, sp, ox, oy, oz, *d[k], lc, a, b, *ra, *rb)
+            ext = geo.segment_extent_line(kind, sp, ox, oy, oz, *d[k], lc, geo.SegmentEnd(a, *ra),
+                                          geo.SegmentEnd(b, *rb))
         _assert_extent_holds(s, (ox, oy, oz), d[k], a, b, ext, k)
 
 
@@ -438,17 +439,16 @@ def test_cone_sublevel_is_the_offset_cone():
 @pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
 def test_hit_attributes_match_the_scene_model(surface, interpolation):
     """The numba attributes of idm.render equal shading.surface_attributes (poles included)."""
+    from idm._kernels_model import object_record
     from idm._kernels_render import hit_attributes
     from idm.shading import surface_attributes
 
     sc = _scene(surface, interpolation)
     obj = sc.objects[0]
-    kind, sp = geo.pack_surface(obj.surface, 0.0, 0.0)
     u = np.concatenate([RNG.random(300), [0.0, 0.5, 0.25, 0.999999]])
     v = np.concatenate([RNG.random(300), [0.0, 1.0, 0.0, 1.0]])
     T, n, s = np.empty(len(u)), np.empty((len(u), 3)), np.empty((len(u), 3))
-    hit_attributes(kind, sp, obj.texture.heights, rec.INTERP_CODES[interpolation], obj.texture.periodic_u,
-                   u, v, False, T, n, s)
+    hit_attributes(object_record(obj), u, v, False, T, n, s)
     n_ref, s_ref, T_ref = surface_attributes(obj, np.column_stack([u, v]))
     np.testing.assert_allclose(T, T_ref, rtol=0, atol=1e-14)
     np.testing.assert_allclose(obj.transform.normal_to_world(n), n_ref, rtol=0, atol=1e-12)

@@ -597,7 +597,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             nev = _rec(ev, nev, EV_BUDGET, 0, top, tc + a, tc + b, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, 0.0, 0.0)
             break
         h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent_line(
-            kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, ra, ub, vb, hb, rb)
+            kind, sp, ox, oy, oz, dx, dy, dz, lc, geo.SegmentEnd(a, ua, va, ha, ra), geo.SegmentEnd(b, ub, vb, hb, rb))
         if kind != geo.SPHERE:
             if v_hi < 0.0 or v_lo > 1.0 or (plane and (u_lo + u_len < 0.0 or u_lo > 1.0)):
                 nev = _rec(ev, nev, EV_SEGMENT, DEC_DOMAIN, top, tc + a, tc + b, h_lo, h_hi, 0.0, 0.0,
@@ -615,8 +615,8 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                     k = pushed - 1
                     e_b = ivl[k, 1]
                     _, _, e_lo, e_len, f_lo, f_hi = geo.segment_extent_line(
-                        kind, sp, ox, oy, oz, dx, dy, dz, lc, a, e_b, ua, va, ha, ra, ivl[k, 6], ivl[k, 7],
-                        ivl[k, 8], ivl[k, 9])
+                        kind, sp, ox, oy, oz, dx, dy, dz, lc, geo.SegmentEnd(a, ua, va, ha, ra),
+                        geo.SegmentEnd(e_b, ivl[k, 6], ivl[k, 7], ivl[k, 8], ivl[k, 9]))
                 if _continuous_g(kind, periodic, e_lo, e_len, f_lo, f_hi):
                     return tc + 0.5 * (a + e_b), np.nan, np.nan, flags, steps, nev
         x_lo = u_lo * xW - 0.5
@@ -810,8 +810,8 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                 ub, vb, hb, rb = u_hit, v_hit, h_hit, r_hit
             else:
                 ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
-        flags |= geo.range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b,
-                                      ua, va, ha, ra, ub, vb, hb, rb, H)
+        flags |= geo.range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, geo.SegmentEnd(a, ua, va, ha, ra),
+                                      geo.SegmentEnd(b, ub, vb, hb, rb), H)
     if t_hit < INF:
         return tc + t_hit, u_hit, v_hit, flags, steps, nev
     return INF, np.nan, np.nan, flags, steps, nev

@@ -66,23 +66,28 @@ Functions (all ``@njit``; scalars in, tuples out):
     ``sqrt``), within ``FAST_TURN_PAD`` / ``POINT_PAD``: for segment bounds only
     (``segment_extent_line`` pads for them); never for g.
 ``point_record(kind, sp, o, d, t) -> (u, v, h, rho)`` and
-``segment_extent_cached(kind, sp, o, d, a, b, *record_a, *record_b)``
-    the same from the cached records of the two ends (one new point per split);
-    ``line_constants(kind, sp, o, d)`` and ``segment_extent_line(kind, sp, o, d,
-    lc, a, b, *record_a, *record_b)`` split it into what depends on the line only
-    (lengths, the closest approaches to the centre and the axis, the latitude
-    extremum: computed once per ray) and the per-segment rest; same numbers.
+``segment_extent_cached(kind, sp, o, d, end_a, end_b)``
+    the same from the cached records of the two ends, ``SegmentEnd(t, u, v, h, rho)``
+    (one new point per split); ``line_constants(kind, sp, o, d) -> LineConstants`` and
+    ``segment_extent_line(kind, sp, o, d, lc, end_a, end_b)`` split it into what depends
+    on the line only (lengths, the closest approaches to the centre and the axis, the
+    latitude extremum: computed once per ray) and the per-segment rest; same numbers.
 ``segment_rates(kind, sp, o, d, a, b) -> (dh_lo, dh_hi, du_lo, du_hi, dv_lo, dv_hi)``
     intervals of dh/dt, du/dt, dv/dt on ``[a, b]`` (inf where unbounded).
 ``range_flags(kind, sp, o, d, a, b, H) -> flags``
     pole / equator / seam / turning-point flags of the ray on ``[a, b]``;
-    ``range_flags_line(kind, sp, o, d, lc, a, b, *record_a, *record_b, H)`` the same
+    ``range_flags_line(kind, sp, o, d, lc, end_a, end_b, H)`` the same
     from the line constants and the end records.
+``frame(kind, sp, u, v) -> TangentFrame``, ``cross(ax, ay, az, bx, by, bz)``
+    the surface's frame at (u, v) -- ``Surface.N``, ``S_u``, ``S_v``, ``N_u``, ``N_v`` -- and the
+    cross product of two vectors given as 6 scalars; every engine's normals start from
+    these (``idm._kernels_model.blinn``, the reference mesh's rebuild).
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 
@@ -109,6 +114,14 @@ OPEN_END = _hits.OPEN_END
 TURNING_POINT = _hits.TURNING_POINT
 
 INF = np.inf
+
+SegmentEnd = namedtuple("SegmentEnd", "t u v h rho")
+SegmentEnd.__doc__ = """One end of a ray segment: its parameter t and the ``point_record`` (u, v, h, rho) there."""
+LineConstants = namedtuple("LineConstants", "dl ol oxy dxy A2 B2 cz tc qc ts vs")
+LineConstants.__doc__ = """What ``segment_extent_line`` needs of a line alone (``line_constants``)."""
+TangentFrame = namedtuple("TangentFrame", "nx ny nz sux suy suz svx svy svz nux nuy nuz nvx nvy nvz")
+TangentFrame.__doc__ = """The surface's frame at (u, v) (``frame``): the unit normal N, the tangents S_u,
+S_v and the derivatives N_u, N_v of N, local frame."""
 
 
 def surface_code(surface):
@@ -447,12 +460,12 @@ def domain_intervals(kind, sp, ox, oy, oz, dx, dy, dz):
 
 
 @kernel
-def _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, lo, hi, pad, c, zs):
-    """Shrink a hole {f < c} (f = h, or the cone's z_s when zs) by pad and keep it
-    only if f < c at both (finite) ends, proven despite the rounding of f
-    (``height_pad``): f is convex along the line, so it is then
+def _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, hole, pad, c, zs):
+    """Shrink a hole {f < c} (f = h, or the cone's z_s when zs), the t interval ``hole`` =
+    (lo, hi), by pad and keep it only if f < c at both (finite) ends, proven despite the
+    rounding of f (``height_pad``): f is convex along the line, so it is then
     below c on the whole hole.  Returns (lo, hi), empty as lo > hi."""
-    lo, hi = lo + pad, hi - pad
+    lo, hi = hole[0] + pad, hole[1] - pad
     if not (lo < hi):
         return INF, -INF
     for t in (lo, hi):
@@ -529,7 +542,7 @@ def shell_intervals(kind, sp, ox, oy, oz, dx, dy, dz, t_lo, t_hi, pad, out):
         if not (i_lo <= i_hi):
             flags |= SILHOUETTE
         else:
-            a, b = _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, max(i_lo, lo), min(i_hi, hi),
+            a, b = _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, (max(i_lo, lo), min(i_hi, hi)),
                                   pad, t_min_b, False)
             n = _subtract(n, out, a, b)
     if kind == CONE and n > 0:
@@ -538,8 +551,8 @@ def shell_intervals(kind, sp, ox, oy, oz, dx, dy, dz, t_lo, t_hi, pad, out):
         if z_lo <= z_hi:
             if z_hi > out[0, 0] and z_lo < out[n - 1, 1]:
                 flags |= OPEN_END
-            a, b = _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, max(z_lo, out[0, 0]),
-                                  min(z_hi, out[n - 1, 1]), pad, sp[1], True)
+            a, b = _verified_hole(kind, sp, ox, oy, oz, dx, dy, dz, (max(z_lo, out[0, 0]),
+                                  min(z_hi, out[n - 1, 1])), pad, sp[1], True)
             n = _subtract(n, out, a, b)
     if n > 0 and t_lo > -INF and out[0, 0] == t_lo:
         # the search starts inside the (padded) shell: flag it if truly inside
@@ -659,7 +672,7 @@ def point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, t):
 @kernel
 def line_constants(kind, sp, ox, oy, oz, dx, dy, dz):
     """What ``segment_extent_cached`` needs of the line alone (see ``segment_extent_line``):
-    (|d|, |o|, |o_xy|, |d_xy|, A2, B2, cz, t_c, q_c, t_s, v_s) with t_c the parameter of
+    the ``LineConstants`` (|d|, |o|, |o_xy|, |d_xy|, A2, B2, cz, t_c, q_c, t_s, v_s) with t_c the parameter of
     the closest approach to the centre (sphere) or the axis (cylinder) and q_c the
     distance there (sphere) or the height there (cylinder), t_s / v_s the sphere's
     latitude extremum; NaN where a parameter does not exist (never inside a segment)."""
@@ -688,19 +701,22 @@ def line_constants(kind, sp, ox, oy, oz, dx, dy, dz):
     elif kind == CYLINDER and A2 > 0.0:
         tc = -B2 / A2
         qc = norm2(ox + tc * dx, oy + tc * dy) - sp[0]
-    return dl, ol, oxy, dxy, A2, B2, cz, tc, qc, ts, vs
+    return LineConstants(dl, ol, oxy, dxy, A2, B2, cz, tc, qc, ts, vs)
 
 
 @kernel
-def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b):
-    """``segment_extent`` from the ``point_record`` of both ends."""
+def segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, end_a, end_b):
+    """``segment_extent`` from the ``SegmentEnd`` records of both ends."""
     lc = line_constants(kind, sp, ox, oy, oz, dx, dy, dz)
-    return segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b)
+    return segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, end_a, end_b)
 
 
 @kernel(inline="always")
-def segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b):
-    """``segment_extent_cached`` given ``lc = line_constants(kind, sp, o, d)``."""
+def segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, end_a, end_b):
+    """``segment_extent_cached`` given ``lc = line_constants(kind, sp, o, d)``; the segment
+    is [end_a.t, end_b.t] (``SegmentEnd`` records)."""
+    a, ua, va, ha, rho_a = end_a
+    b, ub, vb, hb, rho_b = end_b
     if kind == PLANE:
         e = POINT_PAD
         return (min(ha, hb), max(ha, hb), min(ua, ub) - e, abs(ub - ua) + 2 * e,
@@ -774,7 +790,8 @@ def segment_extent(kind, sp, ox, oy, oz, dx, dy, dz, a, b):
     """Conservative (h_lo, h_hi, u_lo, u_len, v_lo, v_hi) of the ray on [a, b]."""
     ua, va, ha, ra = point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
     ub, vb, hb, rb = point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
-    return segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, a, b, ua, va, ha, ra, ub, vb, hb, rb)
+    return segment_extent_cached(kind, sp, ox, oy, oz, dx, dy, dz, SegmentEnd(a, ua, va, ha, ra),
+                                 SegmentEnd(b, ub, vb, hb, rb))
 
 
 @kernel(inline="always")
@@ -872,18 +889,19 @@ def range_flags(kind, sp, ox, oy, oz, dx, dy, dz, a, b, H):
     ua, va, ha, ra = point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
     ub, vb, hb, rb = point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
     lc = line_constants(kind, sp, ox, oy, oz, dx, dy, dz)
-    return range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, ra, ub, vb, hb, rb, H)
+    return range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, SegmentEnd(a, ua, va, ha, ra),
+                            SegmentEnd(b, ub, vb, hb, rb), H)
 
 
 @kernel
-def range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, rho_a, ub, vb, hb, rho_b, H):
-    """``range_flags`` given ``lc = line_constants(...)`` and the ``point_record`` of both
-    ends (the search has them): the same flags."""
+def range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, end_a, end_b, H):
+    """``range_flags`` given ``lc = line_constants(...)`` and the ``SegmentEnd`` records of
+    both ends (the search has them): the same flags."""
     flags = 0
+    a, b = end_a.t, end_b.t
     if not (a <= b) or kind == PLANE:
         return flags
-    h_lo, h_hi, ulo, ulen, v_lo, v_hi = segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b,
-                                                            ua, va, ha, rho_a, ub, vb, hb, rho_b)
+    h_lo, h_hi, ulo, ulen, v_lo, v_hi = segment_extent_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, end_a, end_b)
     if ulo + ulen > 1.0 or ulen >= 1.0:
         flags |= SEAM
     dl, ol, oxy, dxy, A2, B2, cz, tc, qc, ts, vs = lc
@@ -908,3 +926,40 @@ def range_flags_line(kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, rho
         if sa * pa + ca * dz < 0.0 < sa * pb + ca * dz:
             flags |= TURNING_POINT
     return flags
+
+
+# --------------------------------------------------------------------------- frames
+
+@kernel(inline="always")
+def frame(kind, sp, u, v):
+    """The ``TangentFrame`` at (u, v): N, S_u, S_v, N_u, N_v (``docs/design.md``, Surfaces;
+    ``Surface.N``, ``Surface.S_u``, ...), local frame."""
+    phi = TWO_PI * u
+    cp, sn = math.cos(phi), math.sin(phi)
+    if kind == SPHERE:
+        R = sp[0]
+        th = math.pi * (v - 0.5)
+        ct, st = math.cos(th), math.sin(th)
+        c = TWO_PI * ct
+        nux, nuy, nuz = -c * sn, c * cp, 0.0
+        nvx, nvy, nvz = math.pi * (-st * cp), math.pi * (-st * sn), math.pi * ct
+        return TangentFrame(ct * cp, ct * sn, st, R * nux, R * nuy, R * nuz, R * nvx, R * nvy, R * nvz,
+                            nux, nuy, nuz, nvx, nvy, nvz)
+    if kind == CYLINDER:
+        R, L = sp[0], sp[3]
+        nux, nuy = TWO_PI * -sn, TWO_PI * cp
+        return TangentFrame(cp, sn, 0.0, R * nux, R * nuy, 0.0, 0.0, 0.0, L, nux, nuy, 0.0, 0.0, 0.0, 0.0)
+    if kind == CONE:
+        L, ca, sa, ta = sp[3], sp[4], sp[5], sp[6]
+        z = sp[1] + v * L
+        c = TWO_PI * z * ta
+        cn = TWO_PI * ca
+        return TangentFrame(ca * cp, ca * sn, -sa, -c * sn, c * cp, 0.0, L * ta * cp, L * ta * sn, L,
+                            -cn * sn, cn * cp, 0.0, 0.0, 0.0, 0.0)
+    return TangentFrame(0.0, 0.0, 1.0, sp[0], 0.0, 0.0, 0.0, sp[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@kernel(inline="always")
+def cross(ax, ay, az, bx, by, bz):
+    """a x b."""
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx

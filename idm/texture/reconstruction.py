@@ -167,8 +167,9 @@ def _padded_rows(A, periodic_u, pad, p0, p1):
     return A[np.ix_(rows, cols)]
 
 
-def _padded_cells(A, periodic_u, pad):
-    """Samples padded by ``pad`` on every side with the wrap/clamp index rules."""
+def padded_cells(A, periodic_u, pad):
+    """Samples padded by ``pad`` on every side with the wrap/clamp index rules: ``P[r, c] =
+    A[r - pad, c - pad]``, rows clamped, columns wrapped (``periodic_u``) or clamped."""
     return _padded_rows(A, periodic_u, pad, 0, A.shape[0] + 2 * pad)
 
 
