@@ -8,7 +8,7 @@ Blinn shading normal, and T, at given (u, v): the same formulas as
 model's kernels (``idm.surfaces._kernels.frame``, ``idm._kernels_model.blinn``); the object
 comes as an ``idm._kernels_model.ObjectRecord``.
 
-``nearer``: one object's answers merged into the nearest so far (``idm.render._nearer``).
+``nearer``: one object's answers merged into the nearest so far (``idm.search.render._nearer``).
 
 ``base_hits``:
 The base surface is the offset surface at height 0, so the ray's hits are the two
