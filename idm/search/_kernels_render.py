@@ -118,7 +118,7 @@ def fill_hits(obj, k, bump, O, D, t, obj_id, uv, graze_cos, graze_bit, workers, 
     object 0 also gives every row it does not fill the miss values of ``Hits.empty`` (NaN
     geometry, object id -1), so the outputs need no filling beforehand; the later objects'
     passes overwrite their own rows.  (The records are unpacked here, outside the parallel
-    loop, so the loop sees plain arrays that do not alias.)"""
+    loop: the loop reads plain arrays.)"""
     kind, sp, A, interp, periodic, M = obj.kind, obj.sp, obj.heights, obj.interp, obj.periodic, obj.normal_matrix
     out_pos, out_n, out_s, out_T = out.position, out.normal, out.shading_normal, out.height
     out_uv, out_obj, out_flags = out.uv, out.object_id, out.flags
