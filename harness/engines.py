@@ -12,6 +12,7 @@ inject a perturbed frame and prove a gate catches it.
 
 from __future__ import annotations
 
+import functools
 import time
 
 import idm.search.render  # noqa: F401  (registers "minmax", "paper", "bump")
@@ -29,13 +30,21 @@ def method_names():
 
 
 def render_engine(scene, engine, **options):
-    """Make the engine registered as ``engine`` for ``scene`` and render its camera view."""
+    """Make the engine registered as ``engine`` for ``scene`` and render its camera view (an engine
+    that is not one of the project's own through ``harness.engine_check.render_checked``)."""
+    from idm.engine import is_builtin
+
+    if not is_builtin(engine):
+        from .engine_check import render_checked
+
+        return render_checked(engine, scene, **options)
     start = time.perf_counter()
     return render_frame(get_engine(engine)(scene, **options), start)
 
 
-RENDERERS = {role: render_engine for role in ROLE_ENGINES}
-"""role -> callable(scene, engine=NAME, **options) -> Frame (what ``harness.service.render`` calls)."""
+RENDERERS = {role: functools.partial(render_engine, engine=name) for role, name in ROLE_ENGINES.items()}
+"""role -> callable(scene, engine=NAME, **options) -> Frame (what ``harness.service.render`` calls;
+``engine`` defaults to the role's own)."""
 
 __all__ = ["BASELINE", "DEFAULT_METHOD", "ORACLE", "REFERENCE", "RENDERERS", "ROLE_ENGINES", "ROLE_TITLES",
            "engine_names", "get_engine", "method_names", "render", "render_engine"]

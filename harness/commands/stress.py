@@ -18,34 +18,37 @@ reported, not fatal, unless ``--fail-on paper`` (or ``all``).  2 on bad input.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
 from idm.search import DEFAULT_METHOD, METHODS
-from idm.texture.reconstruction import INTERPOLATIONS
 
 from ..errors import UsageError
 
 
 def add_arguments(parser):
+    from . import options as O
+
     parser.add_argument("--fast", action="store_true", help="the CI subset (fewer cases and rays)")
-    parser.add_argument("--methods", default=",".join(METHODS), metavar="M[,M]",
-                        help=f"methods to check (default {','.join(METHODS)})")
+    O.add_method(parser, several=True, default=list(METHODS),
+                 help=f"IDM methods to check (default {','.join(METHODS)})")
     parser.add_argument("--fail-on", default=DEFAULT_METHOD, metavar="M[,M]|all|none",
                         help=f"methods whose failures make the exit status 1 (default {DEFAULT_METHOD}: the "
                              "other methods' failures are reported, not fatal)")
-    parser.add_argument("--case", action="append", default=None, metavar="TEXT",
-                        help="run only the cases whose name contains TEXT (repeatable)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the ray sets (default 0)")
-    parser.add_argument("--scenes", nargs="*", default=(), metavar="SCENE",
-                        help="also build per-case tables for these scenes' camera rays")
-    parser.add_argument("--resolution", metavar="WxH", help="camera resolution for --scenes (default: the scene's)")
-    parser.add_argument("--interpolation", choices=INTERPOLATIONS,
-                        help="override the reconstruction of the --scenes")
-    parser.add_argument("--out", metavar="DIR", help="report folder (default reports/stress/)")
+    O.add_list(parser, "--case", metavar="TEXT", help="run only the cases whose name contains TEXT")
+    parser.add_argument("--seed", type=O.count, default=0, help="random seed of the ray sets (default 0)")
+    O.add_list(parser, "--scenes", metavar="SCENE", default=[],
+               help="also build per-case tables for these scenes' camera rays")
+    O.add_resolution(parser, help="camera resolution for --scenes (default: the scene's)")
+    O.add_interpolation(parser, help="override the reconstruction of the --scenes")
+    O.add_out(parser, "report folder (default reports/stress/)")
     parser.add_argument("--no-report", action="store_true", help="print only; write no files")
     parser.add_argument("--list", action="store_true", help="list the cases and exit")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no per-case progress lines")
+    O.add_quiet(parser, help="no per-case progress lines")
+    from .run import add_engine_arguments
+
+    add_engine_arguments(parser)
 
 
 def _methods(text, name):
@@ -60,7 +63,27 @@ def _methods(text, name):
     return out
 
 
-def _stress_page(results, methods, totals_, policy):
+def scene_file(case):
+    """Where a case's scene is written inside the report (``trace`` replays its rays from it)."""
+    from ..report.outdir import slugify
+
+    return f"scenes/{slugify(case.name)}.toml"
+
+
+def replay_command(out, case, method, i):
+    """The full ``idm-harness trace`` command that replays ray ``i`` of ``case`` with ``method``."""
+    import shlex
+
+    o = " ".join(f"{v:.17g}" for v in case.origins[i])
+    d = " ".join(f"{v:.17g}" for v in case.directions[i])
+    return f"idm-harness trace {shlex.quote(str(Path(out) / scene_file(case)))} --ray {o} {d} --method {method}"
+
+
+def _worst(results, methods, n=5):
+    return [(r, m, i, kind, tm, to) for r in results for m in methods for i, kind, tm, to in r.methods[m].worst[:n]]
+
+
+def _stress_page(results, methods, totals_, policy, out=None):
     from .. import stress as S
     from ..report import Page, Section, esc, table
 
@@ -98,14 +121,15 @@ def _stress_page(results, methods, totals_, policy):
     sections = [Section("Policy", f"<p>{esc(policy)}</p><ul>{tot}</ul>"),
                 Section("Cases", html + "<p>" + esc(S.format_results.__doc__ or "") + "</p>")]
     worst = []
-    for r in results:
-        for m in methods:
-            for i, kind, tm, to in r.methods[m].worst[:5]:
-                worst.append([r.case.name, m, i, kind, tm, to, " ".join(f"{v:.17g}" for v in r.case.origins[i]),
-                              " ".join(f"{v:.17g}" for v in r.case.directions[i])])
+    for r, m, i, kind, tm, to in _worst(results, methods):
+        note = " (the ray starts on the surface: trace searches from t = 0)" if r.case.on_surface else ""
+        worst.append([r.case.name, m, i, kind, tm, to, f"<code>{esc(replay_command(out, r.case, m, i))}</code>"
+                      f"{esc(note)}"])
     if worst:
-        sections.append(Section("Worst rays (replay with idm-harness trace --ray …)", table(
-            ["case", "method", "ray", "outcome", "t method", "t oracle", "origin", "direction"], worst)))
+        sections.append(Section("Worst rays", "<p>Each replays with the command beside it (run from the folder "
+                                "the stress command ran in): the case's scene is written to "
+                                "<code>scenes/</code> in this report.</p>" + table(
+            ["case", "method", "ray", "outcome", "t method", "t oracle", "replay"], worst, raw_cols=(6,))))
     return Page(slug="stress", title="Stress: hard cases", sections=sections,
                 summary="per-case checks of every method (finite, repeatable, against the oracle)")
 
@@ -114,14 +138,22 @@ def main(args):
     import idm
 
     from .. import special_cases as SC
+    from ..engine_check import EngineError
     from .. import stress as S
     from ..report import build_report, check_output_folder
     from .run import parse_resolution, scene_overrides
 
-    methods = _methods(args.methods, "--methods")
+    methods = tuple(dict.fromkeys(args.method))
     if not methods:
-        raise UsageError("--methods: expected at least one method")
+        raise UsageError("--method: expected at least one method")
     fail_on = _methods(args.fail_on, "--fail-on")
+    from .run import engine_choice
+
+    engine, engine_options = engine_choice(args)
+    outside = {}
+    if engine and engine not in methods:     # the engine under test: checked like the methods, and fatal
+        methods, fail_on = methods + (engine,), fail_on + (engine,)
+        outside = {engine: engine_options}
     scenes = []
     if args.scenes:
         res = parse_resolution(args.resolution) if args.resolution else None
@@ -140,7 +172,11 @@ def main(args):
     t0 = time.perf_counter()
     results = []
     for c in cases:
-        r = S.run_case(c, methods)
+        try:
+            r = S.run_case(c, methods, engine_options=outside)
+        except EngineError as exc:
+            print(f"idm-harness stress: error: {c.name}: {exc}", file=sys.stderr)
+            return 1
         results.append(r)
         if not args.quiet:
             fails = ", ".join(f"{m} {r.methods[m].failures}" for m in methods)
@@ -158,7 +194,7 @@ def main(args):
               f"{t.get('approx', 0)}), oracle missed {t.get('oracle_missed', 0)}, {t['seconds']:.3f} s")
     entries = []
     for sc in scenes:
-        e = SC.scene_entry(sc, methods=methods)
+        e = SC.scene_entry(sc, methods=tuple(m for m in methods if m not in outside))   # the project's methods
         entries.append(e)
         print(f"\nspecial cases of {sc.name} ({sc.camera.resolution[0]}x{sc.camera.resolution[1]}):")
         print(SC.format_table(e["table"]))
@@ -169,13 +205,26 @@ def main(args):
            "cases": [r.to_dict() for r in results],
            "scenes": [{"label": e["label"], **e["table"].to_dict()} for e in entries]}
     if not args.no_report:
-        pages = [_stress_page(results, methods, totals_, policy)] if results else []
+        from ..report import Section, esc
+
+        pages = [_stress_page(results, methods, totals_, policy, out)] if results else []
         if entries:
             pages.append(SC.special_cases_page(entries))
-        index = build_report(out, [], title="idm-harness stress", pages=pages,
-                             root_files={"stress.json": json.dumps(doc, indent=1, default=float),
-                                         "stress.txt": text + "\n" + policy + "\n"},
+        files = {"stress.json": json.dumps(doc, indent=1, default=float), "stress.txt": text + "\n" + policy + "\n"}
+        worst = _worst(results, methods)
+        files.update({scene_file(r.case): r.case.scene.to_toml() for r, *_ in worst})
+        verdict = (f"FAILED: {', '.join(failed)}" if failed else "pass")
+        summary = ("<p><b>" + esc(verdict) + "</b>: " + esc(f"{len(results)} cases") + "; "
+                   + "; ".join(esc(f"{m}: {t['rays']} rays, {t['failures']} failures, {t['seconds']:.2f} s")
+                               for m, t in totals_.items())
+                   + (f'; <a href="stress.html">every case</a>' if results else "") + "</p><p>" + esc(policy) + "</p>")
+        index = build_report(out, [], title="idm-harness stress", pages=pages, root_files=files,
+                             index_sections=[Section("Summary", summary)],
                              command="idm-harness stress" + (" --fast" if args.fast else ""))
+        if worst and not args.quiet:
+            print("worst rays, to replay:")
+            for r, m, i, kind, tm, to in worst:
+                print(f"  {r.case.name} {m} ray {i} ({kind}): {replay_command(out, r.case, m, i)}")
         print(f"report: {index}")
     if failed:
         print(f"FAILED: {', '.join(failed)}")

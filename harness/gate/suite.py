@@ -1,4 +1,4 @@
-"""The suite model of ``idm-harness gate``: a TOML file of scenes and thresholds.
+"""The suite model of ``idm-harness gate``: a TOML file of scenes and thresholds (docs/suites.md).
 
 A suite is a TOML file (or the name of a built-in suite in ``harness/suites/``,
 default ``ci``)::
@@ -25,6 +25,9 @@ default ``ci``)::
     interpolation = "bicubic"  # shortcut for overrides.objects.displacement.interpolation
     tolerance = 1e-6           # passed to idm.render
     overrides = { camera = { fov_y_deg = 30.0 } }   # deep-merged into the scene
+    # engine = "numpy_idm"     # the engine under test by name instead of method (docs/engines.md) ...
+    # engine_options = { step_texels = 0.25 }        # ... and its options
+    # frame = "frames/a.npz"   # or: an outside renderer's frame file (relative to the suite)
 
 ``load_suite`` validates everything (scenes included) with the project's one TOML
 reader (``idm.toml_input``), so every input error surfaces as one line
@@ -41,15 +44,16 @@ from pathlib import Path
 from idm.scene import SceneError
 from idm.search import DEFAULT_METHOD, METHODS
 from idm.texture.reconstruction import INTERPOLATIONS
-from idm.toml_input import Reader, read_toml
+from idm.toml_input import Reader, did_you_mean, read_toml
 
 from ..errors import UsageError
 from ..metrics import HIGHER_IS_BETTER, all_metric_names
 
 _SUITE_KEYS = {"name", "description", "defaults", "thresholds", "scenes"}
 _SCENE_KEYS = {"scene", "label", "resolution", "method", "tolerance", "subdivisions", "dicing_rate",
-               "mesh_tolerance", "refine", "interpolation", "overrides", "bump", "thresholds"}
-_DEFAULT_KEYS = _SCENE_KEYS - {"scene", "label", "thresholds"}
+               "mesh_tolerance", "refine", "interpolation", "overrides", "bump", "thresholds", "engine",
+               "engine_options", "frame"}
+_DEFAULT_KEYS = _SCENE_KEYS - {"scene", "label", "thresholds", "frame"}
 
 
 @dataclass
@@ -72,6 +76,9 @@ class SuiteScene:
     refine: bool = True
     bump: bool = False
     thresholds: dict = field(default_factory=dict)   # metric -> Threshold
+    engine: str | None = None                        # the engine under test by name (default: method)
+    engine_options: dict = field(default_factory=dict)
+    frame: tuple | None = None                       # harness.frame_files.read_frame's (Frame, FrameInfo, rays)
 
 
 @dataclass
@@ -98,9 +105,8 @@ def _suite_path(text):
 def _threshold(rd, key, metric, value):
     names = all_metric_names()
     if metric not in names:
-        close = sorted(n for n in names if n.split("_")[0] == metric.split("_")[0])[:6]
-        rd.fail(key, "a metric name" + (f" such as {', '.join(close)}" if close else
-                                         " (see harness/metrics.py: METRICS and SCALARS)"), metric, True)
+        rd.fail(key, "a metric name (harness/metrics.py: METRICS and SCALARS; docs/suites.md)", metric, True,
+                did_you_mean(metric, names))
     natural = "min" if metric in HIGHER_IS_BETTER else "max"
     if isinstance(value, dict):
         rd.table(value, key, {"max", "min", "note"})
@@ -116,17 +122,33 @@ def _threshold(rd, key, metric, value):
     return Threshold(metric, float(num), direction, note)
 
 
+_DENSITY_KEYS = ("subdivisions", "dicing_rate", "mesh_tolerance")
+
+
 def _scene_options(rd, d, key, base):
     out = dict(base)
+    given = [k for k in _DENSITY_KEYS if k in d]
+    if len(given) > 1:
+        rd.fail(f"{key}.{given[1]}", f"at most one of {', '.join(_DENSITY_KEYS)} (the reference mesh's density), "
+                f"got {' and '.join(given)}")
+    if given:                                  # a scene's own density replaces the one of [defaults]
+        for k in _DENSITY_KEYS:
+            out.pop(k, None)
     if "resolution" in d:
         out["resolution"] = rd.resolution(d["resolution"], f"{key}.resolution")
     if "method" in d:
         out["method"] = rd.string(d, "method", f"{key}.method", choices=tuple(METHODS))
     for k in ("tolerance", "dicing_rate", "mesh_tolerance"):
         if k in d:
-            out[k] = rd.number(d, k, f"{key}.{k}", lo=0.0, lo_open=True)
+            out[k] = rd.number(d, k, f"{key}.{k}")              # its value: check_run_options below
     if "subdivisions" in d:
-        out["subdivisions"] = rd.integer(d, "subdivisions", f"{key}.subdivisions", lo=1)
+        out["subdivisions"] = rd.integer(d, "subdivisions", f"{key}.subdivisions")
+    from ..service import check_run_options
+
+    try:                                           # the knobs' values, checked as everywhere else
+        check_run_options({k: out.get(k) for k in ("tolerance", *_DENSITY_KEYS)}, spell=lambda k: f"{key}.{k}")
+    except ValueError as exc:
+        raise rd.error(f"{rd.source}: {exc}") from None
     if "interpolation" in d:
         out["interpolation"] = rd.string(d, "interpolation", f"{key}.interpolation", choices=INTERPOLATIONS)
     if "bump" in d:
@@ -135,12 +157,29 @@ def _scene_options(rd, d, key, base):
         out["refine"] = rd.boolean(d, "refine", f"{key}.refine")
     if "overrides" in d:
         out["overrides"] = rd.table(d["overrides"], f"{key}.overrides", None)
+    if "engine" in d:
+        from idm.engine import get_engine
+
+        out["engine"] = rd.string(d, "engine", f"{key}.engine")
+        try:
+            get_engine(out["engine"])
+        except ValueError as exc:
+            rd.fail(f"{key}.engine", f"an engine ({exc})")
+    if "engine_options" in d:
+        opts = rd.table(d["engine_options"], f"{key}.engine_options", None)
+        for k, v in opts.items():
+            if isinstance(v, (dict, list)) or not k.isidentifier():
+                rd.fail(f"{key}.engine_options.{k}", "a scalar (number, boolean, string) under an identifier", v,
+                        True)
+        out["engine_options"] = dict(opts)
     return out
 
 
-def load_suite(text):
+def load_suite(text, resolution=None):
     """Parse and validate a suite file (path or built-in name); scenes are loaded too,
-    so every input error surfaces before any rendering.  Raises UsageError/SceneError."""
+    so every input error surfaces before any rendering.  Raises UsageError/SceneError.
+
+    resolution : optional (width, height) for every scene, over the suite's own (``gate --resolution``)."""
     import idm
 
     path = _suite_path(str(text))
@@ -148,7 +187,7 @@ def load_suite(text):
     rd = Reader(source, UsageError)
     if not path.is_file():
         raise UsageError(f"{source}: file: expected an existing suite file or one of the built-in suites "
-                         f"({', '.join(builtin_suites())})")
+                         f"({', '.join(builtin_suites())}){did_you_mean(source, builtin_suites())}")
     data = read_toml(path, source, UsageError)
     rd.table(data, "", _SUITE_KEYS)
     name = rd.string(data, "name", "name", default=path.stem)
@@ -170,6 +209,8 @@ def load_suite(text):
             rd.fail(f"{key}.scene", "a scene file (relative to the suite) or a built-in scene name",
                     sd.get("scene"), "scene" in sd)
         opts = _scene_options(rd, sd, key, defaults)
+        if resolution is not None:
+            opts["resolution"] = [int(resolution[0]), int(resolution[1])]
         over = dict(opts.get("overrides", {}))
         if "resolution" in opts:
             over = {**over, "camera": {**over.get("camera", {}), "resolution": opts["resolution"]}}
@@ -190,6 +231,17 @@ def load_suite(text):
         if label in labels:
             rd.fail(f"{key}.label", f"a label not used by another scene ({label!r} is; set label = ...)")
         labels.add(label)
+        frame = None
+        if "frame" in sd:
+            from ..frame_files import read_frame
+
+            ref_frame = rd.string(sd, "frame", f"{key}.frame")
+            if "engine" in sd:
+                rd.fail(f"{key}.frame", "a frame file or an engine, not both")
+            try:
+                frame = read_frame(path.parent / ref_frame, scene)
+            except UsageError as exc:
+                raise UsageError(f"{source}: {key}.frame: {exc}") from None
         thr = dict(common)
         for metric, value in rd.table(sd.get("thresholds", {}), f"{key}.thresholds", None).items():
             thr[metric] = _threshold(rd, f"{key}.thresholds.{metric}", metric, value)
@@ -197,7 +249,8 @@ def load_suite(text):
                                  tolerance=opts.get("tolerance"), subdivisions=opts.get("subdivisions"),
                                  dicing_rate=opts.get("dicing_rate"), mesh_tolerance=opts.get("mesh_tolerance"),
                                  refine=opts.get("refine", True), bump=opts.get("bump", False),
-                                 thresholds=thr))
+                                 thresholds=thr, engine=opts.get("engine"),
+                                 engine_options=opts.get("engine_options", {}), frame=frame))
     return Suite(name=name, description=desc, source=str(path), scenes=scenes)
 
 
