@@ -15,22 +15,24 @@ import numpy as np
 def _pieces(obj, o, d):
     """The ray's pieces inside shell and domain (local frame): rows (t0, t1, code, h0, h1)."""
     from idm.search import _kernels_paper as K
+    from idm.search._kernels_records import Ray
     from idm.surfaces._kernels import pack_surface
 
     t_lo, t_hi = obj.height_bounds
-    kind, g = pack_surface(obj.surface, t_lo, t_hi)
-    out = np.zeros((K.MAX_PIECES, 7))
-    n, _ = K._pieces(kind, g, t_lo, t_hi, o[0], o[1], o[2], d[0], d[1], d[2], 0.0, np.inf, out)
+    kind, sp = pack_surface(obj.surface, t_lo, t_hi)
+    out = np.zeros((K.MAX_PIECES, K.P_COLS))
+    ray = Ray(*(float(x) for x in o), *(float(x) for x in d))
+    n, _ = K._pieces(kind, sp, K.Bounds(float(t_lo), float(t_hi)), ray, 0.0, np.inf, out)
     return out[:n]
 
 
 def _describe(e, split_names, piece_names):
     typ = e["type"]
     if typ == "piece":
-        return f"piece of the ray inside the shell ({piece_names.get(int(e['code']), '?')})"
+        return f"piece of the ray inside the shell ({piece_names.get(e['code'], '?')})"
     if typ == "scan":
         return (f"box u [{e['a']:.6f}, {e['b']:.6f}] v [{e['c']:.6f}, {e['e']:.6f}] scanned: "
-                f"{e['count']} samples, heights [{e['lo']:.6g}, {e['hi']:.6g}]")
+                f"{int(e['x2'])} samples, heights [{e['lo']:.6g}, {e['hi']:.6g}]")
     if typ == "reject":
         where = "above" if min(e["ha"], e["hb"]) > e["hi"] else "below"
         return f"abandoned: the ray (h {e['ha']:.6g} .. {e['hb']:.6g}) is {where} every height of the box"
@@ -38,9 +40,9 @@ def _describe(e, split_names, piece_names):
         return (f"new bounds [{e['lo']:.6g}, {e['hi']:.6g}]: segment cut to t [{e['ta']:.9g}, {e['tb']:.9g}], "
                 f"(u, v) ({e['a']:.6f}, {e['c']:.6f}) -> ({e['b']:.6f}, {e['e']:.6f})")
     if typ == "split":
-        return f"M at t = {e['extra']:.9g} ({split_names.get(int(e['code']), '?')}); HM first, then MD"
+        return f"M at t = {e['x1']:.9g} ({split_names.get(e['code'], '?')}); HM first, then MD"
     if typ == "texel":
-        res = f"root at s = {e['c']:.6f}, t = {e['extra']:.9g}" if e["e"] else "no root on the chord"
+        res = f"root at s = {e['c']:.6f}, t = {e['x1']:.9g}" if e["e"] else "no root on the chord"
         return f"final texel (row {int(e['a'])}, column {int(e['b'])}): chord solve, {res}"
     if typ == "hit":
         return f"HIT t = {e['ta']:.12g} at (u, v) = ({e['a']:.6f}, {e['c']:.6f})"
@@ -72,9 +74,10 @@ def trace_object(obj, k, o_world, d_world, method, max_events):
         r = MM.trace_ray(obj, o, d, max_events=max_events)
         Ht, Wt = obj.texture.shape
         for e in r["events"]:
-            if e["type"] in ("segment", "cells") and e["i1"] >= e["i0"] and e["j1"] >= e["j0"]:
-                # cell (i, j) spans u in [(j + 1/2)/W, (j + 3/2)/W], v likewise (reconstruction.py)
-                e["box"] = [(e["j0"] + 0.5) / Wt, (e["j1"] + 1.5) / Wt, (e["i0"] + 0.5) / Ht, (e["i1"] + 1.5) / Ht]
+            if e["type"] in ("segment", "cells") and e["b"] >= e["a"] and e["e"] >= e["c"]:
+                # cells rows a..b x columns c..e; cell (i, j) spans u in [(j + 1/2)/W, (j + 3/2)/W],
+                # v likewise (reconstruction.py)
+                e["box"] = [(e["c"] + 0.5) / Wt, (e["e"] + 1.5) / Wt, (e["a"] + 0.5) / Ht, (e["b"] + 1.5) / Ht]
                 e["rejected"] = e["decision_name"].startswith(("discarded", "outside", "monotone, no",
                                                                "at the tolerance, no", "root outside"))
         entry.update({"t": r["t"], "u": r["u"], "v": r["v"], "flags": r["flags"], "steps": r["steps"],

@@ -15,6 +15,7 @@ import idm
 from idm.texture.reconstruction import INTERPOLATIONS, reconstruct
 from idm.surfaces import _kernels as geo
 from idm.search import _kernels_minmax as km
+from idm.search._kernels_records import Ray, Rays, Results, Texture
 from idm.texture import _kernels as rec
 from idm.search import minmax
 
@@ -272,8 +273,8 @@ def test_subrect_bounds_contain_samples(interpolation):
             f1 = f0                                   # degenerate (constant u)
         if code == rec.BICUBIC:
             km._bicubic_coeffs(A, True, i, j, C)
-        lo, hi = km._subrect_values(A, code, True, i, j, f0, f1, g0, g1, C, Wk)
-        tf_lo, tf_hi, tg_lo, tg_hi = km._subrect_slopes(A, code, True, i, j, f0, f1, g0, g1, C, Wk, E)
+        lo, hi = km._subrect_values(Texture(A, code, True), i, j, f0, f1, g0, g1, C, Wk)
+        tf_lo, tf_hi, tg_lo, tg_hi = km._subrect_slopes(Texture(A, code, True), i, j, f0, f1, g0, g1, C, Wk, E)
         ff, gg = np.meshgrid(np.linspace(f0, f1, 9), np.linspace(g0, g1, 9))
         vals = np.array([rec.cell_value(A, code, True, i, j, f, g) for f, g in zip(ff.ravel(), gg.ravel())])
         pad = 1e-12
@@ -332,7 +333,7 @@ def test_pyramid_range_equals_min_max_of_cells(periodic):
         r1 = int(RNG.integers(r0, R))
         c0 = int(RNG.integers(0, Cc))
         nc = int(RNG.integers(1, Cc + 3 if periodic else Cc - c0 + 1))
-        got = km._pyramid_range(lo, hi, off, rows, cols, r0, r1, c0, nc, periodic)
+        got = km._pyramid_range(km.Pyramid(lo, hi, off, rows, cols), r0, r1, c0, nc, periodic)
         if periodic:
             cidx = np.arange(c0, c0 + min(nc, Cc)) % Cc
         else:
@@ -561,8 +562,8 @@ def _plane_solve(oz, dz, level, a, b, tol, slope=0.0):
     A = np.full((4, 4), level)
     ga, gb = oz + a * dz - level, oz + b * dz - level
     pad_g = 1e-12 * (abs(level) + 1.0)          # as minmax.prepare's pad_T
-    return km._solve(geo.PLANE, sp, A, rec.BILINEAR, False, 0.0, 0.0, oz, 0.0, 0.0, dz, a, b, ga, gb, tol, pad_g,
-                     slope)[:2]
+    return km._solve(geo.PLANE, sp, Texture(A, rec.BILINEAR, False), Ray(0.0, 0.0, oz, 0.0, 0.0, dz), a, b, ga, gb,
+                     tol, pad_g, slope)[:2]
 
 
 def test_root_solve_closes_on_an_exact_zero_in_two_evaluations():
@@ -614,8 +615,8 @@ def test_root_solve_finds_the_start_of_a_zero_stretch():
     g = lambda t: oz - rec.value(A, rec.BILINEAR, False, ox + t + 0.5, 0.5)
     a, b = 0.0, 0.5
     assert g(a) > 0.0 and g(b) == 0.0 and g(b - tol / 4) == 0.0
-    t, evals = km._solve(geo.PLANE, sp, A, rec.BILINEAR, False, ox, 0.0, oz, 1.0, 0.0, 0.0, a, b, g(a), g(b),
-                         tol, 1e-12 * 2.0, 0.0)[:2]     # (g' = 0 on the stretch: no positive slope bound)
+    t, evals = km._solve(geo.PLANE, sp, Texture(A, rec.BILINEAR, False), Ray(ox, 0.0, oz, 1.0, 0.0, 0.0), a, b,
+                         g(a), g(b), tol, 1e-12 * 2.0, 0.0)[:2]     # (g' = 0 on the stretch: no positive slope bound)
     assert abs(t - 0.225) <= tol / 2 + 1e-15
 
 
@@ -623,7 +624,7 @@ def test_trace_batch_deals_every_ray_once_whatever_the_worker_count():
     """The search kernel deals chunks of rays round-robin to its workers: with 1, 2, 3 or
     more workers than chunks every ray is traced exactly once (outputs start as a
     sentinel) and the results are bit for bit the same."""
-    from idm.search._kernels_minmax import CHUNK, trace_batch
+    from idm.search._kernels_minmax import CHUNK, Search, trace_batch
     from idm.tolerances import MAX_STEPS
 
     sc = idm.load_scene("fig13-cube").with_resolution(24, 23)      # 552 rays: 9 chunks, the last partial
@@ -638,9 +639,8 @@ def test_trace_batch_deals_every_ray_once_whatever_the_worker_count():
     for workers in (1, 2, 3, 50):
         out = [np.full(n, -7.0), np.full(n, -7.0), np.full(n, -7.0), np.full(n, 7, np.uint32),
                np.full(n, -7, np.int64)]
-        trace_batch(p.kind, p.sp, p.heights, p.interp, p.periodic, p.lo, p.hi, p.offsets, p.rows, p.cols,
-                    p.pad_T, o, d, np.zeros(n), np.full(n, np.inf), np.zeros(n, np.int8), 1e-9, MAX_STEPS,
-                    False, workers, *out)
+        trace_batch(p.kind, p.sp, p.texture, p.pyramid, Search(p.pad_T, 1e-9, MAX_STEPS, False),
+                    Rays(o, d, np.zeros(n), np.full(n, np.inf), np.zeros(n, np.int8)), workers, Results(*out))
         assert (out[4] >= 0).all() and not (out[0] == -7.0).any()
         runs.append(out)
     assert np.isfinite(runs[0][0]).sum() > 50
@@ -722,7 +722,7 @@ def test_solve_stops_within_half_the_tolerance_of_the_root_given_a_slope_bound()
             continue
         n_cases += 1
         slope = min(-sa, -sb) * (1 - 1e-9)
-        args = (kind, sp, A, BILINEAR, True, *o, *d)
+        args = (kind, sp, Texture(A, BILINEAR, True), Ray(*o, *d))
         ga = km._g(*args, a)[0]
         gb = km._g(*args, b)[0]
         tol = 10.0 ** rng.uniform(-12, -7)

@@ -12,6 +12,7 @@ from idm import hits as H
 from idm.texture.reconstruction import reconstruct
 from idm.search import METHODS, get_method
 from idm.search import _kernels_paper as K
+from idm.search._kernels_records import Texture
 from idm.search import paper
 
 
@@ -63,7 +64,7 @@ def test_paper_cell_solve_finds_the_first_root_of_the_chord(interp, name):
         i, j = int(rng.integers(0, Hh - 1)), int(rng.integers(0, W - 1))
         fa, ga, fb, gb = rng.random(4)
         ha, hb = rng.random(2) * 1.2 - 0.1
-        found, s, _ = K._cell_solve(A, interp, True, i, j, fa, ga, ha, fb, gb, hb, 0, 0.0, 0.0)
+        found, s, _ = K._cell_solve(Texture(A, interp, True), i, j, K.Chord(fa, ga, ha, fb, gb, hb), 0, 0.0, 0.0)
         u = (j + fa + ss * (fb - fa) + 0.5) / W
         v = (i + ga + ss * (gb - ga) + 0.5) / Hh
         q = ha + ss * (hb - ha) - reconstruct(A, u, v, name, True)[0]

@@ -13,6 +13,7 @@ import pytest
 import idm
 from harness.measure.scenes import SURFACE_PARAMS, noise_scene
 from idm.search import _kernels_paper as kp
+from idm.search._kernels_records import Ray
 from idm.search import minmax, paper
 from idm.surfaces import _kernels as geo
 
@@ -56,7 +57,7 @@ def test_both_methods_map_points_to_bit_identical_uvh(name):
     pp = paper.prepare(obj)
     # one packing: the same kind code and the same 16 parameters for both methods
     assert pm.kind == pp.kind
-    assert np.array_equal(_bits(pm.sp), _bits(pp.geometry))
+    assert np.array_equal(_bits(pm.sp), _bits(pp.sp))
     kind, sp = pm.kind, pm.sp
     x = _points(obj.surface)
     z3 = (0.0, 0.0, 0.0)
@@ -64,9 +65,9 @@ def test_both_methods_map_points_to_bit_identical_uvh(name):
     x = 0.0 + 1.0 * x
     mm = np.array([geo.point_record(kind, sp, *z3, *p, 1.0)[:3] for p in x])       # minmax's search
     hit = np.array([geo.to_uvh(kind, sp, *p) for p in x])                           # minmax's hits
-    pe = np.array([kp._endpoint_uv(kind, pp.geometry, *z3, *p, 1.0, False, 0.0) for p in x])
-    ph = np.array([kp._bound_height(kind, pp.geometry, *z3, *p, 1.0, np.nan, np.nan, np.nan, np.nan,
-                                    pp.t_lo, pp.t_hi) for p in x])
+    pe = np.array([kp._endpoint_uv(kind, pp.sp, Ray(*z3, *p), 1.0, False, 0.0) for p in x])
+    ph = np.array([kp._bound_height(kind, pp.sp, kp.Bounds(pp.t_lo, pp.t_hi), Ray(*z3, *p), 1.0,
+                                    np.nan, np.nan, np.nan, np.nan) for p in x])
     for other in (hit, pe):
         bad = np.flatnonzero(np.any(_bits(mm) != _bits(other), axis=1))
         assert bad.size == 0, (x[bad[:3]], mm[bad[:3]], other[bad[:3]])

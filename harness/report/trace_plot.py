@@ -130,7 +130,7 @@ def texture_space(ax, entry, obj, o, d, zoom=False, colorbar=None, title=None, w
         ax.plot([ua], [va], "o", ms=6, mfc="cyan", mec="black")
         ax.plot([ub], [vb], "s", ms=6, mfc="magenta", mec="black")
     for e in splits:
-        um, vm = point_uv(e["extra"])
+        um, vm = point_uv(e["x1"])
         ax.plot([um], [vm], "^", ms=4, mfc="white", mec="black")
     if hit:
         ax.plot([entry["u"]], [entry["v"]], "*", ms=14, mfc="red", mec="white")
@@ -181,7 +181,7 @@ def profile(ax, entry, obj, o, d, title=None):
         ax.axhline(hi, color="gray", ls="--", lw=0.8)
         ax.axhline(lo, color="gray", ls="--", lw=0.8)
         for e in splits:
-            ax.axvline(e["extra"], color="k", lw=0.3, alpha=0.4)
+            ax.axvline(e["x1"], color="k", lw=0.3, alpha=0.4)
         if hit:
             _, _, hh = obj.surface.to_uvh(o + entry["t"] * d)
             ax.plot([entry["t"]], [float(hh)], "*", ms=12, mfc="red", mec="k")

@@ -50,6 +50,7 @@ ray and logs every decision (``N_EV``-float rows, named in ``minmax.trace_ray``)
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import prange
@@ -62,10 +63,33 @@ from idm.surfaces import _kernels as geo
 from idm.tolerances import CLIP_PAD_REL, EPS, T_FLOOR_ULPS
 from idm.texture._kernels import BICUBIC, BILINEAR, bicubic_columns, corners, row_index, value
 
+from . import _kernels_records as R
+from ._kernels_records import Ray
+
 STACK = 256
 CHUNK = 64
 NEAR_CELLS = 3      # a split of a segment over at most 4 x 4 cells records its middle exactly
 INF = np.inf
+
+Pyramid = namedtuple("Pyramid", "lo hi offsets rows cols")
+Pyramid.__doc__ = """The min-max pyramid (``idm.search.minmax.MinMaxPrepared``): flat float32 lo, hi;
+level L at ``offsets[L]``, shaped ``(rows[L], cols[L])``."""
+Search = namedtuple("Search", "pad_T tol max_steps any_hit")
+Search.__doc__ = """What every ray of a batch shares: the T bounds' padding, the tolerance on t,
+the step budget and whether only the existence of a root is wanted (``_trace_ray``)."""
+Work = namedtuple("Work", "S ivl Cc ck Wk E")
+Work.__doc__ = """A thread's scratch arrays (``new_work``): the segment stack, the pieces, the
+bicubic coefficient cache and two 4 x 4 work arrays."""
+End = namedtuple("End", "t u v h rho g")
+End.__doc__ = """A segment end: t, its point record (u, v, h, rho) and g there (NaN until
+evaluated)."""
+
+# columns of the segment stack S (STACK, S_COLS): the two ends' records and g at both
+(S_A, S_UA, S_VA, S_HA, S_RA, S_B, S_UB, S_VB, S_HB, S_RB, S_GA, S_GB) = range(12)
+S_COLS = 12
+# columns of the pieces ivl (8, IV_COLS): the piece (``shell_intervals``) and its ends' records
+(IV_A, IV_B, IV_UA, IV_VA, IV_HA, IV_RA, IV_UB, IV_VB, IV_HB, IV_RB) = range(10)
+IV_COLS = 10
 
 # Catmull-Rom weights in the power basis: weight of sample k (-1..2) = sum_p CR[k, p] t^p
 _CR = np.array([[0.0, -0.5, 1.0, -0.5],
@@ -88,10 +112,11 @@ def _ceil_log2(n):
 
 
 @kernel(inline="always")
-def _pyramid_range(plo, phi, loff, lrows, lcols, r0, r1, c0, nc, periodic):
+def _pyramid_range(pyr, r0, r1, c0, nc, periodic):
     """(min, max) of the level-0 cell bounds over rows r0..r1 and nc columns from c0
-    (wrapping on periodic textures), from the coarsest level that keeps the query
-    to a few nodes (short side <= 2 nodes, long side <= 5)."""
+    (wrapping on periodic textures) of the ``Pyramid`` pyr, from the coarsest level
+    that keeps the query to a few nodes (short side <= 2 nodes, long side <= 5)."""
+    plo, phi, loff, lrows, lcols = pyr
     C0 = lcols[0]
     nr = r1 - r0 + 1
     if periodic and nc >= C0:
@@ -217,9 +242,11 @@ def _bilinear_at(a00, a10, a01, a11, f, g):
 
 
 @kernel
-def _subrect_values(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk):
-    """(lo, hi) of the reconstruction over the sub-rectangle [f0,f1] x [g0,g1] of cell (i, j)
-    (bicubic: C must hold the cell's power coefficients, ``_bicubic_coeffs``)."""
+def _subrect_values(tex, i, j, f0, f1, g0, g1, C, Wk):
+    """(lo, hi) of the ``Texture`` tex's reconstruction over the sub-rectangle
+    [f0,f1] x [g0,g1] of cell (i, j) (bicubic: C must hold the cell's power
+    coefficients, ``_bicubic_coeffs``)."""
+    A, interp, periodic = tex
     if interp == BICUBIC:
         return _poly_range(C, 3, 3, g0, g1 - g0, f0, f1 - f0, Wk)
     a00, a10, a01, a11 = corners(A, i, j, periodic)
@@ -258,8 +285,9 @@ def _subrect_values(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk):
 
 
 @kernel
-def _subrect_slopes(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk, E):
+def _subrect_slopes(tex, i, j, f0, f1, g0, g1, C, Wk, E):
     """Ranges of dT/df and dT/dg over the sub-rectangle (one-sided where T is only C0)."""
+    A, interp, periodic = tex
     if interp == BICUBIC:
         # C must hold the cell's power coefficients (``_bicubic_coeffs``)
         for p in range(4):
@@ -303,11 +331,11 @@ def _subrect_slopes(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk, E):
 # --------------------------------------------------------------------------- the search
 
 @kernel(inline="always")
-def _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, t):
-    """g(t) = h - T at X(t), with the point's record (u, v, h, rho): ``point_record``,
-    ``to_uvh``'s numbers."""
-    u, v, h, rho = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, t)
-    return h - value(A, interp, periodic, u, v), u, v, h, rho
+def _g(kind, sp, tex, ray, t):
+    """g(t) = h - T at X(t) of the ``Ray`` ray over the ``Texture`` tex, with the point's
+    record (u, v, h, rho): ``point_record``, ``to_uvh``'s numbers."""
+    u, v, h, rho = geo.point_record(kind, sp, ray.ox, ray.oy, ray.oz, ray.dx, ray.dy, ray.dz, t)
+    return h - value(tex.A, tex.interp, tex.periodic, u, v), u, v, h, rho
 
 
 @kernel(inline="always")
@@ -342,7 +370,7 @@ def _crossing(ga, gb, sense):
 
 
 @kernel
-def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, tol, pad_g, slope):
+def _solve(kind, sp, tex, ray, a, b, ga, gb, tol, pad_g, slope):
     """First root of g bracketed by [a, b] (g(a) = ga != 0, g(b) = gb of the other sign
     or 0), to |t - root| <= tol / 2: Illinois regula falsi, bisection when it stalls.
 
@@ -384,7 +412,7 @@ def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, 
             # the far end is an exact zero: is it isolated? (see above)
             tried = True
             m = b - 0.25 * tol
-            gm = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m)[0]
+            gm = _g(kind, sp, tex, ray, m)[0]
             evals += 1
             if (gm > pad_g) if positive else (gm < -pad_g):
                 a, ga = m, gm
@@ -396,7 +424,7 @@ def _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b, ga, gb, 
                 width = b - a
             m = 0.5 * (a + b)
             side = 0
-        gm, um, vm, hm, rm = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m)
+        gm, um, vm, hm, rm = _g(kind, sp, tex, ray, m)
         evals += 1
         if abs(gm) + pad_g <= close and gm != 0.0:
             return m, evals, um, vm, hm, rm
@@ -438,73 +466,53 @@ def _slope_envelope_excludes(a, b, ga, gb, gp_lo, gp_hi):
 
 
 @kernel(inline="always")
-def _split_record(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m, exact):
+def _split_record(kind, sp, tex, ray, m, exact):
     """The record (u, v, h, rho) and g of a split point m: with ``exact``, ``point_record``
     (to_uvh's numbers) and g from it, for ends where g will be wanted; otherwise
     ``point_record_fast`` (bounds only) and g NaN (``_g`` evaluates it if ever wanted)."""
+    ox, oy, oz, dx, dy, dz = ray
     if exact:
         um, vm, hm, rm = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, m)
-        return um, vm, hm, rm, hm - value(A, interp, periodic, um, vm)
+        return um, vm, hm, rm, hm - value(tex.A, tex.interp, tex.periodic, um, vm)
     um, vm, hm, rm = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, m)
     return um, vm, hm, rm, np.nan
 
 
 @kernel(inline="always")
-def _push(S, top, a, ua, va, ha, ra, ga, b, ub, vb, hb, rb, gb):
-    S[top, 10] = ga
-    S[top, 11] = gb
-    S[top, 0] = a
-    S[top, 1] = ua
-    S[top, 2] = va
-    S[top, 3] = ha
-    S[top, 4] = ra
-    S[top, 5] = b
-    S[top, 6] = ub
-    S[top, 7] = vb
-    S[top, 8] = hb
-    S[top, 9] = rb
+def _push(S, top, ea, eb):
+    """Push the segment from the ``End`` ea to the ``End`` eb; returns the new top."""
+    S[top, S_GA] = ea.g
+    S[top, S_GB] = eb.g
+    S[top, S_A] = ea.t
+    S[top, S_UA] = ea.u
+    S[top, S_VA] = ea.v
+    S[top, S_HA] = ea.h
+    S[top, S_RA] = ea.rho
+    S[top, S_B] = eb.t
+    S[top, S_UB] = eb.u
+    S[top, S_VB] = eb.v
+    S[top, S_HB] = eb.h
+    S[top, S_RB] = eb.rho
     return top + 1
 
 
-# event log of ``trace_one`` (rows of N_EV floats): type, decision, stack depth, t_a, t_b
-# (world t), h_lo, h_hi, T_lo, T_hi, cell rows i0..i1, columns j0..j1, and two extras
-# (g' bounds, g at the ends, or the hit's (u, v)); names in ``idm.search.minmax``.
-N_EV = 17
+# event log of ``trace_one``: ``_kernels_records``' format (``record``), with the event
+# types below, the decision as the code, the texel cells rows i0..i1 x columns j0..j1 as
+# the place, T's and h's bounds and two extras (g' bounds, g at the ends, or the hit's
+# (u, v)); names in ``idm.search.minmax``.
+N_EV = R.N_EV
 EV_PIECE, EV_SEGMENT, EV_CELLS, EV_SOLVE, EV_HIT, EV_BUDGET = 0, 1, 2, 3, 4, 5
 (DEC_NONE, DEC_DOMAIN, DEC_BOUNDS, DEC_SPLIT, DEC_ENVELOPE, DEC_MONOTONE_NONE, DEC_TOL_NONE, DEC_CROSSING,
  DEC_OUTSIDE) = range(9)
-
-
-@kernel(inline="always")
-def _rec(ev, nev, typ, dec, depth, ta, tb, h_lo, h_hi, T_lo, T_hi, i0, i1, j0, j1, x1, x2):
-    """Write one event row if there is room; returns the new event count."""
-    if nev < ev.shape[0]:
-        r = ev[nev]
-        r[0] = typ
-        r[1] = dec
-        r[2] = depth
-        r[3] = ta
-        r[4] = tb
-        r[5] = h_lo
-        r[6] = h_hi
-        r[7] = T_lo
-        r[8] = T_hi
-        r[9] = i0
-        r[10] = i1
-        r[11] = j0
-        r[12] = j1
-        r[13] = x1
-        r[14] = x2
-        r[15] = 0.0
-        r[16] = 0.0
-    return nev + 1
+NO_CELLS = (0, 0, 0, 0)
 
 
 @kernel
-def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-               ox0, oy0, oz0, dx, dy, dz, t_lo, t_hi, sense, tol, max_steps, any_hit,
-               S, ivl, Cc, ck, Wk, E, ev):
-    """(t, u, v, flags, steps, events) of the first root of g on (t_lo, t_hi); t = inf on a miss.
+def _trace_ray(kind, sp, tex, pyr, prm, ray0, t_lo, t_hi, sense, work, ev):
+    """(t, u, v, flags, steps, events) of the first root of g on (t_lo, t_hi) of the
+    ``Ray`` ray0 over the ``Texture`` tex with its ``Pyramid`` pyr; t = inf on a miss.
+
+    prm : the batch's ``Search`` (pad_T, tol, max_steps, any_hit).
 
     any_hit : only whether a root exists is wanted (shadow rays): the search stops at
         the first sign change of g (in the sense sought) that is proven to lie in the
@@ -519,13 +527,22 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     ev : (m, N_EV) float64 event log (m = 0: none); ``events`` counts the events
         that happened (rows beyond m are not written).
 
-    S : (STACK, 12) scratch stack of segments: the point records of both ends
-        (columns 0-4 and 5-9) and g at both ends (10, 11; NaN until evaluated).
-    ivl : (8, 10) scratch: the shell's pieces (``shell_intervals``, columns 0-1) and the
-        point records of their ends (2-5, 6-9).
+    work : the thread's ``Work`` (``new_work``):
+
+    S : (STACK, S_COLS) scratch stack of segments: the point records of both ends
+        (columns S_A .. S_RA, S_B .. S_RB) and g at both ends (S_GA, S_GB; NaN until
+        evaluated).
+    ivl : (8, IV_COLS) scratch: the shell's pieces (``shell_intervals``, columns IV_A,
+        IV_B) and the point records of their ends (IV_UA .. IV_RA, IV_UB .. IV_RB).
     Cc, ck : (4, 4, 4) / (4, 2) cache of bicubic cell coefficients (``_cached_coeffs``;
         ``new_coeff_cache``), shared by the rays of one batch.
+    Wk, E : (4, 4) work arrays of ``_poly_range`` and ``_subrect_slopes``.
     """
+    A, interp, periodic = tex
+    plo, phi, loff, lrows, lcols = pyr
+    pad_T, tol, max_steps, any_hit = prm
+    ox0, oy0, oz0, dx, dy, dz = ray0
+    S, ivl, Cc, ck, Wk, E = work
     C = Cc[0]
     H, W = A.shape
     flags = 0
@@ -539,14 +556,15 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
     n, flags = geo.shell_intervals(kind, sp, ox, oy, oz, dx, dy, dz, t_lo - tc, t_hi - tc, pad, ivl)
     nev = 0
     for k in range(n):
-        nev = _rec(ev, nev, EV_PIECE, 0, 0, tc + ivl[k, 0], tc + ivl[k, 1], 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0,
-                   float(k), float(n))
+        nev = R.record(ev, nev, EV_PIECE, 0, 0, k, tc + ivl[k, IV_A], tc + ivl[k, IV_B],
+                       NO_CELLS, (0.0, 0.0), (0.0, 0.0), (float(k), float(n)))
     if n == 0:
         return INF, np.nan, np.nan, flags, 0, 0
     # the tolerance can be no finer than the float spacing of s
-    span = max(abs(ivl[0, 0]), abs(ivl[n - 1, 1]))
+    span = max(abs(ivl[0, IV_A]), abs(ivl[n - 1, IV_B]))
     tol = max(tol, T_FLOOR_ULPS * EPS * span)
     lc = geo.line_constants(kind, sp, ox, oy, oz, dx, dy, dz)     # once per ray
+    ray = Ray(ox, oy, oz, dx, dy, dz)       # recentred
     a_origin = t_lo - tc      # the ray's origin (recentred): where a ray leaving its surface starts
     top = 0
     pushed = 0          # pieces pushed so far: piece k + 1 only once piece k is done
@@ -569,7 +587,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
         elif top == 0:
             if pushed == n:
                 break
-            a, b = ivl[pushed, 0], ivl[pushed, 1]
+            a, b = ivl[pushed, IV_A], ivl[pushed, IV_B]
             if sense != 0 or any_hit:
                 ua, va, ha, ra = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
                 ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
@@ -582,26 +600,27 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                 ua, va, ha, ra = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, a)
                 ub, vb, hb, rb = geo.point_record_fast(kind, sp, ox, oy, oz, dx, dy, dz, b)
                 ga = gb = np.nan    # evaluated (``_g``) if ever wanted
-            ivl[pushed, 2], ivl[pushed, 3], ivl[pushed, 4], ivl[pushed, 5] = ua, va, ha, ra   # for the flags
-            ivl[pushed, 6], ivl[pushed, 7], ivl[pushed, 8], ivl[pushed, 9] = ub, vb, hb, rb
+            ivl[pushed, IV_UA], ivl[pushed, IV_VA], ivl[pushed, IV_HA], ivl[pushed, IV_RA] = ua, va, ha, ra
+            ivl[pushed, IV_UB], ivl[pushed, IV_VB], ivl[pushed, IV_HB], ivl[pushed, IV_RB] = ub, vb, hb, rb
             g_end = gb          # (any_hit: g at the end of the piece being searched)
             pushed += 1
         else:
             top -= 1
-            a, ua, va, ha, ra = S[top, 0], S[top, 1], S[top, 2], S[top, 3], S[top, 4]
-            b, ub, vb, hb, rb = S[top, 5], S[top, 6], S[top, 7], S[top, 8], S[top, 9]
-            ga, gb = S[top, 10], S[top, 11]      # g at the ends, NaN until evaluated
+            a, ua, va, ha, ra = S[top, S_A], S[top, S_UA], S[top, S_VA], S[top, S_HA], S[top, S_RA]
+            b, ub, vb, hb, rb = S[top, S_B], S[top, S_UB], S[top, S_VB], S[top, S_HB], S[top, S_RB]
+            ga, gb = S[top, S_GA], S[top, S_GB]      # g at the ends, NaN until evaluated
         steps += 1
         if steps > max_steps:
             flags |= BUDGET_EXHAUSTED
-            nev = _rec(ev, nev, EV_BUDGET, 0, top, tc + a, tc + b, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, 0.0, 0.0)
+            nev = R.record(ev, nev, EV_BUDGET, 0, top, pushed - 1, tc + a, tc + b,
+                           NO_CELLS, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
             break
         h_lo, h_hi, u_lo, u_len, v_lo, v_hi = geo.segment_extent_line(
             kind, sp, ox, oy, oz, dx, dy, dz, lc, a, b, ua, va, ha, ra, ub, vb, hb, rb)
         if kind != geo.SPHERE:
             if v_hi < 0.0 or v_lo > 1.0 or (plane and (u_lo + u_len < 0.0 or u_lo > 1.0)):
-                nev = _rec(ev, nev, EV_SEGMENT, DEC_DOMAIN, top, tc + a, tc + b, h_lo, h_hi, 0.0, 0.0,
-                           0, 0, 0, 0, v_lo, v_hi)
+                nev = R.record(ev, nev, EV_SEGMENT, DEC_DOMAIN, top, pushed - 1, tc + a, tc + b,
+                               NO_CELLS, (0.0, 0.0), (h_lo, h_hi), (v_lo, v_hi))
                 continue
         if any_hit:
             # g changes sign in the sense sought from a to b, or from a to the piece's end:
@@ -613,10 +632,10 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                     e_lo, e_len, f_lo, f_hi, e_b = u_lo, u_len, v_lo, v_hi, b
                 else:
                     k = pushed - 1
-                    e_b = ivl[k, 1]
+                    e_b = ivl[k, IV_B]
                     _, _, e_lo, e_len, f_lo, f_hi = geo.segment_extent_line(
-                        kind, sp, ox, oy, oz, dx, dy, dz, lc, a, e_b, ua, va, ha, ra, ivl[k, 6], ivl[k, 7],
-                        ivl[k, 8], ivl[k, 9])
+                        kind, sp, ox, oy, oz, dx, dy, dz, lc, a, e_b, ua, va, ha, ra, ivl[k, IV_UB], ivl[k, IV_VB],
+                        ivl[k, IV_HB], ivl[k, IV_RB])
                 if _continuous_g(kind, periodic, e_lo, e_len, f_lo, f_hi):
                     return tc + 0.5 * (a + e_b), np.nan, np.nan, flags, steps, nev
         x_lo = u_lo * xW - 0.5
@@ -649,8 +668,8 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                     c0 += W
             T_lo, T_hi = _level_range(plo, phi, 0, lcols[0], 0, lcols[0], i0 + 1, i1 + 1, c0, j1 - j0 + 1)
             if h_lo > T_hi + pad_T or h_hi < T_lo - pad_T:
-                nev = _rec(ev, nev, EV_CELLS, DEC_BOUNDS, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
-                           i0, i1, j0, j1, 0.0, 0.0)
+                nev = R.record(ev, nev, EV_CELLS, DEC_BOUNDS, top, pushed - 1, tc + a, tc + b,
+                               (i0, i1, j0, j1), (T_lo, T_hi), (h_lo, h_hi), (0.0, 0.0))
                 continue
             T_lo, T_hi = INF, -INF
             for i in range(i0, i1 + 1):
@@ -661,12 +680,12 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                     f1 = min(max(x_hi - j, 0.0), 1.0)
                     if interp == BICUBIC:
                         C = Cc[_cached_coeffs(A, periodic, i, j, Cc, ck)]
-                    lo_c, hi_c = _subrect_values(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk)
+                    lo_c, hi_c = _subrect_values(tex, i, j, f0, f1, g0, g1, C, Wk)
                     T_lo = min(T_lo, lo_c)
                     T_hi = max(T_hi, hi_c)
             if h_lo > T_hi + pad_T or h_hi < T_lo - pad_T:
-                nev = _rec(ev, nev, EV_CELLS, DEC_BOUNDS, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
-                           i0, i1, j0, j1, 0.0, 0.0)
+                nev = R.record(ev, nev, EV_CELLS, DEC_BOUNDS, top, pushed - 1, tc + a, tc + b,
+                               (i0, i1, j0, j1), (T_lo, T_hi), (h_lo, h_hi), (0.0, 0.0))
                 continue
             gp_lo, gp_hi = -INF, INF
             if not small:
@@ -679,7 +698,7 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                         f1 = min(max(x_hi - j, 0.0), 1.0)
                         if interp == BICUBIC:
                             C = Cc[_cached_coeffs(A, periodic, i, j, Cc, ck)]
-                        a1, a2, a3, a4 = _subrect_slopes(A, interp, periodic, i, j, f0, f1, g0, g1, C, Wk, E)
+                        a1, a2, a3, a4 = _subrect_slopes(tex, i, j, f0, f1, g0, g1, C, Wk, E)
                         tf_lo = min(tf_lo, a1)
                         tf_hi = max(tf_hi, a2)
                         tg_lo = min(tg_lo, a3)
@@ -696,19 +715,19 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                     # with the extreme slopes (mean-value form; tight where g' is nearly
                     # constant, e.g. rays grazing the surface)
                     if math.isnan(ga):
-                        ga = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a)[0]
+                        ga = _g(kind, sp, tex, ray, a)[0]
                         steps += 1
                     if math.isnan(gb):
-                        gb = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, b)[0]
+                        gb = _g(kind, sp, tex, ray, b)[0]
                         steps += 1
                     if _slope_envelope_excludes(a, b, ga, gb, gp_lo, gp_hi):
-                        nev = _rec(ev, nev, EV_CELLS, DEC_ENVELOPE, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
-                                   i0, i1, j0, j1, gp_lo, gp_hi)
+                        nev = R.record(ev, nev, EV_CELLS, DEC_ENVELOPE, top, pushed - 1, tc + a, tc + b,
+                                       (i0, i1, j0, j1), (T_lo, T_hi), (h_lo, h_hi), (gp_lo, gp_hi))
                         continue
                     split = True
             if split:
-                nev = _rec(ev, nev, EV_CELLS, DEC_SPLIT, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
-                           i0, i1, j0, j1, gp_lo, gp_hi)
+                nev = R.record(ev, nev, EV_CELLS, DEC_SPLIT, top, pushed - 1, tc + a, tc + b,
+                               (i0, i1, j0, j1), (T_lo, T_hi), (h_lo, h_hi), (gp_lo, gp_hi))
             ev_kind = EV_CELLS
         else:
             if wrap:
@@ -717,17 +736,17 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
                     c0 += W
             else:
                 c0 = j0 + 1
-            T_lo, T_hi = _pyramid_range(plo, phi, loff, lrows, lcols, i0 + 1, i1 + 1, c0, j1 - j0 + 1, wrap)
+            T_lo, T_hi = _pyramid_range(pyr, i0 + 1, i1 + 1, c0, j1 - j0 + 1, wrap)
             gp_lo, gp_hi = -INF, INF
             ev_kind = EV_SEGMENT
             if h_lo > T_hi + pad_T or h_hi < T_lo - pad_T:
-                nev = _rec(ev, nev, EV_SEGMENT, DEC_BOUNDS, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
-                           i0, i1, j0, j1, 0.0, 0.0)
+                nev = R.record(ev, nev, EV_SEGMENT, DEC_BOUNDS, top, pushed - 1, tc + a, tc + b,
+                               (i0, i1, j0, j1), (T_lo, T_hi), (h_lo, h_hi), (0.0, 0.0))
                 continue
             split = not small
             if split:
-                nev = _rec(ev, nev, EV_SEGMENT, DEC_SPLIT, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
-                           i0, i1, j0, j1, 0.0, 0.0)
+                nev = R.record(ev, nev, EV_SEGMENT, DEC_SPLIT, top, pushed - 1, tc + a, tc + b,
+                               (i0, i1, j0, j1), (T_lo, T_hi), (h_lo, h_hi), (0.0, 0.0))
         if split and sense != 0 and a == a_origin and ev_kind == EV_SEGMENT:
             # a ray leaving its own surface: the root at its origin keeps every [a, m]
             # from being discarded until it is at the cell level, so push the whole
@@ -742,70 +761,69 @@ def _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_
             for lev in range(k):
                 m = 0.5 * (a + mb)
                 # the cell-level end (the last) gets the exact record and g
-                um, vm, hm, rm, gm = _split_record(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m,
-                                                   lev == k - 1)
+                um, vm, hm, rm, gm = _split_record(kind, sp, tex, ray, m, lev == k - 1)
                 steps += lev == k - 1
-                top = _push(S, top, m, um, vm, hm, rm, gm, mb, umb, vmb, hmb, rmb, gmb)
+                top = _push(S, top, End(m, um, vm, hm, rm, gm), End(mb, umb, vmb, hmb, rmb, gmb))
                 mb, umb, vmb, hmb, rmb, gmb = m, um, vm, hm, rm, gm
-            top = _push(S, top, a, ua, va, ha, ra, ga, mb, umb, vmb, hmb, rmb, gmb)
+            top = _push(S, top, End(a, ua, va, ha, ra, ga), End(mb, umb, vmb, hmb, rmb, gmb))
             continue
         if split:
             m = 0.5 * (a + b)
             # halves (nearly) at the cell level will want g at their ends
             near = i1 - i0 <= NEAR_CELLS and j1 - j0 <= NEAR_CELLS
-            um, vm, hm, rm, gm = _split_record(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, m, near)
+            um, vm, hm, rm, gm = _split_record(kind, sp, tex, ray, m, near)
             steps += near
-            top = _push(S, top, m, um, vm, hm, rm, gm, b, ub, vb, hb, rb, gb)
+            top = _push(S, top, End(m, um, vm, hm, rm, gm), End(b, ub, vb, hb, rb, gb))
             b, ub, vb, hb, rb, gb = m, um, vm, hm, rm, gm      # the near half is next: held
             held = True
             continue
         # a monotone segment or one at the tolerance: a root iff g changes sign
         if math.isnan(ga):
-            ga = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a)[0]
+            ga = _g(kind, sp, tex, ray, a)[0]
             steps += 1
         if math.isnan(gb):
-            gb = _g(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, b)[0]
+            gb = _g(kind, sp, tex, ray, b)[0]
             steps += 1
         if not _crossing(ga, gb, sense):
             dec = DEC_TOL_NONE if small else DEC_MONOTONE_NONE
-            nev = _rec(ev, nev, ev_kind, dec, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
-                       i0, i1, j0, j1, ga, gb)
+            nev = R.record(ev, nev, ev_kind, dec, top, pushed - 1, tc + a, tc + b,
+                           (i0, i1, j0, j1), (T_lo, T_hi), (h_lo, h_hi), (ga, gb))
             continue
-        nev = _rec(ev, nev, ev_kind, DEC_CROSSING, top, tc + a, tc + b, h_lo, h_hi, T_lo, T_hi,
-                   i0, i1, j0, j1, ga, gb)
+        nev = R.record(ev, nev, ev_kind, DEC_CROSSING, top, pushed - 1, tc + a, tc + b,
+                       (i0, i1, j0, j1), (T_lo, T_hi), (h_lo, h_hi), (ga, gb))
         if any_hit and _inside_domain(kind, u_lo, u_len, v_lo, v_hi):
             # a root of g lies in [a, b] and every point of [a, b] is in the domain
             return tc + 0.5 * (a + b), np.nan, np.nan, flags, steps, nev
         # a proven bound of |g'| (monotone segments) lets the solve stop at a close trial
         slope = gp_lo if gp_lo > 0.0 else (-gp_hi if gp_hi < 0.0 else 0.0)
-        tr, n_eval, u, v, h_hit, r_hit = _solve(kind, sp, A, interp, periodic, ox, oy, oz, dx, dy, dz, a, b,
-                                                ga, gb, tol, pad_T, slope)
+        tr, n_eval, u, v, h_hit, r_hit = _solve(kind, sp, tex, ray, a, b, ga, gb, tol, pad_T, slope)
         steps += n_eval
         if math.isnan(h_hit):
             # to_uvh's (u, v) of the root, with rho for the flags below (a trial point's
             # record comes from the solve)
             u, v, h_hit, r_hit = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, tr)
         if not geo.in_domain(kind, u, v):
-            nev = _rec(ev, nev, EV_SOLVE, DEC_OUTSIDE, top, tc + tr, tc + tr, 0.0, 0.0, 0.0, 0.0,
-                       0, 0, 0, 0, u, v)
+            nev = R.record(ev, nev, EV_SOLVE, DEC_OUTSIDE, top, pushed - 1, tc + tr, tc + tr,
+                           NO_CELLS, (0.0, 0.0), (0.0, 0.0), (u, v))
             continue
-        nev = _rec(ev, nev, EV_HIT, 0, top, tc + tr, tc + tr, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, u, v)
+        nev = R.record(ev, nev, EV_HIT, 0, top, pushed - 1, tc + tr, tc + tr,
+                       NO_CELLS, (0.0, 0.0), (0.0, 0.0), (u, v))
         t_hit, u_hit, v_hit = tr, u, v
         break
     # flags of the part of the ray that was searched (from the pieces' end records;
     # not for any_hit, whose callers want no flags)
     for k in range(0 if any_hit else n):
-        a = ivl[k, 0]
-        b = min(ivl[k, 1], t_hit)
+        a = ivl[k, IV_A]
+        b = min(ivl[k, IV_B], t_hit)
         if a > b:
             break
         if k >= pushed:      # not reached (the step budget ran out)
             ua, va, ha, ra = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, a)
             ub, vb, hb, rb = geo.point_record(kind, sp, ox, oy, oz, dx, dy, dz, b)
         else:
-            ua, va, ha, ra = ivl[k, 2], ivl[k, 3], ivl[k, 4], ivl[k, 5]
-            if b == ivl[k, 1]:
-                ub, vb, hb, rb = ivl[k, 6], ivl[k, 7], ivl[k, 8], ivl[k, 9]
+            ua, va, ha, ra = ivl[k, IV_UA], ivl[k, IV_VA], ivl[k, IV_HA], ivl[k, IV_RA]
+            if b == ivl[k, IV_B]:
+                ub, vb, hb, rb = ivl[k, IV_UB], ivl[k, IV_VB], ivl[k, IV_HB], ivl[k, IV_RB]
             elif b == t_hit:
                 ub, vb, hb, rb = u_hit, v_hit, h_hit, r_hit
             else:
@@ -825,11 +843,17 @@ def new_coeff_cache():
     return np.empty((4, 4, 4)), ck
 
 
+@kernel(nrt=True)
+def new_work():
+    """A thread's scratch arrays for ``_trace_ray``: a ``Work``."""
+    Cc, ck = new_coeff_cache()
+    return Work(np.empty((STACK, S_COLS)), np.empty((8, IV_COLS)), Cc, ck, np.empty((4, 4)), np.empty((4, 4)))
+
+
 @parallel_kernel
-def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-                O, D, t_lo, t_hi, sense, tol, max_steps, any_hit, workers,
-                out_t, out_u, out_v, out_flags, out_steps):
-    """Trace every ray (rows of O, D) in parallel; results into the out_* arrays.
+def trace_batch(kind, sp, tex, pyr, prm, rays, workers, out):
+    """Trace every ray of the ``Rays`` rays in parallel over the ``Texture`` tex with its
+    ``Pyramid`` pyr and the ``Search`` prm; results into the ``Results`` out.
 
     The rays go in chunks of ``CHUNK`` rows, dealt round-robin to the threads (thread w
     takes chunks w, w + nt, w + 2 nt, ..., nt = ``workers``:
@@ -837,33 +861,24 @@ def trace_batch(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad
     a frame sit together (an object in one half of the image), and numba's prange
     hands each thread one contiguous share, so dealing the chunks keeps the threads'
     shares alike.  Which thread traces a ray never changes its result."""
+    O, D, t_lo, t_hi, sense = rays
+    out_t, out_u, out_v, out_flags, out_steps = out
     n = O.shape[0]
     nchunks, nt = dealt_chunks(n, CHUNK, workers)
     for w in prange(nt):
-        S = np.empty((STACK, 12))
-        ivl = np.empty((8, 10))
-        Cc, ck = new_coeff_cache()
-        Wk = np.empty((4, 4))
-        E = np.empty((4, 4))
+        work = new_work()
         ev = np.empty((0, N_EV))
         for c in range(w, nchunks, nt):
             lo, hi = chunk_rows(c, CHUNK, n)
             for r in range(lo, hi):
                 out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
-                    kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-                    O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2], t_lo[r], t_hi[r], sense[r], tol,
-                    max_steps, any_hit, S, ivl, Cc, ck, Wk, E, ev)
+                    kind, sp, tex, pyr, prm, Ray(O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2]),
+                    t_lo[r], t_hi[r], sense[r], work, ev)
 
 
 @kernel(nrt=True)
-def trace_one(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-              o, d, t_lo, t_hi, sense, tol, max_steps, ev):
-    """One ray with its event log (``ev``: (m, N_EV)); returns (t, u, v, flags, steps, events)."""
-    S = np.empty((STACK, 12))
-    ivl = np.empty((8, 10))
-    Cc, ck = new_coeff_cache()
-    Wk = np.empty((4, 4))
-    E = np.empty((4, 4))
-    return _trace_ray(kind, sp, A, interp, periodic, plo, phi, loff, lrows, lcols, pad_T,
-                      o[0], o[1], o[2], d[0], d[1], d[2], t_lo, t_hi, sense, tol, max_steps, False,
-                      S, ivl, Cc, ck, Wk, E, ev)
+def trace_one(kind, sp, tex, pyr, prm, o, d, t_lo, t_hi, sense, ev):
+    """One ray (origin o, direction d: (3,) arrays) with its event log (``ev``: (m, N_EV));
+    returns (t, u, v, flags, steps, events).  ``prm.any_hit`` must be False."""
+    return _trace_ray(kind, sp, tex, pyr, prm, Ray(o[0], o[1], o[2], d[0], d[1], d[2]), t_lo, t_hi, sense,
+                      new_work(), ev)

@@ -55,7 +55,7 @@ that rounding puts exactly on a segment's end (a flat texture at a bound's heigh
 a shell of zero thickness) is found, and found once.
 
 What is not the method's own comes from the shared kernels, so that both methods
-see the same surface and texture to the bit: ``idm.surfaces._kernels`` (``g`` below
+see the same surface and texture to the bit: ``idm.surfaces._kernels`` (``sp`` below
 is its ``pack_surface`` vector; ``to_uvh``, ``height``, the offset surfaces
 ``sublevel``, ``domain_intervals``, ``height_argmin``, ``grazes_bound``, ``wrap_u``),
 ``idm.texture._kernels`` (interpolation codes, the column/row rules, ``cell_value``
@@ -71,6 +71,7 @@ an empty one, so traced and untraced runs execute the same code.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import prange
@@ -86,46 +87,62 @@ from idm.surfaces._kernels import CONE, CYLINDER, PLANE, SPHERE
 from idm.texture._kernels import BICUBIC, BILINEAR, MIDPOINT4, cell_value, corner_value, corners
 from idm.texture._kernels import col_index as _col, row_index as _row   # the contract's wrap/clamp rules
 
+from . import _kernels_records as R
+from ._kernels_records import Ray
+
 # ----------------------------------------------------------------------------- constants
 
 STACK_SIZE = 2 * MAX_DEPTH + 8   # a level pushes two halves and maybe a sign marker
 MAX_PIECES = 8
 BICUBIC_PARTS = 16      # bicubic chords are searched for a sign change in this many equal parts
 
-# event rows (trace): see EVENT_FIELDS in idm.search.paper
-N_EV = 16
+# event rows (trace): ``_kernels_records``' format; what each type writes: idm.search.paper
+N_EV = R.N_EV
 EV_PIECE, EV_SCAN, EV_REJECT, EV_REFINE, EV_SPLIT, EV_FINAL, EV_HIT, EV_BUDGET = 1, 2, 3, 4, 5, 6, 7, 8
 SPLIT_MIDDLE, SPLIT_EQUATOR, SPLIT_POLE, SPLIT_T, SPLIT_TEXEL = 0, 1, 2, 3, 4
+NO_PLACE = (0.0, 0.0, 0.0, 0.0)
 
 TWO_PI = 2.0 * math.pi
 INF = np.inf
+
+Chord = namedtuple("Chord", "fa ga ha fb gb hb")
+Chord.__doc__ = """The final step's chord in one texel: its ends (f, g, h) in cell coordinates
+(f along u, g along v, both in [0, 1]) and the ray's heights."""
+Bounds = namedtuple("Bounds", "lo hi")
+Bounds.__doc__ = """The texture's global T_min, T_max (the a priori bounding volumes, §4)."""
+CellBounds = namedtuple("CellBounds", "lo hi")
+CellBounds.__doc__ = """Per-cell bounds of the reconstruction ((H + 1, Wc) float64; filled for bicubic only)."""
+
+# columns of the pieces array (MAX_PIECES, P_COLS) of ``_pieces_at``
+P_T0, P_T1, P_CODE, P_H0, P_H1, P_S0, P_S1 = range(7)
+P_COLS = 7
 
 
 # ----------------------------------------------------------------------------- geometry (§3)
 
 @kernel
-def _rates(kind, g, x, y, z, dx, dy, dz, nz):
+def _rates(kind, sp, x, y, z, dx, dy, dz, nz):
     """(du/dt, dv/dt) of the projected ray at the point (x, y, z): its tangent in texture
     space (§3, the derivatives of equation 13)."""
     if kind == PLANE:
-        return dx / g[0], dy / g[1]
+        return dx / sp[0], dy / sp[1]
     rr = x * x + y * y
     du = nz / (TWO_PI * rr)          # (p x d)_z is the same at every point of the line
     rho = math.sqrt(rr)
     if kind == CYLINDER:
-        return du, dz / g[3]
+        return du, dz / sp[3]
     drho = (x * dx + y * dy) / rho
     if kind == SPHERE:
         return du, (rho * dz - z * drho) / (math.pi * (rr + z * z))
-    ca, sa = g[4], g[5]
-    return du, ca * (sa * drho + ca * dz) / g[3]
+    ca, sa = sp[4], sp[5]
+    return du, ca * (sa * drho + ca * dz) / sp[3]
 
 
 @kernel
-def _level_t(kind, g, ox, oy, oz, dx, dy, dz, c, ta, tb, decreasing):
-    """t in [ta, tb] where the monotone ray height equals c: the ray's intersection with
-    the offset surface at height c (a new bounding volume of §4)."""
-    t1, t2 = geo.sublevel(kind, g, ox, oy, oz, dx, dy, dz, c)
+def _level_t(kind, sp, ray, c, ta, tb, decreasing):
+    """t in [ta, tb] where the monotone ray height equals c: the ``Ray`` ray's intersection
+    with the offset surface at height c (a new bounding volume of §4)."""
+    t1, t2 = geo.sublevel(kind, sp, ray.ox, ray.oy, ray.oz, ray.dx, ray.dy, ray.dz, c)
     if t1 > t2:
         # rounding at the very bottom of the ray's height: the level is not reached
         return tb if decreasing else ta
@@ -138,7 +155,7 @@ def _level_t(kind, g, ox, oy, oz, dx, dy, dz, c, ta, tb, decreasing):
 # ----------------------------------------------------------------------------- texture access
 
 @kernel
-def _scan(A, clo, chi, interp, periodic, u_lo, u_hi, v_lo, v_hi):
+def _scan(tex, cells, u_lo, u_hi, v_lo, v_hi):
     """Min and max height over the texel rectangle covering the (u, v) box: the paper's
     scan of the rectangle of sample points (§4, Figure 12), O(area).
 
@@ -146,8 +163,11 @@ def _scan(A, clo, chi, interp, periodic, u_lo, u_hi, v_lo, v_hi):
     samples, so scanning the samples of every cell the box touches is exact.  Bicubic
     overshoots its samples, so its cells are scanned through their per-cell bounds
     (``idm.texture.reconstruction.cell_bounds``; CHOICE: the paper knew only linear
-    interpolation).  Returns (lo, hi, values read).
+    interpolation).  tex: the ``Texture``; cells: its ``CellBounds``.  Returns (lo, hi,
+    values read).
     """
+    A, interp, periodic = tex
+    clo, chi = cells
     H, W = A.shape
     if not (math.isfinite(u_lo) and math.isfinite(u_hi) and math.isfinite(v_lo) and math.isfinite(v_hi)):
         u_lo, u_hi, v_lo, v_hi = 0.0, 2.0, -1.0, 2.0      # no usable box: the whole texture
@@ -213,26 +233,28 @@ def _crossing(qa, qb, sense):
 
 
 @kernel
-def _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s):
-    """h - T on the chord at s (T: the scene's reconstruction inside cell (i, j), whose
-    four samples are a00 .. a11)."""
+def _chord_q(tex, i, j, c4, ch, s):
+    """h - T on the ``Chord`` ch at s (T: the ``Texture`` tex's reconstruction inside cell
+    (i, j), whose four samples are c4 = (a00, a10, a01, a11))."""
+    fa, ga, ha, fb, gb, hb = ch
+    a00, a10, a01, a11 = c4
     f = fa + s * (fb - fa)
     gg = ga + s * (gb - ga)
     h = ha + s * (hb - ha)
-    if interp == BICUBIC:
-        return h - cell_value(A, interp, periodic, i, j, f, gg)[0]
-    return h - corner_value(interp, a00, a10, a01, a11, f, gg)[0]
+    if tex.interp == BICUBIC:
+        return h - cell_value(tex.A, tex.interp, tex.periodic, i, j, f, gg)[0]
+    return h - corner_value(tex.interp, a00, a10, a01, a11, f, gg)[0]
 
 
 @kernel
-def _bisect_chord(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, lo, hi, qlo):
+def _bisect_chord(tex, i, j, c4, ch, lo, hi, qlo):
     """s of the sign change of h - T on [lo, hi] of the chord (qlo: its value at lo), by
     bisection to the resolution of s."""
     for _ in range(60):
         mid = 0.5 * (lo + hi)
         if mid <= lo or mid >= hi:
             break
-        qm = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, mid)
+        qm = _chord_q(tex, i, j, c4, ch, mid)
         if qm != 0.0 and (qm > 0.0) == (qlo > 0.0):
             lo, qlo = mid, qm
         else:
@@ -241,7 +263,7 @@ def _bisect_chord(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb,
 
 
 @kernel
-def _chord_cuts(interp, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, nsub, cuts):
+def _chord_cuts(interp, c4, ch, nsub, cuts):
     """Cuts of the chord s in [0, 1] into parts on which the search treats h - T as
     linear (midpoint4) or monotone (bilinear, bicubic); returns their count.
 
@@ -249,6 +271,8 @@ def _chord_cuts(interp, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, nsub, cuts):
     surface and the chord are linear, so the root is exact); bilinear: h - T is
     quadratic in s, cut at its vertex; bicubic: ``nsub`` equal parts (CHOICE).
     """
+    fa, ga, ha, fb, gb, hb = ch
+    a00, a10, a01, a11 = c4
     df, dg = fb - fa, gb - ga
     cuts[0] = 0.0
     n = 1
@@ -286,10 +310,11 @@ def _chord_cuts(interp, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, nsub, cuts):
 
 
 @kernel(nrt=True)
-def _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in):
-    """The final step of §4: the projected ray inside one texel, taken as the straight
-    chord from (fa, ga, ha) to (fb, gb, hb) in cell coordinates, intersected with the
-    texel's surface.  Returns (found, s, q at the chord's end) with s in [0, 1].
+def _cell_solve_chord(tex, i, j, ch, sense, q_in):
+    """The final step of §4: the projected ray inside one texel (i, j), taken as the
+    straight ``Chord`` ch from (fa, ga, ha) to (fb, gb, hb) in cell coordinates,
+    intersected with the texel's surface (the ``Texture`` tex).  Returns (found, s, q at
+    the chord's end) with s in [0, 1].
 
     midpoint4 (the paper's): the mid point m = mean of the four samples is synthesised;
     along the chord the triangle changes where the chord crosses a diagonal, and on
@@ -303,18 +328,19 @@ def _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, 
     the crossing it is (a ray meeting a flat texture exactly at a bound's height, where
     rounding alone decides the sign of h - T at the chord's end point).
     """
-    a00, a10, a01, a11 = corners(A, i, j, periodic)
+    interp = tex.interp
+    c4 = corners(tex.A, i, j, tex.periodic)
     if q_in != 0.0:
-        q0 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, 0.0)
+        q0 = _chord_q(tex, i, j, c4, ch, 0.0)
         if _crossing(q_in, q0, sense):
             return True, 0.0, q0
     cuts = np.empty(BICUBIC_PARTS + 1)
-    n = _chord_cuts(interp, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, BICUBIC_PARTS, cuts)
+    n = _chord_cuts(interp, c4, ch, BICUBIC_PARTS, cuts)
     s0 = cuts[0]
-    q0 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s0)
+    q0 = _chord_q(tex, i, j, c4, ch, s0)
     for k in range(1, n):
         s1 = cuts[k]
-        q1 = _chord_q(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb, s1)
+        q1 = _chord_q(tex, i, j, c4, ch, s1)
         if _crossing(q0, q1, sense):
             if interp == MIDPOINT4:
                 # linear on the triangle: the paper's linear interpolation
@@ -322,19 +348,18 @@ def _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, 
                     return True, s0, q1
                 s = s0 + (s1 - s0) * (q0 / (q0 - q1))
                 return True, min(max(s, s0), s1), q1
-            s = _bisect_chord(A, interp, periodic, i, j, a00, a10, a01, a11, fa, ga, ha, fb, gb, hb,
-                              s0, s1, q0)
+            s = _bisect_chord(tex, i, j, c4, ch, s0, s1, q0)
             return True, s, q1
         s0, q0 = s1, q1
     return False, 0.0, q0
 
 
 @kernel
-def _cell_solve(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in, q_out):
+def _cell_solve(tex, i, j, ch, sense, q_in, q_out):
     """The chord solve of one texel (``_cell_solve_chord``) where the segment was also
     cut at its end: ``q_out`` is the sign of h - T just after the chord's end (0 if
     unknown).  Returns (found, s, q at the chord's end)."""
-    found, s, q_end = _cell_solve_chord(A, interp, periodic, i, j, fa, ga, ha, fb, gb, hb, sense, q_in)
+    found, s, q_end = _cell_solve_chord(tex, i, j, ch, sense, q_in)
     if found or q_out == 0.0:
         return found, s, q_end
     # beyond the cut the ray is on the side q_out of every height of the rectangle, so a
@@ -362,39 +387,44 @@ def _unwrap(ua, ub, s_dir):
 
 
 @kernel
-def _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, t, axis_plane, u_fixed):
+def _endpoint_uv(kind, sp, ray, t, axis_plane, u_fixed):
+    """(u, v, h) of the ``Ray`` ray's point at t (u = u_fixed in an axis plane)."""
+    ox, oy, oz, dx, dy, dz = ray
     x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
-    u, v, h = geo.to_uvh(kind, g, x, y, z)
+    u, v, h = geo.to_uvh(kind, sp, x, y, z)
     if axis_plane:
         u = u_fixed
     return u, v, h
 
 
 @kernel
-def _segment_uv(kind, g, periodic, ox, oy, oz, dx, dy, dz, s_dir, axis_plane, ta, tb):
+def _segment_uv(kind, sp, periodic, ray, s_dir, axis_plane, ta, tb):
     """(ua, va, ub, vb): the projections of the segment's end points, u unwrapped next
     to ua across the seam.  In an axis plane (§4: "a continuous vertical trajectory
     between two points with the same u") both take the u of the segment's middle: the
     segment never holds the pole in its interior (it is split there)."""
+    ox, oy, oz, dx, dy, dz = ray
     u_fix = 0.0
     if axis_plane:
         tm = 0.5 * (ta + tb)
-        u_fix, _, _ = geo.to_uvh(kind, g, ox + tm * dx, oy + tm * dy, oz + tm * dz)
-    ua, va, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, ta, axis_plane, u_fix)
-    ub, vb, _ = _endpoint_uv(kind, g, ox, oy, oz, dx, dy, dz, tb, axis_plane, u_fix)
+        u_fix, _, _ = geo.to_uvh(kind, sp, ox + tm * dx, oy + tm * dy, oz + tm * dz)
+    ua, va, _ = _endpoint_uv(kind, sp, ray, ta, axis_plane, u_fix)
+    ub, vb, _ = _endpoint_uv(kind, sp, ray, tb, axis_plane, u_fix)
     if periodic:
         ub = _unwrap(ua, ub, s_dir)
     return ua, va, ub, vb
 
 
 @kernel
-def _box(kind, g, periodic, ox, oy, oz, dx, dy, dz, nz, s_dir, axis_plane, ta, tb):
-    """(u_lo, u_hi, v_lo, v_hi, flags) of the texture-space box searched for segment [ta, tb].
+def _box(kind, sp, periodic, ray, nz, s_dir, axis_plane, ta, tb):
+    """(u_lo, u_hi, v_lo, v_hi, flags) of the texture-space box searched for segment [ta, tb]
+    of the ``Ray`` ray.
 
     u is unwrapped next to the first end point (u_lo may be < 0 or u_hi > 1).
     """
+    ox, oy, oz, dx, dy, dz = ray
     flags = 0
-    ua, va, ub, vb = _segment_uv(kind, g, periodic, ox, oy, oz, dx, dy, dz, s_dir, axis_plane, ta, tb)
+    ua, va, ub, vb = _segment_uv(kind, sp, periodic, ray, s_dir, axis_plane, ta, tb)
     u_lo, u_hi = min(ua, ub), max(ua, ub)
     v_lo, v_hi = min(va, vb), max(va, vb)
     if (kind == SPHERE or kind == CONE) and not axis_plane:
@@ -403,8 +433,8 @@ def _box(kind, g, periodic, ox, oy, oz, dx, dy, dz, nz, s_dir, axis_plane, ta, t
         # and the box must also hold the intersection of the two tangents.
         xa, ya, za = ox + ta * dx, oy + ta * dy, oz + ta * dz
         xb, yb, zb = ox + tb * dx, oy + tb * dy, oz + tb * dz
-        dua, dva = _rates(kind, g, xa, ya, za, dx, dy, dz, nz)
-        dub, dvb = _rates(kind, g, xb, yb, zb, dx, dy, dz, nz)
+        dua, dva = _rates(kind, sp, xa, ya, za, dx, dy, dz, nz)
+        dub, dvb = _rates(kind, sp, xb, yb, zb, dx, dy, dz, nz)
         if dva * dvb < 0.0:
             flags |= F_TURNING_POINT
             # a + lam (dua, dva) = b + mu (dub, dvb)
@@ -433,14 +463,15 @@ def _box(kind, g, periodic, ox, oy, oz, dx, dy, dz, nz, s_dir, axis_plane, ta, t
 
 
 @kernel
-def _u_edge_t(kind, g, ox, oy, oz, dx, dy, dz, ta, tb, ua, x_edge, W, periodic):
-    """t in (ta, tb) where the ray crosses the texel column edge x = u W - 1/2 = x_edge
-    (a plane through the axis, or a plane x = const for the plane: linear in t)."""
+def _u_edge_t(kind, sp, ray, x_edge, W):
+    """t where the ``Ray`` ray crosses the texel column edge x = u W - 1/2 = x_edge (a
+    plane through the axis, or a plane x = const for the plane: linear in t)."""
+    ox, oy, oz, dx, dy, dz = ray
     u_e = (x_edge + 0.5) / W
     if kind == PLANE:
         if dx == 0.0:
             return np.nan
-        return ((u_e - 0.5) * g[0] - ox) / dx
+        return ((u_e - 0.5) * sp[0] - ox) / dx
     phi = TWO_PI * u_e
     nx, ny = -math.sin(phi), math.cos(phi)
     den = nx * dx + ny * dy
@@ -450,16 +481,17 @@ def _u_edge_t(kind, g, ox, oy, oz, dx, dy, dz, ta, tb, ua, x_edge, W, periodic):
 
 
 @kernel
-def _v_edge_t(kind, g, ox, oy, oz, dx, dy, dz, ta, tb, ya, y_edge, H):
-    """t in (ta, tb) where the ray crosses the texel row edge y = v H - 1/2 = y_edge, by
-    bisection (v is taken as monotone between the two end points)."""
+def _v_edge_t(kind, sp, ray, ta, tb, ya, y_edge, H):
+    """t in (ta, tb) where the ``Ray`` ray crosses the texel row edge y = v H - 1/2 = y_edge,
+    by bisection (v is taken as monotone between the two end points)."""
+    ox, oy, oz, dx, dy, dz = ray
     side = ya < y_edge
     lo, hi = ta, tb
     for _ in range(64):
         mid = 0.5 * (lo + hi)
         if mid <= lo or mid >= hi:
             break
-        _, v, _ = geo.to_uvh(kind, g, ox + mid * dx, oy + mid * dy, oz + mid * dz)
+        _, v, _ = geo.to_uvh(kind, sp, ox + mid * dx, oy + mid * dy, oz + mid * dz)
         if (v * H - 0.5 < y_edge) == side:
             lo = mid
         else:
@@ -467,31 +499,19 @@ def _v_edge_t(kind, g, ox, oy, oz, dx, dy, dz, ta, tb, ya, y_edge, H):
     return 0.5 * (lo + hi)
 
 
-# ----------------------------------------------------------------------------- events
-
-@kernel
-def _rec(ev, nev, typ, depth, ta, tb, a, b, c, e, lo, hi, ha, hb, extra, code, count, piece):
-    """Write one event row (fields ``idm.search.paper.EVENT_FIELDS``) if there is room;
-    returns the new event count."""
-    if nev < ev.shape[0]:
-        r = ev[nev]
-        r[0], r[1], r[2], r[3] = typ, depth, ta, tb          # what, where
-        r[4], r[5], r[6], r[7] = a, b, c, e                  # box, (u, v) ends or cell
-        r[8], r[9], r[10], r[11] = lo, hi, ha, hb            # bounds, ray heights at the ends
-        r[12], r[13], r[14], r[15] = extra, code, count, piece
-    return nev + 1
-
-
 # ----------------------------------------------------------------------------- one ray
 
 @kernel
-def _bound_height(kind, g, ox, oy, oz, dx, dy, dz, t, o1, o2, i1, i2, t_lo_h, t_hi_h):
-    """The ray's height at t: exactly the bound's height where t is on a bounding volume."""
+def _bound_height(kind, sp, shell, ray, t, o1, o2, i1, i2):
+    """The ``Ray`` ray's height at t: exactly the bound's height where t is on a bounding
+    volume (o1, o2: the outer one's, at ``shell.hi``; i1, i2: the inner one's, at
+    ``shell.lo``)."""
     if t == o1 or t == o2:
-        return t_hi_h
+        return shell.hi
     if t == i1 or t == i2:
-        return t_lo_h
-    return geo.height(kind, g, ox + t * dx, oy + t * dy, oz + t * dz)
+        return shell.lo
+    ox, oy, oz, dx, dy, dz = ray
+    return geo.height(kind, sp, ox + t * dx, oy + t * dy, oz + t * dz)
 
 
 RECENTRE_RATIO = 1024.0
@@ -500,7 +520,7 @@ least this many times closer to the local origin than it starts (see ``_pieces``
 
 
 @kernel
-def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
+def _pieces(kind, sp, shell, ray, t_min, t_max, out):
     """``_pieces_at`` solved from the ray's point nearest the local origin when the ray starts far
     away, with every t shifted back.
 
@@ -510,36 +530,41 @@ def _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
     v = 1439).  From the nearest point, o' = o + tc d, the coefficients are ~|o'|^2 and the roots
     are good to |o'| eps; t = tc + t' adds one rounding of tc (found by the pbrt reintersection
     test, tests/test_peer_suites.py).  Rays that start near the object are solved as they are.
+    shell: the ``Bounds`` (T_min, T_max); ray: the ``Ray``.
     """
+    ox, oy, oz, dx, dy, dz = ray
     dd = dx * dx + dy * dy + dz * dz
     tc = -(ox * dx + oy * dy + oz * dz) / dd if dd > 0.0 else 0.0
     px, py, pz = ox + tc * dx, oy + tc * dy, oz + tc * dz
     far = (ox * ox + oy * oy + oz * oz) > RECENTRE_RATIO * RECENTRE_RATIO * (px * px + py * py + pz * pz)
     if not (far and math.isfinite(tc)):
-        return _pieces_at(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out)
-    n, flags = _pieces_at(kind, g, t_lo_h, t_hi_h, px, py, pz, dx, dy, dz, t_min - tc, t_max - tc, out)
+        return _pieces_at(kind, sp, shell, ray, t_min, t_max, out)
+    n, flags = _pieces_at(kind, sp, shell, Ray(px, py, pz, dx, dy, dz), t_min - tc, t_max - tc, out)
     for k in range(n):
-        out[k, 0] = max(out[k, 0] + tc, t_min)
-        out[k, 1] = min(out[k, 1] + tc, t_max)
+        out[k, P_T0] = max(out[k, P_T0] + tc, t_min)
+        out[k, P_T1] = min(out[k, P_T1] + tc, t_max)
     return n, flags
 
 
 @kernel(nrt=True)
-def _pieces_at(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, out):
-    """The ray's pieces inside shell and domain, split where its height is lowest.
+def _pieces_at(kind, sp, shell, ray, t_min, t_max, out):
+    """The ``Ray`` ray's pieces inside shell and domain, split where its height is lowest.
 
-    out: (MAX_PIECES, 7) rows (t0, t1, code, h0, h1, s0, s1); returns (count, flags).  An
+    out: (MAX_PIECES, P_COLS) rows (t0, t1, code, h0, h1, s0, s1) (columns P_T0 .. P_S1);
+    returns (count, flags).  An
     end on a bounding volume carries that bound's height exactly (H on the outer, D on
     the inner bound, as in §4), other ends the ray's computed height there.  s0 / s1:
     the sign of h - T just outside the piece's start / end where a bound makes it known
     (+1 outside the outer bound, -1 inside the inner bound), else 0.  Pieces may have
     zero length (a shell of zero thickness: a constant texture).
     """
+    ox, oy, oz, dx, dy, dz = ray
+    t_lo_h, t_hi_h = shell
     flags = 0
-    o1, o2 = geo.sublevel(kind, g, ox, oy, oz, dx, dy, dz, t_hi_h)    # outer bound (H)
+    o1, o2 = geo.sublevel(kind, sp, ox, oy, oz, dx, dy, dz, t_hi_h)    # outer bound (H)
     if not (o1 <= o2):
         return 0, flags
-    i1, i2 = geo.sublevel(kind, g, ox, oy, oz, dx, dy, dz, t_lo_h)    # inner bound (D)
+    i1, i2 = geo.sublevel(kind, sp, ox, oy, oz, dx, dy, dz, t_lo_h)    # inner bound (D)
     sh = np.empty((2, 2))
     ns = 0
     if not (i1 <= i2):
@@ -551,10 +576,10 @@ def _pieces_at(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, ou
         sh[0, 0], sh[0, 1] = o1, min(i1, o2)
         sh[1, 0], sh[1, 1] = max(i2, o1), o2
         ns = 2
-    d1a, d1b, d2a, d2b = geo.domain_intervals(kind, g, ox, oy, oz, dx, dy, dz)
+    d1a, d1b, d2a, d2b = geo.domain_intervals(kind, sp, ox, oy, oz, dx, dy, dz)
     dom = np.empty((2, 2))
     dom[0, 0], dom[0, 1], dom[1, 0], dom[1, 1] = d1a, d1b, d2a, d2b
-    ts = geo.height_argmin(kind, g, ox, oy, oz, dx, dy, dz)
+    ts = geo.height_argmin(kind, sp, ox, oy, oz, dx, dy, dz)
     n = 0
     for a in range(ns):
         for b in range(2):
@@ -574,37 +599,42 @@ def _pieces_at(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, ou
                 continue
             s0 = 1.0 if lo == o1 else (-1.0 if lo == i2 else 0.0)
             s1 = -1.0 if hi == i1 else (1.0 if hi == o2 else 0.0)
-            h0 = _bound_height(kind, g, ox, oy, oz, dx, dy, dz, lo, o1, o2, i1, i2, t_lo_h, t_hi_h)
-            h1 = _bound_height(kind, g, ox, oy, oz, dx, dy, dz, hi, o1, o2, i1, i2, t_lo_h, t_hi_h)
+            h0 = _bound_height(kind, sp, shell, ray, lo, o1, o2, i1, i2)
+            h1 = _bound_height(kind, sp, shell, ray, hi, o1, o2, i1, i2)
             # §4: split at the closest approach to the inner bound, front half first
             if ts == ts and lo < ts < hi and n + 2 <= MAX_PIECES:
-                hs = geo.height(kind, g, ox + ts * dx, oy + ts * dy, oz + ts * dz)
-                out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = lo, ts, 1.0, h0, hs
-                out[n, 5], out[n, 6] = s0, 0.0
-                out[n + 1, 0], out[n + 1, 1], out[n + 1, 2], out[n + 1, 3], out[n + 1, 4] = ts, hi, 2.0, hs, h1
-                out[n + 1, 5], out[n + 1, 6] = 0.0, s1
+                hs = geo.height(kind, sp, ox + ts * dx, oy + ts * dy, oz + ts * dz)
+                out[n, P_T0], out[n, P_T1], out[n, P_CODE], out[n, P_H0], out[n, P_H1] = lo, ts, 1.0, h0, hs
+                out[n, P_S0], out[n, P_S1] = s0, 0.0
+                out[n + 1, P_T0], out[n + 1, P_T1], out[n + 1, P_CODE] = ts, hi, 2.0
+                out[n + 1, P_H0], out[n + 1, P_H1] = hs, h1
+                out[n + 1, P_S0], out[n + 1, P_S1] = 0.0, s1
                 n += 2
             elif n < MAX_PIECES:
-                out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = lo, hi, 0.0, h0, h1
-                out[n, 5], out[n, 6] = s0, s1
+                out[n, P_T0], out[n, P_T1], out[n, P_CODE], out[n, P_H0], out[n, P_H1] = lo, hi, 0.0, h0, h1
+                out[n, P_S0], out[n, P_S1] = s0, s1
                 n += 1
     # grazing: the ray's lowest height near a bound (the one definition, idm.tolerances)
-    if n > 0 and geo.grazes_bound(kind, g, ox, oy, oz, dx, dy, dz):
+    if n > 0 and geo.grazes_bound(kind, sp, ox, oy, oz, dx, dy, dz):
         flags |= F_GRAZING
     # sort by t0 (pieces of different shell parts can interleave with domain parts)
     for a in range(1, n):
         k = a
-        while k > 0 and out[k - 1, 0] > out[k, 0]:
-            for c in range(7):
+        while k > 0 and out[k - 1, P_T0] > out[k, P_T0]:
+            for c in range(P_COLS):
                 out[k - 1, c], out[k, c] = out[k, c], out[k - 1, c]
             k -= 1
     return n, flags
 
 
 @kernel(nrt=True)
-def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
-                ox, oy, oz, dx, dy, dz, t_min, t_max, sense, max_nodes, ev):
-    """The paper's search for one ray.  Returns (t, u, v, flags, steps, n_events)."""
+def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes, ev):
+    """The paper's search for the ``Ray`` ray over the ``Texture`` tex (its ``CellBounds``
+    cells, its ``Bounds`` shell) on (t_min, t_max).  Returns (t, u, v, flags, steps,
+    n_events)."""
+    A, interp, periodic = tex
+    t_lo_h, t_hi_h = shell
+    ox, oy, oz, dx, dy, dz = ray
     H, W = A.shape
     nev = 0
     if not (math.isfinite(ox) and math.isfinite(oy) and math.isfinite(oz)
@@ -612,8 +642,8 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
         return INF, np.nan, np.nan, 0, 0, nev
     if dx == 0.0 and dy == 0.0 and dz == 0.0:
         return INF, np.nan, np.nan, 0, 0, nev
-    pieces = np.empty((MAX_PIECES, 7))
-    npieces, flags = _pieces(kind, g, t_lo_h, t_hi_h, ox, oy, oz, dx, dy, dz, t_min, t_max, pieces)
+    pieces = np.empty((MAX_PIECES, P_COLS))
+    npieces, flags = _pieces(kind, sp, shell, ray, t_min, t_max, pieces)
     steps = 0
     # §4 "rays in a plane containing the axis": (o x d)_z = 0.  CHOICE: "close to it" is
     # taken as "its sign is not determined by the arithmetic" (|n_z| within the rounding
@@ -631,7 +661,7 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
         rho_a = math.hypot(px, py)
         rad = math.hypot(rho_a, pz)
         for p in range(npieces):
-            if pieces[p, 0] <= t_axis <= pieces[p, 1]:
+            if pieces[p, P_T0] <= t_axis <= pieces[p, P_T1]:
                 if rho_a <= rad * math.sin(0.5 * math.pi / H):
                     flags |= F_THROUGH_AXIS
     st_a = np.empty(STACK_SIZE)
@@ -645,54 +675,53 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
     nodes = 0
     q_front = 0.0
     for p in range(npieces):
-        nev = _rec(ev, nev, EV_PIECE, 0, pieces[p, 0], pieces[p, 1], 0.0, 0.0, 0.0, 0.0,
-                   t_lo_h, t_hi_h, 0.0, 0.0, 0.0, pieces[p, 2], 0, p)
+        nev = R.record(ev, nev, EV_PIECE, pieces[p, P_CODE], 0, p, pieces[p, P_T0], pieces[p, P_T1],
+                       NO_PLACE, (t_lo_h, t_hi_h), (0.0, 0.0), (0.0, 0))
         # the root segment HD: bounds a priori [T_min, T_max], nothing to scan
-        sp = 0
+        top = 0
         # a piece ending on the inner bound (outer bound) has the ray below (above) every
         # height just after it: a sign marker at its end, like a cut segment's
-        if pieces[p, 6] != 0.0:
-            st_a[sp], st_d[sp], st_lo[sp] = pieces[p, 1], -1, pieces[p, 6]
-            sp += 1
-        st_a[sp], st_b[sp], st_lo[sp], st_hi[sp], st_d[sp], st_s[sp] = pieces[p, 0], pieces[p, 1], t_lo_h, t_hi_h, 0, True
-        st_ha[sp], st_hb[sp] = pieces[p, 3], pieces[p, 4]
-        sp += 1
+        if pieces[p, P_S1] != 0.0:
+            st_a[top], st_d[top], st_lo[top] = pieces[p, P_T1], -1, pieces[p, P_S1]
+            top += 1
+        st_a[top], st_b[top], st_lo[top], st_hi[top] = pieces[p, P_T0], pieces[p, P_T1], t_lo_h, t_hi_h
+        st_d[top], st_s[top] = 0, True
+        st_ha[top], st_hb[top] = pieces[p, P_H0], pieces[p, P_H1]
+        top += 1
         # q_front: the sign of h - T just before the next segment in t order (segments are
         # visited in t order and tile the piece).  It decides crossings that rounding puts
         # exactly on a segment's start (flat textures at a bound's height).  Outside the
         # outer bound the ray is above the surface, inside the inner bound below it.
-        if p == 0 or pieces[p, 0] != pieces[p - 1, 1] or pieces[p, 5] != 0.0:
-            q_front = pieces[p, 5]
-        while sp > 0:
-            sp -= 1
-            ta, tb, lo, hi, depth, scanned = st_a[sp], st_b[sp], st_lo[sp], st_hi[sp], st_d[sp], st_s[sp]
-            ha, hb = st_ha[sp], st_hb[sp]
+        if p == 0 or pieces[p, P_T0] != pieces[p - 1, P_T1] or pieces[p, P_S0] != 0.0:
+            q_front = pieces[p, P_S0]
+        while top > 0:
+            top -= 1
+            ta, tb, lo, hi, depth, scanned = st_a[top], st_b[top], st_lo[top], st_hi[top], st_d[top], st_s[top]
+            ha, hb = st_ha[top], st_hb[top]
             if depth < 0:
                 # marker: the part of a segment cut off at its end (beyond the rectangle's
                 # bounds) has been passed; a sign change there is a crossing at the cut
                 if _crossing(q_front, lo, sense) and t_min < ta < t_max:
-                    u, v, _ = geo.to_uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
-                    nev = _rec(ev, nev, EV_HIT, 0, ta, ta, u, u, v, v, lo, lo, 0.0, 0.0, 0.0, 1, 0, p)
+                    u, v, _ = geo.to_uvh(kind, sp, ox + ta * dx, oy + ta * dy, oz + ta * dz)
+                    nev = R.record(ev, nev, EV_HIT, 1, 0, p, ta, ta, (u, u, v, v), (lo, lo), (0.0, 0.0), (0.0, 0))
                     return ta, u, v, flags, steps, nev
                 q_front = lo
                 continue
             nodes += 1
             if nodes > max_nodes:
                 flags |= F_BUDGET
-                nev = _rec(ev, nev, EV_BUDGET, depth, ta, tb, 0.0, 0.0, 0.0, 0.0, lo, hi, 0.0, 0.0,
-                           0.0, 0, 0, p)
+                nev = R.record(ev, nev, EV_BUDGET, 0, depth, p, ta, tb, NO_PLACE, (lo, hi), (0.0, 0.0), (0.0, 0))
                 return INF, np.nan, np.nan, flags, steps, nev
             steps += 1
             if not scanned:
-                bu0, bu1, bv0, bv1, bfl = _box(kind, g, periodic, ox, oy, oz, dx, dy, dz, nz, s_dir,
-                                               axis_plane, ta, tb)
+                bu0, bu1, bv0, bv1, bfl = _box(kind, sp, periodic, ray, nz, s_dir, axis_plane, ta, tb)
                 flags |= bfl
                 if kind == SPHERE and (bv0 <= 0.5 / H or bv1 >= 1.0 - 0.5 / H):
                     flags |= F_POLE
-                lo, hi, cnt = _scan(A, clo, chi, interp, periodic, bu0, bu1, bv0, bv1)
+                lo, hi, cnt = _scan(tex, cells, bu0, bu1, bv0, bv1)
                 steps += cnt
-                nev = _rec(ev, nev, EV_SCAN, depth, ta, tb, bu0, bu1, bv0, bv1, lo, hi, ha, hb,
-                           0.0, bfl, cnt, p)
+                nev = R.record(ev, nev, EV_SCAN, bfl, depth, p, ta, tb,
+                               (bu0, bu1, bv0, bv1), (lo, hi), (ha, hb), (0.0, cnt))
             # §4: an intersection is possible on the segment only if the ray's heights on it
             # overlap [min, max] of its rectangle (on a descending segment this is the paper's
             # "the height for M is not greater than the max").
@@ -700,12 +729,12 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
             if r_lo > hi or r_hi < lo:
                 q_new = 1.0 if r_lo > hi else -1.0
                 if _crossing(q_front, q_new, sense) and t_min < ta < t_max:
-                    u, v, _ = geo.to_uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
-                    nev = _rec(ev, nev, EV_HIT, depth, ta, ta, u, u, v, v, lo, hi, ha, hb, 0.0, 2, 0, p)
+                    u, v, _ = geo.to_uvh(kind, sp, ox + ta * dx, oy + ta * dy, oz + ta * dz)
+                    nev = R.record(ev, nev, EV_HIT, 2, depth, p, ta, ta,
+                                   (u, u, v, v), (lo, hi), (ha, hb), (0.0, 0))
                     return ta, u, v, flags, steps, nev
                 q_front = q_new
-                nev = _rec(ev, nev, EV_REJECT, depth, ta, tb, 0.0, 0.0, 0.0, 0.0, lo, hi, ha, hb,
-                           0.0, 0, 0, p)
+                nev = R.record(ev, nev, EV_REJECT, 0, depth, p, ta, tb, NO_PLACE, (lo, hi), (ha, hb), (0.0, 0))
                 continue
             # §4: "the values min, max are now used to establish new bounding volumes":
             # the segment is cut to where the ray lies between them.
@@ -713,25 +742,26 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
             na, nb = ta, tb
             if dec:
                 if ha > hi:
-                    na, ha = _level_t(kind, g, ox, oy, oz, dx, dy, dz, hi, ta, tb, True), hi
+                    na, ha = _level_t(kind, sp, ray, hi, ta, tb, True), hi
                 if hb < lo:
-                    nb, hb = _level_t(kind, g, ox, oy, oz, dx, dy, dz, lo, ta, tb, True), lo
+                    nb, hb = _level_t(kind, sp, ray, lo, ta, tb, True), lo
             else:
                 if ha < lo:
-                    na, ha = _level_t(kind, g, ox, oy, oz, dx, dy, dz, lo, ta, tb, False), lo
+                    na, ha = _level_t(kind, sp, ray, lo, ta, tb, False), lo
                 if hb > hi:
-                    nb, hb = _level_t(kind, g, ox, oy, oz, dx, dy, dz, hi, ta, tb, False), hi
+                    nb, hb = _level_t(kind, sp, ray, hi, ta, tb, False), hi
             if nb < na:
                 nb = na
             if na > ta:
                 q_new = 1.0 if dec else -1.0
                 if _crossing(q_front, q_new, sense) and t_min < ta < t_max:
-                    u, v, _ = geo.to_uvh(kind, g, ox + ta * dx, oy + ta * dy, oz + ta * dz)
-                    nev = _rec(ev, nev, EV_HIT, depth, ta, ta, u, u, v, v, lo, hi, ha, hb, 0.0, 3, 0, p)
+                    u, v, _ = geo.to_uvh(kind, sp, ox + ta * dx, oy + ta * dy, oz + ta * dz)
+                    nev = R.record(ev, nev, EV_HIT, 3, depth, p, ta, ta,
+                                   (u, u, v, v), (lo, hi), (ha, hb), (0.0, 0))
                     return ta, u, v, flags, steps, nev
                 q_front = q_new
-            ua, va, ub, vb = _segment_uv(kind, g, periodic, ox, oy, oz, dx, dy, dz, s_dir, axis_plane, na, nb)
-            nev = _rec(ev, nev, EV_REFINE, depth, na, nb, ua, ub, va, vb, lo, hi, ha, hb, 0.0, 0, 0, p)
+            ua, va, ub, vb = _segment_uv(kind, sp, periodic, ray, s_dir, axis_plane, na, nb)
+            nev = R.record(ev, nev, EV_REFINE, 0, depth, p, na, nb, (ua, ub, va, vb), (lo, hi), (ha, hb), (0.0, 0))
             xa, ya = ua * W - 0.5, va * H - 0.5
             xb, yb = ub * W - 0.5, vb * H - 0.5
             # cells of the two end points; a point within CELL_TOL of a texel edge belongs
@@ -764,16 +794,16 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
                 q_out = 0.0
                 if nb < tb:
                     q_out = -1.0 if dec else 1.0
-                found, s, q_end = _cell_solve(A, interp, periodic, int(ia), int(ja), fa, ga, ha, fb, gb,
-                                              hb, sense, q_front, q_out)
+                found, s, q_end = _cell_solve(tex, int(ia), int(ja), Chord(fa, ga, ha, fb, gb, hb), sense,
+                                              q_front, q_out)
                 if q_end != 0.0:
                     q_front = 1.0 if q_end > 0.0 else -1.0
                 if q_out != 0.0:
                     q_front = q_out
                 steps += 4
                 t_hit = na + s * (nb - na)
-                nev = _rec(ev, nev, EV_FINAL, depth, na, nb, ia, ja, s, 1.0 if found else 0.0,
-                           lo, hi, ha, hb, t_hit, 0, 4, p)
+                nev = R.record(ev, nev, EV_FINAL, 0, depth, p, na, nb,
+                               (ia, ja, s, 1.0 if found else 0.0), (lo, hi), (ha, hb), (t_hit, 4))
                 if found and t_min < t_hit < t_max:
                     u = ua + s * (ub - ua)
                     v = va + s * (vb - va)
@@ -781,8 +811,8 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
                         u = geo.wrap_u(u)
                     if kind == SPHERE:
                         v = min(max(v, 0.0), 1.0)
-                    nev = _rec(ev, nev, EV_HIT, depth, t_hit, t_hit, u, u, v, v, lo, hi, ha, hb,
-                               s, 0, 0, p)
+                    nev = R.record(ev, nev, EV_HIT, 0, depth, p, t_hit, t_hit,
+                                   (u, u, v, v), (lo, hi), (ha, hb), (s, 0))
                     return t_hit, u, v, flags, steps, nev
                 continue
             # §4: the mid point M on the middle offset surface; on the sphere the equator is
@@ -799,9 +829,9 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
                 # at the edge with each part solved in its own texel.  So, as the paper
                 # does with the equator, M is taken on the edge.
                 if j_hi > j_lo:
-                    t_edge = _u_edge_t(kind, g, ox, oy, oz, dx, dy, dz, na, nb, ua, j_hi, W, periodic)
+                    t_edge = _u_edge_t(kind, sp, ray, j_hi, W)
                 else:
-                    t_edge = _v_edge_t(kind, g, ox, oy, oz, dx, dy, dz, na, nb, ya, i_hi, H)
+                    t_edge = _v_edge_t(kind, sp, ray, na, nb, ya, i_hi, H)
             if kind == SPHERE and za * zb < 0.0 and (na < -oz / dz < nb):
                 tm = -oz / dz
                 reason = SPLIT_EQUATOR
@@ -814,53 +844,54 @@ def _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
                 tm = t_edge
                 reason = SPLIT_TEXEL
             else:
-                tmm = _level_t(kind, g, ox, oy, oz, dx, dy, dz, hm, na, nb, ha >= hb)
+                tmm = _level_t(kind, sp, ray, hm, na, nb, ha >= hb)
                 if na < tmm < nb:
                     tm = tmm
                 else:
                     reason = SPLIT_T   # CHOICE: constant height: M half-way in t
             if reason != SPLIT_MIDDLE:
-                hm = geo.height(kind, g, ox + tm * dx, oy + tm * dy, oz + tm * dz)
+                hm = geo.height(kind, sp, ox + tm * dx, oy + tm * dy, oz + tm * dz)
                 # keep the heights monotone along the segment despite rounding
                 hm = min(max(hm, min(ha, hb)), max(ha, hb))
-            nev = _rec(ev, nev, EV_SPLIT, depth, na, nb, 0.0, 0.0, 0.0, 0.0, lo, hi, ha, hb, tm,
-                       reason, 0, p)
-            if sp + 3 > STACK_SIZE:
+            nev = R.record(ev, nev, EV_SPLIT, reason, depth, p, na, nb, NO_PLACE, (lo, hi), (ha, hb), (tm, 0))
+            if top + 3 > STACK_SIZE:
                 flags |= F_BUDGET
                 continue
             if nb < tb:
-                st_a[sp], st_d[sp], st_lo[sp] = nb, -1, (-1.0 if dec else 1.0)
-                sp += 1
+                st_a[top], st_d[top], st_lo[top] = nb, -1, (-1.0 if dec else 1.0)
+                top += 1
             # push MD then HM: HM (the part nearer the ray's origin) is searched first
-            st_a[sp], st_b[sp], st_lo[sp], st_hi[sp], st_d[sp], st_s[sp] = tm, nb, lo, hi, depth + 1, False
-            st_ha[sp], st_hb[sp] = hm, hb
-            sp += 1
-            st_a[sp], st_b[sp], st_lo[sp], st_hi[sp], st_d[sp], st_s[sp] = na, tm, lo, hi, depth + 1, False
-            st_ha[sp], st_hb[sp] = ha, hm
-            sp += 1
+            st_a[top], st_b[top], st_lo[top], st_hi[top], st_d[top], st_s[top] = tm, nb, lo, hi, depth + 1, False
+            st_ha[top], st_hb[top] = hm, hb
+            top += 1
+            st_a[top], st_b[top], st_lo[top], st_hi[top], st_d[top], st_s[top] = na, tm, lo, hi, depth + 1, False
+            st_ha[top], st_hb[top] = ha, hm
+            top += 1
     return INF, np.nan, np.nan, flags, steps, nev
 
 
 # ----------------------------------------------------------------------------- drivers
 
 @parallel_kernel
-def trace_batch(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, O, D, t_min, t_max, sense,
-                max_nodes, workers, out_t, out_u, out_v, out_flags, out_steps):
-    """Every ray independently, dealt round-robin to ``workers`` threads
-    (``idm._numba_config.interleaved_workers``): results do not depend on the thread count."""
+def trace_batch(kind, sp, tex, cells, shell, rays, max_nodes, workers, out):
+    """Every ray of the ``Rays`` rays independently, results into the ``Results`` out;
+    rays dealt round-robin to ``workers`` threads (``idm._numba_config.interleaved_workers``):
+    results do not depend on the thread count."""
+    O, D, t_min, t_max, sense = rays
+    out_t, out_u, out_v, out_flags, out_steps = out
     n = O.shape[0]
     ev = np.empty((0, N_EV))
     nt = max(1, min(workers, n))
     for w in prange(nt):
         for k in range(w, n, nt):
             out_t[k], out_u[k], out_v[k], out_flags[k], out_steps[k], _ = _search_ray(
-                kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, O[k, 0], O[k, 1], O[k, 2],
-                D[k, 0], D[k, 1], D[k, 2], t_min[k], t_max[k], sense[k], max_nodes, ev)
+                kind, sp, tex, cells, shell, Ray(O[k, 0], O[k, 1], O[k, 2], D[k, 0], D[k, 1], D[k, 2]),
+                t_min[k], t_max[k], sense[k], max_nodes, ev)
 
 
 @kernel(nrt=True)
-def trace_one(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h, o, d, t_min, t_max, sense,
-              max_nodes, ev):
-    """One ray with its events recorded into ``ev`` (rows beyond its length are dropped)."""
-    return _search_ray(kind, g, A, clo, chi, interp, periodic, t_lo_h, t_hi_h,
-                       o[0], o[1], o[2], d[0], d[1], d[2], t_min, t_max, sense, max_nodes, ev)
+def trace_one(kind, sp, tex, cells, shell, o, d, t_min, t_max, sense, max_nodes, ev):
+    """One ray (origin o, direction d: (3,) arrays) with its events recorded into ``ev``
+    (rows beyond its length are dropped)."""
+    return _search_ray(kind, sp, tex, cells, shell, Ray(o[0], o[1], o[2], d[0], d[1], d[2]), t_min, t_max,
+                       sense, max_nodes, ev)

@@ -22,6 +22,8 @@ from idm.surfaces import _kernels as geo
 from idm.texture._kernels import INTERP_CODES, cell_bounds_float32, coarse_levels
 from idm.tolerances import MAX_STEPS, PAD_T_REL, TOLERANCE_REL   # budget, T-bound pad (derived there)
 
+from ._kernels_records import EVENT_FIELDS, event_dicts
+
 
 
 @dataclass
@@ -56,6 +58,20 @@ class MinMaxPrepared:
         """Extra memory of the method for this object (the pyramid and small arrays)."""
         return int(self.lo.nbytes + self.hi.nbytes + self.offsets.nbytes + self.rows.nbytes
                    + self.cols.nbytes + self.sp.nbytes)
+
+    @property
+    def texture(self):
+        """The heights, reconstruction and wrap as the kernels' ``Texture`` record."""
+        from ._kernels_records import Texture
+
+        return Texture(self.heights, self.interp, self.periodic)
+
+    @property
+    def pyramid(self):
+        """The pyramid as the kernels' ``Pyramid`` record."""
+        from ._kernels_minmax import Pyramid
+
+        return Pyramid(self.lo, self.hi, self.offsets, self.rows, self.cols)
 
     def level(self, L):
         """(lo, hi) of pyramid level L as 2-D arrays (views)."""
@@ -141,7 +157,8 @@ def prepare(obj):
 def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads=None, sense=None, any_hit=False):
     """First root of g on each ray (interface: ``idm.search``; ``any_hit``: whether a
     root exists only, see ``_kernels_minmax._trace_ray``)."""
-    from ._kernels_minmax import trace_batch
+    from ._kernels_minmax import Search, trace_batch
+    from ._kernels_records import Rays, Results
 
     p = prepared
     o = np.ascontiguousarray(o_local, dtype=np.float64)
@@ -152,20 +169,16 @@ def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads=None
     if sense is None:
         sense = np.zeros(n, np.int8)
     sense = np.ascontiguousarray(sense, dtype=np.int8)
-    out_t = np.empty(n)
-    out_u = np.empty(n)
-    out_v = np.empty(n)
-    out_flags = np.zeros(n, np.uint32)
-    out_steps = np.zeros(n, np.int64)
+    out = Results(np.empty(n), np.empty(n), np.empty(n), np.zeros(n, np.uint32), np.zeros(n, np.int64))
     with parallel_region(threads):
-        trace_batch(p.kind, p.sp, p.heights, p.interp, p.periodic, p.lo, p.hi, p.offsets, p.rows, p.cols,
-                    p.pad_T, o, d, t_lo, t_hi, sense, float(tolerance), MAX_STEPS, bool(any_hit),
-                    interleaved_workers(n), out_t, out_u, out_v, out_flags, out_steps)
-    return out_t, out_u, out_v, out_flags, out_steps
+        trace_batch(p.kind, p.sp, p.texture, p.pyramid, Search(p.pad_T, float(tolerance), MAX_STEPS, bool(any_hit)),
+                    Rays(o, d, t_lo, t_hi, sense), interleaved_workers(n), out)
+    return tuple(out)
 
 
-EVENT_FIELDS = ("type", "decision", "depth", "ta", "tb", "h_lo", "h_hi", "T_lo", "T_hi",
-                "i0", "i1", "j0", "j1", "x1", "x2")
+# events: the one format of both methods (``EVENT_FIELDS``, ``_kernels_records``); here
+# code = the decision, (a, b, c, e) = the cells rows a..b x columns c..e, (lo, hi) = T's bounds,
+# (ha, hb) = the ray's height range, (x1, x2) = g' bounds, g at the ends, the hit's (u, v)
 EVENT_NAMES = {0: "piece", 1: "segment", 2: "cells", 3: "solve", 4: "hit", 5: "budget"}
 DECISION_NAMES = {0: "", 1: "outside the domain", 2: "discarded: heights miss the texture's bounds",
                   3: "split", 4: "discarded: the slope envelope of g excludes a root",
@@ -183,15 +196,15 @@ def _describe(e):
         return f"HIT t = {e['ta']:.12g} at (u, v) = ({e['x1']:.6f}, {e['x2']:.6f})"
     if typ == "solve":
         return f"root at t = {e['ta']:.12g} has (u, v) = ({e['x1']:.6f}, {e['x2']:.6f}): {dec}"
-    cells = (f"cells rows {int(e['i0'])}..{int(e['i1'])} x cols {int(e['j0'])}..{int(e['j1'])}"
-             if typ in ("segment", "cells") and e["decision"] != 1 else "")
-    txt = f"{'pyramid' if typ == 'segment' else 'sub-rectangles'}: h [{e['h_lo']:.6g}, {e['h_hi']:.6g}]"
-    if e["decision"] != 1:
-        txt += f", T [{e['T_lo']:.6g}, {e['T_hi']:.6g}], {cells}"
+    cells = (f"cells rows {int(e['a'])}..{int(e['b'])} x cols {int(e['c'])}..{int(e['e'])}"
+             if typ in ("segment", "cells") and e["code"] != 1 else "")
+    txt = f"{'pyramid' if typ == 'segment' else 'sub-rectangles'}: h [{e['ha']:.6g}, {e['hb']:.6g}]"
+    if e["code"] != 1:
+        txt += f", T [{e['lo']:.6g}, {e['hi']:.6g}], {cells}"
     txt += f": {dec}"
-    if e["decision"] in (4,) or (typ == "cells" and e["decision"] == 3 and abs(e["x1"]) < float("inf")):
+    if e["code"] in (4,) or (typ == "cells" and e["code"] == 3 and abs(e["x1"]) < float("inf")):
         txt += f" (g' in [{e['x1']:.3g}, {e['x2']:.3g}])"
-    if e["decision"] in (5, 6, 7):
+    if e["code"] in (5, 6, 7):
         txt += f" (g {e['x1']:.3g} -> {e['x2']:.3g})"
     return txt
 
@@ -201,26 +214,23 @@ def trace_ray(obj, o_local, d_local, t_min=0.0, t_max=np.inf, sense=0, prepared=
     """One ray's search with every step recorded (for ``idm-harness trace``).
 
     Returns a dict: ``t, u, v, flags, steps`` (as ``trace``), ``events`` (a list of
-    dicts with the fields ``EVENT_FIELDS``, ``type`` and ``decision_name`` named, and a
-    ``text`` describing the step) and ``truncated`` (more events than ``max_events``).
+    dicts with the fields ``EVENT_FIELDS``, ``type`` named, ``decision_name`` the
+    decision (``code``) in words, and a ``text`` describing the step) and ``truncated``
+    (more events than ``max_events``).
     """
-    from ._kernels_minmax import N_EV, trace_one
+    from ._kernels_minmax import N_EV, Search, trace_one
 
     p = prepared if prepared is not None else prepare(obj)
     tol = TOLERANCE_REL * obj.length_scale() if tolerance is None else float(tolerance)
     ev = np.zeros((int(max_events), N_EV))
     o = np.ascontiguousarray(o_local, dtype=np.float64).reshape(3)
     d = np.ascontiguousarray(d_local, dtype=np.float64).reshape(3)
-    t, u, v, flags, steps, nev = trace_one(p.kind, p.sp, p.heights, p.interp, p.periodic, p.lo, p.hi,
-                                           p.offsets, p.rows, p.cols, p.pad_T, o, d, float(t_min),
-                                           float(t_max), int(sense), tol, MAX_STEPS, ev)
-    events = []
-    for r in ev[:min(nev, len(ev))]:
-        e = dict(zip(EVENT_FIELDS, (float(x) for x in r)))
-        e["type"] = EVENT_NAMES.get(int(r[0]), str(int(r[0])))
-        e["decision_name"] = DECISION_NAMES.get(int(r[1]), "")
-        e["depth"] = int(r[2])
+    t, u, v, flags, steps, nev = trace_one(p.kind, p.sp, p.texture, p.pyramid, Search(p.pad_T, tol, MAX_STEPS, False),
+                                           o, d, float(t_min), float(t_max), int(sense), ev)
+    events = event_dicts(ev, nev)
+    for e in events:
+        e["type"] = EVENT_NAMES.get(e["type"], str(e["type"]))
+        e["decision_name"] = DECISION_NAMES.get(e["code"], "")
         e["text"] = _describe(e)
-        events.append(e)
     return {"t": float(t), "u": float(u), "v": float(v), "flags": int(flags), "steps": int(steps),
             "events": events, "truncated": nev > len(ev)}

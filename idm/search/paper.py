@@ -89,12 +89,18 @@ from idm.texture._kernels import INTERP_CODES
 from idm.tolerances import DEFAULT_MAX_NODES
 
 from . import _kernels_paper as K
+from ._kernels_records import EVENT_FIELDS, Rays, Results, Texture, event_dicts
 
 __all__ = ["EVENT_FIELDS", "EVENT_NAMES", "PaperPrepared", "prepare", "trace", "trace_ray"]
 
 
-EVENT_FIELDS = ("type", "depth", "ta", "tb", "a", "b", "c", "e", "lo", "hi", "ha", "hb",
-                "extra", "code", "count", "piece")
+# events: the one format of both methods (``EVENT_FIELDS``, ``_kernels_records``); here
+# code = the piece's code (PIECE_NAMES), the box flags (scan), the split reason (SPLIT_NAMES),
+# or the path of a hit at a segment's start (1 a sign marker, 2 a rejected box, 3 a cut);
+# (a, b, c, e) = the box u [a, b] x v [c, e] (scan), (u_a, u_b, v_a, v_b) (refine),
+# (row, column, s, found) (texel), (u, u, v, v) (hit); (lo, hi) = the bounds of T;
+# (ha, hb) = the ray's heights at the segment's ends; x1 = M's t (split), the hit's t
+# (texel) or s (hit); x2 = the samples read (scan).
 EVENT_NAMES = {K.EV_PIECE: "piece", K.EV_SCAN: "scan", K.EV_REJECT: "reject", K.EV_REFINE: "refine",
                K.EV_SPLIT: "split", K.EV_FINAL: "texel", K.EV_HIT: "hit", K.EV_BUDGET: "budget"}
 SPLIT_NAMES = {K.SPLIT_MIDDLE: "middle surface", K.SPLIT_EQUATOR: "equator",
@@ -112,7 +118,7 @@ class PaperPrepared:
     """
 
     kind: int
-    geometry: np.ndarray          # ``idm.surfaces._kernels.pack_surface``'s vector
+    sp: np.ndarray                # ``idm.surfaces._kernels.pack_surface``'s vector
     heights: np.ndarray
     cell_lo: np.ndarray
     cell_hi: np.ndarray
@@ -127,12 +133,17 @@ class PaperPrepared:
         """Extra memory beyond the texture itself (the bicubic per-cell bounds only)."""
         return int(self.cell_lo.nbytes + self.cell_hi.nbytes) if self.interp == K.BICUBIC else 0
 
+    def records(self):
+        """The kernels' records: (``Texture``, ``CellBounds``, ``Bounds``)."""
+        return (Texture(self.heights, self.interp, self.periodic), K.CellBounds(self.cell_lo, self.cell_hi),
+                K.Bounds(self.t_lo, self.t_hi))
+
 
 def prepare(obj, max_nodes=DEFAULT_MAX_NODES):
     """Per-object data of the paper's method (idm.search interface)."""
     tex = obj.texture
     t_lo, t_hi = tex.bounds()
-    kind, g = pack_surface(obj.surface, t_lo, t_hi)
+    kind, sp = pack_surface(obj.surface, t_lo, t_hi)
     interp = INTERP_CODES[tex.interpolation]
     heights = np.ascontiguousarray(tex.heights, dtype=np.float64)
     if interp == K.BICUBIC:
@@ -140,7 +151,7 @@ def prepare(obj, max_nodes=DEFAULT_MAX_NODES):
         lo, hi = np.ascontiguousarray(lo), np.ascontiguousarray(hi)
     else:
         lo = hi = np.zeros((1, 1))
-    return PaperPrepared(kind, g, heights, lo, hi, interp, bool(tex.periodic_u),
+    return PaperPrepared(kind, sp, heights, lo, hi, interp, bool(tex.periodic_u),
                          float(t_lo), float(t_hi), int(max_nodes))
 
 
@@ -167,20 +178,15 @@ def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance=None, threads
     t_min = _as_rows(t_min, n, "t_min")
     t_max = _as_rows(np.inf if t_max is None else t_max, n, "t_max")
     sense = _as_rows(0 if sense is None else sense, n, "sense", np.int8)
-    out_t = np.empty(n)
-    out_u = np.empty(n)
-    out_v = np.empty(n)
-    out_f = np.empty(n, np.uint32)
-    out_s = np.empty(n, np.int64)
+    out = Results(np.empty(n), np.empty(n), np.empty(n), np.empty(n, np.uint32), np.empty(n, np.int64))
     if n:
         prev = set_threads(threads)
         try:
-            K.trace_batch(P.kind, P.geometry, P.heights, P.cell_lo, P.cell_hi, P.interp, P.periodic,
-                          P.t_lo, P.t_hi, O, D, t_min, t_max, sense, P.max_nodes,
-                          interleaved_workers(n), out_t, out_u, out_v, out_f, out_s)
+            K.trace_batch(P.kind, P.sp, *P.records(), Rays(O, D, t_min, t_max, sense), P.max_nodes,
+                          interleaved_workers(n), out)
         finally:
             set_threads(prev)
-    return out_t, out_u, out_v, out_f, out_s
+    return tuple(out)
 
 
 def trace_ray(obj, o_local, d_local, t_min=0.0, t_max=np.inf, sense=0, prepared=None,
@@ -195,17 +201,10 @@ def trace_ray(obj, o_local, d_local, t_min=0.0, t_max=np.inf, sense=0, prepared=
     ev = np.zeros((int(max_events), K.N_EV))
     o = np.ascontiguousarray(o_local, dtype=np.float64).reshape(3)
     d = np.ascontiguousarray(d_local, dtype=np.float64).reshape(3)
-    t, u, v, flags, steps, nev = K.trace_one(P.kind, P.geometry, P.heights, P.cell_lo, P.cell_hi,
-                                             P.interp, P.periodic, P.t_lo, P.t_hi, o, d,
-                                             float(t_min), float(t_max), int(sense), P.max_nodes, ev)
-    rows = ev[:min(nev, len(ev))]
-    events = []
-    for r in rows:
-        e = dict(zip(EVENT_FIELDS, (float(x) for x in r)))
-        e["type"] = EVENT_NAMES.get(int(r[0]), str(int(r[0])))
-        e["depth"] = int(r[1])
-        e["piece"] = int(r[15])
-        e["count"] = int(r[14])
-        events.append(e)
+    t, u, v, flags, steps, nev = K.trace_one(P.kind, P.sp, *P.records(), o, d, float(t_min), float(t_max),
+                                             int(sense), P.max_nodes, ev)
+    events = event_dicts(ev, nev)
+    for e in events:
+        e["type"] = EVENT_NAMES.get(e["type"], str(e["type"]))
     return {"t": float(t), "u": float(u), "v": float(v), "flags": int(flags), "steps": int(steps),
             "events": events, "truncated": bool(nev > len(ev)), "t_bounds": (P.t_lo, P.t_hi)}
