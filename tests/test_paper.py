@@ -215,3 +215,15 @@ def test_paper_renders_the_papers_scenes_like_minmax():
         assert np.sum(fp.hit != fm.hit) <= 3
         both = fp.hit & fm.hit
         assert np.median(np.abs(fp.t[both] - fm.t[both])) < 0.1 * texel_length(sc)
+
+
+def test_every_listed_choice_is_marked_where_the_kernel_makes_it():
+    """``idm.search.paper`` lists the choices made where the paper is ambiguous, and says each
+    is marked ``CHOICE: (n)`` in the kernel: every number of the list is, and no other."""
+    import re
+    from pathlib import Path
+
+    listed = [int(n) for n in re.findall(r"^(\d+)\. \*", paper.__doc__, re.M)]
+    assert listed == list(range(1, len(listed) + 1)) and len(listed) >= 14
+    marked = {int(n) for n in re.findall(r"CHOICE: \((\d+)\)", Path(K.__file__).read_text())}
+    assert marked == set(listed)

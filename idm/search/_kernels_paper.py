@@ -62,10 +62,11 @@ is its ``pack_surface`` vector; ``to_uvh``, ``height``, the offset surfaces
 for every reconstruction), the flag bits of ``idm.hits`` and the pads, thresholds
 and budgets of ``idm.tolerances``.
 
-Choices where the paper is ambiguous are marked ``CHOICE:`` in the code; the
-module ``idm.search.paper`` lists them.  Events of one ray's search can be
-recorded into an array (``ev``) for ``idm-harness trace``; the batch driver passes
-an empty one, so traced and untraced runs execute the same code.
+Choices where the paper is ambiguous are marked ``CHOICE: (n)`` in the code where each
+is made, n its number in the list of the module ``idm.search.paper``.  Events of one
+ray's search can be recorded into an array (``ev``, the format of ``_kernels_records``)
+for ``idm-harness trace``; the batch driver passes an empty one, so traced and untraced
+runs execute the same code.
 """
 
 from __future__ import annotations
@@ -162,7 +163,7 @@ def _scan(tex, cells, u_lo, u_hi, v_lo, v_hi):
     For bilinear and midpoint4 the reconstruction over a cell lies between its corner
     samples, so scanning the samples of every cell the box touches is exact.  Bicubic
     overshoots its samples, so its cells are scanned through their per-cell bounds
-    (``idm.texture.reconstruction.cell_bounds``; CHOICE: the paper knew only linear
+    (``idm.texture.reconstruction.cell_bounds``; CHOICE: (9) the paper knew only linear
     interpolation).  tex: the ``Texture``; cells: its ``CellBounds``.  Returns (lo, hi,
     values read).
     """
@@ -225,6 +226,9 @@ def _scan(tex, cells, u_lo, u_hi, v_lo, v_hi):
 
 @kernel
 def _crossing(qa, qb, sense):
+    """Does h - T change sign from qa to qb in the sense sought?  CHOICE: (12) shadow rays
+    use the same probe with the caller's ``sense`` (+1: only into the solid, -1: only out of
+    it, 0: either), which excludes the probe's own starting point without an epsilon."""
     if sense > 0:
         return qa > 0.0 and qb <= 0.0
     if sense < 0:
@@ -269,7 +273,7 @@ def _chord_cuts(interp, c4, ch, nsub, cuts):
 
     midpoint4: where the chord crosses the cell's diagonals (on each triangle both the
     surface and the chord are linear, so the root is exact); bilinear: h - T is
-    quadratic in s, cut at its vertex; bicubic: ``nsub`` equal parts (CHOICE).
+    quadratic in s, cut at its vertex; bicubic: ``nsub`` equal parts (CHOICE: (9)).
     """
     fa, ga, ha, fb, gb, hb = ch
     a00, a10, a01, a11 = c4
@@ -319,7 +323,7 @@ def _cell_solve_chord(tex, i, j, ch, sense, q_in):
     midpoint4 (the paper's): the mid point m = mean of the four samples is synthesised;
     along the chord the triangle changes where the chord crosses a diagonal, and on
     each triangle both the surface and the chord are linear, so the root is the
-    paper's linear interpolation.  bilinear and bicubic (CHOICE): the chord is cut
+    paper's linear interpolation.  bilinear and bicubic (CHOICE: (9)): the chord is cut
     into monotone parts (``_chord_cuts``) and the first sign change is bisected.
 
     ``q_in`` is the sign of h - T just before the chord's start as the search knows it
@@ -373,7 +377,7 @@ def _cell_solve(tex, i, j, ch, sense, q_in, q_out):
 
 @kernel
 def _unwrap(ua, ub, s_dir):
-    """ub moved by a whole number of turns next to ua: the u seam.
+    """ub moved by a whole number of turns next to ua: the u seam (CHOICE: (8)).
 
     A line subtends less than half a turn seen from the axis, so the shorter way
     round is the ray's way, except within rounding of half a turn (a ray passing very
@@ -428,6 +432,9 @@ def _box(kind, sp, periodic, ray, nz, s_dir, axis_plane, ta, tb):
     u_lo, u_hi = min(ua, ub), max(ua, ub)
     v_lo, v_hi = min(va, vb), max(va, vb)
     if (kind == SPHERE or kind == CONE) and not axis_plane:
+        # CHOICE: (6) the tangent test from the analytic rates (du/dt, dv/dt): u is monotone
+        # along a line that misses the axis, so the sign of dv/dt decides; applied on the
+        # cone too (its v is convex along a ray, so it can turn); cylinder and plane cannot.
         # §4 tangent test: tangents at both ends; dv/du of the same sign -> the box of the
         # two points is right; otherwise there is a turning point between them (case iii)
         # and the box must also hold the intersection of the two tangents.
@@ -448,7 +455,7 @@ def _box(kind, sp, periodic, ray, nz, s_dir, axis_plane, ta, tb):
                     u_lo, u_hi = min(u_lo, xu), max(u_hi, xu)
                     v_lo, v_hi = min(v_lo, xv), max(v_hi, xv)
             if not ok:
-                # CHOICE: parallel (or diverging) tangents: extend to the edge of the map
+                # CHOICE: (6) parallel (or diverging) tangents: extend to the edge of the map
                 # in the direction the trajectory turns towards.
                 if dva > 0.0:
                     v_hi = 1.0
@@ -505,7 +512,8 @@ def _v_edge_t(kind, sp, ray, ta, tb, ya, y_edge, H):
 def _bound_height(kind, sp, shell, ray, t, o1, o2, i1, i2):
     """The ``Ray`` ray's height at t: exactly the bound's height where t is on a bounding
     volume (o1, o2: the outer one's, at ``shell.hi``; i1, i2: the inner one's, at
-    ``shell.lo``)."""
+    ``shell.lo``).  CHOICE: (14) end points on a bounding volume carry the bound's height
+    exactly (and the search keeps the sign of h - T at its frontier, ``q_front``)."""
     if t == o1 or t == o2:
         return shell.hi
     if t == i1 or t == i2:
@@ -576,6 +584,9 @@ def _pieces_at(kind, sp, shell, ray, t_min, t_max, out):
         sh[0, 0], sh[0, 1] = o1, min(i1, o2)
         sh[1, 0], sh[1, 1] = max(i2, o1), o2
         ns = 2
+    # CHOICE: (10) the search runs on the ray's parts inside the shell *and* the surface's
+    # domain (open ends, the plane's edges); any sign change of h - T there is a hit (the
+    # surface is an open sheet, so a cylinder can be hit from inside)
     d1a, d1b, d2a, d2b = geo.domain_intervals(kind, sp, ox, oy, oz, dx, dy, dz)
     dom = np.empty((2, 2))
     dom[0, 0], dom[0, 1], dom[1, 0], dom[1, 1] = d1a, d1b, d2a, d2b
@@ -645,7 +656,7 @@ def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes
     pieces = np.empty((MAX_PIECES, P_COLS))
     npieces, flags = _pieces(kind, sp, shell, ray, t_min, t_max, pieces)
     steps = 0
-    # §4 "rays in a plane containing the axis": (o x d)_z = 0.  CHOICE: "close to it" is
+    # §4 "rays in a plane containing the axis": (o x d)_z = 0.  CHOICE: (7) "close to it" is
     # taken as "its sign is not determined by the arithmetic" (|n_z| within the rounding
     # error of its two products); otherwise the tangent machinery is well conditioned.
     nz = ox * dy - oy * dx
@@ -688,8 +699,8 @@ def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes
         st_d[top], st_s[top] = 0, True
         st_ha[top], st_hb[top] = pieces[p, P_H0], pieces[p, P_H1]
         top += 1
-        # q_front: the sign of h - T just before the next segment in t order (segments are
-        # visited in t order and tile the piece).  It decides crossings that rounding puts
+        # CHOICE: (14) q_front: the sign of h - T just before the next segment in t order
+        # (segments are visited in t order and tile the piece).  It decides crossings that rounding puts
         # exactly on a segment's start (flat textures at a bound's height).  Outside the
         # outer bound the ray is above the surface, inside the inner bound below it.
         if p == 0 or pieces[p, P_T0] != pieces[p - 1, P_T1] or pieces[p, P_S0] != 0.0:
@@ -708,6 +719,8 @@ def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes
                 q_front = lo
                 continue
             nodes += 1
+            # CHOICE: (11) termination: a budget of nodes per ray, and at most MAX_DEPTH levels
+            # (below); either sets BUDGET_EXHAUSTED
             if nodes > max_nodes:
                 flags |= F_BUDGET
                 nev = R.record(ev, nev, EV_BUDGET, 0, depth, p, ta, tb, NO_PLACE, (lo, hi), (0.0, 0.0), (0.0, 0))
@@ -722,8 +735,8 @@ def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes
                 steps += cnt
                 nev = R.record(ev, nev, EV_SCAN, bfl, depth, p, ta, tb,
                                (bu0, bu1, bv0, bv1), (lo, hi), (ha, hb), (0.0, cnt))
-            # §4: an intersection is possible on the segment only if the ray's heights on it
-            # overlap [min, max] of its rectangle (on a descending segment this is the paper's
+            # §4: an intersection is possible on the segment only if (CHOICE: (3)) the ray's
+            # heights on it overlap [min, max] of its rectangle (on a descending segment this is the paper's
             # "the height for M is not greater than the max").
             r_lo, r_hi = min(ha, hb), max(ha, hb)
             if r_lo > hi or r_hi < lo:
@@ -737,7 +750,8 @@ def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes
                 nev = R.record(ev, nev, EV_REJECT, 0, depth, p, ta, tb, NO_PLACE, (lo, hi), (ha, hb), (0.0, 0))
                 continue
             # §4: "the values min, max are now used to establish new bounding volumes":
-            # the segment is cut to where the ray lies between them.
+            # CHOICE: (4) the segment is cut to where the ray lies between them, never
+            # extended beyond it.
             dec = ha >= hb
             na, nb = ta, tb
             if dec:
@@ -762,6 +776,9 @@ def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes
                 q_front = q_new
             ua, va, ub, vb = _segment_uv(kind, sp, periodic, ray, s_dir, axis_plane, na, nb)
             nev = R.record(ev, nev, EV_REFINE, 0, depth, p, na, nb, (ua, ub, va, vb), (lo, hi), (ha, hb), (0.0, 0))
+            # CHOICE: (1) texture space: u in [0, 1) per turn (the jump at a pole is 1/2), and
+            # the final texel is a cell of the reconstruction, bounded by four samples (cell j
+            # spans x = u W - 1/2 in [j, j + 1])
             xa, ya = ua * W - 0.5, va * H - 0.5
             xb, yb = ub * W - 0.5, vb * H - 0.5
             # cells of the two end points; a point within CELL_TOL of a texel edge belongs
@@ -784,7 +801,8 @@ def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes
             stuck = not (na < tm < nb)
             if one_texel or depth >= MAX_DEPTH or stuck:
                 # §4 final step: both end points in one texel (or no progress possible:
-                # the result is flagged as unreliable)
+                # the result is flagged as unreliable; CHOICE: (11) at the depth limit the
+                # chord is solved in the first end point's texel)
                 if not one_texel:
                     flags |= F_BUDGET
                 fa = min(max(xa - ja, 0.0), 1.0)
@@ -820,10 +838,10 @@ def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes
             # vertical trajectory is split at the pole it passes (the u jump).
             reason = SPLIT_MIDDLE
             za, zb = oz + na * dz, oz + nb * dz
-            hm = 0.5 * (ha + hb)
+            hm = 0.5 * (ha + hb)      # CHOICE: (5) M half-way between the segment's end heights
             t_edge = np.nan
             if j_hi - j_lo <= 1.0 and i_hi - i_lo <= 1.0:
-                # CHOICE: end points in neighbouring texels.  Taken literally, the recursion
+                # CHOICE: (13) end points in neighbouring texels.  Taken literally, the recursion
                 # would halve the height range ~50 times onto the shared texel edge (a
                 # segment straddling it never lies in one texel); its limit is the ray cut
                 # at the edge with each part solved in its own texel.  So, as the paper
@@ -848,7 +866,7 @@ def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes
                 if na < tmm < nb:
                     tm = tmm
                 else:
-                    reason = SPLIT_T   # CHOICE: constant height: M half-way in t
+                    reason = SPLIT_T   # CHOICE: (5) constant height: M half-way in t
             if reason != SPLIT_MIDDLE:
                 hm = geo.height(kind, sp, ox + tm * dx, oy + tm * dy, oz + tm * dz)
                 # keep the heights monotone along the segment despite rounding
@@ -861,6 +879,7 @@ def _search_ray(kind, sp, tex, cells, shell, ray, t_min, t_max, sense, max_nodes
                 st_a[top], st_d[top], st_lo[top] = nb, -1, (-1.0 if dec else 1.0)
                 top += 1
             # push MD then HM: HM (the part nearer the ray's origin) is searched first
+            # (CHOICE: (2) the half nearer the origin first: HM on every descending segment)
             st_a[top], st_b[top], st_lo[top], st_hi[top], st_d[top], st_s[top] = tm, nb, lo, hi, depth + 1, False
             st_ha[top], st_hb[top] = hm, hb
             top += 1

@@ -6,8 +6,8 @@ are in ``idm.search._kernels_paper``, whose docstring walks through the algorith
 section by section.  ``trace_ray`` runs the same kernel for one ray and returns every
 step of its search (for ``idm-harness trace``).
 
-Choices where the paper is ambiguous (each also marked ``CHOICE:`` in the kernels)
----------------------------------------------------------------------------------
+Choices where the paper is ambiguous (each marked ``CHOICE: (n)`` in the kernels)
+--------------------------------------------------------------------------------
 1. *Texture space.*  The paper's ``u`` runs over a full turn with range 2 ("u
    coordinates differ by exactly 1" at a pole); here ``u`` is in [0, 1) per turn, so
    the jump at a pole is 1/2.  The final texel is a *cell* of the reconstruction
