@@ -44,7 +44,8 @@ Per ray, in the object's local frame:
 g(t) = h(X(t)) - T(u(X(t)), v(X(t))) with the exact reconstruction throughout;
 no linearisation.  A root counts only where (u, v) lies in the domain.
 ``trace_batch`` runs rays in parallel (chunks of ``CHUNK``); ``trace_one`` runs one
-ray and logs every decision (``N_EV``-float rows, named in ``minmax.trace_ray``).
+ray and logs every decision (the event format of ``_kernels_records``, named in
+``minmax.trace_ray``).
 """
 
 from __future__ import annotations
