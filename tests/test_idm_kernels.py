@@ -639,7 +639,7 @@ def test_trace_batch_deals_every_ray_once_whatever_the_worker_count():
     for workers in (1, 2, 3, 50):
         out = [np.full(n, -7.0), np.full(n, -7.0), np.full(n, -7.0), np.full(n, 7, np.uint32),
                np.full(n, -7, np.int64)]
-        trace_batch(p.kind, p.sp, p.texture, p.pyramid, Search(p.pad_T, 1e-9, MAX_STEPS, False),
+        trace_batch(p.kind, p.sp, p.texture, p.pyramid, p.pad_T, Search(1e-9, MAX_STEPS, False),
                     Rays(o, d, np.zeros(n), np.full(n, np.inf), np.zeros(n, np.int8)), workers, Results(*out))
         assert (out[4] >= 0).all() and not (out[0] == -7.0).any()
         runs.append(out)

@@ -75,9 +75,9 @@ INF = np.inf
 Pyramid = namedtuple("Pyramid", "lo hi offsets rows cols")
 Pyramid.__doc__ = """The min-max pyramid (``idm.search.minmax.MinMaxPrepared``): flat float32 lo, hi;
 level L at ``offsets[L]``, shaped ``(rows[L], cols[L])``."""
-Search = namedtuple("Search", "pad_T tol max_steps any_hit")
-Search.__doc__ = """What every ray of a batch shares: the T bounds' padding, the tolerance on t,
-the step budget and whether only the existence of a root is wanted (``_trace_ray``)."""
+Search = namedtuple("Search", "tol max_steps any_hit")
+Search.__doc__ = """What every ray of a batch shares: the tolerance on t, the step budget and
+whether only the existence of a root is wanted (``_trace_ray``)."""
 Work = namedtuple("Work", "S ivl Cc ck Wk E")
 Work.__doc__ = """A thread's scratch arrays (``new_work``): the segment stack, the pieces, the
 bicubic coefficient cache and two 4 x 4 work arrays."""
@@ -509,11 +509,14 @@ NO_CELLS = (0, 0, 0, 0)
 
 
 @kernel
-def _trace_ray(kind, sp, tex, pyr, prm, ray0, t_lo, t_hi, sense, work, ev):
+def _trace_ray(kind, sp, tex, pyr, pad_T, ray0, t_lo, t_hi, sense, prm, work, ev):
     """(t, u, v, flags, steps, events) of the first root of g on (t_lo, t_hi) of the
     ``Ray`` ray0 over the ``Texture`` tex with its ``Pyramid`` pyr; t = inf on a miss.
 
-    prm : the batch's ``Search`` (pad_T, tol, max_steps, any_hit).
+    pad_T : the padding of T bounds (``MinMaxPrepared.pad_T``).
+    prm : the batch's ``Search`` (tol, max_steps, any_hit).  (The arguments in this order
+        flatten to the order the search kernel has always been compiled with: its speed
+        moves with code layout alone, docs/renderer.md.)
 
     any_hit : only whether a root exists is wanted (shadow rays): the search stops at
         the first sign change of g (in the sense sought) that is proven to lie in the
@@ -541,7 +544,7 @@ def _trace_ray(kind, sp, tex, pyr, prm, ray0, t_lo, t_hi, sense, work, ev):
     """
     A, interp, periodic = tex
     plo, phi, loff, lrows, lcols = pyr
-    pad_T, tol, max_steps, any_hit = prm
+    tol, max_steps, any_hit = prm
     ox0, oy0, oz0, dx, dy, dz = ray0
     S, ivl, Cc, ck, Wk, E = work
     C = Cc[0]
@@ -852,9 +855,10 @@ def new_work():
 
 
 @parallel_kernel
-def trace_batch(kind, sp, tex, pyr, prm, rays, workers, out):
+def trace_batch(kind, sp, tex, pyr, pad_T, prm, rays, workers, out):
     """Trace every ray of the ``Rays`` rays in parallel over the ``Texture`` tex with its
-    ``Pyramid`` pyr and the ``Search`` prm; results into the ``Results`` out.
+    ``Pyramid`` pyr (T bounds padded by pad_T) and the ``Search`` prm; results into the
+    ``Results`` out.
 
     The rays go in chunks of ``CHUNK`` rows, dealt round-robin to the threads (thread w
     takes chunks w, w + nt, w + 2 nt, ..., nt = ``workers``:
@@ -873,13 +877,13 @@ def trace_batch(kind, sp, tex, pyr, prm, rays, workers, out):
             lo, hi = chunk_rows(c, CHUNK, n)
             for r in range(lo, hi):
                 out_t[r], out_u[r], out_v[r], out_flags[r], out_steps[r], _ = _trace_ray(
-                    kind, sp, tex, pyr, prm, Ray(O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2]),
-                    t_lo[r], t_hi[r], sense[r], work, ev)
+                    kind, sp, tex, pyr, pad_T, Ray(O[r, 0], O[r, 1], O[r, 2], D[r, 0], D[r, 1], D[r, 2]),
+                    t_lo[r], t_hi[r], sense[r], prm, work, ev)
 
 
 @kernel(nrt=True)
-def trace_one(kind, sp, tex, pyr, prm, o, d, t_lo, t_hi, sense, ev):
+def trace_one(kind, sp, tex, pyr, pad_T, prm, o, d, t_lo, t_hi, sense, ev):
     """One ray (origin o, direction d: (3,) arrays) with its event log (``ev``: (m, N_EV));
     returns (t, u, v, flags, steps, events).  ``prm.any_hit`` must be False."""
-    return _trace_ray(kind, sp, tex, pyr, prm, Ray(o[0], o[1], o[2], d[0], d[1], d[2]), t_lo, t_hi, sense,
-                      new_work(), ev)
+    return _trace_ray(kind, sp, tex, pyr, pad_T, Ray(o[0], o[1], o[2], d[0], d[1], d[2]), t_lo, t_hi, sense,
+                      prm, new_work(), ev)

@@ -171,7 +171,7 @@ def trace(obj, prepared, o_local, d_local, t_min, t_max, tolerance, threads=None
     sense = np.ascontiguousarray(sense, dtype=np.int8)
     out = Results(np.empty(n), np.empty(n), np.empty(n), np.zeros(n, np.uint32), np.zeros(n, np.int64))
     with parallel_region(threads):
-        trace_batch(p.kind, p.sp, p.texture, p.pyramid, Search(p.pad_T, float(tolerance), MAX_STEPS, bool(any_hit)),
+        trace_batch(p.kind, p.sp, p.texture, p.pyramid, p.pad_T, Search(float(tolerance), MAX_STEPS, bool(any_hit)),
                     Rays(o, d, t_lo, t_hi, sense), interleaved_workers(n), out)
     return tuple(out)
 
@@ -225,7 +225,7 @@ def trace_ray(obj, o_local, d_local, t_min=0.0, t_max=np.inf, sense=0, prepared=
     ev = np.zeros((int(max_events), N_EV))
     o = np.ascontiguousarray(o_local, dtype=np.float64).reshape(3)
     d = np.ascontiguousarray(d_local, dtype=np.float64).reshape(3)
-    t, u, v, flags, steps, nev = trace_one(p.kind, p.sp, p.texture, p.pyramid, Search(p.pad_T, tol, MAX_STEPS, False),
+    t, u, v, flags, steps, nev = trace_one(p.kind, p.sp, p.texture, p.pyramid, p.pad_T, Search(tol, MAX_STEPS, False),
                                            o, d, float(t_min), float(t_max), int(sense), ev)
     events = event_dicts(ev, nev)
     for e in events:
