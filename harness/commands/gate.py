@@ -1,6 +1,6 @@
 """``idm-harness gate [SUITE]``: run a suite of scenes against metric thresholds.
 
-The suite format is described in ``harness/gate/suite.py`` (and ``docs/design.md``).
+The suite format: ``docs/suites.md`` (read by ``harness/gate/suite.py``).
 The gate writes the report (``--out``, default ``reports/gate-<suite>/``) with
 ``junit.xml`` and ``summary.json`` inside it, prints one line per breach (scene,
 metric, value, threshold) and exits 1 on any breach.  Reference frames are
@@ -14,8 +14,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from idm.search import METHODS
-
 from .. import interrupts
 from ..errors import UsageError
 from ..gate.judge import fmt_number
@@ -24,49 +22,58 @@ from .run import add_engine_arguments, engine_choice
 
 
 def add_arguments(parser):
+    from . import options as O
+
     parser.add_argument("suite", nargs="?", default="ci", metavar="SUITE",
-                        help="suite file or built-in suite name (default: ci)")
-    parser.add_argument("--out", metavar="DIR", help="report folder (default reports/gate-<suite>/)")
-    parser.add_argument("--no-cache", action="store_true", help="do not read or write cached reference frames")
-    parser.add_argument("--cache-dir", metavar="DIR", help="reference frame cache (default: $IDM_HARNESS_CACHE "
-                        "or ~/.cache/idm-harness)")
-    parser.add_argument("--method", choices=tuple(METHODS), help="override every scene's IDM method")
+                        help="suite file (format: docs/suites.md) or built-in suite name (default: ci)")
+    O.add_out(parser, "report folder (default reports/gate-<suite>/)")
+    O.add_cache(parser, default=True, what="reference frames")
+    O.add_method(parser, help="override every scene's IDM method")
     parser.add_argument("--tolerance", type=float, help="override every scene's IDM tolerance")
+    O.add_resolution(parser, help="override every scene's camera resolution, e.g. 32x32")
     add_engine_arguments(parser)
-    parser.add_argument("--only", metavar="LABEL", action="append",
-                        help="run only the scenes with this label (repeatable)")
+    O.add_list(parser, "--only", metavar="LABEL", help="run only the scenes with these labels")
     parser.add_argument("--calibrate", action="store_true",
                         help="measure and suggest thresholds instead of judging (exit 0)")
     parser.add_argument("--margin", type=float, default=3.0,
                         help="with --calibrate: suggested threshold = margin x measured error (default 3)")
     parser.add_argument("--no-annotated", action="store_true",
                         help="skip the annotated (colour bar) PNG copies of the error maps")
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="run the scenes as tasks on this Dask scheduler (tcp://host:port) instead of here")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+    O.add_scheduler(parser, "run the scenes as tasks on this Dask scheduler (tcp://host:port) instead of here")
+    O.add_quiet(parser)
 
 
 def main(args):
     started = time.perf_counter()
     from ..cache import FrameCache
     from ..gate import calibration_rows, duration, load_suite, run_suite
+    from ..gate.calibrate import note
     from ..progress import Progress
     from ..report import check_output_folder
     from ..report.outdir import slugify
     from ..runner import command_line
 
     engine, engine_options = engine_choice(args)
-    suite = load_suite(args.suite)
-    if args.tolerance is not None and not 0 < args.tolerance < float("inf"):
-        raise UsageError(f"--tolerance: expected a positive number, got {args.tolerance}")
+    from .run import parse_resolution
+
+    res = parse_resolution(args.resolution) if args.resolution else None
+    suite = load_suite(args.suite, resolution=res)
+    from ..service import check_run_options
+
+    try:
+        check_run_options({"tolerance": args.tolerance}, spell=lambda key: "--" + key)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if not args.margin >= 1.0:
         raise UsageError(f"--margin: expected a number >= 1, got {args.margin}")
     if args.only:
         known = [s.label for s in suite.scenes]
         missing = [x for x in args.only if x not in known]
         if missing:
+            from idm.toml_input import did_you_mean
+
             raise UsageError(f"--only: expected scene labels of suite {suite.name!r} ({', '.join(known)}), "
-                             f"got {', '.join(missing)}")
+                             f"got {', '.join(missing)}{did_you_mean(missing[0], known)}")
         suite.scenes = [s for s in suite.scenes if s.label in args.only]
     out = Path(args.out) if args.out else Path("reports") / f"gate-{slugify(suite.name)}"
     check_output_folder(out)
@@ -74,7 +81,7 @@ def main(args):
 
     for entry in suite.scenes:                              # every scene's size before the first render
         check_memory(entry.scene, entry.subdivisions if entry.dicing_rate is None else 1)
-    cache = FrameCache(args.cache_dir, enabled=not args.no_cache)
+    cache = FrameCache(args.cache_dir, enabled=args.cache)
     progress = Progress(total=len(suite.scenes), enabled=False if args.quiet else None)
     with progress:
         results, breaches, wall, index = run_suite(
@@ -89,8 +96,8 @@ def main(args):
         print(f"gate {printable(suite.name)}: calibration ({len(results)} scenes, {duration(time.perf_counter() - started)}, "
               f"margin {args.margin:g}x)")
         for label, m, direction, value, current, proposed in calibration_rows(results, suite.scenes, args.margin):
-            print(f"  {printable(label, False):26s} {m:30s} {direction} measured {fmt_number(value):>11s}  suggested "
-                  f"{fmt_number(proposed):>11s}  current {'-' if current is None else fmt_number(current)}")
+            print(f"  {printable(label, False):26s} {m:30s} {direction} suggested {fmt_number(proposed):>11s}  current "
+                  f"{'-' if current is None else fmt_number(current):>9s}  ({note(m, value, direction, args.margin)})")
         print(f"report: {index}")
         return 0
     for c in breaches:

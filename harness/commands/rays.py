@@ -20,7 +20,9 @@ def add_arguments(parser):
     parser.add_argument("scene", metavar="SCENE", help="scene file (format: docs/scenes.md) or built-in scene name")
     parser.add_argument("--out", metavar="FILE", required=True, help="the rays file to write (.npz or .exr)")
     parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution, e.g. 128x128")
-    parser.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
+    from . import options as O
+
+    O.add_quiet(parser, help="print nothing on success")
 
 
 def _ours(path):

@@ -9,31 +9,27 @@ previous report is refused (exit 2).
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
-
-from idm.search import DEFAULT_METHOD, METHODS
-from idm.texture.reconstruction import INTERPOLATIONS
 
 from ..errors import UsageError
 from ..safe_text import printable
 
 
 def add_arguments(parser):
-    from idm.search import DEFAULT_METHOD, METHODS
+    from idm.search import DEFAULT_METHOD
+
+    from . import options as O
 
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
                         help="scene files (format: docs/scenes.md) or built-in scene names "
                              "(default: the built-in 'default')")
-    parser.add_argument("--out", metavar="DIR", help="report folder (default reports/<scene>/)")
-    parser.add_argument("--method", default=DEFAULT_METHOD, choices=tuple(METHODS),
-                        help=f"IDM method (default {DEFAULT_METHOD})")
+    O.add_out(parser, "report folder (default reports/<scene>/)")
+    O.add_method(parser, default=DEFAULT_METHOD, help=f"IDM method (default {DEFAULT_METHOD})")
     add_engine_arguments(parser)
     parser.add_argument("--tolerance", type=float, default=None,
                         help="IDM tolerance on t, world units (default: 1e-9 x the scene's size)")
-    parser.add_argument("--subdivisions", "-k", type=int, default=None, metavar="K",
-                        help="reference mesh grid steps per texel (default: reference_mesh's own)")
+    O.add_subdivisions(parser, help="reference mesh grid steps per texel (default: reference_mesh's own)")
     parser.add_argument("--dicing-rate", type=float, default=None, metavar="PX",
                         help="reference mesh dicing rate in pixels (instead of --subdivisions)")
     parser.add_argument("--mesh-tolerance", type=float, default=None, metavar="EPS",
@@ -42,19 +38,17 @@ def add_arguments(parser):
     parser.add_argument("--facet-reference", action="store_true",
                         help="judge against the reference's facet hits (no exact refinement, no per-pixel "
                              "bound; faster, and its own error is unknown)")
-    parser.add_argument("--resolution", metavar="WxH", help="override the camera resolution, e.g. 128x128")
-    parser.add_argument("--interpolation", choices=INTERPOLATIONS,
-                        help="override every object's reconstruction")
+    O.add_resolution(parser)
+    O.add_interpolation(parser)
     parser.add_argument("--no-bump", action="store_true", help="skip the bump-mapping baseline")
-    parser.add_argument("--cache", action="store_true",
-                        help="reuse reference frames from the on-disk cache (see harness/cache.py)")
-    parser.add_argument("--cache-dir", metavar="DIR", help="cache folder (implies --cache)")
+    O.add_cache(parser, default=False, what="reference frames",
+                where="$IDM_HARNESS_CACHE or ~/.cache/idm-harness; implies --cache")
     parser.add_argument("--no-annotated", action="store_true",
                         help="skip the annotated (colour bar) PNG copies of the error maps")
     parser.add_argument("--special-cases", action="store_true",
                         help="add the 'special cases' page: per-case error tables of paper vs minmax vs "
                              "the reference and the brute-force oracle (renders the other method too)")
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+    O.add_quiet(parser)
 
 
 def add_engine_arguments(parser):
@@ -62,8 +56,10 @@ def add_engine_arguments(parser):
     parser.add_argument("--engine", metavar="NAME",
                         help="the engine under test instead of IDM's --method: a built-in engine, an installed "
                              "one (entry point group idm_harness.engines) or MODULE:ATTR (docs/engines.md)")
-    parser.add_argument("--engine-option", action="append", default=[], metavar="KEY=VALUE",
-                        help="an option of --engine, VALUE a TOML scalar (1e-6, 42, true, \"text\"); repeatable")
+    from . import options as O
+
+    O.add_pairs(parser, "--engine-option", metavar="KEY=VALUE",
+                help="an option of --engine, VALUE a TOML scalar (1e-6, 42, true, \"text\")")
 
 
 def engine_choice(args):
@@ -137,18 +133,12 @@ def main(args):
     from ..runner import command_line, run_scene
 
     names = args.scenes or ["default"]
-    if args.subdivisions is not None and args.subdivisions < 1:
-        raise UsageError(f"--subdivisions: expected a positive integer, got {args.subdivisions}")
-    if args.subdivisions is not None and args.dicing_rate is not None:
-        raise UsageError("--subdivisions and --dicing-rate: expected at most one of them")
-    if args.dicing_rate is not None and not 0 < args.dicing_rate < math.inf:
-        raise UsageError(f"--dicing-rate: expected a positive finite number, got {args.dicing_rate}")
-    if args.mesh_tolerance is not None and (args.subdivisions is not None or args.dicing_rate is not None):
-        raise UsageError("--mesh-tolerance: expected it instead of --subdivisions and --dicing-rate, got both")
-    if args.mesh_tolerance is not None and not 0 < args.mesh_tolerance < math.inf:
-        raise UsageError(f"--mesh-tolerance: expected a positive finite number, got {args.mesh_tolerance}")
-    if args.tolerance is not None and not 0 < args.tolerance < math.inf:
-        raise UsageError(f"--tolerance: expected a positive finite number, got {args.tolerance}")
+    knobs = {"tolerance": args.tolerance, "subdivisions": args.subdivisions, "dicing_rate": args.dicing_rate,
+             "mesh_tolerance": args.mesh_tolerance}
+    try:
+        service.check_run_options(knobs, spell=lambda key: "--" + key.replace("_", "-"))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     engine, engine_options = engine_choice(args)
     res = parse_resolution(args.resolution) if args.resolution else None
     over = scene_overrides(res, args.interpolation)
