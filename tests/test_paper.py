@@ -12,6 +12,7 @@ from idm import hits as H
 from idm.texture.reconstruction import reconstruct
 from idm.search import METHODS, get_method
 from idm.search import _kernels_paper as K
+from idm.search._kernels_records import Texture
 from idm.search import paper
 
 
@@ -63,7 +64,7 @@ def test_paper_cell_solve_finds_the_first_root_of_the_chord(interp, name):
         i, j = int(rng.integers(0, Hh - 1)), int(rng.integers(0, W - 1))
         fa, ga, fb, gb = rng.random(4)
         ha, hb = rng.random(2) * 1.2 - 0.1
-        found, s, _ = K._cell_solve(A, interp, True, i, j, fa, ga, ha, fb, gb, hb, 0, 0.0, 0.0)
+        found, s, _ = K._cell_solve(Texture(A, interp, True), i, j, K.Chord(fa, ga, ha, fb, gb, hb), 0, 0.0, 0.0)
         u = (j + fa + ss * (fb - fa) + 0.5) / W
         v = (i + ga + ss * (gb - ga) + 0.5) / Hh
         q = ha + ss * (hb - ha) - reconstruct(A, u, v, name, True)[0]
@@ -214,3 +215,15 @@ def test_paper_renders_the_papers_scenes_like_minmax():
         assert np.sum(fp.hit != fm.hit) <= 3
         both = fp.hit & fm.hit
         assert np.median(np.abs(fp.t[both] - fm.t[both])) < 0.1 * texel_length(sc)
+
+
+def test_every_listed_choice_is_marked_where_the_kernel_makes_it():
+    """``idm.search.paper`` lists the choices made where the paper is ambiguous, and says each
+    is marked ``CHOICE: (n)`` in the kernel: every number of the list is, and no other."""
+    import re
+    from pathlib import Path
+
+    listed = [int(n) for n in re.findall(r"^(\d+)\. \*", paper.__doc__, re.M)]
+    assert listed == list(range(1, len(listed) + 1)) and len(listed) >= 14
+    marked = {int(n) for n in re.findall(r"CHOICE: \((\d+)\)", Path(K.__file__).read_text())}
+    assert marked == set(listed)
