@@ -9,8 +9,10 @@ imported dynamically from its own package is covered too).  What counts as an im
 
 * ``import a.b`` and ``from a import b`` anywhere in a file (function-level imports included),
   relative imports resolved against the file's package;
-* a string constant that names a module of the project (``"idm.search.minmax"``), the way
-  registries import lazily by name;
+* a string constant that names a module of the file's own package (``"idm.search.minmax"`` in
+  ``idm/search/__init__.py``), the way a package's registry imports its members lazily by name
+  (a registry of *other* packages' engines, like ``idm.engine``'s, is a lookup table, not a
+  dependency of whoever imports it);
 * not the body of a module-level ``__getattr__`` (PEP 562): it runs only when that attribute is
   used, and whoever uses it imports its module too.
 
@@ -72,7 +74,8 @@ def _imported_names(path, root):
                 mod = node.module or ""
             names.append(mod)
             names += [f"{mod}.{a.name}" for a in node.names]      # ``from pkg import submodule``
-        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and _MODULE_NAME.match(node.value):
+        elif (isinstance(node, ast.Constant) and isinstance(node.value, str) and _MODULE_NAME.match(node.value)
+              and node.value.rpartition(".")[0] == package):
             names.append(node.value)
     return [n for n in names if n.split(".")[0] in PROJECT_PACKAGES]
 
