@@ -17,7 +17,7 @@ IDM_ENGINE = ("idm.search",)
 MODEL = ["idm", "idm.scene", "idm.toml_input", "idm.limits", "idm.tolerances", "idm.hits", "idm.shading",
          "idm.engine", "idm.surfaces", "idm.surfaces._kernels", "idm.texture", "idm.texture._kernels",
          "idm.texture.reconstruction", "idm.texture.textures", "idm._kernels_frame", "idm._kernels_transform",
-         "idm._numba_config"]
+         "idm._kernels_model", "idm._numba_config"]
 
 
 def _imports(path):
@@ -71,7 +71,7 @@ def test_the_ground_truth_imports_no_private_name_of_idm():
     assert not bad, "\n".join(bad)
 
 
-_PUBLIC_KERNEL_MODULES = {"_kernels", "_kernels_frame", "_kernels_transform", "_numba_config"}
+_PUBLIC_KERNEL_MODULES = {"_kernels", "_kernels_frame", "_kernels_model", "_kernels_transform", "_numba_config"}
 """The model's kernel modules: private to the model's packages by the leading underscore of their
 file names (numba's cache convention), but the model's kernels are there for every engine."""
 
