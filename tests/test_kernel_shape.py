@@ -7,12 +7,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 MAX_PARAMS = 12
 
-# Not yet reshaped: each entry must still be over the limit, so the set only shrinks.
-EXPECTED_OVER = {
-    "reference_mesh/_kernels_refine.py:terms",
-    "reference_mesh/_kernels_refine.py:point_terms",
-    "reference_mesh/_kernels_refine.py:march_rows",
-}
+EXPECTED_OVER = set()
+"""Functions still over the limit (none): a reshaped one must leave the set, so it only shrinks."""
 
 
 def _kernel_files():

@@ -285,3 +285,24 @@ def test_sweep_report_charts_render_in_chromium(tmp_path):
         b.close()
     assert not errors, errors
     assert index.name == "index.html"
+
+
+def test_the_grid_has_the_certified_reference_as_a_series_of_its_own():
+    from harness.sweep.analysis import headline
+    from harness.sweep.grid import grid
+
+    pts = grid("fig13-cube", quick=True)
+    certified = [p for p in pts if p["series"] == "certified reference"]
+    raw = [p for p in pts if p["engine"] == "reference_mesh" and p["series"] != "certified reference"]
+    assert certified and all(p["options"]["refine"] is True for p in certified)
+    assert raw and all(p["options"]["refine"] is False for p in raw)
+    # the headline compares IDM with the mesh route and reports exactness's cost beside it
+    rows = [{"series": "minmax tolerance", "engine": "minmax", "value": 1e-9, "knob": "tolerance",
+             "time_s": 0.1, "error_p99": 1e-10, "peak_bytes": 1},
+            {"series": "mesh k", "engine": "reference_mesh", "value": 2, "knob": "subdivisions",
+             "time_s": 0.5, "error_p99": 1e-4, "peak_bytes": 4},
+            {"series": "certified reference", "engine": "reference_mesh", "value": 1, "knob": "subdivisions",
+             "time_s": 0.8, "error_p99": 1e-15, "peak_bytes": 4}]
+    sentence, figures = headline(rows)
+    assert figures["error_level"] == 1e-4 and figures["speedup"] == 5.0
+    assert figures["certified_over_idm"] == 8.0 and "certified reference" in sentence

@@ -38,6 +38,11 @@ def fastest_within(rows, engines, error, x="time_s", y="error_p99"):
     return min(cands, key=lambda r: r[x]) if cands else None
 
 
+CERTIFIED = "certified reference"
+"""The sweep series of the certified reference (``harness.sweep.grid``): not part of the mesh route's
+error-for-speed trade, reported beside it."""
+
+
 def headline(rows, y="error_p99"):
     """The sentence a reader wants first, computed from the rows.
 
@@ -45,6 +50,8 @@ def headline(rows, y="error_p99"):
     best); at that level the fastest IDM point is compared with the fastest mesh point.
     Returns (sentence, figures dict) -- figures None when the sweep cannot say.
     """
+    certified = [r for r in rows if r.get("series") == CERTIFIED and _finite(r.get("time_s"))]
+    rows = [r for r in rows if r.get("series") != CERTIFIED]       # the mesh route: its raw facets
     mesh = [r for r in rows if r.get("engine") in MESH_ENGINES and _finite(r.get(y))]
     idm = [r for r in rows if r.get("engine") in IDM_ENGINES and _finite(r.get(y))]
     if not mesh or not idm:
@@ -61,9 +68,16 @@ def headline(rows, y="error_p99"):
     sentence = (f"At p99 error <= {level:.3g} of the scene size (the mesh's best here), IDM "
                 f"({i['series']}, {_knob(i)}) is {speed:.1f}x faster than the mesh ({m['series']}, "
                 f"{_knob(m)}) and uses {mem:.1f}x less memory.")
-    return sentence, {"error_level": level, "speedup": speed, "memory_ratio": mem,
-                      "idm": {"series": i["series"], "value": i.get("value")},
-                      "mesh": {"series": m["series"], "value": m.get("value")}}
+    figures = {"error_level": level, "speedup": speed, "memory_ratio": mem,
+               "idm": {"series": i["series"], "value": i.get("value")},
+               "mesh": {"series": m["series"], "value": m.get("value")}}
+    if certified:
+        c = min(certified, key=lambda r: r["time_s"])
+        err = f", p99 error {c[y]:.3g}" if _finite(c.get(y)) else ""
+        sentence += (f" Exactness by the mesh route, the certified reference ({_knob(c)}{err}), costs "
+                     f"{c['time_s'] / i['time_s']:.1f}x that IDM point's time.")
+        figures["certified_over_idm"] = c["time_s"] / i["time_s"]
+    return sentence, figures
 
 
 def _knob(r):

@@ -19,8 +19,9 @@ key)::
   tolerance from 1e-3 to 1e-12 of the scene size, the ``paper`` method, the reference
   mesh *raw* (its facets, no refinement) over uniform ``subdivisions`` k, over
   ``dicing_rate`` in pixels and over the certified dicing ``tolerance`` (relative to the
-  scene size), and bump mapping (whose geometric error is the
-  displacement itself);
+  scene size), the **certified reference** (the mesh's hits refined on the exact surface,
+  ``refine=True``) over k, the cost of exactness by the mesh route, and bump mapping (whose
+  geometric error is the displacement itself);
 * ``texture`` points: minmax, paper and the mesh at k = 1 with the same height function
   resampled from 64^2 up (time per ray and memory against texture size);
 * ``image`` points: minmax, the mesh at k = 1 and bump mapping from 128^2 to 1024^2.
@@ -36,11 +37,15 @@ TEXTURE_SIZES = (64, 128, 256, 512, 1024, 2048, 4096)
 MESH_TEXTURE_SIZES = (64, 128, 256, 512, 1024, 2048)     # k = 1 at 4096^2 on a sphere: 33 M triangles
 IMAGE_SIZES = (128, 256, 512, 1024)
 
+CERTIFIED_SUBDIVISIONS = (1, 2)             # the certified reference: k only places its brackets
+
 QUICK = {"tolerances": (1e-3, 1e-6, 1e-9, 1e-12), "subdivisions": (1, 2), "dicing_rates": (2.0,),
+         "certified_subdivisions": (1,),
          "mesh_tolerances": (1e-3,),
          "texture_sizes": (64, 256, 1024), "mesh_texture_sizes": (64, 256, 1024), "image_sizes": (128, 256),
          "resolution": 256, "repeats": 3}
 FULL = {"tolerances": TOLERANCES, "subdivisions": SUBDIVISIONS, "dicing_rates": DICING_RATES,
+        "certified_subdivisions": CERTIFIED_SUBDIVISIONS,
         "mesh_tolerances": MESH_TOLERANCES,
         "texture_sizes": TEXTURE_SIZES, "mesh_texture_sizes": MESH_TEXTURE_SIZES, "image_sizes": IMAGE_SIZES,
         "resolution": 512, "repeats": 3}
@@ -66,25 +71,29 @@ def grid(scene, quick=False, length_scale=1.0, repeats=None, resolution=None):
         pts.append(_point(scene, "minmax tolerance", "minmax", {"tolerance": tol * length_scale}, "tolerance",
                           tol, "knob", res, rep))
     pts.append(_point(scene, "paper", "paper", {}, "method", "paper", "knob", res, rep))
+    raw = {"refine": False}
     for k in g["subdivisions"]:
-        pts.append(_point(scene, "mesh k", "reference_mesh", {"subdivisions": k}, "subdivisions", k, "knob",
+        pts.append(_point(scene, "mesh k", "reference_mesh", {"subdivisions": k, **raw}, "subdivisions", k, "knob",
                           res, rep))
     for px in g["dicing_rates"]:
-        pts.append(_point(scene, "mesh dicing rate", "reference_mesh", {"dicing_rate": px}, "dicing_rate", px,
-                          "knob", res, rep))
+        pts.append(_point(scene, "mesh dicing rate", "reference_mesh", {"dicing_rate": px, **raw}, "dicing_rate",
+                          px, "knob", res, rep))
     for eps in g["mesh_tolerances"]:
-        pts.append(_point(scene, "mesh tolerance", "reference_mesh", {"tolerance": eps * length_scale},
+        pts.append(_point(scene, "mesh tolerance", "reference_mesh", {"tolerance": eps * length_scale, **raw},
                           "mesh_tolerance", eps, "knob", res, rep))
+    for k in g["certified_subdivisions"]:
+        pts.append(_point(scene, "certified reference", "reference_mesh", {"subdivisions": k, "refine": True},
+                          "subdivisions", k, "knob", res, rep))
     pts.append(_point(scene, "bump", "bump", {}, "method", "bump", "knob", res, rep))
     for n in g["texture_sizes"]:
         pts.append(_point(scene, "minmax texture", "minmax", {}, "texture_size", n, "texture", res, rep, n))
         pts.append(_point(scene, "paper texture", "paper", {}, "texture_size", n, "texture", res, rep, n))
     for n in g["mesh_texture_sizes"]:
-        pts.append(_point(scene, "mesh k=1 texture", "reference_mesh", {"subdivisions": 1}, "texture_size", n,
-                          "texture", res, rep, n))
+        pts.append(_point(scene, "mesh k=1 texture", "reference_mesh", {"subdivisions": 1, **raw}, "texture_size",
+                          n, "texture", res, rep, n))
     for n in g["image_sizes"]:
         for series, engine, opts in (("minmax image", "minmax", {}),
-                                     ("mesh k=1 image", "reference_mesh", {"subdivisions": 1}),
+                                     ("mesh k=1 image", "reference_mesh", {"subdivisions": 1, **raw}),
                                      ("bump image", "bump", {})):
             pts.append(_point(scene, series, engine, opts, "resolution", n, "image", (n, n), rep))
     return pts

@@ -29,6 +29,7 @@ COLUMNS = ("scene", "series", "engine", "knob", "value", "kind", "texture_size",
 
 _STYLE = {"minmax tolerance": ("tab:blue", "o"), "paper": ("tab:orange", "s"), "mesh k": ("tab:green", "^"),
           "mesh dicing rate": ("tab:olive", "v"), "mesh tolerance": ("tab:cyan", "D"), "bump": ("tab:red", "X"),
+          "certified reference": ("black", "*"),
           "minmax texture": ("tab:blue", "o"), "paper texture": ("tab:orange", "s"),
           "mesh k=1 texture": ("tab:green", "^"), "minmax image": ("tab:blue", "o"),
           "mesh k=1 image": ("tab:green", "^"), "bump image": ("tab:red", "X")}
