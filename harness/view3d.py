@@ -153,7 +153,8 @@ class View3D:
         from .report.images import write_png
 
         folder.mkdir(parents=True, exist_ok=True)
-        self.polydata.save(str(folder / "reference.vtp"))
+        # LZ4 (VTK XML reads it, ParaView too): 4x faster to write than zlib here, 2x the size
+        self.polydata.save(str(folder / "reference.vtp"), compression="lz4")
         for name, image in self.images.items():
             write_png(folder / name, image)
         return ["reference.vtp", *self.images]
