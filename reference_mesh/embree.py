@@ -118,8 +118,8 @@ class EmbreeTracer:
         own robust scenes (Triangle4v, copies of the vertices).  The hits (geometry and
         primitive ids) and the occlusion are the same either way; Embree's float32
         barycentrics are too on some CPUs but not on others (an AMD EPYC with AVX2 and
-        no AVX-512: up to 3e-4 apart on fig1-spikes at k = 2, where CPUs with AVX-512 give
-        the same bits).  The reference does not depend on them: its
+        no AVX-512: up to 3e-4 apart on fig1-spikes at k = 2, where other CPUs give the
+        same bits).  The reference does not depend on them: its
         rebuild re-solves each hit's barycentrics in float64 on the triangle Embree found
         (``_kernels_rebuild``; Embree's only where the determinant is zero).
 
