@@ -30,14 +30,20 @@ def test_load_scene_default_is_figure13_cube():
     assert t_max == pytest.approx(0.62 * math.sqrt(3) - 1.0, abs=2e-2)
 
 
-def test_load_scene_file_relative_texture_and_row_flip(tmp_path):
+def _write_png(path, A):
+    """An 8-bit image file of the (H, W, channels) array ``A`` (row 0 the top of the file)."""
     import OpenImageIO as oiio
-    A = np.zeros((4, 6, 1), dtype=np.uint8)   # OpenImageIO writes (H, W, channels)
-    A[0, :] = 255          # top row of the image file
-    out = oiio.ImageOutput.create(str(tmp_path / "h.png"))
-    out.open(str(tmp_path / "h.png"), oiio.ImageSpec(6, 4, 1, oiio.UINT8))
+
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(A.shape[1], A.shape[0], A.shape[2], oiio.UINT8))
     out.write_image(A)
     out.close()
+
+
+def test_load_scene_file_relative_texture_and_row_flip(tmp_path):
+    A = np.zeros((4, 6, 1), dtype=np.uint8)   # OpenImageIO writes (H, W, channels)
+    A[0, :] = 255          # top row of the image file
+    _write_png(tmp_path / "h.png", A)
     d = base_scene(texture="h.png", params={})
     del d["objects"][0]["displacement"]["params"]
     (tmp_path / "s.toml").write_text(_to_toml(d))
@@ -51,12 +57,7 @@ def test_load_scene_file_relative_texture_and_row_flip(tmp_path):
 def test_load_scene_of_a_loaded_scene_with_overrides_is_the_scene_loaded_with_them(tmp_path):
     """``load_scene(scene, overrides)`` re-reads the scene's own table: lights of both kinds and an
     image texture (stored resolved) load again, to the same content as loading the file with them."""
-    import OpenImageIO as oiio
-    A = (np.arange(24, dtype=np.uint8) * 10).reshape(4, 6, 1)
-    out = oiio.ImageOutput.create(str(tmp_path / "h.png"))
-    out.open(str(tmp_path / "h.png"), oiio.ImageSpec(6, 4, 1, oiio.UINT8))
-    out.write_image(A)
-    out.close()
+    _write_png(tmp_path / "h.png", (np.arange(24, dtype=np.uint8) * 10).reshape(4, 6, 1))
     d = base_scene(texture="h.png", params={})
     del d["objects"][0]["displacement"]["params"]
     d["lights"].append({"kind": "directional", "direction": [0.0, 1.0, -1.0], "intensity": 0.5})
