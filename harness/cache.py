@@ -44,16 +44,6 @@ def default_cache_dir():
     return Path(base) / "idm-harness"
 
 
-def reference_version():
-    """Version of the reference engine's code: a digest of every source file of every package
-    it imports, the scene model included (``harness.code_version``)."""
-    import reference_mesh  # noqa: F401  (registers the engine)
-
-    from .code_version import engine_version
-
-    return f"reference_mesh {engine_version('reference_mesh')}"
-
-
 def frame_key(scene, engine, params, version):
     payload = json.dumps({"scene": scene.content_hash(), "engine": engine, "params": params,
                           "version": version, "format": CACHE_FORMAT}, sort_keys=True, default=str)

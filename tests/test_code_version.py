@@ -88,8 +88,8 @@ def test_a_frame_cached_by_other_code_is_not_served(tree, tmp_path):
 
 
 def test_the_installed_reference_version_is_computed_once_per_process(monkeypatch):
-    from harness.cache import reference_version
+    import harness.engines  # noqa: F401  (registers the reference)
 
-    first = reference_version()
+    first = cv.engine_version("reference_mesh")
     monkeypatch.setattr(cv, "source_files", lambda *a, **k: pytest.fail("digest recomputed"))
-    assert reference_version() == first
+    assert cv.engine_version("reference_mesh") == first

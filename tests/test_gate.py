@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from harness import engines as harness_engines, runner
-from harness.cache import FrameCache, frame_key, reference_version
+from harness.cache import FrameCache, frame_key
+from harness.code_version import engine_version
 from harness.cli import UsageError, main
 from harness.gate import Check, load_suite, suggest
 from perturbed_frames import perturb
@@ -191,7 +192,7 @@ def test_gate_caches_reference_frames_by_content_parameters_and_version(tmp_path
     assert b.frames["reference"].stats["triangles"] == a.frames["reference"].stats["triangles"]
     # other content, other parameters: other keys
     other = tiny_scene("sphere", camera={"resolution": [16, 12]})
-    v = reference_version()
+    v = engine_version("reference_mesh")
     keys = {frame_key(scene, "reference_mesh", {"subdivisions": 1}, v),
             frame_key(scene, "reference_mesh", {"subdivisions": 2}, v),
             frame_key(other, "reference_mesh", {"subdivisions": 1}, v),
