@@ -131,7 +131,7 @@ def cache_key(scene, engine, options):
 
 
 def render(role, scene, *, engine=None, options=None, cache=None, renderer=None, measure_memory=True,
-           warm_up=False, repeats=1, progress=None):
+           warm_up=False, repeats=1):
     """Render ``scene`` with the engine that plays ``role``; returns a ``Rendered``.
 
     engine : registry name (default: the role's, ``harness.roles.ROLE_ENGINES``)
@@ -141,15 +141,11 @@ def render(role, scene, *, engine=None, options=None, cache=None, renderer=None,
     measure_memory : measure the memory the render added (``harness.memory.measure``)
     warm_up : render a 4 x 4 copy first (compile time out of the timing), or a scene to warm up on
     repeats : render this many times; ``wall`` is the median, ``times`` every one, the frame the last
-    progress : harness.progress.Progress or None (one line per step)
     """
     from . import memory
 
     name = engine_for(role, engine)
     options = check_options(role, options)
-    if progress is not None:
-        progress.step(f"{scene.name}: {'looking up' if cache is not None and role == 'reference' else 'rendering'} "
-                      f"{name}")
     key = None
     if cache is not None and cache.enabled and role == "reference" and renderer is None:
         key = cache_key(scene, name, options)
@@ -158,8 +154,6 @@ def render(role, scene, *, engine=None, options=None, cache=None, renderer=None,
         if frame is not None:
             wall = time.perf_counter() - t0
             return Rendered(role, name, options, frame, wall, cached=True, times=[wall])
-        if progress is not None:
-            progress.step(f"{scene.name}: rendering {name}")
     if renderer is None:
         from . import engines
 
