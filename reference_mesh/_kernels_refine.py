@@ -29,13 +29,15 @@ import math
 import numpy as np
 from numba import prange
 
-from idm._numba_config import kernel, parallel_kernel
+from idm._numba_config import chunk_rows, dealt_chunks, kernel, parallel_kernel
 from idm.surfaces._kernels import CYLINDER, PLANE, SPHERE, TWO_PI, to_uvh
 from idm.texture._kernels import MIDPOINT4, reconstruct
 
 NAN = np.nan
 INF = np.inf
 EPS = float(np.finfo(np.float64).eps)
+CHUNK = 64
+"""Rays a thread marches in a row before the next chunk (``march_rows``)."""
 MAX_PROBES = 12
 """Trials past a point within the rounding floor of g (doubling from that floor) before a
 march gives up there."""
@@ -269,8 +271,112 @@ def _step(g, eps_g, lip, span_eff, dom, slo, shi):
     return _nmax(_nmin(reach, span_eff), dom), reach
 
 
+@kernel
+def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
+    """The march of one ray (``march_rows``): returns (status, steps, t_a, t_b, a, g(a), g(t_b),
+    the last march point with a reliable sign, g there)."""
+    bracket = math.isfinite(tb)
+    ta = lo_r
+    stop = tb if bracket else hi_r
+    span = _nmax(stop - lo_r, 0.0)
+    a, fa = ta, NAN
+    side, steps, stat, probes = 0, 0, 0, 0
+    trial, p_t, p_g = NAN, NAN, NAN
+    if stop < lo_r:
+        stat = 1
+    if lo_r <= stop:
+        while True:
+            g, eps_g, lip, span_eff, dom, slo, shi, gd, inside_a = terms(ob, ray, ta, span)
+            # the last point with a reliable sign since the last skip over the outside of
+            # the domain (certified steps cross no root of g extended beyond the domain)
+            if abs(g) > eps_g:
+                p_t, p_g = ta, g
+            if not math.isfinite(fa):
+                fa = g
+            # Illinois on [a, b]: the trial proposed last round, evaluated now
+            if bracket and math.isfinite(trial):
+                gm, em, _, _, _, _, _, _, inside_m = terms(ob, ray, trial, 0.0, False)
+                if inside_m and abs(gm) > em:
+                    if _sign(gm) == _sign(fb):
+                        if side == 1:
+                            fa *= 0.5
+                        tb, fb, side = trial, gm, 1
+                    else:
+                        if side == -1:
+                            fb *= 0.5
+                        a, fa, side = trial, gm, -1
+            steps += 1
+            # the certified step
+            if ta >= a:
+                a, fa = ta, g
+            step, reach = _step(g, eps_g, lip, span_eff, dom, slo, shi)
+            if not inside_a and not (step <= reach):
+                # a skip to the domain: the sign is open, and a bracket held from before it
+                # may close on a root outside the domain (the march goes on without it)
+                p_t, p_g = NAN, NAN
+                if bracket:
+                    bracket, tb, fb, trial = False, NAN, NAN, NAN
+            # the next stretch: longer where this one was root-free as a whole (x4 where
+            # no decrease of |g| was possible on it, x2 else), else twice the reach
+            if reach == INF:
+                span = 4.0 * span_eff
+            elif reach >= span_eff:
+                span = 2.0 * span_eff
+            else:
+                span = 2.0 * reach
+            if dom >= span_eff and dom > 0.0:
+                span = 2.0 * dom                   # a skip (domain, shell, polar band)
+            newton = NAN                     # Newton's distance to the root ahead
+            if abs(g) > eps_g and g * gd < 0.0:
+                newton = abs(g) / abs(gd)
+            t_prev = ta
+            t_new = ta + step
+            ta = _nmin(t_new, tb) if bracket else t_new
+            # the float64 floor of the root: how far past a point within eps_g of zero g
+            # can be of reliable sign (2 eps_g over the slope there)
+            floor = _nmax(2.0 * eps_g / abs(gd), 4.0 * EPS * abs(ta)) if abs(gd) > 0.0 else INF
+            tt = NAN
+            stalled = step <= 4 * EPS * abs(ta)
+            if search and not bracket and ta < hi_r:
+                if newton == newton and reach < span_eff and not stalled:
+                    tt = _nmin(t_prev + 2.0 * newton, hi_r)
+                elif (inside_a and (abs(g) <= eps_g or stalled) and p_g == p_g
+                      and probes < MAX_PROBES and floor < INF):
+                    tt = _nmin(ta + floor * 2.0 ** probes, hi_r)
+                    probes += 1
+                if tt > ta:
+                    gt, et, _, _, _, _, _, _, inside = terms(ob, ray, tt, 0.0, False)
+                    steps += 1
+                    if inside and p_g == p_g and abs(gt) > et and _sign(gt) != _sign(p_g):
+                        bracket = True
+                        tb, fb, a, fa = tt, gt, t_prev, g
+            done_free = (not bracket) and ta >= hi_r
+            done_root = bracket and (tb - ta <= gap)
+            if done_free:
+                stat = 1
+            stuck = stalled and probes >= MAX_PROBES
+            if done_free or done_root or stuck or steps >= max_steps:
+                break
+            if bracket:
+                if abs(g) <= eps_g or stalled:
+                    # the lower end sits within the rounding floor of a root: try past it,
+                    # doubling from the floor, for a sure sign (it closes the bracket)
+                    first = floor if floor < INF else 0.5 * gap
+                    m = _nmin(ta + first * 2.0 ** probes, 0.5 * (ta + tb))
+                    probes += 1
+                elif newton == newton and ta < t_prev + 2.0 * newton < tb:
+                    m = t_prev + 2.0 * newton          # Newton's step from t_a, overshot
+                else:
+                    aa = _nmax(a, ta)
+                    m = tb - fb * (tb - aa) / (fb - fa)
+                    if not math.isfinite(m) or m <= aa or m >= tb:
+                        m = 0.5 * (aa + tb)
+                trial = m
+    return stat, steps, ta, tb, a, fa, fb, p_t, p_g
+
+
 @parallel_kernel
-def march_rows(ob, rays, ends, cfg, res, ints):
+def march_rows(ob, rays, ends, cfg, workers, res, ints):
     """The march of ``refine.march`` on each ray (its loop, one ray at a time).
 
     ``ends`` (n, 4): lo, hi, bracket end b (NaN: none) and g there; ``cfg`` (gap, max_steps,
@@ -280,108 +386,21 @@ def march_rows(ob, rays, ends, cfg, res, ints):
     bracket's sign-change check is the caller's) and the evaluations.  With ``search``, a
     row without a bracket tries Newton's overshot prediction of the root ahead where its
     step falls short of its stretch, and holds a bracket from there on when the sign there
-    is reliably the other one."""
+    is reliably the other one.
+
+    The rays go in chunks of ``CHUNK`` rows dealt round-robin to ``workers`` threads
+    (``idm._numba_config.interleaved_workers``): the costly rays of a frame sit together (at
+    silhouettes), and numba's prange hands each thread one contiguous share.  Which thread
+    marches a ray never changes its result."""
     gap, max_steps, search = cfg
-    for r in prange(rays.shape[0]):
-        ray = _ray(rays, r)
-        lo_r, hi_r, tb, fb = ends[r, 0], ends[r, 1], ends[r, 2], ends[r, 3]
-        bracket = math.isfinite(tb)
-        ta = lo_r
-        stop = tb if bracket else hi_r
-        span = _nmax(stop - lo_r, 0.0)
-        a, fa = ta, NAN
-        side, steps, stat, probes = 0, 0, 0, 0
-        trial, p_t, p_g = NAN, NAN, NAN
-        if stop < lo_r:
-            stat = 1
-        if lo_r <= stop:
-            while True:
-                g, eps_g, lip, span_eff, dom, slo, shi, gd, inside_a = terms(ob, ray, ta, span)
-                # the last point with a reliable sign since the last skip over the outside of
-                # the domain (certified steps cross no root of g extended beyond the domain)
-                if abs(g) > eps_g:
-                    p_t, p_g = ta, g
-                if not math.isfinite(fa):
-                    fa = g
-                # Illinois on [a, b]: the trial proposed last round, evaluated now
-                if bracket and math.isfinite(trial):
-                    gm, em, _, _, _, _, _, _, inside_m = terms(ob, ray, trial, 0.0, False)
-                    if inside_m and abs(gm) > em:
-                        if _sign(gm) == _sign(fb):
-                            if side == 1:
-                                fa *= 0.5
-                            tb, fb, side = trial, gm, 1
-                        else:
-                            if side == -1:
-                                fb *= 0.5
-                            a, fa, side = trial, gm, -1
-                steps += 1
-                # the certified step
-                if ta >= a:
-                    a, fa = ta, g
-                step, reach = _step(g, eps_g, lip, span_eff, dom, slo, shi)
-                if not inside_a and not (step <= reach):
-                    # a skip to the domain: the sign is open, and a bracket held from before it
-                    # may close on a root outside the domain (the march goes on without it)
-                    p_t, p_g = NAN, NAN
-                    if bracket:
-                        bracket, tb, fb, trial = False, NAN, NAN, NAN
-                # the next stretch: longer where this one was root-free as a whole (x4 where
-                # no decrease of |g| was possible on it, x2 else), else twice the reach
-                if reach == INF:
-                    span = 4.0 * span_eff
-                elif reach >= span_eff:
-                    span = 2.0 * span_eff
-                else:
-                    span = 2.0 * reach
-                if dom >= span_eff and dom > 0.0:
-                    span = 2.0 * dom                   # a skip (domain, shell, polar band)
-                newton = NAN                     # Newton's distance to the root ahead
-                if abs(g) > eps_g and g * gd < 0.0:
-                    newton = abs(g) / abs(gd)
-                t_prev = ta
-                t_new = ta + step
-                ta = _nmin(t_new, tb) if bracket else t_new
-                # the float64 floor of the root: how far past a point within eps_g of zero g
-                # can be of reliable sign (2 eps_g over the slope there)
-                floor = _nmax(2.0 * eps_g / abs(gd), 4.0 * EPS * abs(ta)) if abs(gd) > 0.0 else INF
-                tt = NAN
-                stalled = step <= 4 * EPS * abs(ta)
-                if search and not bracket and ta < hi_r:
-                    if newton == newton and reach < span_eff and not stalled:
-                        tt = _nmin(t_prev + 2.0 * newton, hi_r)
-                    elif (inside_a and (abs(g) <= eps_g or stalled) and p_g == p_g
-                          and probes < MAX_PROBES and floor < INF):
-                        tt = _nmin(ta + floor * 2.0 ** probes, hi_r)
-                        probes += 1
-                    if tt > ta:
-                        gt, et, _, _, _, _, _, _, inside = terms(ob, ray, tt, 0.0, False)
-                        steps += 1
-                        if inside and p_g == p_g and abs(gt) > et and _sign(gt) != _sign(p_g):
-                            bracket = True
-                            tb, fb, a, fa = tt, gt, t_prev, g
-                done_free = (not bracket) and ta >= hi_r
-                done_root = bracket and (tb - ta <= gap)
-                if done_free:
-                    stat = 1
-                stuck = stalled and probes >= MAX_PROBES
-                if done_free or done_root or stuck or steps >= max_steps:
-                    break
-                if bracket:
-                    if abs(g) <= eps_g or stalled:
-                        # the lower end sits within the rounding floor of a root: try past it,
-                        # doubling from the floor, for a sure sign (it closes the bracket)
-                        first = floor if floor < INF else 0.5 * gap
-                        m = _nmin(ta + first * 2.0 ** probes, 0.5 * (ta + tb))
-                        probes += 1
-                    elif newton == newton and ta < t_prev + 2.0 * newton < tb:
-                        m = t_prev + 2.0 * newton          # Newton's step from t_a, overshot
-                    else:
-                        aa = _nmax(a, ta)
-                        m = tb - fb * (tb - aa) / (fb - fa)
-                        if not math.isfinite(m) or m <= aa or m >= tb:
-                            m = 0.5 * (aa + tb)
-                    trial = m
-        ints[r, 0], ints[r, 1] = stat, steps
-        res[r, 0], res[r, 1], res[r, 2], res[r, 3] = ta, tb, a, fa
-        res[r, 4], res[r, 5], res[r, 6] = fb, p_t, p_g
+    n = rays.shape[0]
+    nchunks, nt = dealt_chunks(n, CHUNK, workers)
+    for w in prange(nt):
+        for c in range(w, nchunks, nt):
+            lo, hi = chunk_rows(c, CHUNK, n)
+            for r in range(lo, hi):
+                stat, steps, ta, tb, a, fa, fb, p_t, p_g = _march_ray(
+                    ob, _ray(rays, r), ends[r, 0], ends[r, 1], ends[r, 2], ends[r, 3], gap, max_steps, search)
+                ints[r, 0], ints[r, 1] = stat, steps
+                res[r, 0], res[r, 1], res[r, 2], res[r, 3] = ta, tb, a, fa
+                res[r, 4], res[r, 5], res[r, 6] = fb, p_t, p_g

@@ -113,6 +113,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from idm._numba_config import interleaved_workers
 from idm.surfaces import Cone, Cylinder, Plane, Sphere
 from idm.surfaces._kernels import pack_surface
 from idm.texture._kernels import INTERP_CODES
@@ -306,7 +307,7 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, se
     res, ints = np.empty((n, 7)), np.empty((n, 2), np.int64)
     # the loop of the module docstring, one ray at a time (``_kernels_refine.march_rows``)
     _k.march_rows(field.kernel_args(), _ray_table(o, d), ends, (float(gap), int(max_steps), bool(search)),
-                  res, ints)
+                  interleaved_workers(n), res, ints)
     status = ints[:, 0].astype(np.int8)
     ta, tb, a, fa, fb, p_t, p_g = (np.ascontiguousarray(res[:, i]) for i in range(7))
     # bracketed rows: a root on [p, t_b] (sign change, [p, t_b] inside the domain) and none on
