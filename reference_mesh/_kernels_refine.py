@@ -239,6 +239,23 @@ def terms(ob, ray, t, span, slope=True):
     return g, eps_g, lip, span_eff, dom, slo, shi, gd, inside
 
 
+@kernel
+def cell_span(ob, ray, t):
+    """The t length over which the ray at o + t d moves by at most one texel cell in u and in
+    v (``|grad u| |d| span <= 1 / W``, likewise v; gradients at the point, so a guess for the
+    march's first stretch, not a bound)."""
+    kind, sp, grad, A = ob[0], ob[1], ob[2], ob[3]
+    ox, oy, oz, dx, dy, dz, dlen = ray[0], ray[1], ray[2], ray[3], ray[4], ray[5], ray[6]
+    H, W = A.shape
+    x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
+    if kind == PLANE:
+        gu, gv = grad[0], grad[1]
+    else:
+        gu = 1.0 / (TWO_PI * math.hypot(x, y))
+        gv = 1.0 / (math.pi * math.sqrt(x * x + y * y + z * z)) if kind == SPHERE else grad[1]
+    return 1.0 / (dlen * max(gu * W, gv * H))
+
+
 @kernel(inline="always")
 def _ray(rays, r):
     return (rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], rays[r, 4], rays[r, 5], rays[r, 6], rays[r, 7])
@@ -282,6 +299,7 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
     a, fa = ta, NAN
     side, steps, stat, probes = 0, 0, 0, 0
     trial, p_t, p_g = NAN, NAN, NAN
+    cell_ok, tried_cell = True, False
     if stop < lo_r:
         stat = 1
     if lo_r <= stop:
@@ -318,12 +336,20 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
                     bracket, tb, fb, trial = False, NAN, NAN, NAN
             # the next stretch: longer where this one was root-free as a whole (x4 where
             # no decrease of |g| was possible on it, x2 else), else twice the reach
-            if reach == INF:
-                span = 4.0 * span_eff
-            elif reach >= span_eff:
-                span = 2.0 * span_eff
+            if reach >= span_eff:
+                span = (4.0 if reach == INF else 2.0) * span_eff
+                tried_cell = False
             else:
                 span = 2.0 * reach
+                if tried_cell:
+                    cell_ok = False                    # the cell-long stretch fell short: not again
+                tried_cell = False
+                if cell_ok and abs(g) > eps_g and g * gd > 0.0:
+                    # |g| grows here (a ray leaving the surface): try what one texel cell spans,
+                    # where the enclosure is tight, instead of creeping up from a tiny reach
+                    cell = cell_span(ob, ray, ta)
+                    if cell > span:
+                        span, tried_cell = cell, True
             if dom >= span_eff and dom > 0.0:
                 span = 2.0 * dom                   # a skip (domain, shell, polar band)
             newton = NAN                     # Newton's distance to the root ahead
