@@ -12,7 +12,7 @@ kept by ``_nmax``/``_nmin`` where a NaN can arise (a point on the axis: infinite
 ``point_terms`` loop over them with ``prange``, so results do not depend on the thread count.
 
 Records: an object is one tuple ``ob`` (``refine.ObjectField.kernel_args``), a ray one
-tuple (ox, oy, oz, dx, dy, dz, |d|, |o|) (rows of ``refine._ray_table``).  The object's
+tuple (ox, oy, oz, dx, dy, dz, |d|, |o|, |d_xy|, |o_xy|) (rows of ``refine._ray_table``).  The object's
 fields: ``kind, sp`` from ``idm.surfaces._kernels.pack_surface``; ``grad`` = (|grad u|,
 |grad v|) where they are constant (plane: both; cylinder, cone: v), ``A, interp, periodic``
 the texture;
@@ -104,9 +104,9 @@ def terms(ob, ray, t, span, slope=True):
     the same numbers without the enclosure and g'(t) (NaN), for a point's sign alone.
 
     ``ob`` is the object's tuple (``refine.ObjectField.kernel_args``), ``ray`` the tuple
-    (ox, oy, oz, dx, dy, dz, |d|, |o|) in its frame."""
+    (ox, oy, oz, dx, dy, dz, |d|, |o|, |d_xy|, |o_xy|) in its frame."""
     kind, sp, grad, A, interp, periodic, levels, radii, second, consts, band = ob
-    ox, oy, oz, dx, dy, dz, dlen, onorm = ray
+    ox, oy, oz, dx, dy, dz, dlen, onorm, dxy, oxy = ray
     t_abs, t_min, t_max, lscale, ulp_eps, axis_fraction = (consts[0], consts[1], consts[2], consts[3],
                                                             consts[4], consts[5])
     x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
@@ -121,13 +121,21 @@ def terms(ob, ray, t, span, slope=True):
         dv = _nmax(0.0, _nmax(-v, v - 1.0)) * sp[1]
         dom = _nmax(du, dv) / dlen
         inside = du == 0.0 and dv == 0.0
-    else:
-        rho = math.hypot(x, y)
-        span_eff = _nmin(span, axis_fraction * rho / dlen)
         move = dlen * span_eff
-        gu = 1.0 / (TWO_PI * (rho - move))
+        du, dv = gu * move, gv * move
+    else:
+        # rho moves by at most |d_xy| per unit of t (r by |d|): the stretch is capped so that
+        # both stay above half their value (|grad u|, |grad v| finite); a ray parallel to the
+        # axis keeps rho and u constant, and is not capped by it
+        rho = math.hypot(x, y)
+        cap = axis_fraction * rho / dxy if dxy > 0.0 else INF
         if kind == SPHERE:
             r3 = math.sqrt(x * x + y * y + z * z)
+            cap = _nmin(cap, axis_fraction * r3 / dlen)
+        span_eff = _nmin(span, cap)
+        move = dlen * span_eff
+        gu = 1.0 / (TWO_PI * (rho - dxy * span_eff))
+        if kind == SPHERE:
             gv = 1.0 / (math.pi * (r3 - move))
             dom = 0.0
             inside = True
@@ -135,8 +143,8 @@ def terms(ob, ray, t, span, slope=True):
             gv = grad[1]
             dom = _nmax(0.0, _nmax(-v, v - 1.0)) / gv / dlen
             inside = 0.0 <= v <= 1.0
-    move = dlen * span_eff
-    du, dv = gu * move, gv * move
+        du = gu * dxy * span_eff if dxy > 0.0 else 0.0     # |u'| <= |grad u| |d_xy|
+        dv = gv * move
     H, W = A.shape
     row, col = _cell(H, W, periodic, u, v)
     # max|T_u|, max|T_v| over the reachable cells (the dilated tables)
@@ -162,9 +170,21 @@ def terms(ob, ray, t, span, slope=True):
         tu = _nmin(tu, abs(T_u) + eu)
         tv = _nmin(tv, abs(T_v) + ev)
     a, b = tu * gu, tv * gv
-    lip_rel = math.sqrt(1.0 + a * a + b * b)
     size = onorm + abs(t) * dlen + lscale
-    eps_g = ulp_eps * (size * lip_rel + t_abs)
+    b2 = 1.0 + b * b
+    lip = dlen * math.sqrt(b2 + a * a)
+    if kind == PLANE:
+        eps_g = ulp_eps * (size * math.sqrt(b2 + a * a) + t_abs)
+    else:
+        # the u part: |T_u u'| <= a |d_xy|; u's rounding comes from that of x and y, a few
+        # ulps of |o_xy| + |t| |d_xy| (none where both are exactly 0: u is then constant)
+        if dxy > 0.0:
+            lip = _nmin(lip, dlen * math.sqrt(b2) + a * dxy)
+        else:                                            # u is constant along the ray
+            lip = dlen * math.sqrt(b2)
+        s_xy = oxy + abs(t) * dxy
+        e_u = s_xy * a if s_xy > 0.0 else 0.0
+        eps_g = ulp_eps * (math.sqrt(size * size * b2 + e_u * e_u) + t_abs)
     shell = _nmax(h - t_max, t_min - h) - ulp_eps * size
     dom = _nmax(dom, shell / dlen)
     if kind == SPHERE and span > 0.0:
@@ -184,7 +204,6 @@ def terms(ob, ray, t, span, slope=True):
                 margin = ulp_eps * (size + t_abs)
                 if h - reach_v - t_hi > margin or h + reach_v - t_lo < -margin:
                     dom = _nmax(dom, span)
-    lip = dlen * lip_rel
     if not slope:
         return g, eps_g, lip, span_eff, dom, NAN, NAN, NAN, inside
     # g' = h' - T_u u' - T_v v' along the ray (d/dt of h, u, v: module docstring), at t and
@@ -194,19 +213,26 @@ def terms(ob, ray, t, span, slope=True):
         hp, up, vp = dz, dx / sp[0], dy / sp[1]
         hl, hh, ul, uh, vl, vh = hp, hp, up, up, vp, vp
     else:
-        dxy2 = dx * dx + dy * dy
-        rho_min = rho - move
-        rhop = (x * dx + y * dy) / rho
-        up = (x * dy - y * dx) / (TWO_PI * rho * rho)
-        uw = span_eff * dxy2 / (TWO_PI * rho_min * rho_min)
+        dxy2 = dxy * dxy
+        rho_min = rho - dxy * span_eff
+        if dxy > 0.0:
+            rhop = (x * dx + y * dy) / rho
+            up = (x * dy - y * dx) / (TWO_PI * rho * rho)
+            uw = span_eff * dxy2 / (TWO_PI * rho_min * rho_min)
+            curv = span_eff * dxy2 / rho_min             # the variation of rho' over the stretch
+        else:                                            # parallel to the axis: rho, u constant
+            rhop, up, uw, curv = 0.0, 0.0, 0.0, 0.0
         ul, uh = up - uw, up + uw
-        curv = span_eff * dxy2 / rho_min                 # the variation of rho' over the stretch
         if kind == SPHERE:
             r_min = r3 - move
             hp = (x * dx + y * dy + z * dz) / r3
             hl, hh = hp, hp + span_eff * dlen * dlen / r_min
             vp = (rho * dz - z * rhop) / (math.pi * r3 * r3)
-            vw = span_eff * dlen * dlen * (1.0 / (r_min * r_min) + 1.0 / (r_min * rho_min)) / math.pi
+            # |v''| <= (|d|^2 / r^2 + |z| |rho''| / r^2) / pi, |rho''| <= |d_xy|^2 / rho
+            vw = dlen * dlen / (r_min * r_min)
+            if dxy > 0.0:
+                vw += dxy2 / (r_min * rho_min)
+            vw *= span_eff / math.pi
             vl, vh = vp - vw, vp + vw
         elif kind == CYLINDER:
             hp = rhop
@@ -219,7 +245,10 @@ def terms(ob, ray, t, span, slope=True):
             hl, hh = hp, hp + ca * curv
             vp = gv * (sa * rhop + ca * dz)
             vl, vh = vp, vp + gv * sa * curv
-    ul, uh = _nmax(ul, -gu * dlen), _nmin(uh, gu * dlen)
+    if kind == PLANE:
+        ul, uh = _nmax(ul, -gu * dlen), _nmin(uh, gu * dlen)
+    elif dxy > 0.0:
+        ul, uh = _nmax(ul, -gu * dxy), _nmin(uh, gu * dxy)
     vl, vh = _nmax(vl, -gv * dlen), _nmin(vh, gv * dlen)
     if smooth:
         tul, tuh = _nmax(T_u - eu, -tu_all), _nmin(T_u + eu, tu_all)
@@ -242,29 +271,31 @@ def terms(ob, ray, t, span, slope=True):
 @kernel
 def cell_span(ob, ray, t):
     """The t length over which the ray at o + t d moves by at most one texel cell in u and in
-    v (``|grad u| |d| span <= 1 / W``, likewise v; gradients at the point, so a guess for the
-    march's first stretch, not a bound)."""
+    v (``|grad u| |d_xy| span <= 1 / W``, ``|grad v| |d| span <= 1 / H``; gradients at the point,
+    so a guess for the march's next stretch, not a bound)."""
     kind, sp, grad, A = ob[0], ob[1], ob[2], ob[3]
-    ox, oy, oz, dx, dy, dz, dlen = ray[0], ray[1], ray[2], ray[3], ray[4], ray[5], ray[6]
+    ox, oy, oz, dx, dy, dz, dlen, dxy = ray[0], ray[1], ray[2], ray[3], ray[4], ray[5], ray[6], ray[8]
     H, W = A.shape
     x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
     if kind == PLANE:
-        gu, gv = grad[0], grad[1]
+        su, sv = grad[0] * dlen * W, grad[1] * dlen * H
     else:
-        gu = 1.0 / (TWO_PI * math.hypot(x, y))
+        su = dxy * W / (TWO_PI * math.hypot(x, y)) if dxy > 0.0 else 0.0
         gv = 1.0 / (math.pi * math.sqrt(x * x + y * y + z * z)) if kind == SPHERE else grad[1]
-    return 1.0 / (dlen * max(gu * W, gv * H))
+        sv = gv * dlen * H
+    return 1.0 / max(su, sv)
 
 
 @kernel(inline="always")
 def _ray(rays, r):
-    return (rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], rays[r, 4], rays[r, 5], rays[r, 6], rays[r, 7])
+    return (rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], rays[r, 4], rays[r, 5], rays[r, 6], rays[r, 7],
+            rays[r, 8], rays[r, 9])
 
 
 @parallel_kernel
 def point_terms(ob, rays, t, out):
     """g, eps_g and whether the point is in the (u, v) domain (1.0 / 0.0), at o + t d (span 0),
-    into the columns of ``out``.  ``rays`` (n, 8): o, d, |d|, |o|."""
+    into the columns of ``out``.  ``rays``: rows of ``refine._ray_table``."""
     for r in prange(len(t)):
         g, eps_g, _, _, _, _, _, _, inside = terms(ob, _ray(rays, r), t[r], 0.0, False)
         out[r, 0], out[r, 1], out[r, 2] = g, eps_g, 1.0 if inside else 0.0

@@ -121,7 +121,7 @@ from idm.texture._kernels import INTERP_CODES
 from . import _kernels_refine as _k
 from .tolerances import texture_derivative_bounds
 
-MAX_STEPS = 400
+MAX_STEPS = 4000
 """Steps of the march per (ray, object) before a ray is declared uncertain."""
 
 GAP_RELATIVE = 1e-11
@@ -268,9 +268,10 @@ class ObjectField:
 
 
 def _ray_table(o, d):
-    """(n, 8) float64 rows o, d, |d|, |o| of local rays: the kernels' ray records."""
+    """(n, 10) float64 rows o, d, |d|, |o|, |d_xy|, |o_xy| of local rays: the kernels' ray records."""
     o, d = np.asarray(o, np.float64), np.asarray(d, np.float64)
-    return np.ascontiguousarray(np.column_stack([o, d, np.linalg.norm(d, axis=1), np.linalg.norm(o, axis=1)]))
+    return np.ascontiguousarray(np.column_stack([o, d, np.linalg.norm(d, axis=1), np.linalg.norm(o, axis=1),
+                                                 np.hypot(d[:, 0], d[:, 1]), np.hypot(o[:, 0], o[:, 1])]))
 
 
 def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, search=False):
