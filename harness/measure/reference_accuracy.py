@@ -6,7 +6,10 @@ a rotated, translated, non-uniformly scaled copy; the hard rays of
 ``harness.measure.scenes.hard_rays``), for ``reference_mesh.intersect(...,
 refine=True)``:
 
-* the share of rays it proves (hit or miss) and of those it flags uncertain;
+* the share of rays it proves (hit or miss) and of those it flags uncertain, over the rays
+  float64 can decide: rays through a sphere's axis within float64 inside its shell (the pole,
+  where u is undefined and T jumps across the axis) are counted apart (``axis``, with how many of
+  them were proven anyway);
 * p99 and max of |dt| / scale against the oracle over proven rays both hit;
 * **defects**: proven rays whose |dt| exceeds their own reported bound, or whose
   hit/miss differs from the oracle's.  Every candidate is first re-traced by the
@@ -30,8 +33,33 @@ import numpy as np
 from .scenes import SURFACE_PARAMS, hard_rays, noise_scene, random_rays
 
 
+def axis_singular(scene, o, d):
+    """(n,) bool: rays that pass a sphere object's axis within float64 resolution at a point
+    inside its shell.  There u = atan2(y, x) is undefined and T, over a pole row whose heights
+    vary, jumps across the axis: which side a ray passes, and so whether it meets the surface
+    there, is below float64's resolution of the ray."""
+    eps = np.finfo(np.float64).eps
+    out = np.zeros(len(o), bool)
+    for obj in scene.objects:
+        if obj.surface.name != "sphere":
+            continue
+        ol = obj.transform.to_local(o)
+        dl = obj.transform.vector_to_local(d)
+        dxy2 = np.sum(dl[:, :2] ** 2, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.where(dxy2 > 0, -np.sum(ol[:, :2] * dl[:, :2], axis=1) / dxy2, np.nan)
+        p = ol + t[:, None] * dl
+        size = np.linalg.norm(ol, axis=1) + np.abs(t) * np.linalg.norm(dl, axis=1)
+        near = np.hypot(p[:, 0], p[:, 1]) <= 16 * eps * size
+        h = np.linalg.norm(p, axis=1) - obj.surface.radius
+        t_lo, t_hi = obj.height_bounds
+        out |= near & (t >= 0) & (h >= t_lo) & (h <= t_hi)
+    return out
+
+
 def measure(scene, o, d, k=2, step=None, refine=16):
-    """Certified reference vs the oracle on rays (o, d): a dict of counts and statistics."""
+    """Certified reference vs the oracle on rays (o, d): a dict of counts and statistics
+    (``decidable``: the rays not ``axis_singular``, over which ``proven`` is counted)."""
     import reference_mesh
     from harness import brute_force
 
@@ -64,7 +92,10 @@ def measure(scene, o, d, k=2, step=None, refine=16):
             coverage[i] = over[i] = judged[i] = False
             oracle_missed += 1
     rel = dt[judged] / scale
-    return {"n": len(o), "proven": int(proven.sum()), "uncertain": int((~proven).sum()),
+    axis = axis_singular(scene, o, d)
+    return {"n": len(o), "decidable": int((~axis).sum()), "proven": int((proven & ~axis).sum()),
+            "axis": int(axis.sum()), "axis_proven": int((proven & axis).sum()),
+            "uncertain": int((~proven).sum()),
             "both": int(both.sum()), "p99": float(np.percentile(rel, 99)) if rel.size else 0.0,
             "max": float(rel.max()) if rel.size else 0.0,
             "bound_p99": float(np.percentile(h.bound[both] / scale, 99)) if both.any() else 0.0,
@@ -81,8 +112,8 @@ def run(n_random=1000, n_hard=40, k=2, seed=0, surfaces=None, interps=None, out=
     print(f"certified reference (k={k}) vs harness.brute_force: {n_random} random rays per case (half on a "
           f"transformed copy), {n_hard} hard rays per kind (oracle at 1/4 step); candidates re-traced by the "
           f"oracle at 1/16 step; dt relative to the scene size", file=out)
-    header = (f"{'surface':8s} {'interp':9s} {'rays':6s} {'n':>6s} {'proven':>7s} {'p99 dt':>9s} {'max dt':>9s} "
-              f"{'bound p99':>9s} {'over-bound':>10s} {'hit/miss':>8s} {'oracle-missed':>13s} {'s':>5s}")
+    header = (f"{'surface':8s} {'interp':9s} {'rays':6s} {'n':>6s} {'proven':>7s} {'axis':>7s} {'p99 dt':>9s} "
+              f"{'max dt':>9s} {'bound p99':>9s} {'over-bound':>10s} {'hit/miss':>8s} {'oracle-missed':>13s} {'s':>5s}")
     print(header, file=out)
     print("-" * len(header), file=out)
     rows = []
@@ -95,8 +126,9 @@ def run(n_random=1000, n_hard=40, k=2, seed=0, surfaces=None, interps=None, out=
             o1, d1 = random_rays(sc, n_random // 2, rng)
             o2, d2 = random_rays(sc_t, n_random - n_random // 2, rng)
             a, b = measure(sc, o1, d1, k), measure(sc_t, o2, d2, k)
-            rand = {key: a[key] + b[key] for key in ("n", "proven", "uncertain", "both", "over_bound",
-                                                     "coverage_defects", "rechecked", "oracle_missed")}
+            rand = {key: a[key] + b[key] for key in ("n", "decidable", "proven", "axis", "axis_proven", "uncertain",
+                                                     "both", "over_bound", "coverage_defects", "rechecked",
+                                                     "oracle_missed")}
             rand.update({key: max(a[key], b[key]) for key in ("p99", "max", "bound_p99")})
             t_rand = time.perf_counter() - t0
             t0 = time.perf_counter()
@@ -107,7 +139,9 @@ def run(n_random=1000, n_hard=40, k=2, seed=0, surfaces=None, interps=None, out=
             t_hard = time.perf_counter() - t0
             for label, m, secs in (("random", rand, t_rand), ("hard", hd, t_hard)):
                 rows.append({"surface": surface, "interp": interp, "rays": label, **m})
-                print(f"{surface:8s} {interp:9s} {label:6s} {m['n']:6d} {m['proven'] / m['n']:7.4f} "
+                axis = f"{m['axis_proven']}/{m['axis']}"
+                print(f"{surface:8s} {interp:9s} {label:6s} {m['n']:6d} {m['proven'] / max(m['decidable'], 1):7.4f} "
+                      f"{axis:>7s} "
                       f"{m['p99']:9.1e} {m['max']:9.1e} {m['bound_p99']:9.1e} {m['over_bound']:10d} "
                       f"{m['coverage_defects']:8d} {m['oracle_missed']:13d} {secs:5.1f}", file=out, flush=True)
     return rows
