@@ -21,11 +21,14 @@ plane) and ``|grad v|`` is ``1 / (pi r)`` (sphere, r the distance to the centre)
 
     |g'(t)| <= |d| sqrt(1 + (max|T_u| |grad u|)^2 + (max|T_v| |grad v|)^2) = Lip
 
-over any stretch of the ray where those maxima hold.  Over the stretch
-``[t, t + span]`` the ray moves at most ``|d| span`` (local units), so rho and r
-drop by at most that much (the span is capped at half of rho, so ``|grad u|``
-stays finite), and u, v move by at most ``|grad u| |d| span`` and
-``|grad v| |d| span``: ``max|T_u|`` and ``max|T_v|`` are taken over the texel
+over any stretch of the ray where those maxima hold; sharper off the plane, since the
+azimuthal component of d is at most ``|d_xy|`` (its part in the xy-plane), ``|g'| <= |d|
+sqrt(1 + (max|T_v| |grad v|)^2) + max|T_u| |grad u| |d_xy|`` (the smaller of the two is
+used).  Over the stretch ``[t, t + span]`` the ray moves at most ``|d| span`` (local
+units), so r drops by at most that much, and rho by at most ``|d_xy| span`` (the span is
+capped to keep both above half their value, so ``|grad u|``, ``|grad v|`` stay finite; a
+ray parallel to the axis keeps rho and u constant and is not capped by it), and u, v move by
+at most ``|grad u| |d_xy| span`` and ``|grad v| |d| span``: ``max|T_u|`` and ``max|T_v|`` are taken over the texel
 cells within that many cells of the current one (per-cell bounds of
 ``tolerances.texture_derivative_bounds``, dilated by powers of two, in
 ``_DerivativeTables``).  T is continuous across creases and across the seam,
@@ -104,9 +107,12 @@ Rounding: eps_g
 ---------------
 X = o + t d is rounded to ``eps |X|`` per coordinate; ``to_uvh`` adds a few
 ulps of |X| to h (hypot, a difference) and to u, v a few ulps, which move T by
-``|T_u| du + |T_v| dv``; the reconstruction adds a few ulps of max|T|.  With
-``G_ROUNDING_ULPS = 16`` ulps of ``(|o| + |t| |d| + scale) Lip / |d| + max|T|`` all of
-that is covered with a margin of ~2.
+``|T_u| du + |T_v| dv``; the reconstruction adds a few ulps of max|T|.  u depends on x
+and y alone, whose rounding is a few ulps of ``|o_xy| + |t| |d_xy|`` (none where both are
+exactly 0: a ray on the axis keeps u constant).  With ``G_ROUNDING_ULPS = 16`` ulps of
+``sqrt(s^2 (1 + b^2) + (s_xy a)^2) + max|T|``, ``s = |o| + |t| |d| + scale``, ``s_xy = |o_xy|
++ |t| |d_xy|`` (plane: ``s_xy = s``), ``a = max|T_u| |grad u|``, ``b = max|T_v| |grad v|``,
+all of that is covered with a margin of ~2.
 """
 
 from __future__ import annotations

@@ -308,3 +308,71 @@ def test_the_answer_does_not_depend_on_the_mesh_density():
     assert np.all(np.abs(a.t[both] - b.t[both]) <= a.bound[both] + b.bound[both])    # the same root
     facet = reference_mesh.render(scene, subdivisions=1, refine=False)
     assert np.count_nonzero(facet.hit != a.hit) > 0      # the facets' silhouettes differ; the proof's do not
+
+
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+def test_rays_along_a_spheres_axis_are_proven_and_agree_with_the_oracle(interpolation):
+    """Rays parallel to the sphere's axis keep rho and u constant (x, y do not change along
+    them): the march neither caps its stretch by the distance to the axis nor pays |grad u|
+    for them, so on the axis, within 1e-9 of it and inside the shell they are all proven, and
+    their hits agree with the brute-force oracle (which evaluates g at the same x, y) within the
+    reported bound plus the oracle's own bisection floor."""
+    from harness import brute_force
+
+    scene = small_scene("sphere", interpolation)
+    obj = scene.objects[0]
+    R, (t_lo, t_hi) = obj.surface.radius, obj.height_bounds
+    rng = np.random.default_rng(3)
+    rad = np.concatenate([np.zeros(8), 1e-9 * rng.random(8), 1e-5 * rng.random(8),
+                          (R + t_hi) * rng.random(16)])
+    phi = 2 * np.pi * rng.random(len(rad))
+    sgn = np.where(rng.random(len(rad)) < 0.5, -1.0, 1.0)
+    o = np.stack([rad * np.cos(phi), rad * np.sin(phi), -sgn * 4 * (R + t_hi)], axis=1)
+    d = np.stack([np.zeros(len(rad)), np.zeros(len(rad)), sgn], axis=1)
+    o, d = obj.transform.to_world(o), obj.transform.vector_to_world(d)
+    hits = reference_mesh.intersect(scene, o, d, subdivisions=1)
+    assert not hits.uncertain.any(), np.flatnonzero(hits.uncertain)
+    ora = brute_force.intersect(scene, o, d, step=brute_force.default_step(scene) / 16)
+    assert np.array_equal(hits.hit, ora.hit)
+    both = hits.hit & ora.hit
+    assert both.sum() >= 30
+    assert np.all(np.abs(hits.t[both] - ora.t[both]) <= hits.bound[both] + 1e-9 * scene.length_scale())
+
+
+def test_the_slope_enclosure_holds_near_a_spheres_axis():
+    """The enclosure of g' with the stretch capped by |d_xy| and the u part scaled by it: rays
+    nearly parallel to the axis (|d_xy| from 1e-9 to 1e-2 of |d|) passing near it."""
+    import reference_mesh._kernels_refine as k
+    from reference_mesh.refine import _ray_table, scene_fields
+
+    scene = small_scene("sphere", "bicubic")
+    field = scene_fields(scene)[0]
+    R, (_, t_hi) = scene.objects[0].surface.radius, scene.objects[0].height_bounds
+    rng = np.random.default_rng(8)
+    n = 60
+    tilt = 10.0 ** rng.uniform(-9, -2, n)
+    phi, psi = 2 * np.pi * rng.random(n), 2 * np.pi * rng.random(n)
+    d = np.stack([tilt * np.cos(psi), tilt * np.sin(psi), np.ones(n)], axis=1)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    rad = 10.0 ** rng.uniform(-6, -1, n)
+    o = np.stack([rad * np.cos(phi), rad * np.sin(phi), np.full(n, -2.0 * (R + t_hi))], axis=1)
+    lo, hi = field.ball_interval(o, d)
+    ob, rays = field.kernel_args(), _ray_table(o, d)
+    checked = 0
+    for r in np.flatnonzero(lo <= hi):
+        ray = tuple(rays[r])
+        t = lo[r] + rng.random() * (hi[r] - lo[r])
+        span = (hi[r] - lo[r]) * 10.0 ** rng.uniform(-4, -1)
+        _, eps_g, lip, span_eff, _, low, high, gd, _ = k.terms(ob, ray, t, span)
+        assert -lip <= low <= high <= lip
+        if not span_eff > 0:
+            continue
+        ts = t + np.linspace(0.0, span_eff, 65)
+        ge = np.array([k.terms(ob, ray, x, 0.0)[:2] for x in ts])
+        h = ts[1] - ts[0]
+        slope = np.diff(ge[:, 0]) / h
+        noise = (ge[1:, 1] + ge[:-1, 1]) / h
+        assert np.all(slope >= low - noise) and np.all(slope <= high + noise), (r, low, high, slope.min(),
+                                                                                slope.max())
+        checked += 1
+    assert checked > 40
