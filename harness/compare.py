@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idm.hits import FLAG_NAMES
+from idm.hits import FLAG_NAMES, TANGENT
 
 from . import metrics as M
 
@@ -117,12 +117,18 @@ def compare(test, ref, scene=None, worst=10):
                         else np.zeros((H, W), bool), bool)
     bound = np.asarray(getattr(ref, "bound", None) if getattr(ref, "bound", None) is not None
                        else np.full((H, W), np.nan), np.float64)
+    # pixels where the reference proves that float64 cannot decide (a touch within the rounding
+    # floor: ``idm.hits.TANGENT``) are judged nowhere either: hit or miss are both right there
+    rflags = getattr(ref, "flags", None)
+    tangent = ((np.asarray(rflags, np.uint32) & np.uint32(TANGENT)) != 0 if rflags is not None
+               else np.zeros((H, W), bool))
+    unjudged = unsure | tangent
     union = th | rh
-    both = th & rh & ~unsure
+    both = th & rh & ~unjudged
     same_obj = both & (test.object_id == ref.object_id)
 
     # ---- coverage
-    cov = (th ^ rh) & ~unsure
+    cov = (th ^ rh) & ~unjudged
     sil = M.silhouette_mask(ref, pixel_angle)       # judged against the truth: a hole in test is no silhouette
     n_union = int(union.sum())
     n_cov = int(cov.sum())
@@ -137,6 +143,7 @@ def compare(test, ref, scene=None, worst=10):
         "object_mismatch": int((both & ~same_obj).sum()) / int(both.sum()) if both.any() else 0.0,
         "reference_uncertain_pixels": float(unsure.sum()),
         "reference_uncertain": int((unsure & union).sum()) / n_union if n_union else 0.0,
+        "reference_tangent_pixels": float(tangent.sum()),
         "reference_certified": float(bool(np.any(np.isfinite(bound[rh & ~unsure])))),
     }
 
@@ -210,7 +217,7 @@ def compare(test, ref, scene=None, worst=10):
     # pixels whose reference hit or shadow is unproven are left out: there the reference's
     # colour is the facet's, which the reference itself does not vouch for
     t_img, r_img = M.srgb_float(test.image), M.srgb_float(ref.image)
-    judged = ~(unsure | sh_unsure.any(axis=-1))
+    judged = ~(unjudged | sh_unsure.any(axis=-1))
     r_img = np.where(judged[..., None], r_img, t_img)
     maps["image_error"] = np.where(judged, np.max(np.abs(t_img - r_img), axis=-1), np.nan)
     metrics["image_psnr"], metrics["image_ssim"] = M.image_scores(t_img, r_img)
@@ -226,7 +233,7 @@ def compare(test, ref, scene=None, worst=10):
             metrics[f"{name}_{stat}"] = s[stat]
 
     masks = {"coverage_mismatch": cov, "near_silhouette": sil, "shadow_mismatch": shadow_mm,
-             "reference_uncertain": unsure, "reference_uncertain_shadow": sh_unsure,
+             "reference_uncertain": unsure, "reference_tangent": tangent, "reference_uncertain_shadow": sh_unsure,
              "near_shadow_boundary": boundary, "both_hit": both, "union_hit": union,
              "test_hit": th, "ref_hit": rh}
     return Comparison(metrics=metrics, maps=maps, masks=masks, summaries=summaries,

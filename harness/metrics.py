@@ -100,6 +100,10 @@ SCALARS = {
                                    "(excluded from every other metric)"),
     "reference_uncertain": ("reference uncertain", "fraction",
                             "uncertain reference pixels / pixels hit by either"),
+    "reference_tangent_pixels": ("reference tangent", "pixels",
+                                 "pixels where the reference proves the ray comes within float64's rounding floor "
+                                 "of the surface with no provable crossing: hit and miss are both right there "
+                                 "(excluded from every other metric)"),
     "reference_uncertain_shadows": ("reference shadows uncertain", "pairs",
                                     "(pixel, light) pairs hit in both whose reference shadow state is not "
                                     "proven (excluded from the shadow metrics)"),

@@ -21,13 +21,14 @@ THROUGH_AXIS = 1 << 6     # the ray passes through the axis inside the shell (pa
 INSIDE_SHELL = 1 << 7     # the ray's origin lies inside the shell between the bounds
 OPEN_END = 1 << 8         # the ray met the open end of a cylinder/cone or the edge of a plane
 TURNING_POINT = 1 << 9    # v has an interior extremum on the segment (paper case iii)
+TANGENT = 1 << 10         # within float64's rounding floor of the surface, no provable crossing (reference)
 BUDGET_EXHAUSTED = 1 << 15  # the search stopped at its step budget (result unreliable)
 
 FLAG_NAMES = {
     POLE: "pole", EQUATOR: "equator", SEAM: "seam", AXIS_PLANE: "axis-plane",
     SILHOUETTE: "silhouette", GRAZING: "grazing", THROUGH_AXIS: "through-axis",
     INSIDE_SHELL: "inside-shell", OPEN_END: "open-end", TURNING_POINT: "turning-point",
-    BUDGET_EXHAUSTED: "budget-exhausted",
+    TANGENT: "tangent", BUDGET_EXHAUSTED: "budget-exhausted",
 }
 
 

@@ -322,7 +322,7 @@ def _step(g, eps_g, lip, span_eff, dom, slo, shi):
 @kernel
 def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
     """The march of one ray (``march_rows``): returns (status, steps, t_a, t_b, a, g(a), g(t_b),
-    the last march point with a reliable sign, g there)."""
+    the last march point with a reliable sign, g there, and the first touch's ends: NaN if none)."""
     bracket = math.isfinite(tb)
     ta = lo_r
     stop = tb if bracket else hi_r
@@ -331,6 +331,7 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
     side, steps, stat, probes = 0, 0, 0, 0
     trial, p_t, p_g = NAN, NAN, NAN
     cell_ok, tried_cell = True, False
+    touch_a, touch_b = NAN, NAN
     if stop < lo_r:
         stat = 1
     if lo_r <= stop:
@@ -345,6 +346,7 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
             # Illinois on [a, b]: the trial proposed last round, evaluated now
             if bracket and math.isfinite(trial):
                 gm, em, _, _, _, _, _, _, inside_m = terms(ob, ray, trial, 0.0, False)
+                steps += 1
                 if inside_m and abs(gm) > em:
                     if _sign(gm) == _sign(fb):
                         if side == 1:
@@ -392,7 +394,7 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
             # the float64 floor of the root: how far past a point within eps_g of zero g
             # can be of reliable sign (2 eps_g over the slope there)
             floor = _nmax(2.0 * eps_g / abs(gd), 4.0 * EPS * abs(ta)) if abs(gd) > 0.0 else INF
-            tt = NAN
+            tt, probe = NAN, False
             stalled = step <= 4 * EPS * abs(ta)
             if search and not bracket and ta < hi_r:
                 if newton == newton and reach < span_eff and not stalled:
@@ -401,12 +403,22 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
                       and probes < MAX_PROBES and floor < INF):
                     tt = _nmin(ta + floor * 2.0 ** probes, hi_r)
                     probes += 1
+                    probe = True
                 if tt > ta:
                     gt, et, _, _, _, _, _, _, inside = terms(ob, ray, tt, 0.0, False)
                     steps += 1
                     if inside and p_g == p_g and abs(gt) > et and _sign(gt) != _sign(p_g):
                         bracket = True
                         tb, fb, a, fa = tt, gt, t_prev, g
+                    elif probe and inside and abs(g) <= eps_g and abs(gt) > et and _sign(gt) == _sign(p_g):
+                        # a touch: g came within its rounding floor at t_a and has the same sure
+                        # sign past it, so whether the ray crossed the surface (twice) between is
+                        # below float64's resolution.  The first touch is kept; the march goes on
+                        # from past it (what it proves from there holds after the touch)
+                        if not touch_a == touch_a:
+                            touch_a, touch_b = ta, tt
+                        ta, p_t, p_g, a, fa = tt, tt, gt, tt, gt
+                        stalled = False
             done_free = (not bracket) and ta >= hi_r
             done_root = bracket and (tb - ta <= gap)
             if done_free:
@@ -421,6 +433,10 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
                     first = floor if floor < INF else 0.5 * gap
                     m = _nmin(ta + first * 2.0 ** probes, 0.5 * (ta + tb))
                     probes += 1
+                elif newton == newton and 4.0 * newton > tb - t_prev:
+                    # the root Newton predicts lies in the bracket's far three quarters: the march
+                    # comes closer first (a trial would hardly shrink t_b; it costs an evaluation)
+                    m = NAN
                 elif newton == newton and ta < t_prev + 2.0 * newton < tb:
                     m = t_prev + 2.0 * newton          # Newton's step from t_a, overshot
                 else:
@@ -429,7 +445,7 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
                     if not math.isfinite(m) or m <= aa or m >= tb:
                         m = 0.5 * (aa + tb)
                 trial = m
-    return stat, steps, ta, tb, a, fa, fb, p_t, p_g
+    return stat, steps, ta, tb, a, fa, fb, p_t, p_g, touch_a, touch_b
 
 
 @parallel_kernel
@@ -437,8 +453,9 @@ def march_rows(ob, rays, ends, cfg, workers, res, ints):
     """The march of ``refine.march`` on each ray (its loop, one ray at a time).
 
     ``ends`` (n, 4): lo, hi, bracket end b (NaN: none) and g there; ``cfg`` (gap, max_steps,
-    search).  Writes ``res`` (n, 7): t_a, t_b (NaN: no bracket), Illinois' a and g there,
-    g(t_b), the last march point with a reliable sign and g there; ``ints`` (n, 2): status (1
+    search).  Writes ``res`` (n, 9): t_a, t_b (NaN: no bracket), Illinois' a and g there,
+    g(t_b), the last march point with a reliable sign and g there, the first touch's ends (NaN:
+    none: ``refine``, module docstring); ``ints`` (n, 2): status (1
     where the stretch was proven root-free, or was empty, or a bracket is held; the
     bracket's sign-change check is the caller's) and the evaluations.  With ``search``, a
     row without a bracket tries Newton's overshot prediction of the root ahead where its
@@ -456,8 +473,8 @@ def march_rows(ob, rays, ends, cfg, workers, res, ints):
         for c in range(w, nchunks, nt):
             lo, hi = chunk_rows(c, CHUNK, n)
             for r in range(lo, hi):
-                stat, steps, ta, tb, a, fa, fb, p_t, p_g = _march_ray(
+                stat, steps, ta, tb, a, fa, fb, p_t, p_g, touch_a, touch_b = _march_ray(
                     ob, _ray(rays, r), ends[r, 0], ends[r, 1], ends[r, 2], ends[r, 3], gap, max_steps, search)
                 ints[r, 0], ints[r, 1] = stat, steps
                 res[r, 0], res[r, 1], res[r, 2], res[r, 3] = ta, tb, a, fa
-                res[r, 4], res[r, 5], res[r, 6] = fb, p_t, p_g
+                res[r, 4], res[r, 5], res[r, 6], res[r, 7], res[r, 8] = fb, p_t, p_g, touch_a, touch_b

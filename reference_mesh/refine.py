@@ -84,7 +84,8 @@ it, so its first root after ``p`` lies in ``[t_a, t_b]``, and if ``[t_a, t_b]`` 
 (u, v) domain (``ObjectField.segment_in_domain``) that root is a surface point and none lies
 before ``t_a``: the first hit is in ``[t_a, t_b]``.  Trials shrink ``t_b`` (Newton's
 prediction from ``t_a`` overshot twice; past a ``t_a`` within the rounding floor, the
-probes above; else Illinois' regula falsi) while the march raises ``t_a``, until
+probes above; else Illinois' regula falsi; no trial while Newton puts the root in the
+bracket's far three quarters, where the march gets closer first) while the march raises ``t_a``, until
 ``t_b - t_a <= gap``; the hit is reported at the regula-falsi root and its bound is
 ``t_b - t_a`` (a world distance: directions are unit), which also bounds the hit point's
 distance along the ray.  A skip to the domain forgets ``p`` (and a bracket held from before
@@ -128,7 +129,7 @@ from . import _kernels_refine as _k
 from .tolerances import texture_derivative_bounds
 
 MAX_STEPS = 4000
-"""Steps of the march per (ray, object) before a ray is declared uncertain."""
+"""Evaluations of g by the march per (ray, object) before a ray is declared uncertain."""
 
 GAP_RELATIVE = 1e-11
 """The refinement stops when ``t_b - t_a`` is below this fraction of the scene's length scale."""
@@ -304,6 +305,11 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, se
     t_a, t_b, root : (n,) float64
         Certified lower end, bracket end (NaN without one) and the regula-falsi root.
     steps : (n,) int64
+        Evaluations of g.
+    touch : (n, 2) float64
+        The first touch's ends ``[a, b]`` (NaN: none): g within its rounding floor at a, of the
+        same sure sign at b, so whether the ray crosses the surface (twice) on [a, b] is below
+        float64's resolution.  What ``status`` says holds from b on.
     """
     n = len(o)
     o, d = np.ascontiguousarray(o, np.float64), np.ascontiguousarray(d, np.float64)
@@ -311,7 +317,7 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, se
     ends[:, 0], ends[:, 1] = lo, hi
     ends[:, 2] = np.nan if b is None else b
     ends[:, 3] = np.nan if gb is None else gb
-    res, ints = np.empty((n, 7)), np.empty((n, 2), np.int64)
+    res, ints = np.empty((n, 9)), np.empty((n, 2), np.int64)
     # the loop of the module docstring, one ray at a time (``_kernels_refine.march_rows``)
     _k.march_rows(field.kernel_args(), _ray_table(o, d), ends, (float(gap), int(max_steps), bool(search)),
                   interleaved_workers(n), res, ints)
@@ -319,7 +325,8 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, se
     ta, tb, a, fa, fb, p_t, p_g = (np.ascontiguousarray(res[:, i]) for i in range(7))
     # bracketed rows: a root on [p, t_b] (sign change, [p, t_b] inside the domain) and none on
     # [lo, t_a) with p <= t_a put the first root in [t_a, t_b]
-    return finish_march(field, o, d, np.isfinite(tb), status, ta, tb, a, fa, fb, p_t, p_g, ints[:, 1].copy())
+    out = finish_march(field, o, d, np.isfinite(tb), status, ta, tb, a, fa, fb, p_t, p_g, ints[:, 1].copy())
+    return out + (np.ascontiguousarray(res[:, 7:9]),)
 
 
 def finish_march(field, o, d, bracket, status, ta, tb, a, fa, fb, p_t, p_g, steps):
@@ -407,7 +414,12 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
         mesh's object where not proven)
     t : (n,) float64, the refined t (the mesh's where not proven; inf on misses)
     bound : (n,) float64, t_b - t_a on proven hits, 0 on proven misses, inf elsewhere
+        (on tangent rays half the touch's width)
     steps : (n,) int64, evaluations of the march
+    tangent : (n,) bool, proven rays whose first event is a touch (``march``): the ray comes
+        within the rounding floor of g there with the same sure sign past it, so whether it
+        meets the surface is below float64's resolution.  Reported as a hit on the touched
+        object at the touch's midpoint, ``bound`` half its width.
     """
     n = len(origins)
     gap = GAP_RELATIVE * scene.length_scale()
@@ -416,6 +428,8 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
     t_out = np.full(n, np.inf)
     steps = np.zeros(n, np.int64)
     t_a_all, t_b_all = np.full(n, np.inf), np.full(n, np.inf)
+    # the first touch (``march``) before the first hit: its ends and object (-1: none)
+    touch_a, touch_b, touch_obj = np.full(n, np.inf), np.full(n, np.inf), np.full(n, -1, np.int64)
     local = []
     for obj, field in zip(scene.objects, fields):
         o = obj.transform.to_local(origins)
@@ -430,41 +444,66 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
             continue
         o, d, lo, hi = (x[rows] for x in local[k])
         b, gb = _bracket_end(field, o, d, lo, t_mesh[rows], reach[rows], hi)
-        status, ta, tb, root, st = march(field, o, d, lo, hi, b, gb, gap, search=True)
+        status, ta, tb, root, st, touch = march(field, o, d, lo, hi, b, gb, gap, search=True)
         # a mesh bracket whose sign change the march could not confirm (its end on the sheet
-        # the ray entered the domain on, a root it had to cross first): search from the start
+        # the ray entered the domain on, a root it had to cross first, a touch before it):
+        # search from the start
         again = np.flatnonzero((status != 1) & np.isfinite(b))
         if again.size:
             redo = march(field, o[again], d[again], lo[again], hi[again], gap=gap, search=True)
             status[again], ta[again], tb[again], root[again] = redo[:4]
             st[again] += redo[4]
+            touch[again] = redo[5]
         steps[rows] += st
         proven[rows[status != 1]] = False
         found = (status == 1) & np.isfinite(tb)
         r = rows[found]
         hit_object[r], t_out[r], t_a_all[r], t_b_all[r] = k, root[found], ta[found], tb[found]
-    # every other object: no root before t_b, or a bracketed root wholly before t_a
+        touched = (status == 1) & np.isfinite(touch[:, 0])
+        r = rows[touched]
+        touch_a[r], touch_b[r], touch_obj[r] = touch[touched, 0], touch[touched, 1], k
+    # every other object: no root (nor touch) before the first event so far, or a bracketed
+    # root (or a touch) wholly before it
     for k, field in enumerate(fields):
         o, d, lo, hi = local[k]
-        end = np.minimum(hi, t_b_all)
+        end = np.minimum(hi, np.where(np.isfinite(touch_a), touch_b, t_b_all))
         rows = np.flatnonzero(proven & (object_id != k) & (lo <= end))
         if rows.size == 0:
             continue
-        status, ta, tb, root, st = march(field, o[rows], d[rows], lo[rows], end[rows], gap=gap, search=True)
+        status, ta, tb, root, st, touch = march(field, o[rows], d[rows], lo[rows], end[rows], gap=gap, search=True)
         steps[rows] += st
         proven[rows[status != 1]] = False
+        first_so_far = np.minimum(t_a_all[rows], touch_a[rows])
+        touched = (status == 1) & np.isfinite(touch[:, 0])
         found = (status == 1) & np.isfinite(tb)
-        first = found & (tb <= t_a_all[rows])
-        proven[rows[found & ~first]] = False              # brackets overlap: which is first is open
+        # this object's first event: its touch, else its root
+        ev_a = np.where(touched, touch[:, 0], np.where(found, ta, np.inf))
+        ev_b = np.where(touched, touch[:, 1], np.where(found, tb, np.inf))
+        some = touched | found
+        first = some & (ev_b <= first_so_far)
+        proven[rows[some & ~first]] = False               # events overlap: which is first is open
+        r = rows[first & found]
+        hit_object[r], t_out[r], t_a_all[r], t_b_all[r] = k, root[first & found], ta[first & found], tb[first & found]
+        r = rows[first & ~found]                          # a touch only: no hit on this object after it
+        t_a_all[r], t_b_all[r], hit_object[r], t_out[r] = np.inf, np.inf, -1, np.inf
         r = rows[first]
-        hit_object[r], t_out[r], t_a_all[r], t_b_all[r] = k, root[first], ta[first], tb[first]
+        touch_a[r], touch_b[r] = np.where(touched[first], touch[first, 0], np.inf), \
+            np.where(touched[first], touch[first, 1], np.inf)
+        touch_obj[r] = np.where(touched[first], k, -1)
+    # a touch before the first hit (or with none after it): the ray's class is tangent, its
+    # answer the touch (the hit there is below float64's resolution, not proven either way)
+    tangent = proven & (touch_obj >= 0) & (touch_b <= t_a_all)
     with np.errstate(invalid="ignore"):
         bound = np.where(hit_object >= 0, t_b_all - t_a_all, 0.0)
-    proven &= bound <= USEFUL_BOUND_RELATIVE * scene.length_scale()
+    proven &= tangent | (bound <= USEFUL_BOUND_RELATIVE * scene.length_scale())
+    hit_object[tangent] = touch_obj[tangent]
+    t_out[tangent] = 0.5 * (touch_a[tangent] + touch_b[tangent])
+    bound[tangent] = 0.5 * (touch_b[tangent] - touch_a[tangent])
+    tangent &= proven
     bound[~proven] = np.inf
     hit_object[~proven] = object_id[~proven]
     t_out[~proven] = np.where(object_id[~proven] >= 0, t_mesh[~proven], np.inf)
-    return proven, hit_object, t_out, bound, steps
+    return proven, hit_object, t_out, bound, steps, tangent
 
 
 SHADOW_START_RELATIVE = 1e-9
@@ -515,7 +554,7 @@ def shadow_proofs(scene, fields, origins, directions, tfar, hint_object, hint_t,
             ok = np.isfinite(b) & (lo <= b)
             r = rows[ok]
             if r.size:
-                status, _, tb, _, _ = march(field, o[ok], d[ok], lo[ok], hi[ok], b[ok], gb[ok], np.inf)
+                status, _, tb, _, _, _ = march(field, o[ok], d[ok], lo[ok], hi[ok], b[ok], gb[ok], np.inf)
                 root = (status == 1) & np.isfinite(tb)       # (a bracket the march dropped: no proof)
                 proven[r[root]] = True
                 blocked[r[root]] = True
@@ -532,10 +571,12 @@ def shadow_proofs(scene, fields, origins, directions, tfar, hint_object, hint_t,
         rows = np.flatnonzero(free & (lo <= hi))
         if rows.size == 0:
             continue
-        status, _, tb, _, _ = march(field, o[rows], d[rows], lo[rows], hi[rows], gap=np.inf, search=True)
+        status, _, tb, _, _, touch = march(field, o[rows], d[rows], lo[rows], hi[rows], gap=np.inf, search=True)
         root = (status == 1) & np.isfinite(tb)
         proven[rows[root]] = True
         blocked[rows[root]] = True
-        free[rows[(status != 1) | root]] = False
+        # a touch on the way (and no root after it): whether the segment is blocked there is
+        # below float64's resolution
+        free[rows[(status != 1) | root | np.isfinite(touch[:, 0])]] = False
     proven |= free
     return proven, blocked

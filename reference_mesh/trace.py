@@ -19,7 +19,7 @@ import numpy as np
 
 from idm.engine import Engine, Occlusion, register_engine
 from idm.engine import render as render_engine
-from idm.hits import Hits
+from idm.hits import TANGENT, Hits
 
 from .embree import resolve_threads
 from .rebuild import fill_object
@@ -138,7 +138,9 @@ def intersect(scene, origins, directions, subdivisions=None, mesh=None, threads=
     Returns
     -------
     idm.Hits
-        ``flags`` 0 for every ray; ``steps`` 1 plus the refinement's evaluations.
+        ``flags`` 0, except ``idm.hits.TANGENT`` on the rays the refinement finds tangent within
+        float64 (a touch: reported as a hit at the touch's midpoint, ``bound`` half its width;
+        ``reference_mesh.refine.refine``); ``steps`` 1 plus the refinement's evaluations.
     """
     if refine:
         origins, directions = check_rays(origins, directions)
@@ -206,13 +208,14 @@ def _refine(scene, mesh, hits, origins, directions, reach):
         mesh._fields = scene_fields(scene)
     n = len(hits)
     proven, obj, t, bound = np.empty(n, bool), np.empty(n, np.int64), np.empty(n), np.empty(n)
-    steps = np.empty(n, np.int64)
+    steps, tangent = np.empty(n, np.int64), np.empty(n, bool)
     for sl in ray_chunks(n, REFINE_CHUNK):                # every ray is proven on its own
-        proven[sl], obj[sl], t[sl], bound[sl], steps[sl] = refine(
+        proven[sl], obj[sl], t[sl], bound[sl], steps[sl], tangent[sl] = refine(
             scene, mesh._fields, origins[sl], directions[sl], hits.object_id[sl], hits.t[sl], reach[sl])
     hits.steps += steps
     hits.bound[:] = bound
     hits.uncertain[:] = ~proven
+    hits.flags[tangent] |= np.uint32(TANGENT)
     gone = np.flatnonzero(proven & (obj < 0) & hits.hit)     # a facet hit the proof finds empty
     if gone.size:
         hits.hit[gone], hits.t[gone], hits.object_id[gone] = False, np.inf, -1

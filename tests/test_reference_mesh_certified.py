@@ -103,7 +103,7 @@ def test_refined_hits_lie_on_the_exact_surface_with_its_normal(surface):
 
 def test_constant_sphere_closed_form_and_tangent_rays_flagged():
     # T = c on a sphere of radius R is the sphere of radius R + c: closed-form hits; rays at
-    # distance R + c -+ delta from the centre hit / miss; exact tangents cannot be proven
+    # distance R + c -+ delta from the centre hit / miss; exact tangents are their own class
     R, c = 1.0, 0.25
     scene = idm.load_scene({"camera": {"eye": [0, -4, 0], "look_at": [0, 0, 0], "up": [0, 0, 1]},
                             "objects": [{"surface": "sphere", "radius": R,
@@ -122,10 +122,14 @@ def test_constant_sphere_closed_form_and_tangent_rays_flagged():
     assert hits.hit.all() and not hits.uncertain.any()
     assert np.all(np.abs(hits.t - t_exact) <= hits.bound + 4e-16 * 5)
     assert np.max(np.abs(hits.t - t_exact)) < 1e-12
-    # exactly tangent: no proof either way
+    # exactly tangent: hit or miss below float64's resolution: the tangency class, its bracket
+    # holding the touch point (t = 5)
+    from idm.hits import TANGENT
+
     tangent = reference_mesh.intersect(scene, np.array([[r, -5.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]),
                                        subdivisions=1, refine=True)
-    assert tangent.uncertain[0] and np.isinf(tangent.bound[0])
+    assert tangent.flags[0] & TANGENT and not tangent.uncertain[0]
+    assert abs(tangent.t[0] - 5.0) <= tangent.bound[0] < 1e-5
     # clearly outside: a proven miss
     miss = reference_mesh.intersect(scene, np.array([[r + 1e-3, -5.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]),
                                     subdivisions=1, refine=True)
@@ -376,3 +380,51 @@ def test_the_slope_enclosure_holds_near_a_spheres_axis():
                                                                                 slope.max())
         checked += 1
     assert checked > 40
+
+
+def test_rays_tangent_within_float64_are_their_own_class():
+    """A sphere of constant height, rays touching it (offsets within 1e-14 of the tangent line,
+    where g stays within its rounding floor around the touch): the reference reports the
+    tangency class (``idm.hits.TANGENT``, not uncertain) with a bracket holding the closed-form
+    touch point; rays 1e-6 off either side are decided, not tangent."""
+    from idm.hits import TANGENT
+
+    scene = idm.load_scene(noise_scene("sphere", "bilinear", texture_scale=0.0, offset=0.0))
+    R = scene.objects[0].surface.radius
+    offs = np.array([0.0, 1e-16, -1e-16, 1e-15, -1e-15, 1e-14, -1e-14, 1e-6, -1e-6])
+    o = np.stack([np.full(len(offs), -5.0), R + offs, np.zeros(len(offs))], axis=1)
+    d = np.tile([1.0, 0.0, 0.0], (len(offs), 1))
+    h = reference_mesh.intersect(scene, o, d, subdivisions=1)
+    tangent = (h.flags & TANGENT) != 0
+    touching = np.abs(offs) < 1e-13
+    assert np.array_equal(tangent, touching)
+    assert not h.uncertain.any()
+    # the touch at x = 0 (t = 5): inside the reported bracket, which float64's floor makes wide
+    assert np.all(h.hit[touching]) and np.all(np.abs(h.t[touching] - 5.0) <= h.bound[touching])
+    assert np.all(h.bound[touching] < 1e-5)
+    # decided: 1e-6 outside misses, 1e-6 inside hits where the closed form says
+    assert not h.hit[-2] and h.hit[-1]
+    t_in = 5.0 - np.sqrt(R * R - (R - 1e-6) ** 2)
+    assert abs(h.t[-1] - t_in) <= h.bound[-1] + 1e-12
+
+
+def test_a_tangent_reference_pixel_is_judged_neither_way():
+    """compare: where the reference's class is tangent, a test frame's hit and its miss are both
+    right (left out of the coverage mismatch), and the pixel is counted apart."""
+    from harness.compare import compare
+    from idm.hits import TANGENT
+
+    scene = small_scene("sphere", "bilinear").with_resolution(24, 24)
+    ref = reference_mesh.render(scene)
+    test = idm.render(scene)
+    base = compare(test, ref, scene).metrics
+    assert base["reference_tangent_pixels"] == 0
+    rows, cols = np.nonzero(ref.hit & test.hit & ~ref.uncertain)
+    y, x = rows[len(rows) // 2], cols[len(cols) // 2]
+    test.hit[y, x] = False                                  # a miss where the reference hits
+    missed = compare(test, ref, scene).metrics
+    assert missed["coverage_mismatch_pixels"] == base["coverage_mismatch_pixels"] + 1
+    ref.flags[y, x] |= TANGENT                              # ... where the reference says tangent
+    judged = compare(test, ref, scene).metrics
+    assert judged["coverage_mismatch_pixels"] == base["coverage_mismatch_pixels"]
+    assert judged["reference_tangent_pixels"] == 1

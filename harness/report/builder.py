@@ -208,17 +208,21 @@ def _reference_section(result, folder, slug):
     unsure = np.asarray(ref.uncertain, bool)
     sh_unsure = np.asarray(ref.shadow_uncertain, bool).any(axis=-1)
     rgb = (0.35 * srgb_preview(ref.image)).astype(np.uint8)
+    tangent = cmp.masks["reference_tangent"]
     rgb[sh_unsure & ~unsure] = I.UNCERTAIN_COLOURS["shadow unproven"]
+    rgb[tangent] = I.UNCERTAIN_COLOURS["tangent (float64 cannot decide)"]
     rgb[unsure] = I.UNCERTAIN_COLOURS["hit unproven"]
     I.write_png(folder / "reference_uncertain.png", rgb)
-    counts = {"hit unproven": int(unsure.sum()), "shadow unproven": int((sh_unsure & ~unsure).sum())}
-    cap = ("<b>pixels the reference could not prove</b> (left out of every metric; their shadows, of the "
-           "shadow and image metrics)" + swatch_legend(I.UNCERTAIN_COLOURS, counts))
+    counts = {"hit unproven": int(unsure.sum()), "shadow unproven": int((sh_unsure & ~unsure).sum()),
+              "tangent (float64 cannot decide)": int((tangent & ~unsure).sum())}
+    cap = ("<b>pixels the reference could not prove, or proves tangent within float64</b> (left out of every "
+           "metric; their shadows, of the shadow and image metrics)" + swatch_legend(I.UNCERTAIN_COLOURS, counts))
     rows = [[M.metric_info(f"{name}_attributable_share")[0], m.get(f"{name}_attributable_share", float("nan"))]
             for name in M.ATTRIBUTABLE]
     rows += [["reference bound p99 (world)", m.get("reference_bound_p99")],
              ["reference bound max (world)", m.get("reference_bound_max")],
              ["pixels unproven", m.get("reference_uncertain_pixels")],
+             ["pixels tangent within float64", m.get("reference_tangent_pixels")],
              ["shadows unproven (pixel, light)", m.get("reference_uncertain_shadows")]]
     html = ['<h2 id="reference-error">The reference\'s own error</h2>']
     limits = reference_limits(m, result.scene.length_scale())

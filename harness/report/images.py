@@ -42,7 +42,7 @@ FLAG_COLOURS = {
     "pole": (255, 80, 80), "equator": (255, 200, 40), "seam": (80, 220, 255), "axis-plane": (200, 120, 255),
     "silhouette": (80, 255, 120), "grazing": (255, 140, 0), "through-axis": (255, 80, 220),
     "inside-shell": (160, 255, 255), "open-end": (140, 140, 255), "turning-point": (255, 255, 160),
-    "budget-exhausted": (255, 255, 255),
+    "tangent": (120, 200, 120), "budget-exhausted": (255, 255, 255),
 }
 
 
@@ -127,6 +127,8 @@ FLAG_MEANINGS = {
     "inside-shell": "the ray starts inside the shell between the offset bounds",
     "open-end": "the ray met an open end of a cylinder or cone, or a plane's edge",
     "turning-point": "v has an interior extremum along the segment (the paper's case iii)",
+    "tangent": "the ray comes within float64's rounding floor of the surface with no provable crossing: "
+               "whether it meets the surface there cannot be decided in float64 (the certified reference's class)",
     "budget-exhausted": "the search stopped at its step budget: the result is not reliable",
 }
 
@@ -257,8 +259,9 @@ def write_legend_png(path, hm, title=""):
 
 # --------------------------------------------------------------------------- categorical maps
 
-UNCERTAIN_COLOURS = {"hit unproven": (230, 60, 60), "shadow unproven": (250, 170, 40)}
-"""Colours of the reference's unproven pixels over its dimmed image."""
+UNCERTAIN_COLOURS = {"hit unproven": (230, 60, 60), "shadow unproven": (250, 170, 40),
+                     "tangent (float64 cannot decide)": (120, 200, 120)}
+"""Colours of the reference's unproven and tangent pixels over its dimmed image."""
 
 
 def coverage_image(test_hit, ref_hit):

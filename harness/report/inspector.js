@@ -103,6 +103,10 @@
     return d.map(function (q) { return q / n; });
   }
 
+  var TANGENT_BIT = Number(Object.keys(meta.flags).filter(function (b) {
+    return meta.flags[b] === "tangent";
+  })[0] || 0);
+
   function flagNames(f) {
     var names = [];
     Object.keys(meta.flags).forEach(function (b) { if (f & Number(b)) names.push(meta.flags[b]); });
@@ -164,6 +168,7 @@
       if (u === undefined) return "—";
       if (u & 1) return "<b class=bad>unproven hit</b>";
       var s = Number.isNaN(b) ? "not certified" : num(b, 3);
+      if (get(e + ".flags", i) & TANGENT_BIT) s = "tangent within float64 (hit or miss): touch ± " + s;
       return (u & 2) ? s + " (<b class=bad>shadow unproven</b>)" : s;
     });
     per("colour (sRGB)", function (e) {
