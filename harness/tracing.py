@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 
-def _pieces(obj, o, d):
-    """The ray's pieces inside shell and domain (local frame): rows (t0, t1, code, h0, h1)."""
+def _pieces(obj, o, d, t_min=0.0):
+    """The ray's pieces inside shell and domain from ``t_min`` on (local frame): rows (t0, t1, code, h0, h1)."""
     from idm.search import _kernels_paper as K
     from idm.search._kernels_records import Ray
     from idm.surfaces._kernels import pack_surface
@@ -22,7 +22,7 @@ def _pieces(obj, o, d):
     kind, sp = pack_surface(obj.surface, t_lo, t_hi)
     out = np.zeros((K.MAX_PIECES, K.P_COLS))
     ray = Ray(*(float(x) for x in o), *(float(x) for x in d))
-    n, _ = K._pieces(kind, sp, K.Bounds(float(t_lo), float(t_hi)), ray, 0.0, np.inf, out)
+    n, _ = K._pieces(kind, sp, K.Bounds(float(t_lo), float(t_hi)), ray, float(t_min), np.inf, out)
     return out[:n]
 
 
@@ -51,19 +51,25 @@ def _describe(e, split_names, piece_names):
     return typ
 
 
-def trace_object(obj, k, o_world, d_world, method, max_events):
-    """The trace of one object: dict with the method's result, events and pieces."""
+def trace_object(obj, k, o_world, d_world, method, max_events, t_min=0.0, sense=0):
+    """The trace of one object: dict with the method's result, events and pieces.
+
+    t_min : where the search starts along the ray (``idm.intersect``'s ``t_min``).
+    sense : 0, or +1 for a ray that starts on this object's surface and leaves it: only a crossing
+        into the solid counts, so the originating root is not returned (the engine's
+        ``leaving_hits``, as for shadow rays and the stress suite's on-surface rays)."""
     from idm.search import get_method
     from idm.search import paper as P
 
     tf = obj.transform
     o = np.ascontiguousarray(tf.to_local(o_world[None, :])[0])
     d = np.ascontiguousarray(tf.vector_to_local(d_world[None, :])[0])
-    pieces = _pieces(obj, o, d)
+    pieces = _pieces(obj, o, d, t_min)
     entry = {"object": k, "name": obj.name, "surface": obj.surface.name, "o_local": o.tolist(),
-             "d_local": d.tolist(), "pieces": pieces[:, :2].tolist(), "height_bounds": list(obj.height_bounds)}
+             "d_local": d.tolist(), "pieces": pieces[:, :2].tolist(), "height_bounds": list(obj.height_bounds),
+             "t_min": float(t_min), "sense": int(sense)}
     if method == "paper":
-        r = P.trace_ray(obj, o, d, max_events=max_events)
+        r = P.trace_ray(obj, o, d, t_min=t_min, sense=sense, max_events=max_events)
         for e in r["events"]:
             e["text"] = _describe(e, P.SPLIT_NAMES, P.PIECE_NAMES)
         entry.update({"t": r["t"], "u": r["u"], "v": r["v"], "flags": r["flags"], "steps": r["steps"],
@@ -71,7 +77,7 @@ def trace_object(obj, k, o_world, d_world, method, max_events):
     elif method == "minmax":
         from idm.search import minmax as MM
 
-        r = MM.trace_ray(obj, o, d, max_events=max_events)
+        r = MM.trace_ray(obj, o, d, t_min=t_min, sense=sense, max_events=max_events)
         Ht, Wt = obj.texture.shape
         for e in r["events"]:
             if e["type"] in ("segment", "cells") and e["b"] >= e["a"] and e["e"] >= e["c"]:
@@ -85,8 +91,8 @@ def trace_object(obj, k, o_world, d_world, method, max_events):
     else:
         mod = get_method(method)
         prep = mod.prepare(obj)
-        t, u, v, fl, st = mod.trace(obj, prep, o[None, :], d[None, :], np.zeros(1), np.full(1, np.inf),
-                                    1e-9 * obj.length_scale(), None, np.zeros(1, np.int8))
+        t, u, v, fl, st = mod.trace(obj, prep, o[None, :], d[None, :], np.full(1, float(t_min)), np.full(1, np.inf),
+                                    1e-9 * obj.length_scale(), None, np.full(1, sense, np.int8))
         entry.update({"t": float(t[0]), "u": float(u[0]), "v": float(v[0]), "flags": int(fl[0]),
                       "steps": int(st[0]), "events": [], "truncated": False,
                       "note": f"the {method} method records no events: final result only"})

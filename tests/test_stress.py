@@ -86,29 +86,42 @@ def test_stress_repeat_check_catches_nondeterminism(monkeypatch):
 
 def test_every_printed_worst_ray_replays_with_its_trace_command(tmp_path, capsys, monkeypatch):
     """The stress report writes each case's scene next to it and prints full trace commands: run
-    them and the traced hit is the one the stress run recorded for that ray and method."""
+    them and the traced hit is the one the stress run recorded for that ray and method, rays that
+    start on the surface (``--leaving 0``) included."""
     import shlex
 
     monkeypatch.chdir(tmp_path)
-    assert main(["stress", "--fast", "--case", "sphere-pole-hit", "--case", "scale-1000", "--out", "st"]) in (0, 1)
+    assert main(["stress", "--fast", "--method", "paper", "--fail-on", "none", "--case", "sphere-pole-hit",
+                 "--case", "sphere-on-surface", "--case", "scale-1000", "--out", "st"]) == 0
     text = capsys.readouterr().out
     doc = json.loads((tmp_path / "st" / "stress.json").read_text())
     recorded = {(c["case"], m, w[0]): w[2] for c in doc["cases"] for m, r in c["methods"].items() for w in r["worst"]}
     lines = [line.strip() for line in text.splitlines() if " ray " in line and ": idm-harness trace " in line]
-    assert lines
+    cases = {line.split(" ")[0] for line in lines}
+    assert cases == {"sphere-pole-hit", "sphere-on-surface", "scale-1000"}, cases
+    assert all(line.endswith(" --leaving 0") == line.startswith("sphere-on-surface ") for line in lines)
     page = (tmp_path / "st" / "stress.html").read_text()
-    assert "scenes/sphere-pole-hit.toml" in page
+    assert "scenes/sphere-pole-hit.toml" in page and "--leaving 0" in page
     assert "<b>" in (tmp_path / "st" / "index.html").read_text().split("Summary", 1)[1][:400]   # the verdict
     for k, line in enumerate(lines):
         head, cmd = line.split(": idm-harness trace ", 1)
         case, method, _, i = head.split(" (")[0].split(" ")
         argv = ["trace", *shlex.split(cmd), "--no-picture", "-q", "--out", f"tr{k}"]
         assert main(argv) == 0
-        capsys.readouterr()
-        traced = json.loads((tmp_path / f"tr{k}" / "trace.json").read_text())["result"]["t"]
-        want = recorded[(case, method, int(i))]
-        # the same ray: equal to the last bits (idm.intersect of one ray can differ from the same ray
-        # in a batch by an ulp or two: 3670.6024531740673 alone against 3670.602453174068 in any
-        # batch of two or more, scale-1000 ray 3, minmax and paper alike)
-        assert (math.isinf(traced) and math.isinf(want)) or abs(traced - want) <= 8 * np.finfo(float).eps * abs(want), \
-            (line, traced, want)
+        out = capsys.readouterr().out
+        traced = json.loads((tmp_path / f"tr{k}" / "trace.json").read_text())
+        t, want = traced["result"]["t"], recorded[(case, method, int(i))]
+        if case == "scale-1000":
+            # a transformed object: idm.scene.Transform maps fewer than 64 rows with numpy, whose
+            # one-row product rounds differently from the batch's, so one ray alone can differ from
+            # the same ray in the batch by an ulp or two (3670.6024531740673 against
+            # 3670.602453174068, ray 3, both methods)
+            assert (math.isinf(t) and math.isinf(want)) or abs(t - want) <= 8 * np.finfo(float).eps * abs(want), \
+                (line, t, want)
+        else:                      # identity transforms: the same ray searched the same way, bit for bit
+            assert t == want or (math.isinf(t) and math.isinf(want)), (line, t, want)
+        if case == "sphere-on-surface":
+            assert traced["ray"]["leaving"] == 0 and not traced["truth"]["reference"]["asked"]
+            assert "reference (certified mesh): not asked: the ray starts on object 0's surface" in out
+            assert traced["truth"]["oracle"]["t_min"] > 0           # one oracle step past the origin
+            assert traced["objects"][0]["sense"] == 1

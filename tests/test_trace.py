@@ -48,6 +48,12 @@ def test_trace_a_ray_that_misses_everything(tmp_path, capsys):
     (["--pixel", "999", "0"], "--pixel"),
     (["--ray", "0", "0", "3", "0", "0", "0"], "non-zero direction"),
     (["--pixel", "1", "1", "--object", "4"], "--object"),
+    (["--ray", "0", "0", "3", "0", "0", "-1", "--t-min", "-1"], "--t-min"),
+    (["--ray", "0", "0", "3", "0", "0", "-1", "--t-min", "nan"], "--t-min"),
+    (["--ray", "0", "0", "3", "0", "0", "-1", "--t-min", "inf"], "--t-min"),
+    (["--pixel", "1", "1", "--leaving", "0"], "--leaving"),
+    (["--ray", "0", "0", "3", "0", "0", "-1", "--leaving", "1"], "--leaving"),
+    (["--ray", "0", "0", "3", "0", "0", "-1", "--leaving", "0", "--t-min", "0.5"], "--leaving"),
 ])
 def test_trace_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, needle):
     assert main(["trace", "fig6-spikes", *argv, "--out", str(tmp_path / "x")]) == 2
@@ -102,3 +108,27 @@ def test_trace_json_path_writes_the_file_and_prints_the_table(tmp_path, capsys):
     text = capsys.readouterr().out
     assert json.loads(out.read_text()) == json.loads((tmp_path / "tr" / "trace.json").read_text())
     assert "method minmax: hit" in text
+
+
+def test_trace_t_min_starts_the_search_there_and_says_the_reference_is_not_asked(tmp_path, capsys):
+    """A ray down the axis of the spike sphere meets its front shell near t = 2.8; from --t-min past
+    the sphere's centre (t = 3, inside the solid) the first crossing is the back one: t beyond the
+    centre, the oracle (also from t_min) agrees, and the reference, which traces from t = 0, is not
+    asked; the page and its replay command carry the start."""
+    ray = ["0", "0", "3", "0", "0", "-1"]
+    assert main(["trace", "fig6-spikes", "--ray", *ray, "--no-picture", "-q", "--out", str(tmp_path / "a")]) == 0
+    first = json.loads((tmp_path / "a" / "trace.json").read_text())["result"]["t"]
+    assert 1.5 < first < 2.5
+    assert main(["trace", "fig6-spikes", "--ray", *ray, "--t-min", "3", "--no-picture", "-q",
+                 "--out", str(tmp_path / "b")]) == 0
+    text = capsys.readouterr().out
+    doc = json.loads((tmp_path / "b" / "trace.json").read_text())
+    t = doc["result"]["t"]
+    assert 3.5 < t < 4.5 and doc["ray"]["t_min"] == 3.0
+    ora = doc["truth"]["oracle"]
+    assert ora["hit"] and ora["t_min"] == 3.0 and abs(ora["t"] - t) <= ora["step"]
+    assert not doc["truth"]["reference"]["asked"]
+    assert "reference (certified mesh): not asked: reference_mesh.intersect traces whole rays from t = 0" in text
+    page = (tmp_path / "b" / "index.html").read_text()
+    assert "--method minmax --t-min 3</code>" in page and "the search starts at t = 3" in page
+    assert doc["objects"][0]["t_min"] == 3.0 and doc["objects"][0]["pieces"][0][0] >= 3.0

@@ -71,12 +71,21 @@ def scene_file(case):
 
 
 def replay_command(out, case, method, i):
-    """The full ``idm-harness trace`` command that replays ray ``i`` of ``case`` with ``method``."""
+    """The full ``idm-harness trace`` command that replays ray ``i`` of ``case`` with ``method``: the
+    ray searched as the suite searched it (``harness/stress.py``, ``_method_hits``), i.e. from the
+    case's ``t_min``, or for a ray that starts on the surface with ``--leaving 0`` (the engine's
+    ``leaving_hits``, which searches from the origin)."""
     import shlex
+
+    import numpy as np
 
     o = " ".join(f"{v:.17g}" for v in case.origins[i])
     d = " ".join(f"{v:.17g}" for v in case.directions[i])
-    return f"idm-harness trace {shlex.quote(str(Path(out) / scene_file(case)))} --ray {o} {d} --method {method}"
+    cmd = f"idm-harness trace {shlex.quote(str(Path(out) / scene_file(case)))} --ray {o} {d} --method {method}"
+    if case.on_surface:
+        return cmd + " --leaving 0"
+    t_min = float(np.broadcast_to(np.asarray(case.t_min, dtype=np.float64), (case.n,))[i])
+    return cmd + (f" --t-min {t_min:.17g}" if t_min != 0 else "")
 
 
 def _worst(results, methods, n=5):
@@ -122,9 +131,7 @@ def _stress_page(results, methods, totals_, policy, out=None):
                 Section("Cases", html + "<p>" + esc(S.format_results.__doc__ or "") + "</p>")]
     worst = []
     for r, m, i, kind, tm, to in _worst(results, methods):
-        note = " (the ray starts on the surface: trace searches from t = 0)" if r.case.on_surface else ""
-        worst.append([r.case.name, m, i, kind, tm, to, f"<code>{esc(replay_command(out, r.case, m, i))}</code>"
-                      f"{esc(note)}"])
+        worst.append([r.case.name, m, i, kind, tm, to, f"<code>{esc(replay_command(out, r.case, m, i))}</code>"])
     if worst:
         sections.append(Section("Worst rays", "<p>Each replays with the command beside it (run from the folder "
                                 "the stress command ran in): the case's scene is written to "

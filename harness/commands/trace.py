@@ -53,6 +53,12 @@ def add_arguments(parser):
                       f"report traces to the same hit)")
     parser.add_argument("--object", type=int, default=None, metavar="K",
                         help="trace only object K (default: every object whose shell the ray reaches)")
+    parser.add_argument("--t-min", type=float, default=0.0, metavar="T",
+                        help="the search starts at t = T along the ray (default 0; idm.intersect's t_min)")
+    parser.add_argument("--leaving", type=int, default=None, metavar="K",
+                        help="the --ray starts on object K's surface and leaves it: only a crossing into that "
+                             "object's solid counts there (sense +1), so its own root at the origin is not "
+                             "returned, as for shadow rays and the stress suite's on-surface rays")
     O.add_resolution(parser, help="override the camera resolution (for --pixel)")
     O.add_interpolation(parser)
     O.add_out(parser, "output folder (default reports/trace/<scene>-<ray>-<method>/, one per ray)")
@@ -89,8 +95,30 @@ def _ray_from_args(scene, args):
     # about 3 ulps of 1 (the norm's sum of 3 squares and sqrt, then the division), so 4 eps decides.
     if not abs(float(np.linalg.norm(d)) - 1.0) <= 4 * np.finfo(np.float64).eps:
         d = unit_vector(d)
-    digest = hashlib.sha256(np.concatenate([o, d]).astype("<f8").tobytes()).hexdigest()[:10]
-    return o, d, f"ray-{digest}", "world ray"                 # a folder of its own per ray
+    start = [] if args.t_min == 0 and args.leaving is None else \
+        [args.t_min, -1.0 if args.leaving is None else float(args.leaving)]
+    digest = hashlib.sha256(np.concatenate([o, d, start]).astype("<f8").tobytes()).hexdigest()[:10]
+    name, text = f"ray-{digest}", "world ray"                 # a folder of its own per ray (and start)
+    if args.leaving is not None:
+        name, text = f"{name}-leaving{args.leaving}", f"world ray leaving object {args.leaving}"
+    elif args.t_min != 0:
+        text = f"world ray from t = {args.t_min:.9g}"
+    return o, d, name, text
+
+
+def _check_start(args):
+    """--t-min and --leaving against each other and --pixel (one-line errors, before the scene loads)."""
+    if not (math.isfinite(args.t_min) and args.t_min >= 0):
+        raise UsageError(f"--t-min: expected a finite number >= 0 (where the search starts along the ray), "
+                         f"got {args.t_min:g}")
+    if args.leaving is None:
+        return
+    if args.pixel is not None:
+        raise UsageError("--leaving: expected a --ray that starts on the object's surface, not --pixel (a camera "
+                         "ray starts at the eye)")
+    if args.t_min != 0:
+        raise UsageError(f"--leaving: a ray leaving a surface is searched from its origin (t = 0), as shadow rays "
+                         f"are; expected no --t-min with it, got --t-min {args.t_min:g}")
 
 
 def _fmt_events(entry, flag_names):
@@ -112,22 +140,41 @@ def _fmt_events(entry, flag_names):
     return "\n".join(lines)
 
 
-def ground_truth(scene, o, d, result):
-    """The same ray through the certified reference mesh and the brute-force oracle (independent of IDM)."""
+def ground_truth(scene, o, d, result, t_min=0.0, leaving=None):
+    """The same ray through the certified reference mesh and the brute-force oracle (independent of IDM).
+
+    The oracle searches from ``t_min``, or for a ray ``leaving`` an object's surface from one oracle
+    step past the origin (it cannot tell the origin's own root, as in ``harness/stress.py``).  The
+    reference traces whole rays from t = 0 only, so for those rays it is not asked."""
     import reference_mesh
 
     from .. import brute_force
 
-    ref = reference_mesh.intersect(scene, o[None, :], d[None, :], refine=True)
-    ora = brute_force.intersect(scene, o[None, :], d[None, :])
-    out = {"reference": {"hit": bool(ref.hit[0]), "t": float(ref.t[0]), "bound": float(ref.bound[0]),
-                         "uncertain": bool(ref.uncertain[0]), "object": int(ref.object_id[0]),
-                         "subdivisions": reference_mesh.DEFAULT_SUBDIVISIONS},
-           "oracle": {"hit": bool(ora.hit[0]), "t": float(ora.t[0]), "object": int(ora.object_id[0])}}
-    for k in ("reference", "oracle"):
-        v = out[k]
-        v["agrees"] = v["hit"] == result["hit"]
-        v["t_minus_truth"] = result["t"] - v["t"] if v["hit"] and result["hit"] else None
+    step = brute_force.default_step(scene)
+    ora_t_min = step if leaving is not None else float(t_min)
+    ora = brute_force.intersect(scene, o[None, :], d[None, :], t_min=ora_t_min, step=step)
+    if leaving is not None:
+        why = (f"the ray starts on object {leaving}'s surface, and reference_mesh.intersect traces whole rays "
+               f"from t = 0, where it would answer the origin's own root")
+    elif t_min != 0:
+        why = (f"reference_mesh.intersect traces whole rays from t = 0 only, and this one starts at "
+               f"t = {t_min:.9g}")
+    else:
+        why = None
+    if why is None:
+        ref = reference_mesh.intersect(scene, o[None, :], d[None, :], refine=True)
+        reference = {"asked": True, "hit": bool(ref.hit[0]), "t": float(ref.t[0]), "bound": float(ref.bound[0]),
+                     "uncertain": bool(ref.uncertain[0]), "object": int(ref.object_id[0]),
+                     "subdivisions": reference_mesh.DEFAULT_SUBDIVISIONS}
+    else:
+        reference = {"asked": False, "why": why}
+    out = {"reference": reference,
+           "oracle": {"hit": bool(ora.hit[0]), "t": float(ora.t[0]), "object": int(ora.object_id[0]),
+                      "t_min": ora_t_min, "step": step}}
+    for v in out.values():
+        if v.get("asked", True):
+            v["agrees"] = v["hit"] == result["hit"]
+            v["t_minus_truth"] = result["t"] - v["t"] if v["hit"] and result["hit"] else None
     return out
 
 
@@ -140,11 +187,15 @@ def truth_lines(result, truth):
                 ("hits" if result["hit"] else "misses") + ")"
         return f"method - it = {v['t_minus_truth']:.3g}" if v["t_minus_truth"] is not None else "both miss"
 
-    r = (f"hit t = {ref['t']:.12g} +- {ref['bound']:.3g}" + (" (uncertain: no proof)" if ref["uncertain"] else "")
-         if ref["hit"] else "miss")
+    if ref.get("asked", True):
+        r = (f"hit t = {ref['t']:.12g} +- {ref['bound']:.3g}" + (" (uncertain: no proof)" if ref["uncertain"] else "")
+             if ref["hit"] else "miss")
+        ref_line = f"reference (certified mesh, k = {ref['subdivisions']}): {r}; {diff(ref)}"
+    else:
+        ref_line = f"reference (certified mesh): not asked: {ref['why']}"
     o = f"hit t = {ora['t']:.12g}" if ora["hit"] else "miss"
-    return [f"reference (certified mesh, k = {ref['subdivisions']}): {r}; {diff(ref)}",
-            f"oracle (brute-force march): {o}; {diff(ora)}"]
+    start = f", from t = {ora['t_min']:.3g}" if ora.get("t_min") else ""
+    return [ref_line, f"oracle (brute-force march{start}): {o}; {diff(ora)}"]
 
 
 def _command(args):
@@ -157,6 +208,10 @@ def _command(args):
         extra.append(f"--interpolation {args.interpolation}")
     if args.object is not None:
         extra.append(f"--object {args.object}")
+    if args.t_min != 0:
+        extra.append(f"--t-min {args.t_min:.17g}")
+    if args.leaving is not None:
+        extra.append(f"--leaving {args.leaving}")
     import shlex
 
     return f"idm-harness trace {shlex.quote(args.scene)} {ray} " + " ".join(extra)
@@ -173,6 +228,7 @@ def main(args):
     from ..report.outdir import slugify
     from .run import parse_resolution, scene_overrides
 
+    _check_start(args)
     res = parse_resolution(args.resolution) if args.resolution else None
     over = scene_overrides(res, args.interpolation)
     scene = idm.load_scene(args.scene, overrides=over or None)
@@ -181,24 +237,34 @@ def main(args):
     o, d, ray_name, ray_text = _ray_from_args(scene, args)
     if args.object is not None and not 0 <= args.object < len(scene.objects):
         raise UsageError(f"--object: expected 0 .. {len(scene.objects) - 1}, got {args.object}")
+    if args.leaving is not None and not 0 <= args.leaving < len(scene.objects):
+        raise UsageError(f"--leaving: expected an object index 0 .. {len(scene.objects) - 1}, got {args.leaving}")
     out = Path(args.out) if args.out else Path("reports") / "trace" / slugify(f"{scene.name}-{ray_name}-{args.method}")
     check_output_folder(out)
 
-    first = idm.intersect(scene, o[None, :], d[None, :], method=args.method)
+    if args.leaving is None:
+        first = idm.intersect(scene, o[None, :], d[None, :], t_min=args.t_min, method=args.method)
+    else:          # the engine's own search for rays leaving a surface (shadow rays, stress on-surface)
+        from idm.engine import get_engine
+
+        first = get_engine(args.method)(scene).leaving_hits(o[None, :], d[None, :], np.array([args.leaving]),
+                                                             np.ones(1, np.int8))
     result = {"hit": bool(first.hit[0]), "t": float(first.t[0]), "object": int(first.object_id[0]),
               "uv": first.uv[0].tolist(), "position": first.position[0].tolist(),
               "flags": flag_names(first.flags[0]), "steps": int(first.steps[0])}
     ks = [args.object] if args.object is not None else range(len(scene.objects))
     entries, locals_ = [], []
     for k in ks:
-        entry, ol, dl = trace_object(scene.objects[k], k, o, d, args.method, args.max_events)
+        entry, ol, dl = trace_object(scene.objects[k], k, o, d, args.method, args.max_events, t_min=args.t_min,
+                                     sense=1 if k == args.leaving else 0)
         if args.object is None and not entry["pieces"]:
             continue
         entries.append(entry)
         locals_.append((k, ol, dl))
-    truth = ground_truth(scene, o, d, result)
+    truth = ground_truth(scene, o, d, result, t_min=args.t_min, leaving=args.leaving)
     doc = {"scene": scene.name, "method": args.method, "ray": {"origin": o.tolist(), "direction": d.tolist(),
-           "pixel": list(args.pixel) if args.pixel is not None else None}, "result": result, "truth": truth,
+           "pixel": list(args.pixel) if args.pixel is not None else None, "t_min": args.t_min,
+           "leaving": args.leaving}, "result": result, "truth": truth,
            "objects": entries}
     json_text = json.dumps(doc, indent=1, default=float)
     with report_folder(out, meta={"command": "trace"}) as tmp:

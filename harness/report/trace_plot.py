@@ -209,6 +209,16 @@ def draw(entry, obj, o, d, path, title):
     plt.close(fig)
 
 
+def _start_text(ray):
+    """Where the search of the ray starts, in words ("" for a ray searched from t = 0)."""
+    if ray.get("leaving") is not None:
+        return (f"the ray starts on object {ray['leaving']}'s surface and leaves it: only a crossing into "
+                f"that object's solid counts there (sense +1)")
+    if ray.get("t_min"):
+        return f"the search starts at t = {ray['t_min']:.9g}"
+    return ""
+
+
 def trace_page(doc, ray_text, pictures, flag_names, command=""):
     """The ``trace`` command's ``index.html``: the result beside the reference's and the oracle's,
     then per object its picture (``pictures``: {object index: PNG name}) and every recorded event."""
@@ -222,8 +232,13 @@ def trace_page(doc, ray_text, pictures, flag_names, command=""):
 
     rows = [(f"IDM ({doc['method']})", t_text(res["hit"], res["t"]), "—", "—",
              ", ".join(res["flags"]) or "—")]
-    names = {"reference": "reference mesh (certified, refined)", "oracle": "brute-force oracle"}
+    ora = truth.get("oracle", {})
+    names = {"reference": "reference mesh (certified, refined)",
+             "oracle": "brute-force oracle" + (f" (from t = {ora['t_min']:.3g})" if ora.get("t_min") else "")}
     for key, v in truth.items():
+        if not v.get("asked", True):
+            rows.append((names.get(key, key), "not asked (below)", "—", "—", "—"))
+            continue
         diff = ("disagrees: " + ("hit" if v["hit"] else "miss")) if not v["agrees"] else \
             (f"{v['t_minus_truth']:.3g}" if v["t_minus_truth"] is not None else "both miss")
         rows.append((names.get(key, key), t_text(v["hit"], v["t"]),
@@ -231,10 +246,13 @@ def trace_page(doc, ray_text, pictures, flag_names, command=""):
                      diff, "—"))
     body = [f"<h1>trace: {esc(doc['scene'])}, {esc(ray_text)}, method {esc(doc['method'])}</h1>",
             f'<p class="note">origin {esc([round(x, 9) for x in o])}, direction {esc([round(x, 9) for x in d])}'
+            + (f"; {esc(_start_text(doc['ray']))}" if _start_text(doc["ray"]) else "")
             + (f"; replay: <code>{esc(command)}</code>" if command else "") + "</p>",
             table(["engine", "t (world units)", "proven bound", "IDM t − this t", "flags"], rows, cls="trace-summary"),
             '<p class="note">t of the first hit along the ray; the reference\'s bound is proven (docs/reference-mesh.md); '
             'the oracle marches the exact surface (harness/brute_force.py). Data: <a href="trace.json">trace.json</a>.</p>']
+    body += [f'<p class="note">{esc(names.get(k, k))} not asked: {esc(v["why"])}.</p>' for k, v in truth.items()
+             if not v.get("asked", True)]
     for entry in doc["objects"]:
         k = entry["object"]
         head = (f"hit t = {entry['t']:.12g}, (u, v) = ({entry['u']:.6f}, {entry['v']:.6f})"
