@@ -1,8 +1,10 @@
 """``idm-harness stress``: the hard-case suite runs (fast subset) in CI, its policy is
 explicit, and it writes its table, JSON and pages only into its output folder."""
 
+import html
 import json
 import math
+import re
 
 import numpy as np
 
@@ -96,16 +98,21 @@ def test_every_printed_worst_ray_replays_with_its_trace_command(tmp_path, capsys
     text = capsys.readouterr().out
     doc = json.loads((tmp_path / "st" / "stress.json").read_text())
     recorded = {(c["case"], m, w[0]): w[2] for c in doc["cases"] for m, r in c["methods"].items() for w in r["worst"]}
-    lines = [line.strip() for line in text.splitlines() if " ray " in line and ": idm-harness trace " in line]
-    cases = {line.split(" ")[0] for line in lines}
-    assert cases == {"sphere-pole-hit", "sphere-on-surface", "scale-1000"}, cases
-    assert all(line.endswith(" --leaving 0") == line.startswith("sphere-on-surface ") for line in lines)
+    # stdout: the worst ray of each case and method; the page: every worst ray, each with its command
+    printed = [line.strip() for line in text.splitlines() if " ray " in line and ": idm-harness trace " in line]
+    assert [line.split(" ")[0] for line in printed] == ["sphere-pole-hit", "sphere-on-surface", "scale-1000"]
     page = (tmp_path / "st" / "stress.html").read_text()
-    assert "scenes/sphere-pole-hit.toml" in page and "--leaving 0" in page
+    rows = re.findall(r"<tr><td>([^<]+)</td><td>([^<]+)</td><td class=\"num\">(\d+)</td>.*?<code>(.*?)</code>",
+                      page.split("Worst rays", 1)[1])
+    lines = [f"{case} {m} ray {i}: " + html.unescape(re.sub("<[^>]+>", "", code)) for case, m, i, code in rows]
+    assert len(lines) == sum(min(5, len(r["worst"])) for c in doc["cases"] for r in c["methods"].values()) > len(printed)
+    assert {line.split(" (")[0] + ":" + line.split("):", 1)[1] for line in printed} <= set(lines)
+    assert all(line.endswith(" --leaving 0") == line.startswith("sphere-on-surface ") for line in lines)
+    assert "scenes/sphere-pole-hit.toml" in page
     assert "<b>" in (tmp_path / "st" / "index.html").read_text().split("Summary", 1)[1][:400]   # the verdict
     for k, line in enumerate(lines):
         head, cmd = line.split(": idm-harness trace ", 1)
-        case, method, _, i = head.split(" (")[0].split(" ")
+        case, method, _, i = head.split(" ")
         argv = ["trace", *shlex.split(cmd), "--no-picture", "-q", "--out", f"tr{k}"]
         assert main(argv) == 0
         out = capsys.readouterr().out

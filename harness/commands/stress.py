@@ -18,6 +18,7 @@ reported, not fatal, unless ``--fail-on paper`` (or ``all``).  2 on bad input.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -92,9 +93,36 @@ def _worst(results, methods, n=5):
     return [(r, m, i, kind, tm, to) for r in results for m in methods for i, kind, tm, to in r.methods[m].worst[:n]]
 
 
+def _legend(approx_texels):
+    """What the columns of the page's case table count (the text table's legend is ``format_results``')."""
+    return ("finite: no NaN or inf on a hit, unit normals; repeat: a second run and a one-thread run give "
+            "bitwise-identical results; miss: the oracle hits, the method misses; false: the method hits where "
+            "no crossing is; early / late: a hit before / after the oracle's; approx: within "
+            f"{approx_texels:g} texel of the oracle's t but beyond the tolerance; oracle missed: thin crossings "
+            "the oracle's step skipped, found by the method and verified by a fine local march (not failures); "
+            "max |dt|: the largest |t method − t oracle| where both hit, in texels; time: one run of the "
+            "case's rays, the method's preparation included; steps: the method's work counter (Hits.steps) "
+            "per ray. Bold red: failures.")
+
+
+def _t(t):
+    """A ray's t for the worst-rays table: enough digits to tell the method's from the oracle's."""
+    return f"{t:.9g}" if math.isfinite(t) else "miss"
+
+
+def _code(cmd):
+    """A command as HTML code whose line breaks fall only between its words (not after the hyphens
+    of its options); copying it gives the command as it is."""
+    from ..report import esc
+
+    return "<code>" + " ".join(f'<span style="white-space: nowrap">{esc(w)}</span>' for w in cmd.split(" ")) + \
+        "</code>"
+
+
 def _stress_page(results, methods, totals_, policy, out=None):
     from .. import stress as S
     from ..report import Page, Section, esc, table
+    from ..special_cases import texel_length
 
     from ..report import fmt
 
@@ -128,15 +156,19 @@ def _stress_page(results, methods, totals_, policy, out=None):
     tot = "".join(f"<li><b>{esc(m)}</b>: {t['rays']} rays, {t['failures']} failing checks/rays, "
                   f"{t['seconds']:.3f} s</li>" for m, t in totals_.items())
     sections = [Section("Policy", f"<p>{esc(policy)}</p><ul>{tot}</ul>"),
-                Section("Cases", html + "<p>" + esc(S.format_results.__doc__ or "") + "</p>")]
+                Section("Cases", html + f'<p class="note">{esc(_legend(S.APPROX_TEXELS))}</p>')]
     worst = []
     for r, m, i, kind, tm, to in _worst(results, methods):
-        worst.append([r.case.name, m, i, kind, tm, to, f"<code>{esc(replay_command(out, r.case, m, i))}</code>"])
+        texel = texel_length(r.case.scene)
+        dt = (tm - to) / texel if math.isfinite(tm) and math.isfinite(to) else None
+        worst.append([r.case.name, m, i, kind, _t(tm), _t(to), dt, _code(replay_command(out, r.case, m, i))])
     if worst:
-        sections.append(Section("Worst rays", "<p>Each replays with the command beside it (run from the folder "
-                                "the stress command ran in): the case's scene is written to "
+        sections.append(Section("Worst rays", "<p>The rays of each case and method that fail a check, or "
+                                "are farthest from the oracle (up to five). Each replays with the command beside it "
+                                "(run from the folder the stress command ran in): the case's scene is written to "
                                 "<code>scenes/</code> in this report.</p>" + table(
-            ["case", "method", "ray", "outcome", "t method", "t oracle", "replay"], worst, raw_cols=(6,))))
+            ["case", "method", "ray", "outcome", "t method", "t oracle", "t method − t oracle (texels)", "replay"],
+            worst, raw_cols=(7,))))
     return Page(slug="stress", title="Stress: hard cases", sections=sections,
                 summary="per-case checks of every method (finite, repeatable, against the oracle)")
 
@@ -176,18 +208,25 @@ def main(args):
         return 0
     if not cases and not scenes:
         raise UsageError("--case: no case matches " + ", ".join(args.case or []))
+    from ..progress import Progress
+
     t0 = time.perf_counter()
     results = []
-    for c in cases:
-        try:
-            r = S.run_case(c, methods, engine_options=outside)
-        except EngineError as exc:
-            print(f"idm-harness stress: error: {c.name}: {exc}", file=sys.stderr)
-            return 1
-        results.append(r)
-        if not args.quiet:
-            fails = ", ".join(f"{m} {r.methods[m].failures}" for m in methods)
-            print(f"  {c.name}: {c.n} rays, failures: {fails}", flush=True)
+    with Progress(len(cases), enabled=not args.quiet) as progress:    # on stderr, before each case: the first
+        for c in cases:                                             # run's numba compile is not silent
+            progress.step(f"{c.name}: the oracle and {', '.join(methods)} on {c.n} rays")
+            try:
+                r = S.run_case(c, methods, engine_options=outside)
+            except EngineError as exc:
+                progress.close()
+                print(f"idm-harness stress: error: {c.name}: {exc}", file=sys.stderr)
+                return 1
+            progress.advance()
+            results.append(r)
+            if not args.quiet:
+                progress.close()
+                fails = ", ".join(f"{m} {r.methods[m].failures}" for m in methods)
+                print(f"  {c.name}: {c.n} rays, failures: {fails}", flush=True)
     text = S.format_results(results, methods) if results else ""
     totals_ = S.totals(results, methods)
     policy = (f"exit status 1 when a method in --fail-on ({', '.join(fail_on) or 'none'}) fails a check; "
@@ -229,8 +268,11 @@ def main(args):
                              index_sections=[Section("Summary", summary)],
                              command="idm-harness stress" + (" --fast" if args.fast else ""))
         if worst and not args.quiet:
-            print("worst rays, to replay:")
-            for r, m, i, kind, tm, to in worst:
+            first = [w for k, w in enumerate(worst) if k == 0 or (w[0].case.name, w[1]) != (worst[k - 1][0].case.name,
+                                                                                            worst[k - 1][1])]
+            print(f"worst rays, to replay (the worst of each case and method; all {len(worst)} with their "
+                  f"commands in {out / 'stress.html'}):")
+            for r, m, i, kind, tm, to in first:
                 print(f"  {r.case.name} {m} ray {i} ({kind}): {replay_command(out, r.case, m, i)}")
         print(f"report: {index}")
     if failed:

@@ -11,6 +11,13 @@ renderer's own search): the shell pieces, every segment popped from the stack
 with its height interval, the cells its (u, v) extent covers and their T bounds,
 the decision (discarded, split, root solve) and the root.
 
+``--t-min T`` starts the search at t = T (``idm.intersect``'s ``t_min``); ``--leaving K`` says the
+``--ray`` starts on object K's surface and leaves it: that object is searched with sense +1 (only a
+crossing into its solid counts), as the engine's ``leaving_hits`` does for shadow rays and the
+stress suite's on-surface rays, so the origin's own root is not returned.  For either, the
+reference mesh, which traces whole rays from t = 0, is not asked; the oracle starts at T, or one of
+its steps past the origin.
+
 ``--method`` defaults to ``idm.search.DEFAULT_METHOD`` (minmax), the method ``run``
 and ``gate`` render with, so tracing a pixel seen in a report reproduces its hit.
 
