@@ -27,6 +27,16 @@ COMMANDS = {
 }
 
 
+_ARGV = []
+"""The argument list of the command ``main`` runs (``harness.runner.command_line`` shows it on the
+report, as typed, whether from ``idm-harness``, ``python -m harness.cli`` or ``main([...])``)."""
+
+
+def running_argv():
+    """The arguments of the command being run (after the program name), or [] outside ``main``."""
+    return list(_ARGV)
+
+
 RENDERING = ("run", "gate", "bench", "sweep", "stress", "figures", "trace", "rays", "compare")
 """Commands that render, and so take ``--memory-limit`` (``idm.limits``)."""
 
@@ -130,6 +140,7 @@ def main(argv=None):
                     parser.print_help()
                     return 2
                 set_memory_limit(getattr(args, "memory_limit", None))
+                _ARGV[:] = [str(a) for a in (sys.argv[1:] if argv is None else argv)]
                 code = int(args._main(args) or 0)
                 interrupts.check()              # a SIGINT swallowed on the way is still an interrupt
                 return code
@@ -138,6 +149,7 @@ def main(argv=None):
                 return 2
             finally:
                 set_memory_limit(None)
+                _ARGV[:] = []
     except KeyboardInterrupt:
         print("idm-harness: interrupted", file=sys.stderr)
         return 130

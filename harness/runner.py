@@ -19,12 +19,15 @@ from .roles import REFERENCE
 
 
 def command_line(command, operands):
-    """The command line as typed when run as ``idm-harness``, else rebuilt from the operands."""
+    """The command line as typed (``harness.cli.main``'s arguments, however it was started: the
+    ``idm-harness`` script, ``python -m harness.cli`` or ``main([...])``), else rebuilt from the operands."""
     import shlex
-    import sys
 
-    if len(sys.argv) > 1 and sys.argv[0].endswith("idm-harness") and sys.argv[1] == command:
-        return "idm-harness " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    from .cli import running_argv
+
+    argv = running_argv()
+    if argv and argv[0] == command:
+        return "idm-harness " + " ".join(shlex.quote(a) for a in argv)
     return f"idm-harness {command} " + " ".join(shlex.quote(str(a)) for a in operands)
 
 
@@ -180,7 +183,8 @@ def run_scene(scene, label=None, *, method=DEFAULT_METHOD, tolerance=None, subdi
             progress.step(f"{label}: {text}")
 
     under = _under_test(scene, overrides, method, tolerance, engine, engine_options, frame)
-    step("reference (cache lookup)" if cache is not None and cache.enabled else "rendering the reference mesh")
+    step("the reference mesh (from the cache if there, else rendering it)" if cache is not None and cache.enabled
+         else "rendering the reference mesh")
     done["reference"] = service.render("reference", scene, options=ref_params, cache=cache,
                                        renderer=overrides.get("reference", under["reference"]))
     step(f"rendering {under['title']}")

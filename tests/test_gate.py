@@ -230,6 +230,11 @@ def test_gate_calibrate_writes_suggestions(tmp_path, capsys):
     assert "(3x measured, 0, is below it)" in text and "capped at 40 dB" in text
     import tomllib
     assert tomllib.loads(text.replace("[scenes.thresholds]", "[t]"))["t"]["image_psnr"]["min"] == 40.0
+    # the page: a calibration, not a verdict (the suite's coverage_mismatch = 0 may well breach), the
+    # command as typed (with --calibrate), and each suggestion's unit beside it
+    index = (out / "index.html").read_text()
+    assert "calibration (measured, not judged; exit 0)" in index and "Gate <b>tiny</b>: <span" not in index
+    assert "--calibrate</td>" in index and "<th>unit</th>" in index and "<td>fraction</td>" in index
 
 
 def test_suggest_applies_the_margin_in_the_right_direction():
@@ -240,6 +245,23 @@ def test_suggest_applies_the_margin_in_the_right_direction():
     assert suggest("image_psnr", 90.0, "min", 3.0) == pytest.approx(40.0)                          # capped
     assert suggest("image_ssim", 0.99, "min", 2.0) == pytest.approx(0.98)
     assert suggest("image_ssim", 1.0, "min", 3.0) == pytest.approx(0.999)
+
+
+def test_suggest_keeps_a_yes_no_metric_and_whole_counts_and_floors_every_pixel_fraction():
+    """reference_certified (0 / 1) is not divided by the margin (1 / 3 would read as "a third of the
+    frame may go unproven"); a count of pixels stays a whole number (a measured 0 stays 0, not 1e-9);
+    the reference's uncertain fractions get the pixel floor of the other fractions, the raw position
+    error the float64 floor of the attributable one."""
+    from harness.gate.calibrate import FRACTION_FLOOR, note
+
+    assert suggest("reference_certified", 1.0, "min", 3.0) == 1.0
+    assert note("reference_certified", 1.0, "min", 3.0) == "measured 1; a yes/no metric: the measured value, no margin"
+    assert suggest("invalid_hits", 0.0, "max", 3.0) == 0.0 and suggest("invalid_hits", 2.0, "max", 2.5) == 5.0
+    assert note("invalid_hits", 0.0, "max", 3.0) == "measured 0; a count: 3x, rounded up to a whole number"
+    assert suggest("reference_uncertain", 0.0, "max", 3.0) == FRACTION_FLOOR["coverage_mismatch"]
+    assert suggest("reference_uncertain_shadow_share", 0.0, "max", 3.0) == FRACTION_FLOOR["shadow_mismatch"]
+    assert suggest("position_error_texels_p99", 1.7e-8, "max", 3.0) == \
+        suggest("position_error_attributable_texels_p99", 1.7e-8, "max", 3.0) == pytest.approx(3e-7)
 
 
 def test_calibration_notes_say_what_the_suggestion_did():

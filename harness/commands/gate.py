@@ -48,6 +48,7 @@ def main(args):
     from ..cache import FrameCache
     from ..gate import calibration_rows, duration, load_suite, run_suite
     from ..gate.calibrate import note
+    from ..metrics import metric_info
     from ..progress import Progress
     from ..report import check_output_folder
     from ..report.outdir import slugify
@@ -96,7 +97,7 @@ def main(args):
         print(f"gate {printable(suite.name)}: calibration ({len(results)} scenes, {duration(time.perf_counter() - started)}, "
               f"margin {args.margin:g}x)")
         for label, m, direction, value, current, proposed in calibration_rows(results, suite.scenes, args.margin):
-            print(f"  {printable(label, False):26s} {m:30s} {direction} suggested {fmt_number(proposed):>11s}  current "
+            print(f"  {printable(label, False):26s} {m:30s} {metric_info(m)[1] or '-':8s} {direction} suggested {fmt_number(proposed):>11s}  current "
                   f"{'-' if current is None else fmt_number(current):>9s}  ({note(m, value, direction, args.margin)})")
         print(f"report: {index}")
         return 0

@@ -180,6 +180,7 @@ def main(args):
     from ..engine_check import EngineError
     from .. import stress as S
     from ..report import build_report, check_output_folder
+    from ..runner import command_line
     from .run import parse_resolution, scene_overrides
 
     methods = tuple(dict.fromkeys(args.method))
@@ -266,7 +267,7 @@ def main(args):
                    + (f'; <a href="stress.html">every case</a>' if results else "") + "</p><p>" + esc(policy) + "</p>")
         index = build_report(out, [], title="idm-harness stress", pages=pages, root_files=files,
                              index_sections=[Section("Summary", summary)],
-                             command="idm-harness stress" + (" --fast" if args.fast else ""))
+                             command=command_line("stress", ["--fast"] if args.fast else []))
         if worst and not args.quiet:
             first = [w for k, w in enumerate(worst) if k == 0 or (w[0].case.name, w[1]) != (worst[k - 1][0].case.name,
                                                                                             worst[k - 1][1])]

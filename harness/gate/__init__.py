@@ -107,12 +107,18 @@ def run_suite(suite, *, out, cache, progress=None, engines=None, method=None, to
     if calibrate:
         rows = calibration_rows(results, suite.scenes, margin)
         files["calibration.toml"] = calibration_toml(suite, rows, margin)
+        from ..metrics import metric_info
+        from .calibrate import note
+
         sections.append(Section("Calibration", "<p>Measured values and suggested thresholds "
-                                f"(margin {margin:g}×; see <code>calibration.toml</code>).</p>"
-                                + table(["scene", "metric", "bound", "measured", "current threshold", "suggested"],
-                                        [[a, b, c, d, "—" if e is None else e, "—" if f is None else f]
-                                         for a, b, c, d, e, f in rows])))
-    gate = {"suite": suite.name, "breaches": [] if calibrate else breaches, "n_checks": n_checks,
+                                f"(margin {margin:g}×; see <code>calibration.toml</code>), in the units the suite "
+                                "file takes: fractions as fractions (the scene table above shows them as %).</p>"
+                                + table(["scene", "metric", "unit", "bound", "measured", "current threshold",
+                                         "suggested", "how"],
+                                        [[a, b, metric_info(b)[1] or "—", c, d, "—" if e is None else e,
+                                          "—" if f is None else f, note(b, d, c, margin).split("; ", 1)[-1]]
+                                         for a, b, c, d, e, f in rows]), anchor="calibration"))
+    gate = {"suite": suite.name, "breaches": breaches, "n_checks": n_checks, "calibrate": calibrate,
             "wall": f"scenes rendered and compared in {duration(wall)}"}
     index = build_report(out, results, title=f"idm-harness gate: {suite.name}", index_sections=sections,
                          root_files=files, gate=gate, command=command, progress=progress, annotated=annotated,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..metrics import HIGHER_IS_BETTER
+from ..metrics import HIGHER_IS_BETTER, metric_info
 from .judge import fmt_number
 
 
@@ -17,11 +17,13 @@ CALIBRATION_METRICS = (
 )
 # Smallest proposed bound for a fraction of pixels: one to a few pixels of a 64x64 scene.
 FRACTION_FLOOR = {"coverage_mismatch": 0.002, "shadow_mismatch": 0.002,
-                  "coverage_mismatch_interior": 0.001, "shadow_mismatch_interior": 0.001}
+                  "coverage_mismatch_interior": 0.001, "shadow_mismatch_interior": 0.001,
+                  "reference_uncertain": 0.002, "reference_uncertain_shadow_share": 0.002}
 # Smallest proposed bound for a per-pixel error that float64 rounding alone reaches: below it a
 # correct IDM would breach the gate on the last bits of noise (harness/suites/ci.toml states how
 # these follow from the measured 6e-9 .. 6e-8 texels and 1e-8 .. 3e-7 degrees).
-ERROR_FLOOR = {"position_error_attributable_texels_p99": 3e-7, "uv_error_texels_p99": 3e-7,
+ERROR_FLOOR = {"position_error_attributable_texels_p99": 3e-7, "position_error_texels_p99": 3e-7,
+               "uv_error_texels_p99": 3e-7,
                "normal_angle_deg_p99": 1e-5, "shading_normal_angle_deg_p99": 1e-5}
 # No upper bound is proposed below this (a measured 0 without a floor of its own)
 MIN_BOUND = 1e-9
@@ -47,10 +49,18 @@ def suggest(metric, value, direction, factor):
       errors at least ``ERROR_FLOOR`` (float64 noise);
     * image PSNR: the measured value minus 10 log10(factor) dB (``factor`` x the
       mean squared error), rounded down to 0.1 dB, at most ``PSNR_CAP``;
-    * image SSIM: 1 - factor x (1 - measured), rounded down to 1e-4, at most ``SSIM_CAP``.
+    * image SSIM: 1 - factor x (1 - measured), rounded down to 1e-4, at most ``SSIM_CAP``;
+    * a yes/no metric (unit ``bool``, ``reference_certified``): the measured value, no margin;
+    * a count (unit ``pixels`` or ``pairs``, e.g. ``invalid_hits``): ``factor`` x the measured
+      count, rounded up to a whole number (a measured 0 stays 0).
     """
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return None
+    kind = _kind(metric)
+    if kind == "bool":
+        return float(value)
+    if kind == "count" and direction == "max":
+        return float(math.ceil(value * factor))
     if direction == "max":
         bound = value * factor
         floor = _floor(metric)
@@ -64,6 +74,12 @@ def suggest(metric, value, direction, factor):
     return value / factor
 
 
+def _kind(metric):
+    """"bool", "count" or "" (a measured quantity) by the metric's unit (``harness.metrics``)."""
+    unit = metric_info(metric)[1]
+    return "bool" if unit == "bool" else "count" if unit in ("pixels", "pairs") else ""
+
+
 def _floor(metric):
     return FRACTION_FLOOR.get(metric, ERROR_FLOOR.get(metric))
 
@@ -74,6 +90,11 @@ def note(metric, value, direction, factor):
     if proposed is None:
         return f"measured {fmt_number(value)}, no threshold proposed"
     measured = f"measured {fmt_number(value)}"
+    kind = _kind(metric)
+    if kind == "bool":
+        return f"{measured}; a yes/no metric: the measured value, no margin"
+    if kind == "count" and direction == "max":
+        return f"{measured}; a count: {factor:g}x, rounded up to a whole number"
     if direction == "max":
         floor = _floor(metric)
         if floor is not None and value * factor < floor:

@@ -504,8 +504,14 @@ def index_page(results, title, nav, pages=(), sections=(), gate=None, command=No
         n_bad = len(gate["breaches"])
         v = (f'<span class="verdict fail">{n_bad} breach{"es" * (n_bad != 1)}</span>' if n_bad
              else '<span class="verdict pass">pass</span>')
-        body.append(f'<p>Gate <b>{esc(gate["suite"])}</b>: {v} — {gate["n_checks"]} checks over '
-                    f'{len(results)} scenes, {esc(gate.get("wall", ""))}</p>')
+        if gate.get("calibrate"):            # measured, not judged: the exit status is 0 whatever the checks
+            body.append(f'<p>Gate <b>{esc(gate["suite"])}</b>: calibration (measured, not judged; exit 0) — '
+                        f'against the suite\'s current thresholds {v}, {gate["n_checks"]} checks over '
+                        f'{len(results)} scenes, {esc(gate.get("wall", ""))}; suggested thresholds in '
+                        f'<a href="#calibration">Calibration</a></p>')
+        else:
+            body.append(f'<p>Gate <b>{esc(gate["suite"])}</b>: {v} — {gate["n_checks"]} checks over '
+                        f'{len(results)} scenes, {esc(gate.get("wall", ""))}</p>')
     body.append('<table class="kv">' + "".join(f"<tr><td>{esc(k)}</td><td>{esc(v)}</td></tr>" for k, v in info)
                 + "</table>")
     rows = []
