@@ -33,6 +33,12 @@ def test_figures_only_one_panel_writes_the_page_pngs_and_every_claim(gallery):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert (gallery / "figures" / "fig1-2" / "fig1-2.png").stat().st_size > 10000            # the pairing
     assert not (gallery / "figures" / "fig13-14").exists()                          # --only: one panel
+    # the difference pictures carry their colour bar (scale and unit), not only a caption
+    err = page.split('src="figures/fig1-2/fig01-02-idm-error.png"', 1)[1].split("</figure>", 1)[0]
+    assert '<div class="legend">' in err and "sRGB · linear scale" in err
+    # the index records the command as typed: it reruns this gallery
+    index = (gallery / "index.html").read_text(encoding="utf-8")
+    assert "<td>idm-harness figures --only 1 --resolution 48x48 --out " in index
     claims = json.loads((gallery / "claims.json").read_text())
     assert set(claims) == {c.key for c in CLAIMS}
     for c in claims.values():
@@ -149,6 +155,7 @@ def test_browser_gallery_shows_the_panel_without_console_errors(gallery, tmp_pat
                     panel = page.locator("#fig1-2")
                     assert panel.is_visible()
                     assert "Figure 1" in panel.inner_text()
+                    assert page.locator(".legend .bar").first.bounding_box()["width"] > 100   # a colour bar
                     shot = tmp_path / "figures.png"
                     page.screenshot(path=str(shot), full_page=False)
                     assert shot.stat().st_size > 10000

@@ -31,6 +31,7 @@ class Image:
     title: str
     caption: str = ""
     width: int = 288          # display width in the page (CSS px)
+    legend: object = None     # the Heatmap of a colour-mapped picture: its colour bar is drawn under it
 
 
 @dataclass

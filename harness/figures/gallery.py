@@ -15,6 +15,7 @@ import time
 
 from ..compare import jsonable
 from ..report import Page, Section, build_report, esc, fmt, table
+from ..report.html import gradient_legend
 from .claims import CLAIMS
 from .common import PANEL_METRICS, pairing, png
 from .panels import PANELS
@@ -95,7 +96,8 @@ def _panel_section(panel, result, claims):
         figs = []
         for im in images:
             src = f"figures/{panel.key}/{im.name}.png"
-            figs.append(f'<figure><img src="{esc(src)}" alt="{esc(im.title)}" style="width:{im.width}px">'
+            bar = gradient_legend(im.legend, im.title) if im.legend is not None else ""
+            figs.append(f'<figure><img src="{esc(src)}" alt="{esc(im.title)}" style="width:{im.width}px">{bar}'
                         f'<figcaption style="max-width:{max(im.width, 240)}px"><b>{esc(im.title)}</b>'
                         + (f"<br>{esc(im.caption)}" if im.caption else "")
                         + f' · <a href="{esc(src)}">PNG</a></figcaption></figure>')

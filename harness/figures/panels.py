@@ -25,13 +25,13 @@ def _error_images(prefix, row, scene_label):
     cmp, base = row["comparison"], row.get("baseline")
     vmax = max(float(np.nanmax(cmp.maps["image_error"])),
                float(np.nanmax(base.maps["image_error"])) if base is not None else 0.0) or 1.0
-    rgb, _ = heat(cmp.maps["image_error"], "sRGB", vmax=vmax, scale="linear")
+    rgb, hm = heat(cmp.maps["image_error"], "sRGB", vmax=vmax, scale="linear")
     out = [Image(f"{prefix}-idm-error", rgb, "IDM − reference",
-                 f"{scene_label}: max |sRGB difference| per pixel, linear scale 0 … {vmax:.3g}")]
+                 f"{scene_label}: max |sRGB difference| per pixel, linear scale 0 … {vmax:.3g}", legend=hm)]
     if base is not None:
-        rgb, _ = heat(base.maps["image_error"], "sRGB", vmax=vmax, scale="linear")
+        rgb, hm = heat(base.maps["image_error"], "sRGB", vmax=vmax, scale="linear")
         out.append(Image(f"{prefix}-bump-error", rgb, "bump mapping − reference",
-                         f"same scale as the IDM difference (0 … {vmax:.3g})"))
+                         f"same scale as the IDM difference (0 … {vmax:.3g})", legend=hm))
     return out
 
 
@@ -354,7 +354,8 @@ def make_fig13_14(ctx):
     z = 1.0
     fig14a = surface_plot(A, ext, "perspective", z_scale=z, title="cube texture, perspective")
     fig14b = surface_plot(A, ext, "plan", z_scale=z, title="cube texture, plan perspective")
-    heat_rgb = {k: heat(e, "degrees", vmax=vmax, scale="linear")[0] for k, e in errs.items()}
+    heats = {k: heat(e, "degrees", vmax=vmax, scale="linear") for k, e in errs.items()}
+    heat_rgb = {k: h[0] for k, h in heats.items()}
     rows = [
         ("Figure 13: the cube-texture sphere", [
             Image("fig13-idm", preview(idm_f), "Figure 13 (ours): IDM, bilinear",
@@ -371,11 +372,14 @@ def make_fig13_14(ctx):
          f"{vmax:.3g}°; grey: edges and misses)", [
             Image("fig13-normal-error-geometric-bilinear", heat_rgb["geo-bilinear"],
                   "exact normal of the bilinear surface", cap("geo-bilinear", "normalize(P_u × P_v) of the "
-                                                                              "reconstruction")),
+                                                                              "reconstruction"),
+                  legend=heats["geo-bilinear"][1]),
             Image("fig13-normal-error-blinn-bilinear", heat_rgb["blinn-bilinear"],
-                  "Blinn's normal (what the image is shaded with)", cap("blinn-bilinear", "Blinn's formula")),
+                  "Blinn's normal (what the image is shaded with)", cap("blinn-bilinear", "Blinn's formula"),
+                  legend=heats["blinn-bilinear"][1]),
             Image("fig13-normal-error-geometric-bicubic", heat_rgb["geo-bicubic"],
-                  "exact normal of the bicubic surface", cap("geo-bicubic", "normalize(P_u × P_v), bicubic")),
+                  "exact normal of the bicubic surface", cap("geo-bicubic", "normalize(P_u × P_v), bicubic"),
+                  legend=heats["geo-bicubic"][1]),
         ]),
         ("Figures 14a and 14b: the texture map as a smooth-shaded surface (pyvista, off-screen)", [
             Image("fig14a-texture-perspective", fig14a, "Figure 14a (ours): perspective view of the texture map",

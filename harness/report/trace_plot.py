@@ -153,6 +153,9 @@ def texture_space(ax, entry, obj, o, d, zoom=False, colorbar=None, title=None, w
                 ax.axvline((j + 0.5) / Wt, color="k", lw=0.2, alpha=0.4)
             for i in range(int(np.floor((v0 - pv) * Ht)), int(np.ceil((v1 + pv) * Ht)) + 1):
                 ax.axhline((i + 0.5) / Ht, color="k", lw=0.2, alpha=0.4)
+        from matplotlib.ticker import MaxNLocator
+
+        ax.xaxis.set_major_locator(MaxNLocator(5))       # tick labels of a narrow panel stay apart
         ax.set_title(title or "zoom (texel edges: thin lines between sample centres)", fontsize=9)
     else:
         ax.set_xlim(0, 1)
