@@ -306,3 +306,11 @@ def test_the_grid_has_the_certified_reference_as_a_series_of_its_own():
     sentence, figures = headline(rows)
     assert figures["error_level"] == 1e-4 and figures["speedup"] == 5.0
     assert figures["certified_over_idm"] == 8.0 and "certified reference" in sentence
+    # each point named once, by its engine and setting (the progress lines, the headline)
+    assert "IDM (minmax, tolerance 1e-09 of the scene size) is 5.0x faster than the mesh (k = 2)" in sentence
+    assert "the certified reference (k = 1, p99 error 1e-15)" in sentence
+    from harness.sweep.analysis import point_label
+
+    labels = [point_label(p) for p in pts]
+    assert len(set(labels)) == len(labels)                              # every point told apart
+    assert {"paper", "bump", "mesh, k = 2", "certified reference, k = 1", "mesh k = 1, texture 256²"} <= set(labels)

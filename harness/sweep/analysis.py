@@ -66,23 +66,43 @@ def headline(rows, y="error_p99"):
     speed = m["time_s"] / i["time_s"]
     mem = (m["peak_bytes"] / i["peak_bytes"]) if i.get("peak_bytes") else float("nan")
     sentence = (f"At p99 error <= {level:.3g} of the scene size (the mesh's best here), IDM "
-                f"({i['series']}, {_knob(i)}) is {speed:.1f}x faster than the mesh ({m['series']}, "
-                f"{_knob(m)}) and uses {mem:.1f}x less memory.")
+                f"({point_label(i)}) is {speed:.1f}x faster than the mesh ({_knob(m) or m['series']}) and uses "
+                f"{mem:.1f}x less memory.")
     figures = {"error_level": level, "speedup": speed, "memory_ratio": mem,
                "idm": {"series": i["series"], "value": i.get("value")},
                "mesh": {"series": m["series"], "value": m.get("value")}}
     if certified:
         c = min(certified, key=lambda r: r["time_s"])
         err = f", p99 error {c[y]:.3g}" if _finite(c.get(y)) else ""
-        sentence += (f" Exactness by the mesh route, the certified reference ({_knob(c)}{err}), costs "
+        sentence += (f" Exactness by the mesh route, the certified reference ({_knob(c) or 'refined'}{err}), costs "
                      f"{c['time_s'] / i['time_s']:.1f}x that IDM point's time.")
         figures["certified_over_idm"] = c["time_s"] / i["time_s"]
     return sentence, figures
 
 
+KNOB_TEXT = {"tolerance": "tolerance {} of the scene size", "subdivisions": "k = {}",
+             "dicing_rate": "dicing rate {} px", "mesh_tolerance": "tolerance {} of the scene size",
+             "texture_size": "texture {}²", "resolution": "image {}²"}
+"""How a knob's setting reads in the headline, the progress lines and the report ("k = 2")."""
+
+
 def _knob(r):
+    """A point's setting in words: "k = 2", "tolerance 1e-09 of the scene size" ("" for a method)."""
     v = r.get("value")
-    return f"{r.get('knob')} = {v:g}" if isinstance(v, (int, float)) else str(v)
+    if r.get("knob") == "method" or not isinstance(v, (int, float)):
+        return ""
+    return KNOB_TEXT.get(r.get("knob"), f"{r.get('knob')} {{}}").format(f"{v:g}")
+
+
+def point_label(r):
+    """A point in words: its engine and setting, "minmax, tolerance 1e-06 of the scene size",
+    "mesh, k = 2", "certified reference, k = 1", "paper"."""
+    who = CERTIFIED if r.get("series") == CERTIFIED else {"reference_mesh": "mesh"}.get(r.get("engine"),
+                                                                                        str(r.get("engine")))
+    if r.get("kind") in ("texture", "image") and r.get("engine") == "reference_mesh":
+        who = "mesh k = 1"
+    knob = _knob(r)
+    return f"{who}, {knob}" if knob else who
 
 
 def growth_exponent(xs, ys):
@@ -107,4 +127,4 @@ def exponents(rows, kind="texture", x="value", quantities=("primary_time_per_ray
     return out
 
 
-__all__ = ["exponents", "fastest_within", "growth_exponent", "headline", "pareto_front"]
+__all__ = ["KNOB_TEXT", "exponents", "fastest_within", "growth_exponent", "headline", "pareto_front", "point_label"]

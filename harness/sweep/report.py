@@ -80,7 +80,7 @@ def pareto_chart(rows, scene):
     ax.set_ylabel("time per frame, s (median)")
     ax.set_title(f"{scene}: speed against error")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))    # beside the axes: it hides no point
     data = _png(fig)
     plt.close(fig)
     return data
@@ -148,8 +148,9 @@ def mesh_note(rows):
     for r in rows:
         if r.get("engine") == "reference_mesh" and r.get("kind") == "knob":
             tried.setdefault(r["knob"], []).append(r["value"])
-    names = {"subdivisions": "k = {}", "dicing_rate": "dicing rate {} px", "mesh_tolerance": "tolerance {} of the size"}
-    parts = [names.get(k, k + " {}").format(", ".join(f"{v:g}" for v in sorted(vs))) for k, vs in tried.items()]
+    from .analysis import KNOB_TEXT
+
+    parts = [KNOB_TEXT.get(k, k + " {}").format(", ".join(f"{v:g}" for v in sorted(set(vs)))) for k, vs in tried.items()]
     return ("Mesh times are whole frames: tessellation and the BVH build included (a new mesh every frame), "
             "like IDM's pyramid. Mesh settings tried: " + ("; ".join(parts) if parts else "none") + ".")
 

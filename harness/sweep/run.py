@@ -33,6 +33,7 @@ from pathlib import Path
 
 from ..atomic import atomic_file
 from ..cluster import connect
+from .analysis import point_label
 from .grid import truth_spec
 
 SWEEP_FORMAT = 1
@@ -159,7 +160,7 @@ def run_points(points, *, scheduler=None, workers=None, cache=None, progress=Non
                     el = time.perf_counter() - started
                     eta = el / done * (len(todo) - done)
                     progress.advance()
-                    progress.step(f"{points[i]['series']} {points[i]['value']}: done {done}/{len(todo)} "
+                    progress.step(f"{point_label(points[i])}: done {done}/{len(todo)} "
                                   f"computed, ETA {int(eta) // 60}:{int(eta) % 60:02d}")
                 fill_slots()
         finally:
