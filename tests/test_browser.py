@@ -122,7 +122,7 @@ def test_browser_stress_page_fits_a_1440_px_window(browser, tmp_path):
     from harness.cli import main
 
     out = tmp_path / "stress"
-    assert main(["stress", "--fast", "--case", "sphere-equator-tangent", "--case", "sphere-inside-shell",
+    assert main(["stress", "--quick", "--case", "sphere-equator-tangent", "--case", "sphere-inside-shell",
                  "--out", str(out), "-q"]) in (0, 1)
     page = browser.new_page(viewport={"width": 1440, "height": 900})
     page.goto((out / "stress.html").resolve().as_uri())

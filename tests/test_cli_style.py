@@ -84,6 +84,9 @@ def test_the_same_option_has_the_same_spelling_and_form_on_every_command():
     (["bench", "--subdivisions", "1", "4"], "subdivisions", [1, 4]),
     (["run", "-k", "2"], "subdivisions", 2),
     (["stress", "--methods", "paper"], "method", ["paper"]),                     # the old spelling
+    (["stress", "--fast"], "quick", True),                                        # the old spelling
+    (["stress", "--quick"], "quick", True),
+    (["sweep", "--quick"], "quick", True),
     (["stress", "--method", "minmax,paper"], "method", ["minmax", "paper"]),
     (["stress"], "method", list(METHODS)),
     (["figures", "--only", "13", "14a"], "only", ["13", "14a"]),                   # the old form

@@ -16,7 +16,7 @@ from idm import hits as H
 def test_stress_fast_subset_passes_for_minmax(capsys):
     # the CI gate: every fast case, both methods; exit 0 unless minmax fails a check
     # (the paper method's failures are reported, not fatal: --fail-on minmax)
-    rc = main(["stress", "--fast", "--no-report", "-q"])
+    rc = main(["stress", "--quick", "--no-report", "-q"])
     out = capsys.readouterr().out
     assert "sphere-pole-hit" in out and "plane-grazing-edges" in out and "policy:" in out
     assert rc == 0, out[-3000:]
@@ -25,7 +25,7 @@ def test_stress_fast_subset_passes_for_minmax(capsys):
 def test_stress_policy_flag_decides_which_failures_are_fatal(capsys):
     # the paper's chord in the final texel puts its hits off by up to half a texel on
     # this case: reported always, fatal only when asked for
-    args = ["stress", "--fast", "--no-report", "-q", "--case", "sphere-equator", "--methods", "paper"]
+    args = ["stress", "--quick", "--no-report", "-q", "--case", "sphere-equator", "--methods", "paper"]
     assert main(args + ["--fail-on", "none"]) == 0
     assert main(args + ["--fail-on", "paper"]) == 1
     assert "FAILED: paper" in capsys.readouterr().out
@@ -33,7 +33,7 @@ def test_stress_policy_flag_decides_which_failures_are_fatal(capsys):
 
 def test_stress_writes_json_text_and_pages(tmp_path, capsys):
     out = tmp_path / "st"
-    assert main(["stress", "--fast", "-q", "--case", "pole", "--scenes", "fig6-spikes", "--resolution", "16x16",
+    assert main(["stress", "--quick", "-q", "--case", "pole", "--scenes", "fig6-spikes", "--resolution", "16x16",
                  "--fail-on", "none", "--out", str(out)]) == 0
     doc = json.loads((out / "stress.json").read_text())
     assert {c["case"] for c in doc["cases"]} == {"sphere-pole-hit", "sphere-pole-near"}
@@ -93,7 +93,7 @@ def test_every_printed_worst_ray_replays_with_its_trace_command(tmp_path, capsys
     import shlex
 
     monkeypatch.chdir(tmp_path)
-    assert main(["stress", "--fast", "--method", "paper", "--fail-on", "none", "--case", "sphere-pole-hit",
+    assert main(["stress", "--quick", "--method", "paper", "--fail-on", "none", "--case", "sphere-pole-hit",
                  "--case", "sphere-on-surface", "--case", "scale-1000", "--out", "st"]) == 0
     text = capsys.readouterr().out
     doc = json.loads((tmp_path / "st" / "stress.json").read_text())

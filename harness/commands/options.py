@@ -9,7 +9,7 @@
 * ``--json [PATH]``: with a PATH the JSON is written there, with none (or ``-``) it is printed on stdout;
 * ``--resolution WxH`` wherever frames are rendered; ``-q`` / ``--quiet`` everywhere.
 
-Old spellings stay accepted as aliases (``bench --k``, ``stress --methods``, ``measure.accuracy --interp``);
+Old spellings stay accepted as aliases (``bench --k``, ``stress --methods`` and ``--fast``, ``measure.accuracy --interp``);
 ``tests/test_cli_style.py`` walks every subcommand's parser and checks all of this.
 """
 
@@ -23,6 +23,7 @@ ALIASES = {
     "--method": ("--method", "--methods"),
     "--interpolation": ("--interpolation", "--interp"),
     "--quiet": ("--quiet", "-q"),
+    "--quick": ("--quick", "--fast"),
 }
 
 
@@ -96,6 +97,11 @@ def add_pairs(parser, flag, *, metavar, help, dest=None):
     kw = {"dest": dest} if dest else {}
     return parser.add_argument(flag, action=ListAction, nargs=None, split=False, default=[], metavar=metavar,
                                help=help + " (repeatable)", **kw)
+
+
+def add_quick(parser, help):
+    """``--quick``: the command's small, fast form (``--fast`` kept, the old spelling of ``stress``)."""
+    parser.add_argument(*ALIASES["--quick"], action="store_true", dest="quick", help=help)
 
 
 def add_quiet(parser, help="no progress lines"):

@@ -7,7 +7,7 @@ and work per method; a per-case table on stdout, ``stress.json`` and an HTML pag
 
 ``--scenes SCENE…`` adds the per-case error tables of whole scenes (the camera's
 rays; paper vs minmax vs the reference mesh and the oracle) and their flag overlays
-on a "special cases" page, e.g. ``idm-harness stress --fast --scenes fig6-spikes
+on a "special cases" page, e.g. ``idm-harness stress --quick --scenes fig6-spikes
 fig13-cube``.
 
 Exit status (the policy is explicit): 1 when a method named in ``--fail-on``
@@ -31,7 +31,7 @@ from ..errors import UsageError
 def add_arguments(parser):
     from . import options as O
 
-    parser.add_argument("--fast", action="store_true", help="the CI subset (fewer cases and rays)")
+    O.add_quick(parser, help="the CI subset (fewer cases and rays)")
     O.add_method(parser, several=True, default=list(METHODS),
                  help=f"IDM methods to check (default {','.join(METHODS)})")
     parser.add_argument("--fail-on", default=DEFAULT_METHOD, metavar="M[,M]|all|none",
@@ -202,7 +202,7 @@ def main(args):
     out = Path(args.out) if args.out else Path("reports") / "stress"
     if not args.no_report and not args.list:
         check_output_folder(out)
-    cases = S.build_cases(fast=args.fast, seed=args.seed, only=args.case)
+    cases = S.build_cases(fast=args.quick, seed=args.seed, only=args.case)
     if args.list:
         for c in cases:
             print(f"{c.name:26s} {c.n:5d} rays  {c.description}")
@@ -247,7 +247,7 @@ def main(args):
         print(SC.format_table(e["table"]))
     print(f"policy: {policy}")
     failed = [m for m in fail_on if m in totals_ and totals_[m]["failures"] > 0]
-    doc = {"fast": args.fast, "seed": args.seed, "methods": list(methods), "fail_on": list(fail_on),
+    doc = {"quick": args.quick, "seed": args.seed, "methods": list(methods), "fail_on": list(fail_on),
            "failed": failed, "wall_seconds": time.perf_counter() - t0, "totals": totals_,
            "cases": [r.to_dict() for r in results],
            "scenes": [{"label": e["label"], **e["table"].to_dict()} for e in entries]}
@@ -267,7 +267,7 @@ def main(args):
                    + (f'; <a href="stress.html">every case</a>' if results else "") + "</p><p>" + esc(policy) + "</p>")
         index = build_report(out, [], title="idm-harness stress", pages=pages, root_files=files,
                              index_sections=[Section("Summary", summary)],
-                             command=command_line("stress", ["--fast"] if args.fast else []))
+                             command=command_line("stress", ["--quick"] if args.quick else []))
         if worst and not args.quiet:
             first = [w for k, w in enumerate(worst) if k == 0 or (w[0].case.name, w[1]) != (worst[k - 1][0].case.name,
                                                                                             worst[k - 1][1])]

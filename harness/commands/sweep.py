@@ -25,8 +25,7 @@ def add_arguments(parser):
 
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
                         help="scene files or built-in scene names (default: fig13-cube)")
-    parser.add_argument("--quick", action="store_true",
-                        help="a small grid (4 tolerances, k = 1, 2, 256x256, textures up to 1024^2)")
+    O.add_quick(parser, help="a small grid (4 tolerances, k = 1, 2, 256x256, textures up to 1024^2)")
     O.add_resolution(parser, help="camera resolution of the knob and texture-size points (default 512x512, "
                                   "256x256 with --quick; the image-size series keeps its own sizes)")
     O.add_scheduler(parser, "a running Dask scheduler (tcp://host:port) instead of a local cluster")
