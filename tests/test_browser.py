@@ -151,5 +151,6 @@ def test_browser_trace_page_shows_the_truth_the_picture_and_every_event(browser,
     rows = page.evaluate("document.querySelector('table.trace-events').rows.length")
     assert rows == len(doc["objects"][0]["events"]) + 1                 # a header and one row per event
     assert page.evaluate("document.querySelector('figure a').getAttribute('href')") == "trace-object0.png"
+    assert page.evaluate("document.documentElement.scrollWidth") <= 1400      # the picture fits the window
     assert not log["console"] and not log["outside"] and not log["failed"], log
     page.close()

@@ -98,6 +98,7 @@ def test_every_printed_worst_ray_replays_with_its_trace_command(tmp_path, capsys
     text = capsys.readouterr().out
     doc = json.loads((tmp_path / "st" / "stress.json").read_text())
     recorded = {(c["case"], m, w[0]): w[2] for c in doc["cases"] for m, r in c["methods"].items() for w in r["worst"]}
+    oracle_t = {(c["case"], m, w[0]): w[3] for c in doc["cases"] for m, r in c["methods"].items() for w in r["worst"]}
     # stdout: the worst ray of each case and method; the page: every worst ray, each with its command
     printed = [line.strip() for line in text.splitlines() if " ray " in line and ": idm-harness trace " in line]
     assert [line.split(" ")[0] for line in printed] == ["sphere-pole-hit", "sphere-on-surface", "scale-1000"]
@@ -130,5 +131,7 @@ def test_every_printed_worst_ray_replays_with_its_trace_command(tmp_path, capsys
         if case == "sphere-on-surface":
             assert traced["ray"]["leaving"] == 0 and not traced["truth"]["reference"]["asked"]
             assert "reference (certified mesh): not asked: the ray starts on object 0's surface" in out
-            assert traced["truth"]["oracle"]["t_min"] > 0           # one oracle step past the origin
+            # the oracle as the suite's: its step, one step past the origin, the same t
+            assert traced["truth"]["oracle"]["t_min"] == traced["truth"]["oracle"]["step"] > 0
+            assert traced["truth"]["oracle"]["t"] == oracle_t[(case, method, int(i))]
             assert traced["objects"][0]["sense"] == 1

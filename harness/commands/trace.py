@@ -15,8 +15,8 @@ the decision (discarded, split, root solve) and the root.
 ``--ray`` starts on object K's surface and leaves it: that object is searched with sense +1 (only a
 crossing into its solid counts), as the engine's ``leaving_hits`` does for shadow rays and the
 stress suite's on-surface rays, so the origin's own root is not returned.  For either, the
-reference mesh, which traces whole rays from t = 0, is not asked; the oracle starts at T, or one of
-its steps past the origin.
+reference mesh, which traces whole rays from t = 0, is not asked; the oracle starts at T, or (as the
+stress suite's does) one of its sixteenth-of-a-texel steps past the origin.
 
 ``--method`` defaults to ``idm.search.DEFAULT_METHOD`` (minmax), the method ``run``
 and ``gate`` render with, so tracing a pixel seen in a report reproduces its hit.
@@ -150,14 +150,21 @@ def _fmt_events(entry, flag_names):
 def ground_truth(scene, o, d, result, t_min=0.0, leaving=None):
     """The same ray through the certified reference mesh and the brute-force oracle (independent of IDM).
 
-    The oracle searches from ``t_min``, or for a ray ``leaving`` an object's surface from one oracle
-    step past the origin (it cannot tell the origin's own root, as in ``harness/stress.py``).  The
-    reference traces whole rays from t = 0 only, so for those rays it is not asked."""
+    The oracle searches from ``t_min``, or for a ray ``leaving`` an object's surface as the stress
+    suite's oracle does (``harness/stress.py``): at the suite's step (a sixteenth of a texel, fine
+    enough for a re-entry near the origin) from one step past the origin (it cannot tell the origin's
+    own root).  The reference traces whole rays from t = 0 only, so for those rays it is not asked."""
     import reference_mesh
 
     from .. import brute_force
 
-    step = brute_force.default_step(scene)
+    if leaving is not None:
+        from ..special_cases import texel_length
+        from ..stress import StressCase
+
+        step = texel_length(scene) * StressCase.bf_step_texels
+    else:
+        step = brute_force.default_step(scene)
     ora_t_min = step if leaving is not None else float(t_min)
     ora = brute_force.intersect(scene, o[None, :], d[None, :], t_min=ora_t_min, step=step)
     if leaving is not None:
