@@ -12,7 +12,7 @@ kept by ``_nmax``/``_nmin`` where a NaN can arise (a point on the axis: infinite
 ``point_terms`` loop over them with ``prange``, so results do not depend on the thread count.
 
 Records: an object is one tuple ``ob`` (``refine.ObjectField.kernel_args``), a ray one
-tuple (ox, oy, oz, dx, dy, dz, |d|, |o|) (rows of ``refine._ray_table``).  The object's
+tuple (ox, oy, oz, dx, dy, dz, |d|, |o|, |d_xy|, |o_xy|) (rows of ``refine._ray_table``).  The object's
 fields: ``kind, sp`` from ``idm.surfaces._kernels.pack_surface``; ``grad`` = (|grad u|,
 |grad v|) where they are constant (plane: both; cylinder, cone: v), ``A, interp, periodic``
 the texture;
@@ -29,13 +29,15 @@ import math
 import numpy as np
 from numba import prange
 
-from idm._numba_config import kernel, parallel_kernel
+from idm._numba_config import chunk_rows, dealt_chunks, kernel, parallel_kernel
 from idm.surfaces._kernels import CYLINDER, PLANE, SPHERE, TWO_PI, to_uvh
 from idm.texture._kernels import MIDPOINT4, reconstruct
 
 NAN = np.nan
 INF = np.inf
 EPS = float(np.finfo(np.float64).eps)
+CHUNK = 64
+"""Rays a thread marches in a row before the next chunk (``march_rows``)."""
 MAX_PROBES = 12
 """Trials past a point within the rounding floor of g (doubling from that floor) before a
 march gives up there."""
@@ -102,9 +104,9 @@ def terms(ob, ray, t, span, slope=True):
     the same numbers without the enclosure and g'(t) (NaN), for a point's sign alone.
 
     ``ob`` is the object's tuple (``refine.ObjectField.kernel_args``), ``ray`` the tuple
-    (ox, oy, oz, dx, dy, dz, |d|, |o|) in its frame."""
+    (ox, oy, oz, dx, dy, dz, |d|, |o|, |d_xy|, |o_xy|) in its frame."""
     kind, sp, grad, A, interp, periodic, levels, radii, second, consts, band = ob
-    ox, oy, oz, dx, dy, dz, dlen, onorm = ray
+    ox, oy, oz, dx, dy, dz, dlen, onorm, dxy, oxy = ray
     t_abs, t_min, t_max, lscale, ulp_eps, axis_fraction = (consts[0], consts[1], consts[2], consts[3],
                                                             consts[4], consts[5])
     x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
@@ -119,13 +121,21 @@ def terms(ob, ray, t, span, slope=True):
         dv = _nmax(0.0, _nmax(-v, v - 1.0)) * sp[1]
         dom = _nmax(du, dv) / dlen
         inside = du == 0.0 and dv == 0.0
-    else:
-        rho = math.hypot(x, y)
-        span_eff = _nmin(span, axis_fraction * rho / dlen)
         move = dlen * span_eff
-        gu = 1.0 / (TWO_PI * (rho - move))
+        du, dv = gu * move, gv * move
+    else:
+        # rho moves by at most |d_xy| per unit of t (r by |d|): the stretch is capped so that
+        # both stay above half their value (|grad u|, |grad v| finite); a ray parallel to the
+        # axis keeps rho and u constant, and is not capped by it
+        rho = math.hypot(x, y)
+        cap = axis_fraction * rho / dxy if dxy > 0.0 else INF
         if kind == SPHERE:
             r3 = math.sqrt(x * x + y * y + z * z)
+            cap = _nmin(cap, axis_fraction * r3 / dlen)
+        span_eff = _nmin(span, cap)
+        move = dlen * span_eff
+        gu = 1.0 / (TWO_PI * (rho - dxy * span_eff))
+        if kind == SPHERE:
             gv = 1.0 / (math.pi * (r3 - move))
             dom = 0.0
             inside = True
@@ -133,8 +143,8 @@ def terms(ob, ray, t, span, slope=True):
             gv = grad[1]
             dom = _nmax(0.0, _nmax(-v, v - 1.0)) / gv / dlen
             inside = 0.0 <= v <= 1.0
-    move = dlen * span_eff
-    du, dv = gu * move, gv * move
+        du = gu * dxy * span_eff if dxy > 0.0 else 0.0     # |u'| <= |grad u| |d_xy|
+        dv = gv * move
     H, W = A.shape
     row, col = _cell(H, W, periodic, u, v)
     # max|T_u|, max|T_v| over the reachable cells (the dilated tables)
@@ -160,9 +170,21 @@ def terms(ob, ray, t, span, slope=True):
         tu = _nmin(tu, abs(T_u) + eu)
         tv = _nmin(tv, abs(T_v) + ev)
     a, b = tu * gu, tv * gv
-    lip_rel = math.sqrt(1.0 + a * a + b * b)
     size = onorm + abs(t) * dlen + lscale
-    eps_g = ulp_eps * (size * lip_rel + t_abs)
+    b2 = 1.0 + b * b
+    lip = dlen * math.sqrt(b2 + a * a)
+    if kind == PLANE:
+        eps_g = ulp_eps * (size * math.sqrt(b2 + a * a) + t_abs)
+    else:
+        # the u part: |T_u u'| <= a |d_xy|; u's rounding comes from that of x and y, a few
+        # ulps of |o_xy| + |t| |d_xy| (none where both are exactly 0: u is then constant)
+        if dxy > 0.0:
+            lip = _nmin(lip, dlen * math.sqrt(b2) + a * dxy)
+        else:                                            # u is constant along the ray
+            lip = dlen * math.sqrt(b2)
+        s_xy = oxy + abs(t) * dxy
+        e_u = s_xy * a if s_xy > 0.0 else 0.0
+        eps_g = ulp_eps * (math.sqrt(size * size * b2 + e_u * e_u) + t_abs)
     shell = _nmax(h - t_max, t_min - h) - ulp_eps * size
     dom = _nmax(dom, shell / dlen)
     if kind == SPHERE and span > 0.0:
@@ -182,7 +204,6 @@ def terms(ob, ray, t, span, slope=True):
                 margin = ulp_eps * (size + t_abs)
                 if h - reach_v - t_hi > margin or h + reach_v - t_lo < -margin:
                     dom = _nmax(dom, span)
-    lip = dlen * lip_rel
     if not slope:
         return g, eps_g, lip, span_eff, dom, NAN, NAN, NAN, inside
     # g' = h' - T_u u' - T_v v' along the ray (d/dt of h, u, v: module docstring), at t and
@@ -192,19 +213,26 @@ def terms(ob, ray, t, span, slope=True):
         hp, up, vp = dz, dx / sp[0], dy / sp[1]
         hl, hh, ul, uh, vl, vh = hp, hp, up, up, vp, vp
     else:
-        dxy2 = dx * dx + dy * dy
-        rho_min = rho - move
-        rhop = (x * dx + y * dy) / rho
-        up = (x * dy - y * dx) / (TWO_PI * rho * rho)
-        uw = span_eff * dxy2 / (TWO_PI * rho_min * rho_min)
+        dxy2 = dxy * dxy
+        rho_min = rho - dxy * span_eff
+        if dxy > 0.0:
+            rhop = (x * dx + y * dy) / rho
+            up = (x * dy - y * dx) / (TWO_PI * rho * rho)
+            uw = span_eff * dxy2 / (TWO_PI * rho_min * rho_min)
+            curv = span_eff * dxy2 / rho_min             # the variation of rho' over the stretch
+        else:                                            # parallel to the axis: rho, u constant
+            rhop, up, uw, curv = 0.0, 0.0, 0.0, 0.0
         ul, uh = up - uw, up + uw
-        curv = span_eff * dxy2 / rho_min                 # the variation of rho' over the stretch
         if kind == SPHERE:
             r_min = r3 - move
             hp = (x * dx + y * dy + z * dz) / r3
             hl, hh = hp, hp + span_eff * dlen * dlen / r_min
             vp = (rho * dz - z * rhop) / (math.pi * r3 * r3)
-            vw = span_eff * dlen * dlen * (1.0 / (r_min * r_min) + 1.0 / (r_min * rho_min)) / math.pi
+            # |v''| <= (|d|^2 / r^2 + |z| |rho''| / r^2) / pi, |rho''| <= |d_xy|^2 / rho
+            vw = dlen * dlen / (r_min * r_min)
+            if dxy > 0.0:
+                vw += dxy2 / (r_min * rho_min)
+            vw *= span_eff / math.pi
             vl, vh = vp - vw, vp + vw
         elif kind == CYLINDER:
             hp = rhop
@@ -217,7 +245,10 @@ def terms(ob, ray, t, span, slope=True):
             hl, hh = hp, hp + ca * curv
             vp = gv * (sa * rhop + ca * dz)
             vl, vh = vp, vp + gv * sa * curv
-    ul, uh = _nmax(ul, -gu * dlen), _nmin(uh, gu * dlen)
+    if kind == PLANE:
+        ul, uh = _nmax(ul, -gu * dlen), _nmin(uh, gu * dlen)
+    elif dxy > 0.0:
+        ul, uh = _nmax(ul, -gu * dxy), _nmin(uh, gu * dxy)
     vl, vh = _nmax(vl, -gv * dlen), _nmin(vh, gv * dlen)
     if smooth:
         tul, tuh = _nmax(T_u - eu, -tu_all), _nmin(T_u + eu, tu_all)
@@ -237,15 +268,34 @@ def terms(ob, ray, t, span, slope=True):
     return g, eps_g, lip, span_eff, dom, slo, shi, gd, inside
 
 
+@kernel
+def cell_span(ob, ray, t):
+    """The t length over which the ray at o + t d moves by at most one texel cell in u and in
+    v (``|grad u| |d_xy| span <= 1 / W``, ``|grad v| |d| span <= 1 / H``; gradients at the point,
+    so a guess for the march's next stretch, not a bound)."""
+    kind, sp, grad, A = ob[0], ob[1], ob[2], ob[3]
+    ox, oy, oz, dx, dy, dz, dlen, dxy = ray[0], ray[1], ray[2], ray[3], ray[4], ray[5], ray[6], ray[8]
+    H, W = A.shape
+    x, y, z = ox + t * dx, oy + t * dy, oz + t * dz
+    if kind == PLANE:
+        su, sv = grad[0] * dlen * W, grad[1] * dlen * H
+    else:
+        su = dxy * W / (TWO_PI * math.hypot(x, y)) if dxy > 0.0 else 0.0
+        gv = 1.0 / (math.pi * math.sqrt(x * x + y * y + z * z)) if kind == SPHERE else grad[1]
+        sv = gv * dlen * H
+    return 1.0 / max(su, sv)
+
+
 @kernel(inline="always")
 def _ray(rays, r):
-    return (rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], rays[r, 4], rays[r, 5], rays[r, 6], rays[r, 7])
+    return (rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], rays[r, 4], rays[r, 5], rays[r, 6], rays[r, 7],
+            rays[r, 8], rays[r, 9])
 
 
 @parallel_kernel
 def point_terms(ob, rays, t, out):
     """g, eps_g and whether the point is in the (u, v) domain (1.0 / 0.0), at o + t d (span 0),
-    into the columns of ``out``.  ``rays`` (n, 8): o, d, |d|, |o|."""
+    into the columns of ``out``.  ``rays``: rows of ``refine._ray_table``."""
     for r in prange(len(t)):
         g, eps_g, _, _, _, _, _, _, inside = terms(ob, _ray(rays, r), t[r], 0.0, False)
         out[r, 0], out[r, 1], out[r, 2] = g, eps_g, 1.0 if inside else 0.0
@@ -269,8 +319,121 @@ def _step(g, eps_g, lip, span_eff, dom, slo, shi):
     return _nmax(_nmin(reach, span_eff), dom), reach
 
 
+@kernel
+def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
+    """The march of one ray (``march_rows``): returns (status, steps, t_a, t_b, a, g(a), g(t_b),
+    the last march point with a reliable sign, g there)."""
+    bracket = math.isfinite(tb)
+    ta = lo_r
+    stop = tb if bracket else hi_r
+    span = _nmax(stop - lo_r, 0.0)
+    a, fa = ta, NAN
+    side, steps, stat, probes = 0, 0, 0, 0
+    trial, p_t, p_g = NAN, NAN, NAN
+    cell_ok, tried_cell = True, False
+    if stop < lo_r:
+        stat = 1
+    if lo_r <= stop:
+        while True:
+            g, eps_g, lip, span_eff, dom, slo, shi, gd, inside_a = terms(ob, ray, ta, span)
+            # the last point with a reliable sign since the last skip over the outside of
+            # the domain (certified steps cross no root of g extended beyond the domain)
+            if abs(g) > eps_g:
+                p_t, p_g = ta, g
+            if not math.isfinite(fa):
+                fa = g
+            # Illinois on [a, b]: the trial proposed last round, evaluated now
+            if bracket and math.isfinite(trial):
+                gm, em, _, _, _, _, _, _, inside_m = terms(ob, ray, trial, 0.0, False)
+                if inside_m and abs(gm) > em:
+                    if _sign(gm) == _sign(fb):
+                        if side == 1:
+                            fa *= 0.5
+                        tb, fb, side = trial, gm, 1
+                    else:
+                        if side == -1:
+                            fb *= 0.5
+                        a, fa, side = trial, gm, -1
+            steps += 1
+            # the certified step
+            if ta >= a:
+                a, fa = ta, g
+            step, reach = _step(g, eps_g, lip, span_eff, dom, slo, shi)
+            if not inside_a and not (step <= reach):
+                # a skip to the domain: the sign is open, and a bracket held from before it
+                # may close on a root outside the domain (the march goes on without it)
+                p_t, p_g = NAN, NAN
+                if bracket:
+                    bracket, tb, fb, trial = False, NAN, NAN, NAN
+            # the next stretch: longer where this one was root-free as a whole (x4 where
+            # no decrease of |g| was possible on it, x2 else), else twice the reach
+            if reach >= span_eff:
+                span = (4.0 if reach == INF else 2.0) * span_eff
+                tried_cell = False
+            else:
+                span = 2.0 * reach
+                if tried_cell:
+                    cell_ok = False                    # the cell-long stretch fell short: not again
+                tried_cell = False
+                if cell_ok and abs(g) > eps_g and g * gd > 0.0:
+                    # |g| grows here (a ray leaving the surface): try what one texel cell spans,
+                    # where the enclosure is tight, instead of creeping up from a tiny reach
+                    cell = cell_span(ob, ray, ta)
+                    if cell > span:
+                        span, tried_cell = cell, True
+            if dom >= span_eff and dom > 0.0:
+                span = 2.0 * dom                   # a skip (domain, shell, polar band)
+            newton = NAN                     # Newton's distance to the root ahead
+            if abs(g) > eps_g and g * gd < 0.0:
+                newton = abs(g) / abs(gd)
+            t_prev = ta
+            t_new = ta + step
+            ta = _nmin(t_new, tb) if bracket else t_new
+            # the float64 floor of the root: how far past a point within eps_g of zero g
+            # can be of reliable sign (2 eps_g over the slope there)
+            floor = _nmax(2.0 * eps_g / abs(gd), 4.0 * EPS * abs(ta)) if abs(gd) > 0.0 else INF
+            tt = NAN
+            stalled = step <= 4 * EPS * abs(ta)
+            if search and not bracket and ta < hi_r:
+                if newton == newton and reach < span_eff and not stalled:
+                    tt = _nmin(t_prev + 2.0 * newton, hi_r)
+                elif (inside_a and (abs(g) <= eps_g or stalled) and p_g == p_g
+                      and probes < MAX_PROBES and floor < INF):
+                    tt = _nmin(ta + floor * 2.0 ** probes, hi_r)
+                    probes += 1
+                if tt > ta:
+                    gt, et, _, _, _, _, _, _, inside = terms(ob, ray, tt, 0.0, False)
+                    steps += 1
+                    if inside and p_g == p_g and abs(gt) > et and _sign(gt) != _sign(p_g):
+                        bracket = True
+                        tb, fb, a, fa = tt, gt, t_prev, g
+            done_free = (not bracket) and ta >= hi_r
+            done_root = bracket and (tb - ta <= gap)
+            if done_free:
+                stat = 1
+            stuck = stalled and probes >= MAX_PROBES
+            if done_free or done_root or stuck or steps >= max_steps:
+                break
+            if bracket:
+                if abs(g) <= eps_g or stalled:
+                    # the lower end sits within the rounding floor of a root: try past it,
+                    # doubling from the floor, for a sure sign (it closes the bracket)
+                    first = floor if floor < INF else 0.5 * gap
+                    m = _nmin(ta + first * 2.0 ** probes, 0.5 * (ta + tb))
+                    probes += 1
+                elif newton == newton and ta < t_prev + 2.0 * newton < tb:
+                    m = t_prev + 2.0 * newton          # Newton's step from t_a, overshot
+                else:
+                    aa = _nmax(a, ta)
+                    m = tb - fb * (tb - aa) / (fb - fa)
+                    if not math.isfinite(m) or m <= aa or m >= tb:
+                        m = 0.5 * (aa + tb)
+                trial = m
+    return stat, steps, ta, tb, a, fa, fb, p_t, p_g
+
+
 @parallel_kernel
-def march_rows(ob, rays, ends, cfg, res, ints):
+def march_rows(ob, rays, ends, cfg, workers, res, ints):
     """The march of ``refine.march`` on each ray (its loop, one ray at a time).
 
     ``ends`` (n, 4): lo, hi, bracket end b (NaN: none) and g there; ``cfg`` (gap, max_steps,
@@ -280,108 +443,21 @@ def march_rows(ob, rays, ends, cfg, res, ints):
     bracket's sign-change check is the caller's) and the evaluations.  With ``search``, a
     row without a bracket tries Newton's overshot prediction of the root ahead where its
     step falls short of its stretch, and holds a bracket from there on when the sign there
-    is reliably the other one."""
+    is reliably the other one.
+
+    The rays go in chunks of ``CHUNK`` rows dealt round-robin to ``workers`` threads
+    (``idm._numba_config.interleaved_workers``): the costly rays of a frame sit together (at
+    silhouettes), and numba's prange hands each thread one contiguous share.  Which thread
+    marches a ray never changes its result."""
     gap, max_steps, search = cfg
-    for r in prange(rays.shape[0]):
-        ray = _ray(rays, r)
-        lo_r, hi_r, tb, fb = ends[r, 0], ends[r, 1], ends[r, 2], ends[r, 3]
-        bracket = math.isfinite(tb)
-        ta = lo_r
-        stop = tb if bracket else hi_r
-        span = _nmax(stop - lo_r, 0.0)
-        a, fa = ta, NAN
-        side, steps, stat, probes = 0, 0, 0, 0
-        trial, p_t, p_g = NAN, NAN, NAN
-        if stop < lo_r:
-            stat = 1
-        if lo_r <= stop:
-            while True:
-                g, eps_g, lip, span_eff, dom, slo, shi, gd, inside_a = terms(ob, ray, ta, span)
-                # the last point with a reliable sign since the last skip over the outside of
-                # the domain (certified steps cross no root of g extended beyond the domain)
-                if abs(g) > eps_g:
-                    p_t, p_g = ta, g
-                if not math.isfinite(fa):
-                    fa = g
-                # Illinois on [a, b]: the trial proposed last round, evaluated now
-                if bracket and math.isfinite(trial):
-                    gm, em, _, _, _, _, _, _, inside_m = terms(ob, ray, trial, 0.0, False)
-                    if inside_m and abs(gm) > em:
-                        if _sign(gm) == _sign(fb):
-                            if side == 1:
-                                fa *= 0.5
-                            tb, fb, side = trial, gm, 1
-                        else:
-                            if side == -1:
-                                fb *= 0.5
-                            a, fa, side = trial, gm, -1
-                steps += 1
-                # the certified step
-                if ta >= a:
-                    a, fa = ta, g
-                step, reach = _step(g, eps_g, lip, span_eff, dom, slo, shi)
-                if not inside_a and not (step <= reach):
-                    # a skip to the domain: the sign is open, and a bracket held from before it
-                    # may close on a root outside the domain (the march goes on without it)
-                    p_t, p_g = NAN, NAN
-                    if bracket:
-                        bracket, tb, fb, trial = False, NAN, NAN, NAN
-                # the next stretch: longer where this one was root-free as a whole (x4 where
-                # no decrease of |g| was possible on it, x2 else), else twice the reach
-                if reach == INF:
-                    span = 4.0 * span_eff
-                elif reach >= span_eff:
-                    span = 2.0 * span_eff
-                else:
-                    span = 2.0 * reach
-                if dom >= span_eff and dom > 0.0:
-                    span = 2.0 * dom                   # a skip (domain, shell, polar band)
-                newton = NAN                     # Newton's distance to the root ahead
-                if abs(g) > eps_g and g * gd < 0.0:
-                    newton = abs(g) / abs(gd)
-                t_prev = ta
-                t_new = ta + step
-                ta = _nmin(t_new, tb) if bracket else t_new
-                # the float64 floor of the root: how far past a point within eps_g of zero g
-                # can be of reliable sign (2 eps_g over the slope there)
-                floor = _nmax(2.0 * eps_g / abs(gd), 4.0 * EPS * abs(ta)) if abs(gd) > 0.0 else INF
-                tt = NAN
-                stalled = step <= 4 * EPS * abs(ta)
-                if search and not bracket and ta < hi_r:
-                    if newton == newton and reach < span_eff and not stalled:
-                        tt = _nmin(t_prev + 2.0 * newton, hi_r)
-                    elif (inside_a and (abs(g) <= eps_g or stalled) and p_g == p_g
-                          and probes < MAX_PROBES and floor < INF):
-                        tt = _nmin(ta + floor * 2.0 ** probes, hi_r)
-                        probes += 1
-                    if tt > ta:
-                        gt, et, _, _, _, _, _, _, inside = terms(ob, ray, tt, 0.0, False)
-                        steps += 1
-                        if inside and p_g == p_g and abs(gt) > et and _sign(gt) != _sign(p_g):
-                            bracket = True
-                            tb, fb, a, fa = tt, gt, t_prev, g
-                done_free = (not bracket) and ta >= hi_r
-                done_root = bracket and (tb - ta <= gap)
-                if done_free:
-                    stat = 1
-                stuck = stalled and probes >= MAX_PROBES
-                if done_free or done_root or stuck or steps >= max_steps:
-                    break
-                if bracket:
-                    if abs(g) <= eps_g or stalled:
-                        # the lower end sits within the rounding floor of a root: try past it,
-                        # doubling from the floor, for a sure sign (it closes the bracket)
-                        first = floor if floor < INF else 0.5 * gap
-                        m = _nmin(ta + first * 2.0 ** probes, 0.5 * (ta + tb))
-                        probes += 1
-                    elif newton == newton and ta < t_prev + 2.0 * newton < tb:
-                        m = t_prev + 2.0 * newton          # Newton's step from t_a, overshot
-                    else:
-                        aa = _nmax(a, ta)
-                        m = tb - fb * (tb - aa) / (fb - fa)
-                        if not math.isfinite(m) or m <= aa or m >= tb:
-                            m = 0.5 * (aa + tb)
-                    trial = m
-        ints[r, 0], ints[r, 1] = stat, steps
-        res[r, 0], res[r, 1], res[r, 2], res[r, 3] = ta, tb, a, fa
-        res[r, 4], res[r, 5], res[r, 6] = fb, p_t, p_g
+    n = rays.shape[0]
+    nchunks, nt = dealt_chunks(n, CHUNK, workers)
+    for w in prange(nt):
+        for c in range(w, nchunks, nt):
+            lo, hi = chunk_rows(c, CHUNK, n)
+            for r in range(lo, hi):
+                stat, steps, ta, tb, a, fa, fb, p_t, p_g = _march_ray(
+                    ob, _ray(rays, r), ends[r, 0], ends[r, 1], ends[r, 2], ends[r, 3], gap, max_steps, search)
+                ints[r, 0], ints[r, 1] = stat, steps
+                res[r, 0], res[r, 1], res[r, 2], res[r, 3] = ta, tb, a, fa
+                res[r, 4], res[r, 5], res[r, 6] = fb, p_t, p_g
