@@ -214,8 +214,10 @@ def main(args):
     t0 = time.perf_counter()
     results = []
     with Progress(len(cases), enabled=not args.quiet) as progress:    # on stderr, before each case: the first
-        for c in cases:                                             # run's numba compile is not silent
-            progress.step(f"{c.name}: the oracle and {', '.join(methods)} on {c.n} rays")
+        for k, c in enumerate(cases):                               # run's numba compile is not silent
+            progress.step(f"{c.name}: the oracle and {', '.join(methods)} on {c.n} rays"
+                          + (" (the first run in a checkout compiles the kernels first: a minute or two)"
+                             if k == 0 else ""))
             try:
                 r = S.run_case(c, methods, engine_options=outside)
             except EngineError as exc:
