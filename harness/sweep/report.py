@@ -65,9 +65,11 @@ def pareto_chart(rows, scene):
         if not rs:
             continue
         colour, marker = _STYLE.get(series, ("tab:gray", "o"))
+        # hollow markers: points of two series at the same place (the mesh's settings often reach the
+        # same mesh) both stay visible
         ax.plot([max(r["error_p99"], floor) if math.isfinite(r["error_p99"]) else math.nan for r in rs],
                 [r["time_s"] for r in rs], marker=marker, color=colour, linestyle="-" if len(rs) > 1 else "",
-                label=series, markersize=7)
+                label=series, markersize=8, markerfacecolor="none", markeredgewidth=1.6)
     front = [pts[i] for i in pareto_front(pts)]
     if front:
         ax.plot([max(r["error_p99"], floor) for r in front], [r["time_s"] for r in front], color="black",
