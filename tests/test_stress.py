@@ -1,8 +1,10 @@
 """``idm-harness stress``: the hard-case suite runs (fast subset) in CI, its policy is
 explicit, and it writes its table, JSON and pages only into its output folder."""
 
+import html
 import json
 import math
+import re
 
 import numpy as np
 
@@ -14,7 +16,7 @@ from idm import hits as H
 def test_stress_fast_subset_passes_for_minmax(capsys):
     # the CI gate: every fast case, both methods; exit 0 unless minmax fails a check
     # (the paper method's failures are reported, not fatal: --fail-on minmax)
-    rc = main(["stress", "--fast", "--no-report", "-q"])
+    rc = main(["stress", "--quick", "--no-report", "-q"])
     out = capsys.readouterr().out
     assert "sphere-pole-hit" in out and "plane-grazing-edges" in out and "policy:" in out
     assert rc == 0, out[-3000:]
@@ -23,7 +25,7 @@ def test_stress_fast_subset_passes_for_minmax(capsys):
 def test_stress_policy_flag_decides_which_failures_are_fatal(capsys):
     # the paper's chord in the final texel puts its hits off by up to half a texel on
     # this case: reported always, fatal only when asked for
-    args = ["stress", "--fast", "--no-report", "-q", "--case", "sphere-equator", "--methods", "paper"]
+    args = ["stress", "--quick", "--no-report", "-q", "--case", "sphere-equator", "--methods", "paper"]
     assert main(args + ["--fail-on", "none"]) == 0
     assert main(args + ["--fail-on", "paper"]) == 1
     assert "FAILED: paper" in capsys.readouterr().out
@@ -31,7 +33,7 @@ def test_stress_policy_flag_decides_which_failures_are_fatal(capsys):
 
 def test_stress_writes_json_text_and_pages(tmp_path, capsys):
     out = tmp_path / "st"
-    assert main(["stress", "--fast", "-q", "--case", "pole", "--scenes", "fig6-spikes", "--resolution", "16x16",
+    assert main(["stress", "--quick", "-q", "--case", "pole", "--scenes", "fig6-spikes", "--resolution", "16x16",
                  "--fail-on", "none", "--out", str(out)]) == 0
     doc = json.loads((out / "stress.json").read_text())
     assert {c["case"] for c in doc["cases"]} == {"sphere-pole-hit", "sphere-pole-near"}
@@ -86,29 +88,50 @@ def test_stress_repeat_check_catches_nondeterminism(monkeypatch):
 
 def test_every_printed_worst_ray_replays_with_its_trace_command(tmp_path, capsys, monkeypatch):
     """The stress report writes each case's scene next to it and prints full trace commands: run
-    them and the traced hit is the one the stress run recorded for that ray and method."""
+    them and the traced hit is the one the stress run recorded for that ray and method, rays that
+    start on the surface (``--leaving 0``) included."""
     import shlex
 
     monkeypatch.chdir(tmp_path)
-    assert main(["stress", "--fast", "--case", "sphere-pole-hit", "--case", "scale-1000", "--out", "st"]) in (0, 1)
+    assert main(["stress", "--quick", "--method", "paper", "--fail-on", "none", "--case", "sphere-pole-hit",
+                 "--case", "sphere-on-surface", "--case", "scale-1000", "--out", "st"]) == 0
     text = capsys.readouterr().out
     doc = json.loads((tmp_path / "st" / "stress.json").read_text())
     recorded = {(c["case"], m, w[0]): w[2] for c in doc["cases"] for m, r in c["methods"].items() for w in r["worst"]}
-    lines = [line.strip() for line in text.splitlines() if " ray " in line and ": idm-harness trace " in line]
-    assert lines
+    oracle_t = {(c["case"], m, w[0]): w[3] for c in doc["cases"] for m, r in c["methods"].items() for w in r["worst"]}
+    # stdout: the worst ray of each case and method; the page: every worst ray, each with its command
+    printed = [line.strip() for line in text.splitlines() if " ray " in line and ": idm-harness trace " in line]
+    assert [line.split(" ")[0] for line in printed] == ["sphere-pole-hit", "sphere-on-surface", "scale-1000"]
     page = (tmp_path / "st" / "stress.html").read_text()
+    rows = re.findall(r"<tr><td>([^<]+)</td><td>([^<]+)</td><td class=\"num\">(\d+)</td>.*?<code>(.*?)</code>",
+                      page.split("Worst rays", 1)[1])
+    lines = [f"{case} {m} ray {i}: " + html.unescape(re.sub("<[^>]+>", "", code)) for case, m, i, code in rows]
+    assert len(lines) == sum(min(5, len(r["worst"])) for c in doc["cases"] for r in c["methods"].values()) > len(printed)
+    assert {line.split(" (")[0] + ":" + line.split("):", 1)[1] for line in printed} <= set(lines)
+    assert all(line.endswith(" --leaving 0") == line.startswith("sphere-on-surface ") for line in lines)
     assert "scenes/sphere-pole-hit.toml" in page
     assert "<b>" in (tmp_path / "st" / "index.html").read_text().split("Summary", 1)[1][:400]   # the verdict
     for k, line in enumerate(lines):
         head, cmd = line.split(": idm-harness trace ", 1)
-        case, method, _, i = head.split(" (")[0].split(" ")
+        case, method, _, i = head.split(" ")
         argv = ["trace", *shlex.split(cmd), "--no-picture", "-q", "--out", f"tr{k}"]
         assert main(argv) == 0
-        capsys.readouterr()
-        traced = json.loads((tmp_path / f"tr{k}" / "trace.json").read_text())["result"]["t"]
-        want = recorded[(case, method, int(i))]
-        # the same ray: equal to the last bits (idm.intersect of one ray can differ from the same ray
-        # in a batch by an ulp or two: 3670.6024531740673 alone against 3670.602453174068 in any
-        # batch of two or more, scale-1000 ray 3, minmax and paper alike)
-        assert (math.isinf(traced) and math.isinf(want)) or abs(traced - want) <= 8 * np.finfo(float).eps * abs(want), \
-            (line, traced, want)
+        out = capsys.readouterr().out
+        traced = json.loads((tmp_path / f"tr{k}" / "trace.json").read_text())
+        t, want = traced["result"]["t"], recorded[(case, method, int(i))]
+        if case == "scale-1000":
+            # a transformed object: idm.scene.Transform maps fewer than 64 rows with numpy, whose
+            # one-row product rounds differently from the batch's, so one ray alone can differ from
+            # the same ray in the batch by an ulp or two (3670.6024531740673 against
+            # 3670.602453174068, ray 3, both methods)
+            assert (math.isinf(t) and math.isinf(want)) or abs(t - want) <= 8 * np.finfo(float).eps * abs(want), \
+                (line, t, want)
+        else:                      # identity transforms: the same ray searched the same way, bit for bit
+            assert t == want or (math.isinf(t) and math.isinf(want)), (line, t, want)
+        if case == "sphere-on-surface":
+            assert traced["ray"]["leaving"] == 0 and not traced["truth"]["reference"]["asked"]
+            assert "reference (certified mesh): not asked: the ray starts on object 0's surface" in out
+            # the oracle as the suite's: its step, one step past the origin, the same t
+            assert traced["truth"]["oracle"]["t_min"] == traced["truth"]["oracle"]["step"] > 0
+            assert traced["truth"]["oracle"]["t"] == oracle_t[(case, method, int(i))]
+            assert traced["objects"][0]["sense"] == 1

@@ -65,9 +65,11 @@ def pareto_chart(rows, scene):
         if not rs:
             continue
         colour, marker = _STYLE.get(series, ("tab:gray", "o"))
+        # hollow markers: points of two series at the same place (the mesh's settings often reach the
+        # same mesh) both stay visible
         ax.plot([max(r["error_p99"], floor) if math.isfinite(r["error_p99"]) else math.nan for r in rs],
                 [r["time_s"] for r in rs], marker=marker, color=colour, linestyle="-" if len(rs) > 1 else "",
-                label=series, markersize=7)
+                label=series, markersize=8, markerfacecolor="none", markeredgewidth=1.6)
     front = [pts[i] for i in pareto_front(pts)]
     if front:
         ax.plot([max(r["error_p99"], floor) for r in front], [r["time_s"] for r in front], color="black",
@@ -80,7 +82,7 @@ def pareto_chart(rows, scene):
     ax.set_ylabel("time per frame, s (median)")
     ax.set_title(f"{scene}: speed against error")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))    # beside the axes: it hides no point
     data = _png(fig)
     plt.close(fig)
     return data
@@ -148,8 +150,9 @@ def mesh_note(rows):
     for r in rows:
         if r.get("engine") == "reference_mesh" and r.get("kind") == "knob":
             tried.setdefault(r["knob"], []).append(r["value"])
-    names = {"subdivisions": "k = {}", "dicing_rate": "dicing rate {} px", "mesh_tolerance": "tolerance {} of the size"}
-    parts = [names.get(k, k + " {}").format(", ".join(f"{v:g}" for v in sorted(vs))) for k, vs in tried.items()]
+    from .analysis import KNOB_TEXT
+
+    parts = [KNOB_TEXT.get(k, k + " {}").format(", ".join(f"{v:g}" for v in sorted(set(vs)))) for k, vs in tried.items()]
     return ("Mesh times are whole frames: tessellation and the BVH build included (a new mesh every frame), "
             "like IDM's pyramid. Mesh settings tried: " + ("; ".join(parts) if parts else "none") + ".")
 
