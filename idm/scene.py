@@ -83,23 +83,16 @@ class Transform:
         return np.asarray(x_local) @ self.M.T + self.translate
 
     def to_local(self, x_world):
-        if np.size(x_world) < _KERNEL_ROWS * 3:
-            return (np.asarray(x_world) - self.translate) @ self.M_inv.T
         return _affine(x_world, self.M_inv, self.translate)
 
     def vector_to_local(self, d_world):
         """Directions: not normalised, so a ray parameter t keeps its world meaning."""
-        if np.size(d_world) < _KERNEL_ROWS * 3:
-            return np.asarray(d_world) @ self.M_inv.T
         return _affine(d_world, self.M_inv, None)
 
     def vector_to_world(self, d_local):
         return np.asarray(d_local) @ self.M.T
 
     def normal_to_world(self, n_local):
-        if np.size(n_local) < _KERNEL_ROWS * 3:
-            n = np.asarray(n_local) @ self.normal_matrix.T
-            return n / np.linalg.norm(n, axis=-1, keepdims=True)
         from ._kernels_transform import linear_rows_unit
 
         x = np.ascontiguousarray(n_local, dtype=np.float64)
@@ -108,12 +101,6 @@ class Transform:
         with np.errstate(invalid="ignore", divide="ignore"):
             linear_rows_unit(flat, np.ascontiguousarray(self.normal_matrix), out)
         return out.reshape(x.shape)
-
-
-_KERNEL_ROWS = 64
-"""From this many rows on, the hot maps of ``Transform`` run as numba loops
-(``idm._kernels_transform``: the same numbers as numpy's matmul, without the
-threaded BLAS); below, numpy (whose one-row product takes another BLAS path)."""
 
 
 def _affine(x, M, t):

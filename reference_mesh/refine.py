@@ -98,6 +98,14 @@ root-free, or a bracketed root wholly before the first hit's ``t_a`` (then that 
 hit first; brackets that overlap leave the ray unproven).  So the mesh only places the
 first bracket: a mesh miss may be proven a hit, a facet hit a miss.
 
+*Touch.*  Where the march stalls at ``t_a`` with ``|g| <= eps_g`` and a probe past it at ``b``
+finds the same sure sign as the march's, g came within its rounding floor on ``[t_a, b]``:
+whether the ray crossed the surface there (twice) is below float64's resolution.  The first
+such touch is kept, and the march goes on from b (p = b): what it proves from there holds
+after the touch.  A ray whose first event (over all objects) is a touch is *tangent*: the
+class of ``refine``'s ``tangent``, reported as a hit at the touch's midpoint with half its
+width as bound; a touch overlapping another object's event leaves the ray unproven.
+
 Where any part fails (a march that stalls within ``eps_g`` of the surface with no reliable
 sign past it, a tangency within float64, or runs out of its ``MAX_STEPS`` steps; or a
 proven bound looser than ``USEFUL_BOUND_RELATIVE``), the pixel is *uncertain*: its hit

@@ -36,8 +36,7 @@ REFINE_CHUNK = 1 << 16
 
 def ray_chunks(n, size):
     """Slices cutting ``range(n)`` into ``max(1, n // size)`` nearly equal chunks: each holds at
-    least ``size`` rays (or all of them), so every chunk takes the same row-count paths (e.g. the
-    transforms' numba maps from ``idm.scene._KERNEL_ROWS`` rows on) as the whole would."""
+    least ``size`` rays (or all of them), so the per-chunk temporaries stay bounded."""
     c = max(1, n // size)
     edges = [i * n // c for i in range(c + 1)]
     return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]

@@ -119,15 +119,9 @@ def test_every_printed_worst_ray_replays_with_its_trace_command(tmp_path, capsys
         out = capsys.readouterr().out
         traced = json.loads((tmp_path / f"tr{k}" / "trace.json").read_text())
         t, want = traced["result"]["t"], recorded[(case, method, int(i))]
-        if case == "scale-1000":
-            # a transformed object: idm.scene.Transform maps fewer than 64 rows with numpy, whose
-            # one-row product rounds differently from the batch's, so one ray alone can differ from
-            # the same ray in the batch by an ulp or two (3670.6024531740673 against
-            # 3670.602453174068, ray 3, both methods)
-            assert (math.isinf(t) and math.isinf(want)) or abs(t - want) <= 8 * np.finfo(float).eps * abs(want), \
-                (line, t, want)
-        else:                      # identity transforms: the same ray searched the same way, bit for bit
-            assert t == want or (math.isinf(t) and math.isinf(want)), (line, t, want)
+        # the same ray searched the same way, bit for bit (a transformed object too: the transforms
+        # map one row as they map a batch)
+        assert t == want or (math.isinf(t) and math.isinf(want)), (line, t, want)
         if case == "sphere-on-surface":
             assert traced["ray"]["leaving"] == 0 and not traced["truth"]["reference"]["asked"]
             assert "reference (certified mesh): not asked: the ray starts on object 0's surface" in out
