@@ -31,7 +31,7 @@ __all__ = ["Comparison", "compare", "reference_limits"]
 
 UNCERTAIN_WARN = 0.002
 """Share of the union of hit pixels the reference may leave unproven before the report warns (the CI
-gate's ``reference_uncertain`` threshold: the certified reference leaves 0-0.004 % of a frame)."""
+gate's ``reference_uncertain`` threshold: the certified reference leaves no pixel of the built-in scenes uncertain)."""
 
 BOUND_WARN_RELATIVE = 1e-9
 """A reference bound (p99) above this fraction of the scene size that also exceeds IDM's
