@@ -192,19 +192,13 @@ def _local_rays(scene, n, seed):
             np.maximum(lo_, 0.0), hi, facets, reach)
 
 
-@pytest.mark.parametrize("surface", SURFACES)
-@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
-def test_the_slope_enclosure_holds_the_divided_differences_of_g(surface, interpolation):
-    """The march's proof rests on an enclosure [low, high] of g' over each stretch
-    [t, t + span'] (``_kernels_refine.terms``).  Checked against g itself: every divided
-    difference of g over 64 sub-steps of the stretch lies in it, up to the rounding of g
-    over the sub-step (g is Lipschitz, so each difference is a mean of g' over its sub-step)."""
+def _check_slope_enclosures(field, o, d, lo, hi, rng):
+    """On a random stretch of each ray: the enclosure [low, high] of g' (``_kernels_refine.terms``)
+    within [-Lip, Lip] and holding every divided difference of g over 64 sub-steps, up to the
+    rounding of g over the sub-step.  Returns (stretches checked, enclosures narrower than Lip)."""
     import reference_mesh._kernels_refine as k
     from reference_mesh.refine import _ray_table
 
-    scene = small_scene(surface, interpolation, transformed=True)
-    field, o, d, lo, hi, facets, reach = _local_rays(scene, 300, 11)
-    rng = np.random.default_rng(5)
     ob, rays = field.kernel_args(), _ray_table(o, d)
     checked = tight = 0
     for r in np.flatnonzero(lo <= hi):
@@ -224,6 +218,20 @@ def test_the_slope_enclosure_holds_the_divided_differences_of_g(surface, interpo
                                                                                 slope.max())
         checked += 1
         tight += (high - low) < lip
+    return checked, tight
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+def test_the_slope_enclosure_holds_the_divided_differences_of_g(surface, interpolation):
+    """The march's proof rests on an enclosure [low, high] of g' over each stretch
+    [t, t + span'] (``_kernels_refine.terms``).  Checked against g itself: every divided
+    difference of g over 64 sub-steps of the stretch lies in it, up to the rounding of g
+    over the sub-step (g is Lipschitz, so each difference is a mean of g' over its sub-step)."""
+    scene = small_scene(surface, interpolation, transformed=True)
+    field, o, d, lo, hi, facets, reach = _local_rays(scene, 300, 11)
+    rng = np.random.default_rng(5)
+    checked, tight = _check_slope_enclosures(field, o, d, lo, hi, rng)
     assert checked > 100
     assert tight > 0.3 * checked         # signed, and narrower than the Lipschitz [-Lip, Lip]
 
@@ -325,7 +333,7 @@ def test_rays_along_a_spheres_axis_are_proven_and_agree_with_the_oracle(interpol
 
     scene = small_scene("sphere", interpolation)
     obj = scene.objects[0]
-    R, (t_lo, t_hi) = obj.surface.radius, obj.height_bounds
+    R, (_, t_hi) = obj.surface.radius, obj.height_bounds
     rng = np.random.default_rng(3)
     rad = np.concatenate([np.zeros(8), 1e-9 * rng.random(8), 1e-5 * rng.random(8),
                           (R + t_hi) * rng.random(16)])
@@ -346,8 +354,7 @@ def test_rays_along_a_spheres_axis_are_proven_and_agree_with_the_oracle(interpol
 def test_the_slope_enclosure_holds_near_a_spheres_axis():
     """The enclosure of g' with the stretch capped by |d_xy| and the u part scaled by it: rays
     nearly parallel to the axis (|d_xy| from 1e-9 to 1e-2 of |d|) passing near it."""
-    import reference_mesh._kernels_refine as k
-    from reference_mesh.refine import _ray_table, scene_fields
+    from reference_mesh.refine import scene_fields
 
     scene = small_scene("sphere", "bicubic")
     field = scene_fields(scene)[0]
@@ -361,24 +368,7 @@ def test_the_slope_enclosure_holds_near_a_spheres_axis():
     rad = 10.0 ** rng.uniform(-6, -1, n)
     o = np.stack([rad * np.cos(phi), rad * np.sin(phi), np.full(n, -2.0 * (R + t_hi))], axis=1)
     lo, hi = field.ball_interval(o, d)
-    ob, rays = field.kernel_args(), _ray_table(o, d)
-    checked = 0
-    for r in np.flatnonzero(lo <= hi):
-        ray = tuple(rays[r])
-        t = lo[r] + rng.random() * (hi[r] - lo[r])
-        span = (hi[r] - lo[r]) * 10.0 ** rng.uniform(-4, -1)
-        _, eps_g, lip, span_eff, _, low, high, gd, _ = k.terms(ob, ray, t, span)
-        assert -lip <= low <= high <= lip
-        if not span_eff > 0:
-            continue
-        ts = t + np.linspace(0.0, span_eff, 65)
-        ge = np.array([k.terms(ob, ray, x, 0.0)[:2] for x in ts])
-        h = ts[1] - ts[0]
-        slope = np.diff(ge[:, 0]) / h
-        noise = (ge[1:, 1] + ge[:-1, 1]) / h
-        assert np.all(slope >= low - noise) and np.all(slope <= high + noise), (r, low, high, slope.min(),
-                                                                                slope.max())
-        checked += 1
+    checked, _ = _check_slope_enclosures(field, o, d, lo, hi, rng)
     assert checked > 40
 
 
