@@ -16,7 +16,7 @@ tuple (ox, oy, oz, dx, dy, dz, |d|, |o|, |d_xy|, |o_xy|) (rows of ``refine._ray_
 fields: ``kind, sp`` from ``idm.surfaces._kernels.pack_surface``; ``grad`` = (|grad u|,
 |grad v|) where they are constant (plane: both; cylinder, cone: v), ``A, interp, periodic``
 the texture;
-``levels, radii, second`` the derivative tables (``refine._DerivativeTables``);
+``cells, radii, second`` the derivative tables (``refine._DerivativeTables``);
 ``consts`` = (max|T|, T_min, T_max, local length scale, G_ROUNDING_ULPS x eps,
 SPAN_AXIS_FRACTION) as an array; ``band`` (2, rows) the min and max of T over each row of
 cells (``refine._DerivativeTables.band``).
@@ -105,7 +105,7 @@ def terms(ob, ray, t, span, slope=True):
 
     ``ob`` is the object's tuple (``refine.ObjectField.kernel_args``), ``ray`` the tuple
     (ox, oy, oz, dx, dy, dz, |d|, |o|, |d_xy|, |o_xy|) in its frame."""
-    kind, sp, grad, A, interp, periodic, levels, radii, second, consts, band = ob
+    kind, sp, grad, A, interp, periodic, cells, radii, second, consts, band = ob
     ox, oy, oz, dx, dy, dz, dlen, onorm, dxy, oxy = ray
     t_abs, t_min, t_max, lscale, ulp_eps, axis_fraction = (consts[0], consts[1], consts[2], consts[3],
                                                             consts[4], consts[5])
@@ -154,7 +154,9 @@ def terms(ob, ray, t, span, slope=True):
     level = 0
     while level < len(radii) and radii[level] < need:
         level += 1
-    tu_all, tv_all = levels[level, 0, row, col], levels[level, 1, row, col]
+    c = cells[level, row, col]
+    tu_lo, tu_hi, tv_lo, tv_hi = -float(c[0]), float(c[1]), -float(c[2]), float(c[3])
+    tu_all, tv_all = _nmax(-tu_lo, tu_hi), _nmax(-tv_lo, tv_hi)
     tu, tv = tu_all, tv_all
     # the Taylor bound inside one smooth piece
     xf, yf = u * W - 0.5, v * H - 0.5
@@ -255,6 +257,9 @@ def terms(ob, ray, t, span, slope=True):
         tvl, tvh = _nmax(T_v - ev, -tv_all), _nmin(T_v + ev, tv_all)
     else:
         tul, tuh, tvl, tvh = -tu_all, tu_all, -tv_all, tv_all
+    # and within the signed ranges over the reachable cells (a sign kept across cells)
+    tul, tuh = _nmax(tul, tu_lo), _nmin(tuh, tu_hi)
+    tvl, tvh = _nmax(tvl, tv_lo), _nmin(tvh, tv_hi)
     pul, puh = _ivmul(tul, tuh, ul, uh)
     pvl, pvh = _ivmul(tvl, tvh, vl, vh)
     widen = SLOPE_ROUNDING * ulp_eps * lip
@@ -265,6 +270,13 @@ def terms(ob, ray, t, span, slope=True):
     if not (shi <= lip):
         shi = lip
     gd = hp - T_u * up - T_v * vp
+    # the range test: over the stretch h stays above (or below) T's range over every cell it
+    # can reach (h lies above its tangent line at t, convex along the ray; it grows at most at hh)
+    if span_eff > 0.0:
+        margin = ulp_eps * (size + t_abs)
+        if (h + _nmin(0.0, hp) * span_eff - float(c[5]) > margin
+                or h + _nmax(0.0, hh) * span_eff + float(c[4]) < -margin):
+            dom = _nmax(dom, span_eff)
     return g, eps_g, lip, span_eff, dom, slo, shi, gd, inside
 
 

@@ -44,7 +44,10 @@ times ``|d|^2 / r_min`` (``|d_xy|^2 / rho_min``); u' moves by at most span times
 ``|d|^2 (1 / r_min^2 + 1 / (r_min rho_min)) / pi``, the cone's v' only grows (by
 ``cos a sin a |d_xy|^2 / (L rho_min)`` times span); all clipped to the Lipschitz magnitudes
 above.  T_u, T_v lie in their value at t plus or minus the second-derivative bounds times the
-(u, v) reach inside one smooth piece, else in plus or minus the dilated tables.  Interval
+(u, v) reach inside one smooth piece, else in plus or minus the dilated tables, and always in
+their signed ranges over the cells the stretch can reach (per-cell ranges of
+``tolerances.texture_derivative_bounds``, dilated like the tables: a sign kept across cells keeps
+the product's sign).  Interval
 products give ``[g'_lo, g'_hi]`` over the stretch, widened by ``SLOPE_ROUNDING x
 G_ROUNDING_ULPS`` ulps of Lip and intersected with ``[-Lip, Lip]``
 (``tests/test_reference_mesh_certified.py`` checks it against divided differences of g).
@@ -61,7 +64,11 @@ or cone's open end, off a plane's edges) the step may also be the distance to th
 (``|grad v|`` is constant there, so the slab distance is exact), outside the shell
 ``T_min <= h <= T_max`` the distance to the shell (``|grad h| = 1``), and on the sphere the
 whole span where h's range over it (``h(t) +- |d| span``) clears the range of T over every
-cell of the rows of cells v can reach (``|grad v| = 1 / (pi r)``; any u: the poles).  A
+cell of the rows of cells v can reach (``|grad v| = 1 / (pi r)``; any u: the poles); and on
+every surface the whole stretch where h over it (above its tangent line at t, h being convex
+along the ray; growing at most at the enclosure's bound of h') stays above the largest T, or
+below the smallest, over every cell the stretch can reach (per-cell ranges of
+``HeightTexture.cell_bounds``, dilated like the tables), by ``eps_g``'s margin.  A
 root is a sign change inside the domain: entering it, the march takes the sign there as its
 reference.
 
@@ -164,7 +171,20 @@ EPS = float(np.finfo(np.float64).eps)
 
 
 class _DerivativeTables:
-    """max|T_u|, max|T_v| over the cells within radius r of a cell, for r = 0, 1, 2, 4, ... and all."""
+    """Bounds of T_u, T_v and T over the texel cells within radius r of each cell, for r = 0,
+    1, 2, 4, ... and all, and the second-derivative bounds of each cell.
+
+    ``cells`` (n_levels + 1, rows, cols, 6): -min T_u, max T_u, -min T_v, max T_v, -min T, max T
+    over the cells within ``radii[level]`` (the last level: all), every channel an upper bound,
+    so a radius's table is the previous one's maximum over shifted copies; max|T_u| = max(-min
+    T_u, max T_u).  Stored as float32, each float64 bound rounded up (a cell's six numbers share
+    a cache line, half the memory), unless a bound lies beyond ``FLOAT32_LIMIT``: then float64.
+    Cell layout of ``tolerances.texture_derivative_bounds``."""
+
+    FLOAT32_LIMIT = 1e37
+    """Bounds up to this magnitude are stored as float32 (its largest finite value is ~3.4e38)."""
+
+    CHANNELS = 6
 
     def __init__(self, texture):
         tables = texture_derivative_bounds(texture)
@@ -175,29 +195,49 @@ class _DerivativeTables:
         while self.radii[-1] < max(H, W):
             self.radii.append(self.radii[-1] + max(self.radii[-1], 1))
         self.radii = np.asarray(self.radii, np.int64)
-        # (n_levels + 1, 2, rows, cols), filled in place (no list of levels to stack: one copy)
-        self.levels = np.empty((len(self.radii) + 1, 2) + tables["Tu"].shape)
-        self.levels[0, 0], self.levels[0, 1] = tables["Tu"], tables["Tv"]
+        lo, hi = texture.cell_bounds()
+        base = np.stack([-tables["Tu_lo"], tables["Tu_hi"], -tables["Tv_lo"], tables["Tv_hi"], -lo, hi], axis=-1)
+        # (n_levels + 1, rows, cols, 6), filled in place (no list of levels to stack: one copy)
+        narrow = bool(np.all(np.abs(base) <= self.FLOAT32_LIMIT))
+        self.cells = np.empty((len(self.radii) + 1,) + base.shape, np.float32 if narrow else np.float64)
+        self.cells[0] = _round_up_float32(base) if narrow else base
         for i, r in enumerate(self.radii[:-1]):
-            self.levels[i + 1] = self._dilate(self.levels[i], max(int(r), 1))
-        glob = self.levels[0].reshape(2, -1).max(axis=1)
-        self.levels[-1] = glob[:, None, None]
+            self.cells[i + 1] = self._dilate(self.cells[i], max(int(r), 1))
+        self.cells[-1] = self.cells[0].reshape(-1, self.CHANNELS).max(axis=0)
         self.second = np.stack([tables["Tuu"], tables["Tuv"], tables["Tvv"]])
         # min and max of T over each row of cells, every u (the sphere's polar test)
-        lo, hi = texture.cell_bounds()
         self.band = np.ascontiguousarray(np.stack([lo.min(axis=1), hi.max(axis=1)]), np.float64)
 
     def _dilate(self, D, s):
-        rows, cols = D.shape[1:]
-        up = np.clip(np.arange(rows) + s, 0, rows - 1)
-        dn = np.clip(np.arange(rows) - s, 0, rows - 1)
-        D = np.maximum.reduce([D, D[:, up], D[:, dn]])
-        if self.texture.periodic_u:
-            right, left = np.mod(np.arange(cols) + s, cols), np.mod(np.arange(cols) - s, cols)
-        else:
-            right = np.clip(np.arange(cols) + s, 0, cols - 1)
-            left = np.clip(np.arange(cols) - s, 0, cols - 1)
-        return np.maximum.reduce([D, D[:, :, right], D[:, :, left]])
+        """The maximum of D (rows, cols, channels) over the cells within s rows and s columns."""
+        return _max_shift(_max_shift(D, s, 0, False), s, 1, self.texture.periodic_u)
+
+
+def _max_shift(D, s, axis, periodic):
+    """``max(D[i - s], D[i], D[i + s])`` along ``axis``, indices clamped to the ends or wrapped
+    (``periodic``): one step of a dilation by doubling radii."""
+    out = D.copy()
+    if periodic:
+        np.maximum(out, np.roll(D, -s, axis=axis), out=out)
+        np.maximum(out, np.roll(D, s, axis=axis), out=out)
+        return out
+    Dv, ov = np.moveaxis(D, axis, 0), np.moveaxis(out, axis, 0)
+    n = Dv.shape[0]
+    k = min(s, n - 1)
+    if k > 0:
+        np.maximum(ov[:n - k], Dv[k:], out=ov[:n - k])
+        np.maximum(ov[n - k:], Dv[n - 1], out=ov[n - k:])
+        np.maximum(ov[k:], Dv[:n - k], out=ov[k:])
+        np.maximum(ov[:k], Dv[0], out=ov[:k])
+    return out
+
+
+def _round_up_float32(x):
+    """float64 ``x`` as float32, each value rounded up (never below x)."""
+    y = x.astype(np.float32)
+    low = y.astype(np.float64) < x
+    y[low] = np.nextafter(y[low], np.float32(np.inf))
+    return y
 
 
 class ObjectField:
@@ -268,7 +308,7 @@ class ObjectField:
                       G_ROUNDING_ULPS * EPS, SPAN_AXIS_FRACTION)
             self._kernel_args = (int(kind), sp, grad, np.ascontiguousarray(tex.heights, np.float64),
                                  int(INTERP_CODES[tex.interpolation]), bool(tex.periodic_u),
-                                 np.ascontiguousarray(tables.levels), np.ascontiguousarray(tables.radii),
+                                 tables.cells, np.ascontiguousarray(tables.radii),
                                  np.ascontiguousarray(tables.second), np.array(consts, np.float64),
                                  tables.band)
         return self._kernel_args

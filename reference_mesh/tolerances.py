@@ -242,11 +242,15 @@ BOUND_CHUNK = 1 << 16
 
 
 def texture_derivative_bounds(texture):
-    """Per-cell bounds of |T|, |T_u|, |T_v|, |T_uu|, |T_uv|, |T_vv| of a HeightTexture.
+    """Per-cell bounds of |T|, |T_u|, |T_v|, |T_uu|, |T_uv|, |T_vv| of a HeightTexture, and the
+    signed ranges of T_u and T_v.
 
     Returns
     -------
-    dict of (H + 1, Wc) float64 arrays, keys ``T, Tu, Tv, Tuu, Tuv, Tvv``, in the cell layout
+    dict of (H + 1, Wc) float64 arrays, keys ``T, Tu, Tv, Tuu, Tuv, Tvv`` (bounds of the
+    magnitudes) and ``Tu_lo, Tu_hi, Tv_lo, Tv_hi`` (T_u and T_v lie in [lo, hi] over the cell:
+    the values they take, bilinear and midpoint4, or the derivative patches' control nets,
+    bicubic), in the cell layout
     of ``idm.reconstruction.cell_bounds``: row ``r`` is cell ``i = r - 1``; column ``c`` is
     cell ``j = c`` on a periodic texture (``Wc = W``), ``j = c - 1`` on a clamped one
     (``Wc = W + 1``).  Derivatives are with respect to u and v (not texel units).
@@ -262,16 +266,18 @@ def texture_derivative_bounds(texture):
         c00, c10 = P[1:H + 2, 1:W + 2], P[1:H + 2, 2:W + 3]
         c01, c11 = P[2:H + 3, 1:W + 2], P[2:H + 3, 2:W + 3]
         if interp == "bilinear":
-            fu = np.maximum(np.abs(c10 - c00), np.abs(c11 - c01))
-            fv = np.maximum(np.abs(c01 - c00), np.abs(c11 - c10))
+            du = [c10 - c00, c11 - c01]                        # T_u / W along the cell's two rows
+            dv = [c01 - c00, c11 - c10]
             fuv = np.abs(c11 - c10 - c01 + c00)
         else:
             m2 = 0.5 * (c00 + c10 + c01 + c11)
-            fu = np.maximum.reduce([np.abs(c10 - c00), np.abs(c11 - c01),
-                                    np.abs(m2 - c00 - c01), np.abs(c10 + c11 - m2)])
-            fv = np.maximum.reduce([np.abs(c01 - c00), np.abs(c11 - c10),
-                                    np.abs(m2 - c00 - c10), np.abs(c01 + c11 - m2)])
-            fuv = np.zeros_like(fu)
+            du = [c10 - c00, c11 - c01, m2 - c00 - c01, c10 + c11 - m2]   # per triangle
+            dv = [c01 - c00, c11 - c10, m2 - c00 - c10, c01 + c11 - m2]
+            fuv = np.zeros_like(c00)
+        fu = np.maximum.reduce([np.abs(x) for x in du])
+        fv = np.maximum.reduce([np.abs(x) for x in dv])
+        su = (np.minimum.reduce(du), np.maximum.reduce(du))
+        sv = (np.minimum.reduce(dv), np.maximum.reduce(dv))
         fuu = np.zeros_like(fu)
         fvv = np.zeros_like(fu)
     else:
@@ -290,13 +296,17 @@ def texture_derivative_bounds(texture):
         def absmax(items):
             return np.maximum.reduce([np.abs(x) for x in items])
 
-        fu = 3.0 * absmax([net[p][q + 1] - net[p][q] for p in range(4) for q in range(3)])
-        fv = 3.0 * absmax([net[p + 1][q] - net[p][q] for p in range(3) for q in range(4)])
+        du = [3.0 * (net[p][q + 1] - net[p][q]) for p in range(4) for q in range(3)]
+        dv = [3.0 * (net[p + 1][q] - net[p][q]) for p in range(3) for q in range(4)]
+        fu, fv = absmax(du), absmax(dv)
+        su = (np.minimum.reduce(du), np.maximum.reduce(du))   # the derivative patches' nets
+        sv = (np.minimum.reduce(dv), np.maximum.reduce(dv))
         fuu = 6.0 * absmax([net[p][q + 2] - 2 * net[p][q + 1] + net[p][q] for p in range(4) for q in range(2)])
         fvv = 6.0 * absmax([net[p + 2][q] - 2 * net[p + 1][q] + net[p][q] for p in range(2) for q in range(4)])
         fuv = 9.0 * absmax([net[p + 1][q + 1] - net[p + 1][q] - net[p][q + 1] + net[p][q]
                             for p in range(3) for q in range(3)])
-    out = {"Tu": fu * W, "Tv": fv * H, "Tuu": fuu * W * W, "Tuv": fuv * W * H, "Tvv": fvv * H * H}
+    out = {"Tu": fu * W, "Tv": fv * H, "Tuu": fuu * W * W, "Tuv": fuv * W * H, "Tvv": fvv * H * H,
+           "Tu_lo": su[0] * W, "Tu_hi": su[1] * W, "Tv_lo": sv[0] * H, "Tv_hi": sv[1] * H}
     if texture.periodic_u:
         out = {k: v[:, 1:] for k, v in out.items()}
     out["T"] = np.maximum(np.abs(lo), np.abs(hi))

@@ -418,3 +418,69 @@ def test_a_tangent_reference_pixel_is_judged_neither_way():
     judged = compare(test, ref, scene).metrics
     assert judged["coverage_mismatch_pixels"] == base["coverage_mismatch_pixels"]
     assert judged["reference_tangent_pixels"] == 1
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+@pytest.mark.parametrize("interpolation", ["bilinear", "bicubic"])
+def test_every_stretch_the_march_skips_is_root_free(surface, interpolation):
+    """Where ``terms`` lets the march skip a stretch whole (``dom``: the shell, the sphere's polar
+    band, the range of T over the cells it can reach), g sampled densely over the stretch inside
+    the domain never takes both sure signs: no root is stepped over."""
+    import reference_mesh._kernels_refine as k
+    from reference_mesh.refine import _ray_table
+
+    scene = small_scene(surface, interpolation, transformed=True)
+    field, o, d, lo, hi, facets, reach = _local_rays(scene, 400, 12)
+    rng = np.random.default_rng(6)
+    ob, rays = field.kernel_args(), _ray_table(o, d)
+    skipped = 0
+    for r in np.flatnonzero(lo <= hi):
+        ray = tuple(rays[r])
+        for _ in range(4):
+            t = lo[r] + rng.random() * (hi[r] - lo[r])
+            span = (hi[r] - lo[r]) * 10.0 ** rng.uniform(-3, 0)
+            g, eps_g, lip, span_eff, dom, *_ = k.terms(ob, ray, t, span)
+            if not (dom > 0 and dom >= span_eff):
+                continue
+            ts = t + np.linspace(0.0, min(dom, hi[r] - t), 257)
+            vals = np.array([k.terms(ob, ray, x, 0.0) for x in ts], dtype=object)
+            gs, es, inside = (np.array([v[i] for v in vals], dtype=float) for i in (0, 1, 8))
+            inside = inside.astype(bool)
+            assert not (np.any((gs > es) & inside) and np.any((gs < -es) & inside)), (r, t, dom)
+            skipped += 1
+    assert skipped > 100
+
+
+@pytest.mark.parametrize("surface", ("sphere", "plane"))           # a periodic and a clamped texture
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+def test_the_dilated_tables_hold_t_and_its_slopes_at_every_point_within_their_radius(surface, interpolation):
+    """The march's per-level tables (``_DerivativeTables.cells``: the ranges of T_u, T_v and T
+    over the cells within a radius, rounded to float32 upward) against the reconstruction
+    sampled at random points: every sample within a level's radius of a cell (rows clamped,
+    columns wrapped on a periodic texture) lies inside that cell's ranges."""
+    from reference_mesh.refine import _DerivativeTables
+
+    tex = small_scene(surface, interpolation).objects[0].texture
+    tables = _DerivativeTables(tex)
+    H, W = tex.shape
+    rng = np.random.default_rng(11)
+    u, v = rng.random(20000), rng.random(20000)
+    T, T_u, T_v = (np.asarray(x) for x in tex.evaluate(u, v))
+    rows = np.clip(np.floor(v * H - 0.5), -1, H - 1).astype(int) + 1
+    cols = np.floor(u * W - 0.5).astype(int)
+    cols = cols % W if tex.periodic_u else np.clip(cols, -1, W - 1) + 1
+    values = np.stack([-T_u, T_u, -T_v, T_v, -T, T], axis=1)
+    checked = 0
+    for level, radius in enumerate(list(tables.radii) + [None]):
+        for _ in range(24):
+            r0, c0 = rng.integers(tables.cells.shape[1]), rng.integers(tables.cells.shape[2])
+            dc = np.abs(cols - c0)
+            if tex.periodic_u:
+                dc = np.minimum(dc, W - dc)
+            near = np.ones(len(u), bool) if radius is None else (np.abs(rows - r0) <= radius) & (dc <= radius)
+            bound = tables.cells[level, r0, c0].astype(np.float64)
+            assert np.all(values[near] <= bound), (level, r0, c0)
+            checked += int(near.sum())
+    assert checked > 20000
+    # not looser than needed: the widest level is the texture's own range of T
+    assert np.isclose(-tables.cells[-1, 0, 0, 4], float(np.min(tex.cell_bounds()[0])), rtol=1e-6)

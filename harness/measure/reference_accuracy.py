@@ -10,9 +10,11 @@ refine=True)``:
   float64 can decide: rays through a sphere's axis within float64 inside its shell (the pole,
   where u is undefined and T jumps across the axis) are counted apart (``axis``, with how many of
   them were proven anyway);
-* p99 and max of |dt| / scale against the oracle over proven rays both hit;
-* **defects**: proven rays whose |dt| exceeds their own reported bound, or whose
-  hit/miss differs from the oracle's.  Every candidate is first re-traced by the
+* p99 and max of |dt| / scale against the oracle over proven rays both hit (not tangent);
+* the proven rays of the class ``tangent`` (``idm.hits.TANGENT``: whether they meet the
+  surface there is below float64's resolution), counted apart and not judged hit or miss;
+* **defects**: proven rays whose |dt| exceeds their own reported bound, or (tangent rays
+  apart) whose hit/miss differs from the oracle's.  Every candidate is first re-traced by the
   oracle at 1/16 of its step (it cannot see crossing pairs closer than its step,
   nor crossings within a step of a domain edge), and a proven hit the oracle
   still misses, or finds only further on, is checked by the sign of g at t -+ 1e-8
@@ -62,22 +64,24 @@ def measure(scene, o, d, k=2, step=None, refine=16):
     (``decidable``: the rays not ``axis_singular``, over which ``proven`` is counted)."""
     import reference_mesh
     from harness import brute_force
+    from idm.hits import TANGENT
 
     scale = scene.length_scale()
     h = reference_mesh.intersect(scene, o, d, subdivisions=k, refine=True)
     ref = brute_force.intersect(scene, o, d, step=step)
     proven = ~h.uncertain
+    tangent = proven & ((np.asarray(h.flags) & TANGENT) != 0)
     with np.errstate(invalid="ignore"):
         dt = np.abs(h.t - ref.t)
-    suspect = np.flatnonzero(proven & ((h.hit != ref.hit) | (h.hit & ref.hit & ~(dt <= h.bound))))
+    suspect = np.flatnonzero(proven & ~tangent & ((h.hit != ref.hit) | (h.hit & ref.hit & ~(dt <= h.bound))))
     if suspect.size:
         base = brute_force.default_step(scene) if step is None else step
         ref.assign(suspect, brute_force.intersect(scene, o[suspect], d[suspect], step=base / refine))
         with np.errstate(invalid="ignore"):
             dt = np.abs(h.t - ref.t)
-    both = proven & h.hit & ref.hit
+    both = proven & ~tangent & h.hit & ref.hit
     over = both & ~(dt <= h.bound)
-    coverage = proven & (h.hit != ref.hit)
+    coverage = proven & ~tangent & (h.hit != ref.hit)
     # a proven hit the finer oracle still misses, or finds only later: adjudicated by the sign
     # of g across the hit (the oracle cannot see a crossing within a step of a domain edge, nor
     # a crossing pair closer than its step)
@@ -95,6 +99,7 @@ def measure(scene, o, d, k=2, step=None, refine=16):
     axis = axis_singular(scene, o, d)
     return {"n": len(o), "decidable": int((~axis).sum()), "proven": int((proven & ~axis).sum()),
             "axis": int(axis.sum()), "axis_proven": int((proven & axis).sum()),
+            "tangent": int(tangent.sum()),
             "uncertain": int((~proven).sum()),
             "both": int(both.sum()), "p99": float(np.percentile(rel, 99)) if rel.size else 0.0,
             "max": float(rel.max()) if rel.size else 0.0,
@@ -112,8 +117,8 @@ def run(n_random=1000, n_hard=40, k=2, seed=0, surfaces=None, interps=None, out=
     print(f"certified reference (k={k}) vs harness.brute_force: {n_random} random rays per case (half on a "
           f"transformed copy), {n_hard} hard rays per kind (oracle at 1/4 step); candidates re-traced by the "
           f"oracle at 1/16 step; dt relative to the scene size", file=out)
-    header = (f"{'surface':8s} {'interp':9s} {'rays':6s} {'n':>6s} {'proven':>7s} {'axis':>7s} {'p99 dt':>9s} "
-              f"{'max dt':>9s} {'bound p99':>9s} {'over-bound':>10s} {'hit/miss':>8s} {'oracle-missed':>13s} {'s':>5s}")
+    header = (f"{'surface':8s} {'interp':9s} {'rays':6s} {'n':>6s} {'proven':>7s} {'axis':>7s} {'tangent':>7s} "
+              f"{'p99 dt':>9s} {'max dt':>9s} {'bound p99':>9s} {'over-bound':>10s} {'hit/miss':>8s} {'oracle-missed':>13s} {'s':>5s}")
     print(header, file=out)
     print("-" * len(header), file=out)
     rows = []
@@ -126,7 +131,7 @@ def run(n_random=1000, n_hard=40, k=2, seed=0, surfaces=None, interps=None, out=
             o1, d1 = random_rays(sc, n_random // 2, rng)
             o2, d2 = random_rays(sc_t, n_random - n_random // 2, rng)
             a, b = measure(sc, o1, d1, k), measure(sc_t, o2, d2, k)
-            rand = {key: a[key] + b[key] for key in ("n", "decidable", "proven", "axis", "axis_proven", "uncertain",
+            rand = {key: a[key] + b[key] for key in ("n", "decidable", "proven", "axis", "axis_proven", "tangent", "uncertain",
                                                      "both", "over_bound", "coverage_defects", "rechecked",
                                                      "oracle_missed")}
             rand.update({key: max(a[key], b[key]) for key in ("p99", "max", "bound_p99")})
@@ -141,7 +146,7 @@ def run(n_random=1000, n_hard=40, k=2, seed=0, surfaces=None, interps=None, out=
                 rows.append({"surface": surface, "interp": interp, "rays": label, **m})
                 axis = f"{m['axis_proven']}/{m['axis']}"
                 print(f"{surface:8s} {interp:9s} {label:6s} {m['n']:6d} {m['proven'] / max(m['decidable'], 1):7.4f} "
-                      f"{axis:>7s} "
+                      f"{axis:>7s} {m['tangent']:7d} "
                       f"{m['p99']:9.1e} {m['max']:9.1e} {m['bound_p99']:9.1e} {m['over_bound']:10d} "
                       f"{m['coverage_defects']:8d} {m['oracle_missed']:13d} {secs:5.1f}", file=out, flush=True)
     return rows
