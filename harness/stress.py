@@ -293,7 +293,7 @@ def build_cases(fast=False, seed=0, only=None):
     def cube_camera():
         sc = idm.load_scene("fig13-cube").with_resolution(10 if fast else 64, 10 if fast else 64)
         o, d = sc.camera.rays()
-        return _case("fig13-cube-camera", "Figure 13: the camera's rays on the cube-textured sphere (800x400)",
+        return _case("fig13-cube-camera", "Figure 13: the camera's rays on the cube-textured sphere (800x400 texture)",
                      sc, o, d, bf_step_texels=1 / 8)
     add(cube_camera)
 
