@@ -56,7 +56,7 @@ import numpy as np
 
 from .grid import object_grid_lines
 from .tessellate import ObjectMesh, _evaluate, tessellate
-from .tolerances import (cell_index, patch_second_derivative_bounds, texture_derivative_bounds,
+from .tolerances import (PATCH_BOUND_KEYS, cell_index, patch_second_derivative_bounds, texture_derivative_bounds,
                          triangle_bounds)
 
 MAX_LEVEL = 64
@@ -79,7 +79,7 @@ def patch_bounds(obj, u_lines, v_lines, tables=None):
     u0, u1 = np.meshgrid(u_lines[:-1], v_lines[:-1])[0], np.meshgrid(u_lines[1:], v_lines[:-1])[0]
     v0, v1 = np.meshgrid(u_lines[:-1], v_lines[:-1])[1], np.meshgrid(u_lines[:-1], v_lines[1:])[1]
     row, col = cell_index(obj.texture, 0.5 * (u0 + u1), 0.5 * (v0 + v1))
-    tb = {k: t[row, col] for k, t in tables.items()}
+    tb = {k: tables[k][row, col] for k in PATCH_BOUND_KEYS}
     A, B, C = patch_second_derivative_bounds(obj.surface, tb, v0, v1)
     hu, hv = u1 - u0, v1 - v0
     return (A * hu * hu + 2 * B * hu * hv + C * hv * hv) / 8.0 * float(np.max(np.abs(obj.transform.scale)))

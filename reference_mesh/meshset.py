@@ -16,6 +16,7 @@ import numpy as np
 from .adaptive import build_objects
 from .grid import grid_triangles, object_grid_lines
 from .tessellate import tessellate
+from .tolerances import texture_derivative_bounds
 
 DEFAULT_SUBDIVISIONS = 2
 """k used when neither ``subdivisions`` nor a mesh is given (error O(k^-2) per texel)."""
@@ -46,6 +47,9 @@ class MeshSet:
     stats: dict = field(default_factory=dict)
     _tracer: object = field(default=None, repr=False, compare=False)
     _fields: object = field(default=None, repr=False, compare=False)
+    _derivative_bounds: object = field(default=None, repr=False, compare=False)
+    """Per object ``tolerances.texture_derivative_bounds`` of the uniform build, kept for the
+    refinement's tables (``refine.scene_fields``), which drops them once it has read them."""
 
     @property
     def n_triangles(self):
@@ -140,11 +144,12 @@ def build(scene, subdivisions=None, *, dicing_rate=None, tolerance=None):
         ks = [check_subdivisions(subdivisions)] * len(scene.objects)
     check_mesh_memory(scene, ks, "a coarser --dicing-rate" if dicing_rate is not None else "a smaller --subdivisions")
     start = time.perf_counter()
-    meshes, per_object = [], []
+    meshes, per_object, tables = [], [], []
     for index, (obj, k) in enumerate(zip(scene.objects, ks)):
         t0 = time.perf_counter()
         u_lines, v_lines = object_grid_lines(obj, k)
-        mesh = tessellate(obj, u_lines, v_lines, object_id=index)
+        tables.append(texture_derivative_bounds(obj.texture))
+        mesh = tessellate(obj, u_lines, v_lines, object_id=index, tables=tables[-1])
         meshes.append(mesh)
         per_object.append({"name": obj.name, "subdivisions": k, "triangles": mesh.n_triangles,
                            "max_bound": mesh.max_bound,
@@ -159,7 +164,7 @@ def build(scene, subdivisions=None, *, dicing_rate=None, tolerance=None):
              "max_bound": max(p["max_bound"] for p in per_object),
              "build_seconds": time.perf_counter() - start,
              "per_object": per_object, **extra}
-    return MeshSet(meshes, k_all, scene.content_hash(), stats)
+    return MeshSet(meshes, k_all, scene.content_hash(), stats, _derivative_bounds=tables)
 
 
 def _build_to_tolerance(scene, tolerance):

@@ -186,14 +186,18 @@ class _DerivativeTables:
 
     CHANNELS = 6
 
-    def __init__(self, texture):
-        tables = texture_derivative_bounds(texture)
+    def __init__(self, texture, bounds=None):
+        tables = texture_derivative_bounds(texture) if bounds is None else bounds
         self.texture = texture
         self.t_abs = float(np.max(tables["T"]))
-        H, W = texture.shape
+        rows, cols = tables["Tu"].shape
+        # the radii whose window leaves out some cell (a larger one is the whole table: the last level)
         self.radii = [0]
-        while self.radii[-1] < max(H, W):
-            self.radii.append(self.radii[-1] + max(self.radii[-1], 1))
+        while True:
+            r = self.radii[-1] + max(self.radii[-1], 1)
+            if r >= rows - 1 and (2 * r + 1 >= cols if texture.periodic_u else r >= cols - 1):
+                break
+            self.radii.append(r)
         self.radii = np.asarray(self.radii, np.int64)
         lo, hi = texture.cell_bounds()
         base = np.stack([-tables["Tu_lo"], tables["Tu_hi"], -tables["Tv_lo"], tables["Tv_hi"], -lo, hi], axis=-1)
@@ -243,10 +247,10 @@ def _round_up_float32(x):
 class ObjectField:
     """The exact height function g of one scene object, and what the march needs about it."""
 
-    def __init__(self, obj, scale):
+    def __init__(self, obj, scale, derivative_bounds=None):
         self.obj = obj
         self.surface = obj.surface
-        self.tables = _DerivativeTables(obj.texture)
+        self.tables = _DerivativeTables(obj.texture, derivative_bounds)
         self.centre, radius = obj.surface.bounding_ball(*obj.height_bounds)
         # the ball may touch the surface (a sphere of constant height): widen it, so a march
         # never starts on a root
@@ -266,16 +270,15 @@ class ObjectField:
     def ball_interval(self, o, d):
         """t interval of each (local) ray inside the object's bounding ball (empty: lo > hi)."""
         oc = o - self.centre
-        a = np.sum(d * d, axis=1)
-        b = np.sum(oc * d, axis=1)
-        c = np.sum(oc * oc, axis=1) - self.radius * self.radius
+        a, b, cc = _dot3(d, d), _dot3(oc, d), _dot3(oc, oc)
+        c = cc - self.radius * self.radius
         disc = b * b - a * c
         ok = disc >= 0
         sq = np.sqrt(np.where(ok, disc, 0.0))
         lo = np.where(ok, (-b - sq) / a, np.inf)
         hi = np.where(ok, (-b + sq) / a, -np.inf)
         # widen by the rounding of the quadratic (a few ulps of the ball's size)
-        pad = 8 * EPS * (np.sqrt(np.sum(oc * oc, axis=1)) + self.radius) / np.sqrt(a)
+        pad = 8 * EPS * (np.sqrt(cc) + self.radius) / np.sqrt(a)
         return lo - pad, hi + pad
 
     def segment_in_domain(self, o, d, t0, t1):
@@ -322,11 +325,20 @@ class ObjectField:
         return out[:, 0], out[:, 1], out[:, 2] != 0.0
 
 
+def _dot3(a, b):
+    """Row-wise dot products of (n, 3) arrays, summed in ``np.sum(a * b, axis=1)``'s order (its
+    numbers; a sum over rows of three is slow in numpy)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
 def _ray_table(o, d):
     """(n, 10) float64 rows o, d, |d|, |o|, |d_xy|, |o_xy| of local rays: the kernels' ray records."""
     o, d = np.asarray(o, np.float64), np.asarray(d, np.float64)
-    return np.ascontiguousarray(np.column_stack([o, d, np.linalg.norm(d, axis=1), np.linalg.norm(o, axis=1),
-                                                 np.hypot(d[:, 0], d[:, 1]), np.hypot(o[:, 0], o[:, 1])]))
+    out = np.empty((len(o), 10))
+    out[:, 0:3], out[:, 3:6] = o, d
+    out[:, 6], out[:, 7] = np.sqrt(_dot3(d, d)), np.sqrt(_dot3(o, o))
+    out[:, 8], out[:, 9] = np.hypot(d[:, 0], d[:, 1]), np.hypot(o[:, 0], o[:, 1])
+    return out
 
 
 def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, search=False):
@@ -396,10 +408,12 @@ def finish_march(field, o, d, bracket, status, ta, tb, a, fa, fb, p_t, p_g, step
     return status, ta, tb, root, steps
 
 
-def scene_fields(scene):
-    """One ObjectField per scene object (the derivative tables are built here, once)."""
+def scene_fields(scene, derivative_bounds=None):
+    """One ObjectField per scene object (the derivative tables are built here, once);
+    ``derivative_bounds``: per object ``texture_derivative_bounds`` if already computed."""
     scale = scene.length_scale()
-    return [ObjectField(obj, scale) for obj in scene.objects]
+    bounds = derivative_bounds or [None] * len(scene.objects)
+    return [ObjectField(obj, scale, b) for obj, b in zip(scene.objects, bounds)]
 
 
 BRACKET_STEPS = (1.0 / 16, 0.25, 1.0, 2.0, 4.0)

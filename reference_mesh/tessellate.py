@@ -106,7 +106,7 @@ class ObjectMesh:
         return trimesh.Trimesh(vertices=self.vertices, faces=self.faces, process=False)
 
 
-def tessellate(obj, u_lines, v_lines, object_id=0):
+def tessellate(obj, u_lines, v_lines, object_id=0, tables=None):
     """Mesh of one object on the tensor grid ``u_lines x v_lines``.
 
     Parameters
@@ -117,6 +117,8 @@ def tessellate(obj, u_lines, v_lines, object_id=0):
         reconstruction (sample centres; see module docstring for ``midpoint4``).
     object_id : int
         Stored on the mesh.
+    tables : dict, optional
+        ``tolerances.texture_derivative_bounds(obj.texture)`` if already computed.
 
     Returns
     -------
@@ -142,7 +144,7 @@ def tessellate(obj, u_lines, v_lines, object_id=0):
                          f"use fewer subdivisions")
     vertices, height = _evaluate(obj, uv)
     faces = faces.astype(np.int32)
-    bound = triangle_bounds(obj, uv, faces, vertices)
+    bound = triangle_bounds(obj, uv, faces, vertices, tables)
     return ObjectMesh(vertices=vertices, faces=faces, uv=uv, height=height,
                       u_lines=u_lines, v_lines=v_lines, object_id=int(object_id), bound=bound)
 

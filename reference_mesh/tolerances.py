@@ -322,6 +322,10 @@ def cell_index(texture, u, v):
     return i + 1, j
 
 
+PATCH_BOUND_KEYS = ("T", "Tu", "Tv", "Tuu", "Tuv", "Tvv")
+"""The per-cell tables ``patch_second_derivative_bounds`` reads."""
+
+
 def patch_second_derivative_bounds(surface, tb, v0, v1):
     """(A, B, C): bounds of |P_uu|, |P_uv|, |P_vv| over patches spanning v0..v1 (local units).
 
@@ -382,11 +386,13 @@ def triangle_bounds(obj, uv, faces, vertices, tables=None):
     for start in range(0, len(faces), BOUND_CHUNK):
         sl = slice(start, min(len(faces), start + BOUND_CHUNK))
         f = faces[sl]
-        fu, fv = uv[f, 0], uv[f, 1]                                    # (chunk, 3)
-        u0, u1 = fu.min(axis=1), fu.max(axis=1)
-        v0, v1 = fv.min(axis=1), fv.max(axis=1)
+        fu = [uv[f[:, c], 0] for c in range(3)]                        # per corner (a reduction
+        fv = [uv[f[:, c], 1] for c in range(3)]                        # over rows of 3 is slow)
+        u0, u1 = np.minimum.reduce(fu), np.maximum.reduce(fu)
+        v0, v1 = np.minimum.reduce(fv), np.maximum.reduce(fv)
         row, col = cell_index(obj.texture, 0.5 * (u0 + u1), 0.5 * (v0 + v1))
-        tb = {k: t[row, col] for k, t in tables.items()}
+        cell = row * tables["T"].shape[1] + col
+        tb = {k: tables[k].ravel()[cell] for k in PATCH_BOUND_KEYS}
         A, B, C = patch_second_derivative_bounds(obj.surface, tb, v0, v1)
         hu, hv = u1 - u0, v1 - v0
         out[sl] = (A * hu * hu + 2 * B * hu * hv + C * hv * hv) / 8.0 * scale + rounding

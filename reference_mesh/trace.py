@@ -204,7 +204,8 @@ def _refine(scene, mesh, hits, origins, directions, reach):
     from .refine import refine, scene_fields
 
     if mesh._fields is None:
-        mesh._fields = scene_fields(scene)
+        mesh._fields = scene_fields(scene, mesh._derivative_bounds)
+        mesh._derivative_bounds = None
     n = len(hits)
     proven, obj, t, bound = np.empty(n, bool), np.empty(n, np.int64), np.empty(n), np.empty(n)
     steps, tangent = np.empty(n, np.int64), np.empty(n, bool)
