@@ -331,6 +331,21 @@ def _step(g, eps_g, lip, span_eff, dom, slo, shi):
     return _nmax(_nmin(reach, span_eff), dom), reach
 
 
+@kernel(inline="always")
+def _past_root(g, eps_g, span_eff, slo, shi):
+    """How far past the point a trial for the opposite sign goes: where the enclosure's slowest
+    decrease of |g| over the stretch (``shi`` where g > 0, ``-slo`` where g < 0) has taken g
+    across zero by ``3 eps_g`` beyond the rounding of g here (a sign sure to be read there, g being
+    evaluated within eps_g); NaN where that is not within the stretch.  Only a guess for the
+    trial: any point of reliable opposite sign closes a bracket."""
+    slow = -shi if g > 0.0 else slo
+    if slow > 0.0:
+        far = (abs(g) + 4.0 * eps_g) / slow
+        if far <= span_eff:
+            return far
+    return NAN
+
+
 @kernel
 def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
     """The march of one ray (``march_rows``): returns (status, steps, t_a, t_b, a, g(a), g(t_b),
@@ -397,9 +412,10 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
                         span, tried_cell = cell, True
             if dom >= span_eff and dom > 0.0:
                 span = 2.0 * dom                   # a skip (domain, shell, polar band)
-            newton = NAN                     # Newton's distance to the root ahead
+            newton, far = NAN, NAN           # Newton's distance to the root ahead; the enclosure's past it
             if abs(g) > eps_g and g * gd < 0.0:
                 newton = abs(g) / abs(gd)
+                far = _past_root(g, eps_g, span_eff, slo, shi)
             t_prev = ta
             t_new = ta + step
             ta = _nmin(t_new, tb) if bracket else t_new
@@ -410,7 +426,7 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
             stalled = step <= 4 * EPS * abs(ta)
             if search and not bracket and ta < hi_r:
                 if newton == newton and reach < span_eff and not stalled:
-                    tt = _nmin(t_prev + 2.0 * newton, hi_r)
+                    tt = _nmin(t_prev + (far if far == far else 2.0 * newton), hi_r)
                 elif (inside_a and (abs(g) <= eps_g or stalled) and p_g == p_g
                       and probes < MAX_PROBES and floor < INF):
                     tt = _nmin(ta + floor * 2.0 ** probes, hi_r)
@@ -445,6 +461,8 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
                     first = floor if floor < INF else 0.5 * gap
                     m = _nmin(ta + first * 2.0 ** probes, 0.5 * (ta + tb))
                     probes += 1
+                elif far == far and ta < t_prev + far < tb:
+                    m = t_prev + far                   # just past the root, by the enclosure
                 elif newton == newton and 4.0 * newton > tb - t_prev:
                     # the root Newton predicts lies in the bracket's far three quarters: the march
                     # comes closer first (a trial would hardly shrink t_b; it costs an evaluation)

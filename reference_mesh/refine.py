@@ -74,8 +74,10 @@ reference.
 
 *Search.*  Where no bracket is given (a mesh miss, a mesh hit without a bracket, another
 object, a shadow segment) and the step falls short of its stretch while g heads for zero,
-g is tried at Newton's prediction overshot twice, ``t + 2 |g| / |g'(t)|``; a reliable sign
-there opposite to the march's, in the domain, is a bracket (below).  Where the march stalls
+g is tried just past the root the slope enclosure allows, at ``t + (|g| + 4 eps_g) / s`` where
+``s > 0`` is the slowest decrease of ``|g|`` the enclosure admits over the stretch (g is then of
+the other sign there by ``3 eps_g``), or where the enclosure admits none within it, at Newton's
+prediction overshot twice, ``t + 2 |g| / |g'(t)|``; a reliable sign there opposite to the march's, in the domain, is a bracket (below).  Where the march stalls
 within the rounding floor of g (``|g| <= eps_g``, or a step below 4 ulps of t), g is
 tried past it at ``2 eps_g / |g'(t)|`` (the float64 floor of a simple root), doubling,
 ``MAX_PROBES`` times.
@@ -89,9 +91,9 @@ reliable sign is a sign change of g (continuous, and extended beyond the domain 
 reconstruction's clamping) on ``[p, t_b]``; the certified steps from ``p`` cross no root of
 it, so its first root after ``p`` lies in ``[t_a, t_b]``, and if ``[t_a, t_b]`` stays in the
 (u, v) domain (``ObjectField.segment_in_domain``) that root is a surface point and none lies
-before ``t_a``: the first hit is in ``[t_a, t_b]``.  Trials shrink ``t_b`` (Newton's
-prediction from ``t_a`` overshot twice; past a ``t_a`` within the rounding floor, the
-probes above; else Illinois' regula falsi; no trial while Newton puts the root in the
+before ``t_a``: the first hit is in ``[t_a, t_b]``.  Trials shrink ``t_b`` (the enclosure's point
+past the root from ``t_a``, as in the search; past a ``t_a`` within the rounding floor, the
+probes above; else Newton's prediction overshot twice, or Illinois' regula falsi; no trial while Newton puts the root in the
 bracket's far three quarters, where the march gets closer first) while the march raises ``t_a``, until
 ``t_b - t_a <= gap``; the hit is reported at the regula-falsi root and its bound is
 ``t_b - t_a`` (a world distance: directions are unit), which also bounds the hit point's
