@@ -354,7 +354,7 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, se
     b, gb : (n,) optional bracket ends (``b <= hi``, in the domain, ``|g(b)| > eps_g``) and g
         there; rows with NaN ``b`` have none
     gap : a bracketed row stops when ``b - t_a <= gap``
-    search : rows without a bracket look for a root ahead (Newton's overshot prediction,
+    search : rows without a bracket look for a root ahead (a trial just past the root ahead,
         where the certified step falls short): one found is bracketed and refined like a
         given bracket
 
