@@ -313,6 +313,32 @@ def point_terms(ob, rays, t, out):
         out[r, 0], out[r, 1], out[r, 2] = g, eps_g, 1.0 if inside else 0.0
 
 
+@parallel_kernel
+def bracket_rows(ob, rays, ends, factors, floor_ulps, out):
+    """``refine._bracket_end`` on each ray: ``ends`` (n, 4) lo, the mesh's t, the slab reach
+    past it, hi; ``factors`` the multiples of the reach tried in turn.  Writes ``out`` (n, 2):
+    the first trial point in the domain whose g is reliably of the sign opposite to g before
+    the slab, and g there (NaN, NaN: none)."""
+    lscale = ob[9][3]
+    for r in prange(rays.shape[0]):
+        ray = _ray(rays, r)
+        lo, t_mesh, reach, hi = ends[r, 0], ends[r, 1], ends[r, 2], ends[r, 3]
+        # the mesh's own t carries float64 rounding: never closer than a few hundred ulps
+        reach = _nmax(reach, floor_ulps * EPS * (abs(t_mesh) * ray[6] + lscale))
+        before = _nmax(lo, t_mesh - (reach if math.isfinite(reach) else 0.0))
+        g0, e0, _, _, _, _, _, _, in0 = terms(ob, ray, before, 0.0, False)
+        if not (abs(g0) > e0 and in0):
+            g0, e0, _, _, _, _, _, _, _ = terms(ob, ray, lo, 0.0, False)
+        out[r, 0], out[r, 1] = NAN, NAN
+        if abs(g0) > e0:
+            for f in factors:
+                t = _nmin(t_mesh + f * reach, hi)
+                g, e, _, _, _, _, _, _, inside = terms(ob, ray, t, 0.0, False)
+                if inside and abs(g) > e and _sign(g) != _sign(g0):
+                    out[r, 0], out[r, 1] = t, g
+                    break
+
+
 @kernel(inline="always")
 def _step(g, eps_g, lip, span_eff, dom, slo, shi):
     """The certified step from a point (module docstring of ``refine``): (step, reach)."""

@@ -430,28 +430,12 @@ def _bracket_end(field, o, d, lo, t_mesh, reach, hi):
 
     Any such point serves: ``march`` proves its own sign change from the last reliable point
     of its march, so this choice only has to be likely, not proven."""
-    dlen = np.linalg.norm(d, axis=1)
-    # the mesh's own t carries float64 rounding: never look closer than a few hundred ulps
-    reach = np.maximum(reach, BRACKET_FLOOR_ULPS * EPS * (np.abs(t_mesh) * dlen + field.length_scale))
-    before = np.maximum(lo, t_mesh - np.where(np.isfinite(reach), reach, 0.0))
-    table = _ray_table(o, d)
-    g0, eps0, in0 = field.point_terms(o, d, before, table)
-    gl, epsl, _ = field.point_terms(o, d, lo, table)
-    use_lo = ~((np.abs(g0) > eps0) & in0)
-    g0 = np.where(use_lo, gl, g0)
-    b = np.full(len(o), np.nan)
-    gb = np.full(len(o), np.nan)
-    todo = np.abs(g0) > np.where(use_lo, epsl, eps0)
-    for factor in BRACKET_STEPS:
-        if not np.any(todo):
-            break
-        j = np.flatnonzero(todo)
-        t = np.minimum(t_mesh[j] + factor * reach[j], hi[j])
-        g, eps_g, inside = field.point_terms(o[j], d[j], t, np.ascontiguousarray(table[j]))
-        good = inside & (np.abs(g) > eps_g) & (np.sign(g) != np.sign(g0[j]))
-        b[j[good]], gb[j[good]] = t[good], g[good]
-        todo[j[good]] = False
-    return b, gb
+    n = len(o)
+    ends = np.empty((n, 4))
+    ends[:, 0], ends[:, 1], ends[:, 2], ends[:, 3] = lo, t_mesh, reach, hi
+    out = np.empty((n, 2))
+    _k.bracket_rows(field.kernel_args(), _ray_table(o, d), ends, np.array(BRACKET_STEPS), BRACKET_FLOOR_ULPS, out)
+    return np.ascontiguousarray(out[:, 0]), np.ascontiguousarray(out[:, 1])
 
 
 def refine(scene, fields, origins, directions, object_id, t_mesh, reach):

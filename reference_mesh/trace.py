@@ -258,6 +258,9 @@ def _certify_shadow_rows(scene, mesh, hits, rows, blocked, unsure, light, thread
     points = hits.position[rows]
     d, dist = light.towards(points)
     tfar = dist if light.kind == "point" else np.full(len(rows), np.inf)
+    # Embree, in float32, may hit a triangle through a query's origin again (``tolerances``):
+    # a hinted triangle's slab is thickened by that offset, so a query from beyond it does not
+    offset = mesh.tracer().offset
 
     def hint(sub, t_from):
         """The mesh's first hit on rays ``sub`` beyond ``t_from``: object, t, bound-slab reach."""
@@ -278,13 +281,17 @@ def _certify_shadow_rows(scene, mesh, hits, rows, blocked, unsure, light, thread
             length = np.linalg.norm(facet, axis=1)
             with np.errstate(divide="ignore", invalid="ignore"):
                 cos = np.abs(np.sum(facet * d[sub][sel], axis=1)) / length
-                reach[sel] = np.where(length > 0, obj_mesh.bound[prim_id[sel]] / cos, np.inf)
+                reach[sel] = np.where(length > 0, (obj_mesh.bound[prim_id[sel]] + offset) / cos, np.inf)
             obj[sel] = obj_mesh.object_id
             t[sel] = t_from[sel] + np.sum((position - o[sel]) * d[sub][sel], axis=1)
         return obj, t, reach
 
+    # the first query from where a triangle through the hit point is no longer hit: ``offset``
+    # off the tangent plane (a hint only places brackets; the proof searches the whole segment)
     everything = np.arange(len(rows))
-    hint_obj, hint_t, hint_reach = hint(everything, np.zeros(len(rows)))
+    with np.errstate(divide="ignore"):
+        t0 = offset / np.abs(np.sum(hits.normal[rows] * d, axis=1))
+    hint_obj, hint_t, hint_reach = hint(everything, np.where(t0 < tfar, t0, 0.0))
     proven, proof_blocked = shadow_proofs(scene, mesh._fields, points, d, tfar, hint_obj, hint_t, hint_reach,
                                     next_hint=hint)
     blocked[rows[proven]] = proof_blocked[proven]
