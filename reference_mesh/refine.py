@@ -343,7 +343,7 @@ def _ray_table(o, d):
     return out
 
 
-def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, search=False):
+def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, search=False, table=None):
     """Certified march (and, with a bracket end ``b``, root refinement) of g on [lo, hi].
 
     Parameters
@@ -357,6 +357,7 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, se
     search : rows without a bracket look for a root ahead (a trial just past the root ahead,
         where the certified step falls short): one found is bracketed and refined like a
         given bracket
+    table : the rays' ``_ray_table`` where the caller has it (else built here)
 
     Returns
     -------
@@ -381,7 +382,8 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, se
     ends[:, 3] = np.nan if gb is None else gb
     res, ints = np.empty((n, 9)), np.empty((n, 2), np.int64)
     # the loop of the module docstring, one ray at a time (``_kernels_refine.march_rows``)
-    _k.march_rows(field.kernel_args(), _ray_table(o, d), ends, (float(gap), int(max_steps), bool(search)),
+    table = _ray_table(o, d) if table is None else table
+    _k.march_rows(field.kernel_args(), table, ends, (float(gap), int(max_steps), bool(search)),
                   interleaved_workers(n), res, ints)
     status = ints[:, 0].astype(np.int8)
     ta, tb, a, fa, fb, p_t, p_g = (np.ascontiguousarray(res[:, i]) for i in range(7))
@@ -423,7 +425,7 @@ BRACKET_STEPS = (1.0 / 16, 0.25, 1.0, 2.0, 4.0)
 hit: close first (a thin spike the ray leaves again within the slab), then beyond it."""
 
 
-def _bracket_end(field, o, d, lo, t_mesh, reach, hi):
+def _bracket_end(field, o, d, lo, t_mesh, reach, hi, table=None):
     """The first of ``t_mesh + reach * BRACKET_STEPS`` (capped at ``hi``) where g is in the
     domain, reliably non-zero and of the sign opposite to g before the slab (at
     ``max(lo, t_mesh - reach)``, or at ``lo`` where that sign is not reliable); NaN where none is.
@@ -434,7 +436,8 @@ def _bracket_end(field, o, d, lo, t_mesh, reach, hi):
     ends = np.empty((n, 4))
     ends[:, 0], ends[:, 1], ends[:, 2], ends[:, 3] = lo, t_mesh, reach, hi
     out = np.empty((n, 2))
-    _k.bracket_rows(field.kernel_args(), _ray_table(o, d), ends, np.array(BRACKET_STEPS), BRACKET_FLOOR_ULPS, out)
+    table = _ray_table(o, d) if table is None else table
+    _k.bracket_rows(field.kernel_args(), table, ends, np.array(BRACKET_STEPS), BRACKET_FLOOR_ULPS, out)
     return np.ascontiguousarray(out[:, 0]), np.ascontiguousarray(out[:, 1])
 
 
@@ -483,22 +486,22 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
         o = obj.transform.to_local(origins)
         d = obj.transform.vector_to_local(directions)
         lo, hi = field.ball_interval(o, d)
-        local.append((o, d, np.maximum(lo, 0.0), hi))
+        local.append((o, d, np.maximum(lo, 0.0), hi, _ray_table(o, d)))
     # the object the mesh hit: bracket from the mesh hit and refine; where the mesh gives no
     # bracket, the march searches the whole stretch for the first root
     for k, field in enumerate(fields):
         rows = np.flatnonzero(object_id == k)
         if rows.size == 0:
             continue
-        o, d, lo, hi = (x[rows] for x in local[k])
-        b, gb = _bracket_end(field, o, d, lo, t_mesh[rows], reach[rows], hi)
-        status, ta, tb, root, st, touch = march(field, o, d, lo, hi, b, gb, gap, search=True)
+        o, d, lo, hi, table = (x[rows] for x in local[k])
+        b, gb = _bracket_end(field, o, d, lo, t_mesh[rows], reach[rows], hi, table)
+        status, ta, tb, root, st, touch = march(field, o, d, lo, hi, b, gb, gap, search=True, table=table)
         # a mesh bracket whose sign change the march could not confirm (its end on the sheet
         # the ray entered the domain on, a root it had to cross first, a touch before it):
         # search from the start
         again = np.flatnonzero((status != 1) & np.isfinite(b))
         if again.size:
-            redo = march(field, o[again], d[again], lo[again], hi[again], gap=gap, search=True)
+            redo = march(field, o[again], d[again], lo[again], hi[again], gap=gap, search=True, table=table[again])
             status[again], ta[again], tb[again], root[again] = redo[:4]
             st[again] += redo[4]
             touch[again] = redo[5]
@@ -513,12 +516,13 @@ def refine(scene, fields, origins, directions, object_id, t_mesh, reach):
     # every other object: no root (nor touch) before the first event so far, or a bracketed
     # root (or a touch) wholly before it
     for k, field in enumerate(fields):
-        o, d, lo, hi = local[k]
+        o, d, lo, hi, table = local[k]
         end = np.minimum(hi, np.where(np.isfinite(touch_a), touch_b, t_b_all))
         rows = np.flatnonzero(proven & (object_id != k) & (lo <= end))
         if rows.size == 0:
             continue
-        status, ta, tb, root, st, touch = march(field, o[rows], d[rows], lo[rows], end[rows], gap=gap, search=True)
+        status, ta, tb, root, st, touch = march(field, o[rows], d[rows], lo[rows], end[rows], gap=gap, search=True,
+                                                table=table[rows])
         steps[rows] += st
         proven[rows[status != 1]] = False
         first_so_far = np.minimum(t_a_all[rows], touch_a[rows])
@@ -588,7 +592,7 @@ def shadow_proofs(scene, fields, origins, directions, tfar, hint_object, hint_t,
         o = obj.transform.to_local(origins)
         d = obj.transform.vector_to_local(directions)
         lo, hi = field.ball_interval(o, d)
-        local.append((o, d, np.maximum(lo, start), np.minimum(hi, tfar)))
+        local.append((o, d, np.maximum(lo, start), np.minimum(hi, tfar), _ray_table(o, d)))
     # blocked, as the mesh says: a sign change of the blocker's g inside the segment (the march
     # with an infinite gap only checks it: existence is enough)
     hint_object, hint_t, hint_reach = hint_object.copy(), hint_t.copy(), hint_reach.copy()
@@ -597,12 +601,13 @@ def shadow_proofs(scene, fields, origins, directions, tfar, hint_object, hint_t,
             rows = np.flatnonzero(~proven & (hint_object == k) & (hint_t < tfar))
             if rows.size == 0:
                 continue
-            o, d, lo, hi = (x[rows] for x in local[k])
-            b, gb = _bracket_end(field, o, d, lo, hint_t[rows], hint_reach[rows], hi)
+            o, d, lo, hi, table = (x[rows] for x in local[k])
+            b, gb = _bracket_end(field, o, d, lo, hint_t[rows], hint_reach[rows], hi, table)
             ok = np.isfinite(b) & (lo <= b)
             r = rows[ok]
             if r.size:
-                status, _, tb, _, _, _ = march(field, o[ok], d[ok], lo[ok], hi[ok], b[ok], gb[ok], np.inf)
+                status, _, tb, _, _, _ = march(field, o[ok], d[ok], lo[ok], hi[ok], b[ok], gb[ok], np.inf,
+                                               table=table[ok])
                 root = (status == 1) & np.isfinite(tb)       # (a bracket the march dropped: no proof)
                 proven[r[root]] = True
                 blocked[r[root]] = True
@@ -615,11 +620,12 @@ def shadow_proofs(scene, fields, origins, directions, tfar, hint_object, hint_t,
     # way proves the segment blocked instead
     free = ~proven
     for k, field in enumerate(fields):
-        o, d, lo, hi = local[k]
+        o, d, lo, hi, table = local[k]
         rows = np.flatnonzero(free & (lo <= hi))
         if rows.size == 0:
             continue
-        status, _, tb, _, _, touch = march(field, o[rows], d[rows], lo[rows], hi[rows], gap=np.inf, search=True)
+        status, _, tb, _, _, touch = march(field, o[rows], d[rows], lo[rows], hi[rows], gap=np.inf, search=True,
+                                           table=table[rows])
         root = (status == 1) & np.isfinite(tb)
         proven[rows[root]] = True
         blocked[rows[root]] = True
