@@ -8,8 +8,9 @@ point, uv and T interpolated from the vertices, t along the unit direction, the
 facet normal oriented to the side of the surface normal N (N itself where the
 facet is degenerate), and the Blinn shading normal at the interpolated uv (the shared
 model's ``idm.surfaces._kernels.frame`` and ``idm._kernels_model.blinn``), both mapped to
-world by the object's normal matrix.  Rays are independent, so results do not depend on
-the thread count.
+world by the object's normal matrix.  ``exact_attributes``: uv, T and both normals at
+points of the exact surface (the certified hits).  Rays are independent, so results do not
+depend on the thread count.
 """
 
 from __future__ import annotations
@@ -19,10 +20,10 @@ from collections import namedtuple
 
 from numba import prange
 
-from idm._kernels_model import blinn
+from idm._kernels_model import attributes_at, blinn
 from idm._kernels_transform import unit_map
 from idm._numba_config import parallel_kernel
-from idm.surfaces._kernels import cross, frame
+from idm.surfaces._kernels import cross, frame, to_uvh
 from idm.texture._kernels import reconstruct
 
 from ._kernels_embree import direction
@@ -133,3 +134,19 @@ def blank_hits(hit, t, pos, normal, shading, uv, height, object_id, flags, steps
         steps[r] = 1
         bound[r] = nan
         uncertain[r] = False
+
+
+@parallel_kernel
+def exact_attributes(obj, P, out_uv, out_T, out_n, out_s):
+    """At points P (n, 3, local frame) of the exact surface of ``obj`` (an
+    ``idm._kernels_model.ObjectRecord``): (u, v) by the surface's inverse map
+    (``idm.surfaces._kernels.to_uvh``), T and the geometric and Blinn normals there
+    (``idm._kernels_model.attributes_at``), the normals mapped to world by the object's normal
+    matrix: what ``idm.shading.surface_attributes`` gives at ``Surface.to_uvh`` of the points."""
+    kind, sp, A, interp, periodic, Mn = obj.kind, obj.sp, obj.heights, obj.interp, obj.periodic, obj.normal_matrix
+    for r in prange(P.shape[0]):
+        u, v, _ = to_uvh(kind, sp, P[r, 0], P[r, 1], P[r, 2])
+        T, gx, gy, gz, bx, by, bz = attributes_at(kind, sp, A, interp, periodic, u, v, False)
+        out_uv[r, 0], out_uv[r, 1], out_T[r] = u, v, T
+        out_n[r, 0], out_n[r, 1], out_n[r, 2] = unit_map(Mn, gx, gy, gz)
+        out_s[r, 0], out_s[r, 1], out_s[r, 2] = unit_map(Mn, bx, by, bz)

@@ -199,8 +199,9 @@ def _blank_hits(n, threads):
 def _refine(scene, mesh, hits, origins, directions, reach):
     """Replace the facet hits by certified exact ones where the proof succeeds (``refine``);
     a proven miss clears the facet hit, and a mesh miss proven a hit becomes one."""
-    from idm.shading import fill_attributes
+    from idm._kernels_model import object_record
 
+    from ._kernels_rebuild import exact_attributes
     from .refine import refine, scene_fields
 
     if mesh._fields is None:
@@ -228,13 +229,14 @@ def _refine(scene, mesh, hits, origins, directions, reach):
     hits.object_id[rows] = obj[rows]
     hits.t[rows] = t[rows]
     hits.position[rows] = origins[rows] + t[rows, None] * directions[rows]
-    uv = np.full((len(hits), 2), np.nan)
     for k, o in enumerate(scene.objects):
         sel = rows[obj[rows] == k]
         if sel.size:
-            u, v, _ = o.surface.to_uvh(o.transform.to_local(hits.position[sel]))
-            uv[sel] = np.stack([u, v], axis=1)
-    fill_attributes(scene, hits, hits.object_id, uv, rows=rows)
+            m = len(sel)
+            uv, T, normal, shading = np.empty((m, 2)), np.empty(m), np.empty((m, 3)), np.empty((m, 3))
+            exact_attributes(object_record(o), np.ascontiguousarray(o.transform.to_local(hits.position[sel])),
+                             uv, T, normal, shading)
+            hits.uv[sel], hits.height[sel], hits.normal[sel], hits.shading_normal[sel] = uv, T, normal, shading
 
 
 def _certify_shadows(scene, mesh, hits, blocked, unsure, light, threads):

@@ -439,9 +439,8 @@ def test_cone_sublevel_is_the_offset_cone():
 @pytest.mark.parametrize("interpolation", INTERPOLATIONS)
 @pytest.mark.parametrize("surface", list(SURFACE_OBJECTS))
 def test_hit_attributes_match_the_scene_model(surface, interpolation):
-    """The numba attributes of idm.render equal shading.surface_attributes (poles included)."""
-    from idm._kernels_model import object_record
-    from idm.search._kernels_render import hit_attributes
+    """The shared model's numba attributes equal shading.surface_attributes (poles included)."""
+    from idm._kernels_model import hit_attributes, object_record
     from idm.shading import surface_attributes
 
     sc = _scene(surface, interpolation)

@@ -1,12 +1,9 @@
-"""numba kernels of ``idm.render`` (private): hit attributes, and the bump-mapping
+"""numba kernels of ``idm.render`` (private): the hits' fields in one pass, and the bump-mapping
 baseline's first hit of rays with the *undisplaced* base quadrics.
 
-``hit_attributes`` evaluates, in the local frame, the contract's geometric normal
-(normalize(P_u x P_v), the limit N where it vanishes, turned to the side of N) and
-Blinn shading normal, and T, at given (u, v): the same formulas as
-``Surface.geometric_normal`` / ``Surface.blinn_normal`` (tested to agree), from the shared
-model's kernels (``idm.surfaces._kernels.frame``, ``idm._kernels_model.blinn``); the object
-comes as an ``idm._kernels_model.ObjectRecord``.
+``fill_hits`` writes the ``Hits`` fields of the rows that hit, the attributes by the shared
+model's ``idm._kernels_model.attributes_at`` (the object comes as an
+``idm._kernels_model.ObjectRecord``).
 
 ``nearer``: one object's answers merged into the nearest so far (``idm.search.render._nearer``).
 
@@ -25,11 +22,10 @@ import math
 import numpy as np
 from numba import prange
 
-from idm._kernels_model import blinn
+from idm._kernels_model import attributes_at
 from idm._kernels_transform import unit_map
 from idm._numba_config import chunk_rows, dealt_chunks, kernel, parallel_kernel
 from idm.surfaces import _kernels as geo
-from idm.texture._kernels import reconstruct
 
 
 @parallel_kernel
@@ -65,44 +61,6 @@ def base_hits(kind, sp, O, D, t_lo, t_hi, sense, out_t, out_u, out_v):
             out_u[r] = u
             out_v[r] = v
             break
-
-
-@kernel(inline="always")
-def _attributes_at(kind, sp, A, interp, periodic, u, v, bump):
-    """(T, geometric normal (3), Blinn normal (3)) at (u, v) in the local frame
-    (``bump``: the geometric normal is the base normal N)."""
-    T, T_u, T_v = reconstruct(A, interp, periodic, u, v)
-    fr = geo.frame(kind, sp, u, v)
-    Nx, Ny, Nz, sux, suy, suz, svx, svy, svz, nux, nuy, nuz, nvx, nvy, nvz = fr
-    # geometric normal of P = S + T N
-    if bump:
-        gx, gy, gz = Nx, Ny, Nz
-    else:
-        pux, puy, puz = sux + T_u * Nx + T * nux, suy + T_u * Ny + T * nuy, suz + T_u * Nz + T * nuz
-        pvx, pvy, pvz = svx + T_v * Nx + T * nvx, svy + T_v * Ny + T * nvy, svz + T_v * Nz + T * nvz
-        gx, gy, gz = geo.cross(pux, puy, puz, pvx, pvy, pvz)
-        ln = math.sqrt(gx * gx + gy * gy + gz * gz)
-        if ln > 0.0 and math.isfinite(ln):
-            gx, gy, gz = gx / ln, gy / ln, gz / ln
-        else:
-            gx, gy, gz = Nx, Ny, Nz
-        if gx * Nx + gy * Ny + gz * Nz < 0.0:
-            gx, gy, gz = -gx, -gy, -gz
-    bx, by, bz = blinn(fr, T_u, T_v)
-    return T, gx, gy, gz, bx, by, bz
-
-
-@parallel_kernel
-def hit_attributes(obj, U, V, bump, out_T, out_n, out_s):
-    """T, geometric normal (``bump``: the base normal N) and Blinn normal at (U, V), local frame,
-    of the ``ObjectRecord`` obj."""
-    kind, sp, A, interp, periodic = obj.kind, obj.sp, obj.heights, obj.interp, obj.periodic
-    n = U.shape[0]
-    for r in prange(n):
-        T, gx, gy, gz, bx, by, bz = _attributes_at(kind, sp, A, interp, periodic, U[r], V[r], bump)
-        out_T[r] = T
-        out_n[r, 0], out_n[r, 1], out_n[r, 2] = gx, gy, gz
-        out_s[r, 0], out_s[r, 1], out_s[r, 2] = bx, by, bz
 
 
 @parallel_kernel
@@ -141,7 +99,7 @@ def fill_hits(obj, k, bump, O, D, t, obj_id, uv, graze_cos, graze_bit, workers, 
                 dx, dy, dz = D[r, 0], D[r, 1], D[r, 2]
                 out_pos[r, 0], out_pos[r, 1], out_pos[r, 2] = O[r, 0] + tr * dx, O[r, 1] + tr * dy, O[r, 2] + tr * dz
                 u, v = uv[r, 0], uv[r, 1]
-                T, gx, gy, gz, bx, by, bz = _attributes_at(kind, sp, A, interp, periodic, u, v, bump)
+                T, gx, gy, gz, bx, by, bz = attributes_at(kind, sp, A, interp, periodic, u, v, bump)
                 nx, ny, nz = unit_map(M, gx, gy, gz)
                 out_n[r, 0], out_n[r, 1], out_n[r, 2] = nx, ny, nz
                 out_s[r, 0], out_s[r, 1], out_s[r, 2] = unit_map(M, bx, by, bz)
