@@ -445,6 +445,11 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
             t_prev = ta
             t_new = ta + step
             ta = _nmin(t_new, tb) if bracket else t_new
+            # no stretch past the end of what is to be proven (the bracket's end, or hi): cells
+            # beyond it would only widen the enclosure
+            left = (tb if bracket else hi_r) - ta
+            if left > 0.0 and span > left:
+                span = left
             # the float64 floor of the root: how far past a point within eps_g of zero g
             # can be of reliable sign (2 eps_g over the slope there)
             floor = _nmax(2.0 * eps_g / abs(gd), 4.0 * EPS * abs(ta)) if abs(gd) > 0.0 else INF

@@ -56,7 +56,8 @@ G_ROUNDING_ULPS`` ulps of Lip and intersected with ``[-Lip, Lip]``
 below), g has no root in ``[t, t + (|g(t)| - eps_g) / dec]``, dec the fastest decrease of
 ``|g|`` the enclosure allows (``-g'_lo`` where g > 0, ``g'_hi`` where g < 0; none: the whole
 stretch; never less than ``(|g| - eps_g) / Lip``): the march steps by that much (never
-beyond ``span``) and so proves, step by step, that g has no root between the start of the
+beyond ``span``, itself never past the bracket's end or ``hi``: cells beyond them would only
+widen the enclosure) and so proves, step by step, that g has no root between the start of the
 object's bounding ball and the current point ``t_a``.  Near a simple root the step is
 Newton's from below (quadratic convergence); past a near-tangency the signed enclosure lets
 the ray move away in a few steps.  Outside the surface's (u, v) domain (beyond a cylinder's
@@ -333,6 +334,14 @@ def _dot3(a, b):
     return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
 
 
+def _checked_table(table, n):
+    """A caller's ``_ray_table`` for n rays, checked (the kernels index it by row unchecked)."""
+    if table.shape != (n, 10) or table.dtype != np.float64 or not table.flags.c_contiguous:
+        raise ValueError(f"table: expected the ({n}, 10) C-contiguous float64 _ray_table of the rays, "
+                         f"got {table.shape} {table.dtype}")
+    return table
+
+
 def _ray_table(o, d):
     """(n, 10) float64 rows o, d, |d|, |o|, |d_xy|, |o_xy| of local rays: the kernels' ray records."""
     o, d = np.asarray(o, np.float64), np.asarray(d, np.float64)
@@ -382,7 +391,7 @@ def march(field, o, d, lo, hi, b=None, gb=None, gap=0.0, max_steps=MAX_STEPS, se
     ends[:, 3] = np.nan if gb is None else gb
     res, ints = np.empty((n, 9)), np.empty((n, 2), np.int64)
     # the loop of the module docstring, one ray at a time (``_kernels_refine.march_rows``)
-    table = _ray_table(o, d) if table is None else table
+    table = _ray_table(o, d) if table is None else _checked_table(table, n)
     _k.march_rows(field.kernel_args(), table, ends, (float(gap), int(max_steps), bool(search)),
                   interleaved_workers(n), res, ints)
     status = ints[:, 0].astype(np.int8)
@@ -436,7 +445,7 @@ def _bracket_end(field, o, d, lo, t_mesh, reach, hi, table=None):
     ends = np.empty((n, 4))
     ends[:, 0], ends[:, 1], ends[:, 2], ends[:, 3] = lo, t_mesh, reach, hi
     out = np.empty((n, 2))
-    table = _ray_table(o, d) if table is None else table
+    table = _ray_table(o, d) if table is None else _checked_table(table, n)
     _k.bracket_rows(field.kernel_args(), table, ends, np.array(BRACKET_STEPS), BRACKET_FLOOR_ULPS, out)
     return np.ascontiguousarray(out[:, 0]), np.ascontiguousarray(out[:, 1])
 
