@@ -35,6 +35,8 @@ from idm.texture._kernels import MIDPOINT4, reconstruct
 
 NAN = np.nan
 INF = np.inf
+BACKOFF = 0.125
+"""Where |g| grows and a stretch fell short, the next stretch is at least this share of it."""
 EPS = float(np.finfo(np.float64).eps)
 CHUNK = 64
 """Rays a thread marches in a row before the next chunk (``march_rows``)."""
@@ -436,6 +438,11 @@ def _march_ray(ob, ray, lo_r, hi_r, tb, fb, gap, max_steps, search):
                     cell = cell_span(ob, ray, ta)
                     if cell > span:
                         span, tried_cell = cell, True
+                if abs(g) > eps_g and g * gd > 0.0 and BACKOFF * span_eff > span:
+                    # moving away from the surface, a stretch falls short where it reaches a
+                    # steep cell (a cliff of the texture): the next one backs off to a share
+                    # of it, not to the tiny reach next to the cliff
+                    span = BACKOFF * span_eff
             if dom >= span_eff and dom > 0.0:
                 span = 2.0 * dom                   # a skip (domain, shell, polar band)
             newton, far = NAN, NAN           # Newton's distance to the root ahead; the enclosure's past it
