@@ -484,3 +484,65 @@ def test_the_dilated_tables_hold_t_and_its_slopes_at_every_point_within_their_ra
     assert checked > 20000
     # not looser than needed: the widest level is the texture's own range of T
     assert np.isclose(-tables.cells[-1, 0, 0, 4], float(np.min(tex.cell_bounds()[0])), rtol=1e-6)
+
+
+def test_shadow_hints_never_return_the_hit_points_own_triangle(monkeypatch):
+    """The mesh's hint for a shadow segment is asked from where the float32 shadow offset clears
+    the hit point's tangent plane (and again past a hinted triangle's slab thickened by it): on
+    the spike tile, whose flat floor the mesh tessellates exactly, Embree would otherwise meet the
+    triangle through the hit point at t ~ 0, before the segment starts, in every round.  Every
+    hint handed to the bracket search lies inside its segment, and the proven shadows stay those
+    of the oracle's shadow rays."""
+    from reference_mesh import refine as refine_module
+
+    scene = idm.load_scene("fig3-spike-tile").with_resolution(40, 40)
+    seen, in_shadows = [], [False]
+    bracket_end, shadow_proofs = refine_module._bracket_end, refine_module.shadow_proofs
+
+    def recording_bracket_end(field, o, d, lo, t_mesh, *rest, **kwargs):
+        if in_shadows[0]:
+            seen.append((np.asarray(lo).copy(), np.asarray(t_mesh).copy()))
+        return bracket_end(field, o, d, lo, t_mesh, *rest, **kwargs)
+
+    def flagged_shadow_proofs(*args, **kwargs):
+        in_shadows[0] = True
+        try:
+            return shadow_proofs(*args, **kwargs)
+        finally:
+            in_shadows[0] = False
+
+    monkeypatch.setattr(refine_module, "_bracket_end", recording_bracket_end)
+    monkeypatch.setattr(refine_module, "shadow_proofs", flagged_shadow_proofs)
+    frame = reference_mesh.render(scene, subdivisions=1)
+    rows = np.flatnonzero(frame.hit.ravel() & ~frame.uncertain.ravel())
+    assert rows.size > 500 and seen
+    lo = np.concatenate([s[0] for s in seen])
+    t_mesh = np.concatenate([s[1] for s in seen])
+    assert np.all(t_mesh >= lo), f"{np.count_nonzero(t_mesh < lo)} of {lo.size} hints before their segment"
+    assert lo.size < rows.size / 4           # the hints are the blocked segments, not every segment
+    light = scene.lights[0]
+    points = frame.position.reshape(-1, 3)[rows]
+    l_dir, dist = light.towards(points)
+    proven = ~frame.shadow_uncertain.reshape(-1, 1)[rows, 0]
+    assert proven.all()
+    oracle = brute_force.intersect(scene, points, l_dir, t_min=1e-6 * scene.length_scale(), t_max=dist,
+                                   step=brute_force.default_step(scene) / 4)
+    assert np.array_equal(frame.shadow.reshape(-1, 1)[rows, 0], oracle.hit)
+
+
+def test_a_ray_table_that_does_not_match_the_rays_is_refused():
+    """The march's kernels index the caller's ray table by row without checks: one of another
+    length (or layout) is a ValueError, not a read past the end."""
+    from reference_mesh import refine as refine_module
+
+    scene = small_scene("sphere", "bilinear")
+    field = refine_module.scene_fields(scene)[0]
+    o = np.column_stack([np.linspace(-0.5, 0.5, 8), np.zeros(8), np.full(8, -5.0)])
+    d = np.tile([0.0, 0.0, 1.0], (8, 1))
+    lo, hi = field.ball_interval(o, d)
+    good = refine_module._ray_table(o, d)
+    status = refine_module.march(field, o, d, lo, hi, table=good)[0]
+    assert np.array_equal(status, refine_module.march(field, o, d, lo, hi)[0])
+    for bad in (good[:4], np.asfortranarray(good), good.astype(np.float32)):
+        with pytest.raises(ValueError, match="table"):
+            refine_module.march(field, o, d, lo, hi, table=bad)
