@@ -288,11 +288,15 @@ def _certify_shadow_rows(scene, mesh, hits, rows, blocked, unsure, light, thread
             t[sel] = t_from[sel] + np.sum((position - o[sel]) * d[sub][sel], axis=1)
         return obj, t, reach
 
-    # the first query from where a triangle through the hit point is no longer hit: ``offset``
-    # off the tangent plane (a hint only places brackets; the proof searches the whole segment)
+    # the first query from where the mesh around the hit point is no longer hit: its object's
+    # largest triangle bound plus ``offset`` off the tangent plane (the mesh lies within that
+    # bound of the surface; a hint only places brackets, and the proof searches the whole segment)
     everything = np.arange(len(rows))
+    slab = np.zeros(len(scene.objects))
+    for obj_mesh in mesh.objects:
+        slab[obj_mesh.object_id] = obj_mesh.max_bound
     with np.errstate(divide="ignore"):
-        t0 = offset / np.abs(np.sum(hits.normal[rows] * d, axis=1))
+        t0 = (slab[hits.object_id[rows]] + offset) / np.abs(np.sum(hits.normal[rows] * d, axis=1))
     hint_obj, hint_t, hint_reach = hint(everything, np.where(t0 < tfar, t0, 0.0))
     proven, proof_blocked = shadow_proofs(scene, mesh._fields, points, d, tfar, hint_obj, hint_t, hint_reach,
                                     next_hint=hint)

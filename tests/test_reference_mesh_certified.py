@@ -487,8 +487,9 @@ def test_the_dilated_tables_hold_t_and_its_slopes_at_every_point_within_their_ra
 
 
 def test_shadow_hints_never_return_the_hit_points_own_triangle(monkeypatch):
-    """The mesh's hint for a shadow segment is asked from where the float32 shadow offset clears
-    the hit point's tangent plane (and again past a hinted triangle's slab thickened by it): on
+    """The mesh's hint for a shadow segment is asked from where the object's largest triangle
+    bound plus the float32 shadow offset clears the hit point's tangent plane (and again past a
+    hinted triangle's slab thickened by the offset): on
     the spike tile, whose flat floor the mesh tessellates exactly, Embree would otherwise meet the
     triangle through the hit point at t ~ 0, before the segment starts, in every round.  Every
     hint handed to the bracket search lies inside its segment, and the proven shadows stay those
