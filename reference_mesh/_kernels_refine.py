@@ -9,7 +9,7 @@ model's point map and evaluation (``idm.surfaces._kernels.to_uvh``) and the reco
 Conventions: scalars in, tuples out; ``np.maximum``/``np.minimum`` semantics (NaN wins) are
 kept by ``_nmax``/``_nmin`` where a NaN can arise (a point on the axis: infinite
 ``|grad u|`` times a zero reach).  Rays are independent: ``march_rows`` and
-``point_terms`` loop over them with ``prange``, so results do not depend on the thread count.
+``bracket_rows`` loop over them with ``prange``, so results do not depend on the thread count.
 
 Records: an object is one tuple ``ob`` (``refine.ObjectField.kernel_args``), a ray one
 tuple (ox, oy, oz, dx, dy, dz, |d|, |o|, |d_xy|, |o_xy|) (rows of ``refine._ray_table``).  The object's
@@ -304,15 +304,6 @@ def cell_span(ob, ray, t):
 def _ray(rays, r):
     return (rays[r, 0], rays[r, 1], rays[r, 2], rays[r, 3], rays[r, 4], rays[r, 5], rays[r, 6], rays[r, 7],
             rays[r, 8], rays[r, 9])
-
-
-@parallel_kernel
-def point_terms(ob, rays, t, out):
-    """g, eps_g and whether the point is in the (u, v) domain (1.0 / 0.0), at o + t d (span 0),
-    into the columns of ``out``.  ``rays``: rows of ``refine._ray_table``."""
-    for r in prange(len(t)):
-        g, eps_g, _, _, _, _, _, _, inside = terms(ob, _ray(rays, r), t[r], 0.0, False)
-        out[r, 0], out[r, 1], out[r, 2] = g, eps_g, 1.0 if inside else 0.0
 
 
 @parallel_kernel

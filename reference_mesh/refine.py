@@ -319,14 +319,6 @@ class ObjectField:
                                  tables.band)
         return self._kernel_args
 
-    def point_terms(self, o, d, t, table=None):
-        """At o + t d (local): g, eps_g (see ``march``) and whether the point is in the
-        surface's (u, v) domain.  ``table``: the rays' ``_ray_table`` if already built."""
-        out = np.empty((len(t), 3))
-        table = _ray_table(o, d) if table is None else table
-        _k.point_terms(self.kernel_args(), table, np.ascontiguousarray(t, np.float64), out)
-        return out[:, 0], out[:, 1], out[:, 2] != 0.0
-
 
 def _dot3(a, b):
     """Row-wise dot products of (n, 3) arrays, summed in ``np.sum(a * b, axis=1)``'s order (its
